@@ -64,6 +64,7 @@ class MeterBlock:
     z_modal : ndarray, shape (m, n_modes)
         Modal displacements at the output instants (for views of the moving tube).
     events : tuple of MeterEvent
+    comp : CompensationBlock or None
     """
 
     seq: int
@@ -85,6 +86,8 @@ class MeterBlock:
     flow_reading_kg_s: np.ndarray
     z_modal: np.ndarray
     events: tuple[MeterEvent, ...] = field(default_factory=tuple)
+    #: The vibration compensation's streams (None when it is off).
+    comp: "CompensationBlock | None" = None
 
     @property
     def n_samples(self) -> int:
@@ -136,3 +139,27 @@ def synthetic_blocks(n_blocks: int = 5, n: int = 1000, fs_hz: float = 10_000.0,
             events=(MeterEvent(b * n * dt_ns, "saturation", "synthetic"),) if b == 2 else (),
         ))
     return blocks
+
+
+@dataclass(frozen=True)
+class CompensationBlock:
+    """What the vibration compensation did in one chunk (``MeterBlock.comp``).
+
+    Attributes
+    ----------
+    kind : str
+        ``"model"`` or ``"adaptive"``.
+    s1_pred_m, s2_pred_m : ndarray, shape (n,)
+        Predicted vibration-induced part of s1 and s2, subtracted before demodulation.
+    y_cor_residual_m : ndarray, shape (n,)
+        y_cor after compensation, (s1 + s2)/2 minus its prediction: what the demodulator gets.
+    weights : ndarray, shape (m, n_weights)
+        Filter state at the output instants: the weights of the y_act channel, then those of
+        the y_cor channel (per channel ``[Re ξ₁, Im ξ₁, …, Re ξₙ, Im ξₙ, cos θ, sin θ]``).
+    """
+
+    kind: str
+    s1_pred_m: np.ndarray
+    s2_pred_m: np.ndarray
+    y_cor_residual_m: np.ndarray
+    weights: np.ndarray

@@ -23,6 +23,7 @@ from vmeter import analysis
 from vmeter.errors import InputDataError
 from vmeter.instrument import _kernels as K
 from vmeter.instrument.block import MeterBlock, MeterEvent
+from vmeter.instrument.compensation import CompensationConfig, build_compensator
 from vmeter.instrument.plant import DiscretePlant
 from vmeter.model.design import Design
 from vmeter.model.modal import ReducedModel, build_model
@@ -59,6 +60,8 @@ class MeterConfig:
     seed: int = 0
     #: Sensor noise on/off (the design gives its density).
     sensor_noise: bool = True
+    #: Vibration compensation with the casing accelerometer (off by default).
+    compensation: CompensationConfig = field(default_factory=CompensationConfig)
 
 
 def _drive_params(model: ReducedModel, design: Design, fs_hz: float, cfg: DriveConfig,
@@ -126,6 +129,10 @@ class VirtualMeter:
         )
         self.drive_state = K.init_drive_state(self.f_drive0_hz, 1.0 / self.fs_hz)
         self._events_buf = K.empty_events()
+        # vibration compensation (vmeter.instrument.compensation): built from the model here,
+        # run in process() between the sensors and the demodulator
+        self._comp = build_compensator(self.config.compensation, design, self.model, self.fs_hz,
+                                       self.f_drive0_hz, self.decimation, self.config.seed)
 
     # ------------------------------------------------------------------ set-up
     def _init_design(self, design: Design, model: ReducedModel | None) -> None:
@@ -257,6 +264,12 @@ class VirtualMeter:
                 detail = ""
                 events.append((lo + int(k), kind, detail))
         self.saturated_samples = getattr(self, "saturated_samples", 0) + nsat
+        # ---- vibration compensation: subtract the predicted vibration-induced part of s1, s2
+        # (from the casing accelerometer) before demodulation; y_act, y_cor are recomputed
+        comp = None
+        if self._comp is not None:
+            ya, yc, comp = self._comp.process(a0, s1, s2, theta)
+        # ----
         dm = self._demod.process(ya, yc, theta)  # measured y_act, y_cor (Eq 8-9)
         reading = dm.dphi / self.sensitivity_rad_s_kg
         k0 = self.t_index
@@ -275,7 +288,7 @@ class VirtualMeter:
             out_t0_ns=out_t0_ns, out_dt_ns=self.dt_ns * self.decimation,
             drive_freq_hz=o_freq[:j], drive_gain_nm=o_gain[:j], locked=o_lock[:j],
             y_act=dm.a, y_cor=dm.b, dphi_rad=dm.dphi, flow_reading_kg_s=reading,
-            z_modal=o_z[:j], events=ev,
+            z_modal=o_z[:j], events=ev, comp=comp,
         )
         self.t_index += n
         self.seq += 1

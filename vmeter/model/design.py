@@ -116,6 +116,31 @@ class Sensors:
     range_m: float = 85e-6
 
 
+#: Casing axes an accelerometer may measure (the columns of a0; ``vmeter.instrument.block.AXES``).
+CASING_AXES = ("ax", "ay", "az", "rx", "ry", "rz")
+
+
+@dataclass(frozen=True)
+class Accelerometer:
+    """A casing accelerometer for vibration compensation: a sensor model like the displacement
+    sensors (what it measures of a0, its noise, bandwidth and gain error).
+
+    The measured signal of each axis is ``(1 + gain_error)·LPF(a0_axis) + white noise``, with
+    LPF a digital Butterworth low-pass of ``bandwidth_order`` at ``bandwidth_hz`` (none when
+    ``bandwidth_hz`` is not given: full bandwidth).
+    """
+
+    #: Casing axes measured (names of :data:`CASING_AXES`).
+    axes: tuple[str, ...] = ("ax", "ay", "az")
+    #: White noise density of each axis, m/s²/√Hz (rad/s²/√Hz for rotations).
+    noise_density_m_s2_rthz: float = 0.0
+    #: −3 dB frequency of its low-pass, Hz; None: full bandwidth.
+    bandwidth_hz: float | None = None
+    bandwidth_order: int = 2
+    #: Relative gain error (measured = (1 + gain_error) × true).
+    gain_error: float = 0.0
+
+
 @dataclass(frozen=True)
 class Electronics:
     fs_hz: float = 10_000.0
@@ -143,6 +168,8 @@ class Design:
     sensors: Sensors = field(default_factory=Sensors)
     electronics: Electronics = field(default_factory=Electronics)
     model: Model = field(default_factory=Model)
+    #: Casing accelerometer for vibration compensation (None: the meter has none).
+    accelerometer: Accelerometer | None = None
 
     def path(self) -> np.ndarray:
         """The tube's centre line as an (n, 3) polyline, metres."""
@@ -229,6 +256,7 @@ _SECTIONS = {
     "sensors": Sensors,
     "electronics": Electronics,
     "model": Model,
+    "accelerometer": Accelerometer,
 }
 
 
@@ -330,6 +358,10 @@ def _coerce(key: str, f: dataclasses.Field, v: Any):
     if key.endswith(("direction", "reference_point_m")):
         pts = _points(key, [v])
         return pts[0]
+    if key == "accelerometer.axes":
+        if not isinstance(v, list) or not all(isinstance(a, str) for a in v):
+            raise DesignError(f"{key}: must be a list of axis names ({', '.join(CASING_AXES)})")
+        return tuple(v)
     if key == "damping.ratio":
         vals = v if isinstance(v, list) else [v]
         if not vals:
@@ -438,6 +470,26 @@ def validate(d: Design) -> None:
         raise DesignError(f"electronics.lpf_order: must be 1..12, got {e.lpf_order}")
     if not 1 <= d.model.n_modes <= 60:
         raise DesignError(f"model.n_modes: must be 1..60, got {d.model.n_modes}")
+    if d.accelerometer is not None:
+        _validate_accelerometer(d.accelerometer, e.fs_hz)
+
+
+def _validate_accelerometer(a: Accelerometer, fs_hz: float) -> None:
+    if not a.axes:
+        raise DesignError("accelerometer.axes: needs at least one axis")
+    for ax in a.axes:
+        if ax not in CASING_AXES:
+            raise DesignError(f"accelerometer.axes: unknown axis {ax!r} (use {', '.join(CASING_AXES)})")
+    if len(set(a.axes)) != len(a.axes):
+        raise DesignError("accelerometer.axes: an axis is listed twice")
+    if not (math.isfinite(a.noise_density_m_s2_rthz) and a.noise_density_m_s2_rthz >= 0):
+        raise DesignError(f"accelerometer.noise_density_m_s2_rthz: must be >= 0, got {a.noise_density_m_s2_rthz:g}")
+    if a.bandwidth_hz is not None and not 0 < a.bandwidth_hz < fs_hz / 2:
+        raise DesignError(f"accelerometer.bandwidth_hz: must be in (0, fs/2 = {fs_hz / 2:g}) Hz, got {a.bandwidth_hz:g}")
+    if not 1 <= a.bandwidth_order <= 8:
+        raise DesignError(f"accelerometer.bandwidth_order: must be 1..8, got {a.bandwidth_order}")
+    if not -0.5 < a.gain_error < 0.5:
+        raise DesignError(f"accelerometer.gain_error: must be in (-0.5, 0.5), got {a.gain_error:g}")
 
 
 def distance_to_path(path: np.ndarray, p: np.ndarray) -> float:
