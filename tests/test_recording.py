@@ -229,7 +229,8 @@ def test_rerun_opens_the_file(rec_path, blocks, tmp_path):
     subprocess.run([str(exe), "mcap", "convert", str(rec_path), "-o", str(rrd)], check=True,
                    capture_output=True, timeout=120)
     paths = {c.entity_path for c in rc.RrdReader(rrd).stream()}
-    assert {s.topic for s in schema.STREAMS.values()} <= paths
+    # the optional compensation topics have no messages in a run without compensation
+    assert {s.topic for s in schema.STREAMS.values() if s.stream not in schema.OPTIONAL} <= paths
 
 
 # --- truncated files ----------------------------------------------------------------------------

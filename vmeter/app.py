@@ -42,6 +42,13 @@ class RunRequest:
     progress: bool | None = None
     fluid_changes: tuple[tuple[float, str], ...] = ()
     kind: str = "run"
+    #: Vibration compensation: "off", "model" or "adaptive" (vmeter.instrument.compensation).
+    compensate: str = "off"
+
+    def meter_config(self) -> MeterConfig:
+        from vmeter.instrument.compensation import CompensationConfig  # noqa: PLC0415
+
+        return MeterConfig(seed=self.seed, compensation=CompensationConfig(kind=self.compensate))
 
     def config(self, meter: VirtualMeter) -> dict:
         """The full resolved configuration that goes into the recording."""
@@ -52,11 +59,13 @@ class RunRequest:
                 "seed": self.seed, "realtime": self.realtime,
                 "psd_rms_m_s2": (None if self.psd is None else _psd_rms(*self.psd)),
                 "fluid_changes": [list(c) for c in self.fluid_changes],
+                "compensate": self.compensate,
             },
             "meter": {
                 "sensitivity_rad_s_kg": meter.sensitivity_rad_s_kg,
                 "drive_frequency_hz": meter.f_drive0_hz,
                 "drive": meter.config.drive.__dict__,
+                "compensation": meter.config.compensation.as_dict(),
             },
             "version": __version__,
         }
@@ -114,7 +123,7 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
 
     Returns the run's result, the meter, and the paths written (``mcap``, ``rrd``).
     """
-    meter = VirtualMeter(req.design, MeterConfig(seed=req.seed))
+    meter = VirtualMeter(req.design, req.meter_config())
     casing = None
     if req.psd is not None:
         casing = PsdCasing(req.psd[0], req.psd[1], meter.fs_hz, axis=req.axis, seed=req.seed)
@@ -139,7 +148,8 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
                 geometry = meter.model.geometry()
             except Exception:  # a design without a 3D view still gets its plots
                 geometry = None
-            sink.log_model(geometry, **model_curves(meter.model, req.psd, req.axis))
+            sink.log_model(geometry, **model_curves(meter.model, req.psd, req.axis),
+                           compensation=req.compensate != "off")
             sinks.append(_ViewAdapter(sink))
             if req.view.get("save"):
                 written["rrd"] = Path(req.view["save"])

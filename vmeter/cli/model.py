@@ -50,6 +50,14 @@ def register(subparsers) -> None:
     p.add_argument("--axis", default="ay", choices=AXES, help="casing axis of the PSD (default ay)")
     p.add_argument("--rms", type=float, metavar="R",
                    help="RMS acceleration: scales --psd to it, or a flat 10–500 Hz spectrum")
+    p.add_argument("--compensate", choices=["off", "model"], default="off",
+                   help="what remains with the model compensation filter and the design's "
+                        "casing accelerometer (its noise, bandwidth, gain error)")
+    p.add_argument("--youngs-error", type=float, default=0.0, metavar="REL",
+                   help="with --compensate: the filter's model has Young's modulus off by REL "
+                        "(e.g. 0.01), a stated model mismatch (default 0: exact)")
+    p.add_argument("--accel-noise", type=float, default=None, metavar="M_S2_RTHZ",
+                   help="with --compensate: accelerometer noise density (default: the design's)")
     p.set_defaults(func=cmd_estimate)
 
 
@@ -249,15 +257,26 @@ def cmd_estimate(args) -> int:
     psd_data = read_psd_csv(args.psd) if args.psd else None
     model, flow = _model(args)
     s = _sensitivity(model, flow)
+    comp = _compensation(args, model) if args.compensate != "off" else None
 
     def one(f_hz, psd):
         try:
             sig = analysis.sigma_dphi(model, f_hz, psd, args.axis, True, flow)
+            if comp is not None:
+                from vmeter.comp_analysis import compensated_sigma_dphi  # noqa: PLC0415
+
+                c = compensated_sigma_dphi(model, comp[0], comp[1], f_hz, psd, args.axis, flow)
+                comp_rows.append(c)
+                sig = c["sigma_compensated_rad"]
         except ValueError as exc:
             raise InputDataError(f"{args.psd or 'spectrum'}: {exc}") from None
         return sig, (None if s is None else sig / abs(s))
 
+    comp_rows: list[dict] = []
     head = _header(model, flow) | {"axis": args.axis, "demod": True, "sensitivity_rad_s_kg": s}
+    if comp is not None:
+        head |= {"compensate": "model", "youngs_error_rel": args.youngs_error,
+                 "accelerometer": comp[1].__dict__ | {"axes": list(comp[1].axes)}}
     if psd_data is not None or args.rms is not None:
         if psd_data is not None:
             f_hz, psd = psd_data
@@ -274,11 +293,18 @@ def cmd_estimate(args) -> int:
         sig, sflow = one(f_hz, psd)
         out = head | {"spectrum": source, "rms": rms, "f_min_hz": float(f_hz[0]),
                       "f_max_hz": float(f_hz[-1]), "sigma_dphi_rad": sig, "sigma_flow_kg_s": sflow}
+        if comp_rows:
+            out |= _comp_fields(comp_rows[0])
         if args.json:
             _print_json(out)
             return 0
         print(f"spectrum: {source}  ({f_hz[0]:g}-{f_hz[-1]:g} Hz, RMS {rms:.4g} {_unit(args.axis)}, axis {args.axis})")
-        print(f"sigma_dphi (Eq 16): {sig * 1e3:.4g} mrad")
+        if comp_rows:
+            c = comp_rows[0]
+            print(f"sigma_dphi without compensation (Eq 16): {c['sigma_uncompensated_rad'] * 1e3:.4g} mrad")
+            print(f"  remaining: model mismatch {c['sigma_path_rad'] * 1e3:.4g} mrad, accelerometer "
+                  f"noise {c['sigma_noise_rad'] * 1e3:.4g} mrad; reduction {_db(c['reduction_db'])}")
+        print(f"sigma_dphi (Eq 16{', compensated' if comp_rows else ''}): {sig * 1e3:.4g} mrad")
         print("sigma_flow: " + ("n/a (no fluid)" if sflow is None else f"{sflow:.4g} kg/s ({sflow * 3.6e6:.4g} g/h)"))
         return 0
 
@@ -286,7 +312,8 @@ def cmd_estimate(args) -> int:
     for exp, rms, measured, modelled in TABLE1:
         sig, sflow = one(*analysis.flat_psd(rms, *FLAT_BAND_HZ))
         cases.append({"experiment": exp, "rms_m_s2": rms, "sigma_dphi_rad": sig, "sigma_flow_kg_s": sflow,
-                      "paper_measured_mrad": measured, "paper_model_mrad": modelled})
+                      "paper_measured_mrad": measured, "paper_model_mrad": modelled}
+                     | (_comp_fields(comp_rows[-1]) if comp_rows else {}))
     out = head | {
         "spectrum": f"paper Table 1: flat {FLAT_BAND_HZ[0]:g}-{FLAT_BAND_HZ[1]:g} Hz",
         "cases": cases,
@@ -298,9 +325,50 @@ def cmd_estimate(args) -> int:
         return 0
     print(f"flat {FLAT_BAND_HZ[0]:g}-{FLAT_BAND_HZ[1]:g} Hz spectra along {args.axis} (paper Table 1); "
           f"design {out['design']}, fluid {out['fluid']}")
-    print(f"{'exp':>3}  {'RMS [m/s2]':>10}  {'sigma [mrad]':>12}  {'paper model':>11}  {'paper meas.':>11}  {'sigma_flow [g/h]':>16}")
+    if comp_rows:
+        print(f"with the model compensation filter (Young's modulus off by {args.youngs_error:g}, "
+              f"accelerometer noise {comp[1].noise_density_m_s2_rthz:g} m/s2/rtHz)")
+    extra = f"  {'uncomp. [mrad]':>14}  {'reduction [dB]':>14}" if comp_rows else ""
+    print(f"{'exp':>3}  {'RMS [m/s2]':>10}  {'sigma [mrad]':>12}  {'paper model':>11}  {'paper meas.':>11}  {'sigma_flow [g/h]':>16}" + extra)
     for c in cases:
         fl = "n/a" if c["sigma_flow_kg_s"] is None else f"{c['sigma_flow_kg_s'] * 3.6e6:.4g}"
+        tail = (f"  {c['sigma_uncompensated_rad'] * 1e3:14.4g}  {_db(c['reduction_db']):>14}"
+                if comp_rows else "")
         print(f"{c['experiment']:>3}  {c['rms_m_s2']:10.4g}  {c['sigma_dphi_rad'] * 1e3:12.4g}  "
-              f"{c['paper_model_mrad']:11.4g}  {c['paper_measured_mrad']:11.4g}  {fl:>16}")
+              f"{c['paper_model_mrad']:11.4g}  {c['paper_measured_mrad']:11.4g}  {fl:>16}" + tail)
     return 0
+
+
+def _compensation(args, model):
+    """(filter model, accelerometer) of ``estimate --compensate model``."""
+    import dataclasses  # noqa: PLC0415
+
+    from vmeter.model import build_model  # noqa: PLC0415
+
+    design = model.design
+    if design.accelerometer is None:
+        raise VmeterError(f"--compensate: design {design.name!r} has no [accelerometer]")
+    if not (math.isfinite(args.youngs_error) and -0.5 < args.youngs_error < 0.5):
+        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {args.youngs_error}")
+    acc = design.accelerometer
+    if args.accel_noise is not None:
+        if not (math.isfinite(args.accel_noise) and args.accel_noise >= 0):
+            raise VmeterError(f"--accel-noise: must be >= 0, got {args.accel_noise}")
+        acc = dataclasses.replace(acc, noise_density_m_s2_rthz=float(args.accel_noise))
+    if args.youngs_error == 0:
+        return model, acc
+    m = design.material
+    wrong = dataclasses.replace(design, material=dataclasses.replace(
+        m, youngs_modulus_pa=m.youngs_modulus_pa * (1.0 + args.youngs_error)))
+    return build_model(wrong), acc
+
+
+def _comp_fields(c: dict) -> dict:
+    return {"sigma_uncompensated_rad": c["sigma_uncompensated_rad"],
+            "sigma_path_rad": c["sigma_path_rad"], "sigma_noise_rad": c["sigma_noise_rad"],
+            # an exact model with an ideal accelerometer leaves nothing: no finite dB
+            "reduction_db": c["reduction_db"] if math.isfinite(c["reduction_db"]) else None}
+
+
+def _db(x) -> str:
+    return "complete" if x is None or not math.isfinite(x) else f"{x:.1f} dB"

@@ -71,6 +71,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", metavar="FILE.npz", type=Path,
                    help="write the output-rate series (reading, dphi, drive) to a .npz file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--compensate", choices=["off", "model", "adaptive"], default="off",
+                   help="vibration compensation with the design's casing accelerometer: a fixed "
+                        "filter from the model, or an adaptive one (default off)")
     add_record_flags(p)
     add_view_flags(p)
     p.set_defaults(func=_run)
@@ -97,6 +100,7 @@ def _run(args) -> int:
         psd=psd, axis=args.axis, seed=args.seed, realtime=args.realtime or live,
         record=record_target(args), force=args.force, view=view_options(args),
         command=shlex.join(["vmeter", *sys.argv[1:]]), chunk_s=0.05 if live else 1.0,
+        compensate=args.compensate,
     )
     result, meter, written = execute_run(req)
     if args.out is not None:
@@ -118,6 +122,9 @@ def _run(args) -> int:
     lock = "never" if s.lock_time_s is None else f"{s.lock_time_s:.2f} s"
     print(f"  drive locked at  {lock}")
     print(f"  saturated        {s.saturated_samples} samples")
+    if args.compensate != "off":
+        print(f"  compensation     {args.compensate} (casing accelerometer on "
+              f"{', '.join(design.accelerometer.axes)})")
     print(f"  speed            {s.realtime_factor:.0f}x real time")
     for k, v in written.items():
         print(f"  wrote {k:5s}      {v}")

@@ -47,7 +47,7 @@ from mcap.stream_reader import StreamReader
 
 from vmeter import __version__
 from vmeter.errors import RecordingError
-from vmeter.instrument.block import MeterBlock, MeterEvent
+from vmeter.instrument.block import CompensationBlock, MeterBlock, MeterEvent
 from vmeter.io import schema as _schema
 from vmeter.io._mcap import MAGIC, ChunkMessage, McapFileWriter, chunk_records, read_chunk_at
 from vmeter.io.schema import BY_TOPIC, STREAMS, TopicSpec
@@ -57,7 +57,8 @@ __all__ = ["Recorder", "Recording", "RecoveredRecordingWarning", "default_record
 
 METADATA_NAME = "vmeter"
 DESIGN_ATTACHMENT = "design.toml"
-_SAMPLED = tuple(s for s in STREAMS.values() if s.rate != "event")
+_SAMPLED = tuple(s for s in STREAMS.values()
+                 if s.rate != "event" and s.stream not in _schema.OPTIONAL)
 
 
 class RecoveredRecordingWarning(UserWarning):
@@ -122,7 +123,19 @@ def _block_fields(b: MeterBlock) -> dict[str, dict]:
         "reading": {**out, "dphi_rad": b.dphi_rad, "flow_reading_kg_s": b.flow_reading_kg_s},
         "flow_true": {**full, "flow_true_kg_s": b.flow_true_kg_s},
         "modal": {**out, "n_modes": z.shape[1] if z.ndim == 2 else 0, "z_modal": z.ravel()},
-    }
+    } | _comp_fields(b, full, out)
+
+
+def _comp_fields(b: MeterBlock, full: dict, out: dict) -> dict[str, dict]:
+    """The optional compensation topics of a block (none when compensation is off)."""
+    c = b.comp
+    if c is None:
+        return {}
+    w = np.asarray(c.weights, dtype="<f8")
+    return {"comp_residual": {**full, "s1_pred_m": c.s1_pred_m, "s2_pred_m": c.s2_pred_m,
+                              "y_cor_residual_m": c.y_cor_residual_m},
+            "comp_filter": {**out, "n_weights": w.shape[1] if w.ndim == 2 else 0,
+                            "weights": w.ravel()}}
 
 
 _AXES_FIELDS = ("ax_m_s2", "ay_m_s2", "az_m_s2", "rx_rad_s2", "ry_rad_s2", "rz_rad_s2")
@@ -160,7 +173,10 @@ def _encode_block(b: MeterBlock) -> list[tuple[str, list]]:
             ("dphi_rad", _f8(b.dphi_rad)), ("flow_reading_kg_s", _f8(b.flow_reading_kg_s))))),
         ("flow_true", enc(_SPEC_TRUE, full, (("flow_true_kg_s", _f8(b.flow_true_kg_s)),))),
         ("modal", enc(_SPEC_MODAL, modal_head, (("z_modal", z.tobytes()),))),
-    ]
+    ] + [(k, _schema.encode(STREAMS[k], v))
+         for k, v in _comp_fields(b, {"seq": b.seq, "t0_ns": b.t0_ns, "dt_ns": b.dt_ns},
+                                  {"seq": b.seq, "t0_ns": b.out_t0_ns,
+                                   "dt_ns": b.out_dt_ns}).items()]
 
 
 _SPEC_SENSORS, _SPEC_DRIVE, _SPEC_STATUS, _SPEC_ACCEL = (
@@ -194,10 +210,13 @@ def _stream_arrays(stream: str, d: dict) -> dict[str, np.ndarray]:
         return {"dphi_rad": d["dphi_rad"], "flow_reading_kg_s": d["flow_reading_kg_s"]}
     if stream == "flow_true":
         return {"flow_true_kg_s": d["flow_true_kg_s"]}
-    if stream == "modal":
-        k = int(d["n_modes"])
-        z = d["z_modal"]
-        return {"z_modal": z.reshape(-1, k) if k else z.reshape(0, 0)}
+    if stream in _schema.ROW_FIELDS:
+        name, row = _schema.ROW_FIELDS[stream]
+        k = int(d[row])
+        z = d[name]
+        return {name: z.reshape(-1, k) if k else z.reshape(0, 0)}
+    if stream == "comp_residual":
+        return {k: d[k] for k in ("s1_pred_m", "s2_pred_m", "y_cor_residual_m")}
     raise KeyError(stream)
 
 
@@ -297,7 +316,7 @@ class Recorder:
         for spec in STREAMS.values():
             sid = self._w.add_schema(spec.schema_name, "protobuf", data)
             self._cid[spec.stream] = self._w.add_channel(spec.topic, "protobuf", sid)
-        self._full = {self._cid[s.stream] for s in _SAMPLED if s.rate == "full"}
+        self._full = {self._cid[s.stream] for s in STREAMS.values() if s.rate == "full"}
         self._file.flush()
         self._n_blocks = 0
         self._chunk_t0_ns = None  # data time of the open chunk's first block
@@ -683,12 +702,13 @@ class Recording:
 
     def _count(self, spec: TopicSpec, d: dict, i: int) -> int:
         arrays = [name for name, kind in spec.fields if kind.endswith("[]")]
-        if spec.stream == "modal":
-            k = int(d["n_modes"])
-            size = d["z_modal"].size
+        if spec.stream in _schema.ROW_FIELDS:
+            name, row = _schema.ROW_FIELDS[spec.stream]
+            k = int(d[row])
+            size = d[name].size
             if (k == 0 and size) or (k and size % k):
-                raise RecordingError(f"{self.path}: message {i} on {spec.topic}: z_modal of "
-                                     f"{size} values is not a multiple of n_modes={k}")
+                raise RecordingError(f"{self.path}: message {i} on {spec.topic}: {name} of "
+                                     f"{size} values is not a multiple of {row}={k}")
             return size // k if k else 0
         sizes = {d[a].size for a in arrays}
         if len(sizes) > 1:
@@ -730,11 +750,12 @@ class Recording:
                 dtype = bool if kind == "bool[]" else np.float64
                 cat[fname] = (np.concatenate([m[fname] for m in msgs]) if msgs
                               else np.empty(0, dtype))
-        if spec.stream == "modal":
-            n_modes = {m["n_modes"] for m in msgs if m["n"]}
+        if spec.stream in _schema.ROW_FIELDS:
+            row = _schema.ROW_FIELDS[spec.stream][1]
+            n_modes = {m[row] for m in msgs if m["n"]}
             if len(n_modes) > 1:
-                raise RecordingError(f"{self.path}: n_modes changes within {spec.topic}")
-            cat["n_modes"] = n_modes.pop() if n_modes else (msgs[-1]["n_modes"] if msgs else 0)
+                raise RecordingError(f"{self.path}: {row} changes within {spec.topic}")
+            cat[row] = n_modes.pop() if n_modes else (msgs[-1][row] if msgs else 0)
         out = {"t_ns": self._times(msgs) if msgs else np.empty(0, np.int64)}
         out.update(_stream_arrays(spec.stream, cat))
         return out
@@ -757,6 +778,8 @@ class Recording:
         for spec in _SAMPLED:
             self._spec(spec.stream)
         per = {spec.stream: {m["seq"]: m for m in self._messages(spec)} for spec in _SAMPLED}
+        opt = {s: {m["seq"]: m for m in self._messages(STREAMS[s])}
+               for s in _schema.OPTIONAL if s in self._by_stream}
         events: dict[int, list[MeterEvent]] = {}
         if "events" in self._by_stream:
             for m in self._messages(STREAMS["events"]):
@@ -768,6 +791,14 @@ class Recording:
                 continue
             f = {s: {**per[s][seq], **_stream_arrays(s, per[s][seq])} for s in per}
             o = f["reading"]
+            comp = None
+            if all(seq in opt.get(s, {}) for s in _schema.OPTIONAL):
+                cr, cf = (_stream_arrays(s, opt[s][seq]) for s in _schema.OPTIONAL)
+                comp = CompensationBlock(
+                    kind=self.config.get("run", {}).get("compensate", ""),
+                    s1_pred_m=cr["s1_pred_m"].copy(), s2_pred_m=cr["s2_pred_m"].copy(),
+                    y_cor_residual_m=cr["y_cor_residual_m"].copy(),
+                    weights=cf["weights"].copy())
             yield MeterBlock(
                 seq=seq, t0_ns=m["t0_ns"], dt_ns=m["dt_ns"],
                 s1_m=m["s1_m"].copy(), s2_m=m["s2_m"].copy(),
@@ -780,7 +811,7 @@ class Recording:
                 y_act=f["demod"]["y_act"], y_cor=f["demod"]["y_cor"],
                 dphi_rad=o["dphi_rad"].copy(), flow_reading_kg_s=o["flow_reading_kg_s"].copy(),
                 z_modal=f["modal"]["z_modal"].copy(),
-                events=tuple(events.get(seq, ())),
+                events=tuple(events.get(seq, ())), comp=comp,
             )
 
     # -- description -------------------------------------------------------------------------

@@ -20,7 +20,12 @@ topic                message                rate        fields (besides seq, t0_
 /flow/true           vmeter.TrueFlowBlock   full        flow_true_kg_s
 /meter/modal         vmeter.ModalBlock      output      n_modes, z_modal (row-major, shape (m, n_modes))
 /meter/events        vmeter.MeterEvent      event       seq, t_ns, kind, detail
+/meter/comp/residual vmeter.CompResidual    full        s1_pred_m, s2_pred_m, y_cor_residual_m
+/meter/comp/filter   vmeter.CompFilter      output      n_weights, weights (row-major (m, n_weights))
 ==================== ====================== =========== ==============================================
+
+The two ``/meter/comp/*`` topics (vibration compensation, ``vmeter run --compensate``) are
+optional: a recording without compensation has no messages on them (:data:`OPTIONAL`).
 
 Sample ``k`` of a message is at ``t0_ns + k * dt_ns``; ``seq`` is the meter block number, so the
 messages of one block on all topics share it.
@@ -102,8 +107,16 @@ STREAMS: dict[str, TopicSpec] = {
         TopicSpec("events", "/meter/events", "MeterEvent", "event",
                   (("seq", "uint64"), ("t_ns", "int64"), ("kind", "string"),
                    ("detail", "string"))),
+        _block("comp_residual", "/meter/comp/residual", "CompResidual", "full",
+               "s1_pred_m", "s2_pred_m", "y_cor_residual_m"),
+        _block("comp_filter", "/meter/comp/filter", "CompFilter", "output", "weights",
+               extra=(("n_weights", "uint32"),)),
     )
 }
+#: Streams a block may lack (written only when the meter has them: compensation on).
+OPTIONAL = ("comp_residual", "comp_filter")
+#: Per-sample row length fields of the 2-D streams (samples = size of the array / row length).
+ROW_FIELDS = {"modal": ("z_modal", "n_modes"), "comp_filter": ("weights", "n_weights")}
 #: Streams by topic name.
 BY_TOPIC: dict[str, TopicSpec] = {s.topic: s for s in STREAMS.values()}
 
@@ -117,6 +130,9 @@ _COMMENTS = {
     "TrueFlowBlock": "True mass flow through the tube, kg/s.",
     "ModalBlock": "Modal displacements, row-major float64 of shape (samples, n_modes).",
     "MeterEvent": "Something that happened at one instant: saturation, lock lost/acquired, ...",
+    "CompResidual": "Vibration compensation: predicted vibration part of s1, s2 and the "
+                    "compensated y_cor, metres, full rate.",
+    "CompFilter": "Vibration compensation filter weights, row-major (samples, n_weights).",
 }
 
 

@@ -34,6 +34,9 @@ SPECTRA = "spectra"
 TRANSMISSIBILITY = "spectra/transmissibility"
 PSD = "spectra/psd"
 CUM_RMS = "spectra/cum_rms"
+COMPENSATION = "compensation"
+COMP_Y_COR = "compensation/y_cor"        # measured (s1 + s2)/2, µm, full rate
+COMP_RESIDUAL = "compensation/residual"  # y_cor after compensation, µm, full rate
 
 # --- display units ------------------------------------------------------------------------
 UM_PER_M = 1e6
@@ -52,6 +55,8 @@ RAW_RANGE_FACTOR = 1.3
 COLUMN_SHARES = (1.0, 1.0, 1.0)
 SIGNAL_ROW_SHARES = (1.0, 1.0, 1.0)
 READING_ROW_SHARES = (3.0, 3.0, 3.0, 1.0)
+#: The same with the compensation panel (``--compensate``) below the casing acceleration.
+READING_ROW_SHARES_COMP = (3.0, 3.0, 3.0, 3.0, 1.0)
 MODEL_ROW_SHARES = (1.0, 1.0, 1.0)
 #: Box the 2D spectral plots are drawn into (plot units).
 PLOT_W = 100.0
@@ -74,13 +79,16 @@ def raw_range_um(amplitude_m: float | None = None) -> tuple[float, float]:
     return (-top, top)
 
 
-def default_blueprint(raw_amplitude_m: float | None = None) -> rrb.Blueprint:
+def default_blueprint(raw_amplitude_m: float | None = None,
+                      compensation: bool = False) -> rrb.Blueprint:
     """The vmeter layout: time series left and middle, tube and spectra right.
 
     Parameters
     ----------
     raw_amplitude_m : float, optional
         The drive amplitude |y_act| that sets the raw panel's y range (see :func:`raw_range_um`).
+    compensation : bool
+        Add the vibration-compensation panel (y_cor before and after, recent samples).
     """
     recent = rrb.VisibleTimeRange(
         TIMELINE,
@@ -104,12 +112,15 @@ def default_blueprint(raw_amplitude_m: float | None = None) -> rrb.Blueprint:
         ),
         row_shares=list(SIGNAL_ROW_SHARES),
     )
+    reading = [ts(DPHI, "Δφ [mrad]"), ts("flow", "Flow reading vs true [g/h]"),
+               ts(CASING, "Casing acceleration a0 [m/s², rad/s²]")]
+    if compensation:
+        reading.append(ts(COMPENSATION, "Compensation: y_cor measured | residual [µm] (recent)",
+                          time_ranges=recent))
     col_reading = rrb.Vertical(
-        ts(DPHI, "Δφ [mrad]"),
-        ts("flow", "Flow reading vs true [g/h]"),
-        ts(CASING, "Casing acceleration a0 [m/s², rad/s²]"),
+        *reading,
         rrb.TextLogView(origin=EVENTS, name="Events"),
-        row_shares=list(READING_ROW_SHARES),
+        row_shares=list(READING_ROW_SHARES_COMP if compensation else READING_ROW_SHARES),
     )
     col_model = rrb.Vertical(
         rrb.Spatial3DView(origin=TUBE, name="Tube (exaggerated): total | without drive mode"),

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import rerun as rr
 
-from vmeter.instrument.block import AXES, MeterBlock
+from vmeter.instrument.block import AXES, CompensationBlock, MeterBlock
 from vmeter.view import layout as L
 from vmeter.view.geometry import TubeGeometry
 
@@ -70,7 +70,22 @@ def merge_blocks(blocks) -> MeterBlock:
         flow_reading_kg_s=cat("flow_reading_kg_s"),
         z_modal=np.concatenate(z) if z else np.asarray(first.z_modal),
         events=tuple(e for b in blocks for e in b.events),
+        comp=_merge_comp(blocks),
     )
+
+
+def _merge_comp(blocks):
+    """The blocks' compensation streams in one (None unless every block has them)."""
+    comps = [b.comp for b in blocks]
+    if any(c is None for c in comps):
+        return None
+    w = [np.asarray(c.weights) for c in comps if np.size(c.weights)]
+    return CompensationBlock(
+        kind=comps[0].kind,
+        s1_pred_m=np.concatenate([c.s1_pred_m for c in comps]),
+        s2_pred_m=np.concatenate([c.s2_pred_m for c in comps]),
+        y_cor_residual_m=np.concatenate([c.y_cor_residual_m for c in comps]),
+        weights=np.concatenate(w) if w else np.asarray(comps[0].weights))
 
 
 def _time(t_ns: np.ndarray) -> list[rr.TimeColumn]:
@@ -138,6 +153,10 @@ class MeterView:
                 static=True)
         rec.log(L.FLOW_TRUE, rr.SeriesLines(names="true", colors=_COLORS["true"]), static=True)
         rec.log(L.CASING, rr.SeriesLines(names=list(AXES), colors=_AXIS_COLORS), static=True)
+        rec.log(L.COMP_Y_COR, rr.SeriesLines(names="y_cor measured", colors=_COLORS["s1"]),
+                static=True)
+        rec.log(L.COMP_RESIDUAL, rr.SeriesLines(names="y_cor compensated", colors=_COLORS["im"]),
+                static=True)
         self._styles_logged = True
 
     def log_model(self, geometry: TubeGeometry | None, freq_hz=None, t_abs=None,
@@ -228,6 +247,14 @@ class MeterView:
                                  decimation_step(fs_hz, self.casing_max_hz))
                 t = b.t_ns()[keep]
             _scalars(rec, L.CASING, t, np.asarray(b.a0)[keep])
+            if b.comp is not None:  # vibration compensation: y_cor before and after
+                keep = keep_mask(b.t0_ns, b.dt_ns, b.n_samples,
+                                 decimation_step(fs_hz, self.raw_max_hz))
+                t = b.t_ns()[keep]
+                y_cor = 0.5 * (np.asarray(b.s1_m) + np.asarray(b.s2_m))
+                _scalars(rec, L.COMP_Y_COR, t, y_cor[keep] * L.UM_PER_M)
+                _scalars(rec, L.COMP_RESIDUAL, t,
+                         np.asarray(b.comp.y_cor_residual_m)[keep] * L.UM_PER_M)
         if b.n_out:
             out_hz = 1e9 / b.out_dt_ns
             keep = keep_mask(b.out_t0_ns, b.out_dt_ns, b.n_out, decimation_step(out_hz, self.out_max_hz))

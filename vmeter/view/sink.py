@@ -232,15 +232,17 @@ class ViewSink:
 
     def log_model(self, geometry: TubeGeometry | None, freq_hz=None, t_abs=None, t_demod_abs=None,
                   psd_freq_hz=None, psd=None, cum_rms=None, *, axis: str = "ay",
-                  raw_amplitude_m: float | None = None) -> None:
+                  raw_amplitude_m: float | None = None, compensation: bool = False) -> None:
         """Static model data to every destination; see :meth:`MeterView.log_model`.
 
         With ``raw_amplitude_m`` (the drive amplitude |y_act|) the blueprint is sent again with
-        the raw panel's y range set from it (:func:`vmeter.view.layout.raw_range_um`).
+        the raw panel's y range set from it (:func:`vmeter.view.layout.raw_range_um`), and with
+        the compensation panel when ``compensation``.
         """
         def one(t: _Target) -> None:
-            if raw_amplitude_m is not None:
-                t.rec.send_blueprint(default_blueprint(raw_amplitude_m), make_active=True,
+            if raw_amplitude_m is not None or compensation:
+                t.rec.send_blueprint(default_blueprint(raw_amplitude_m, compensation),
+                                     make_active=True,
                                      make_default=True)
             t.view.log_model(geometry, freq_hz, t_abs, t_demod_abs, psd_freq_hz, psd, cum_rms,
                              axis=axis)
