@@ -104,3 +104,51 @@ def compensated_sigma_dphi(model: ReducedModel, comp_model: ReducedModel, acc: A
     return {"sigma_uncompensated_rad": unc, "sigma_path_rad": path, "sigma_noise_rad": noise,
             "sigma_compensated_rad": total,
             "reduction_db": (20 * np.log10(unc / total) if total > 0 else float("inf"))}
+
+
+def compensation_models(model: ReducedModel, youngs_error_rel: float = 0.0):
+    """(filter model, accelerometer) of a design's model compensation: its own model, or one
+    built from the design with Young's modulus off by ``youngs_error_rel`` (a stated mismatch)."""
+    import dataclasses  # noqa: PLC0415
+
+    from vmeter.errors import DesignError  # noqa: PLC0415
+    from vmeter.model.modal import build_model  # noqa: PLC0415
+
+    d = model.design
+    if d.accelerometer is None:
+        raise DesignError(f"design {d.name!r} has no [accelerometer]: compensation needs one")
+    if not youngs_error_rel:
+        return model, d.accelerometer
+    m = d.material
+    wrong = dataclasses.replace(d, material=dataclasses.replace(
+        m, youngs_modulus_pa=m.youngs_modulus_pa * (1.0 + youngs_error_rel)))
+    return build_model(wrong), d.accelerometer
+
+
+def compensated_cumulative_rms(model: ReducedModel, f_hz, psd, axis: str = "ay",
+                               youngs_error_rel: float = 0.0,
+                               mass_flow_kg_s: float = 0.0) -> tuple[np.ndarray, float]:
+    """With model compensation: the running σ_Δφ(f) of the disturbance through T_res at the
+    PSD's frequencies (as :func:`vmeter.analysis.cumulative_rms`), and the accelerometer
+    noise's σ_Δφ (white: not a function of the disturbance's frequency), rad."""
+    comp_model, acc = compensation_models(model, youngs_error_rel)
+    f = np.asarray(f_hz, dtype=float)
+    p = np.asarray(psd, dtype=float)
+    grid = analysis.integration_grid(model, f, demod=True)
+    t2 = np.abs(residual_transmissibility(model, comp_model, acc, grid, axis, mass_flow_kg_s)) ** 2
+    g = t2 * np.interp(grid, f, p)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(grid))])
+    return (np.sqrt(cum[np.searchsorted(grid, f)]),
+            noise_sigma_dphi(model, comp_model, acc, mass_flow_kg_s))
+
+
+def sigma_dphi_with(model: ReducedModel, f_hz, psd, axis: str = "ay", compensate: str = "off",
+                    youngs_error_rel: float = 0.0, mass_flow_kg_s: float = 0.0) -> float:
+    """σ_Δφ (Eq 16) of a design, without (``"off"``) or with ``"model"`` compensation: the one
+    call the studies rank designs with."""
+    if compensate == "off":
+        return analysis.sigma_dphi(model, f_hz, psd, axis, True, mass_flow_kg_s)
+    if compensate != "model":
+        raise ValueError(f"compensate must be 'off' or 'model' in the frequency domain, got {compensate!r}")
+    cum, noise = compensated_cumulative_rms(model, f_hz, psd, axis, youngs_error_rel, mass_flow_kg_s)
+    return float(np.hypot(cum[-1], noise))

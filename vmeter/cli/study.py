@@ -20,6 +20,7 @@ def register(sub) -> None:
     _cluster_args(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    _compensate_args(p, default=None)
     p.set_defaults(func=_study)
 
     p = sub.add_parser("site", help="predicted flow error of designs on a measured floor",
@@ -30,6 +31,7 @@ def register(sub) -> None:
                    help="design TOML (repeatable; default: the default design)")
     p.add_argument("--axis", default="ay", help="casing axis of the floor acceleration (default ay)")
     p.add_argument("--json", action="store_true", help="print JSON on stdout")
+    _compensate_args(p)
     p.set_defaults(func=_site)
 
     p = sub.add_parser("optimize", help="find a design with less vibration error (differential evolution on Dask)",
@@ -53,7 +55,27 @@ def register(sub) -> None:
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     _cluster_args(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    _compensate_args(p)
     p.set_defaults(func=_optimize)
+
+
+def _compensate_args(p, default="off") -> None:
+    p.add_argument("--compensate", choices=["off", "model"], default=default,
+                   help="rank with vibration compensation: what the model filter leaves with each "
+                        "design's casing accelerometer" + (" (default: the spec's, else off)"
+                                                          if default is None else " (default off)"))
+    p.add_argument("--youngs-error", type=float, default=None, metavar="REL",
+                   help="with --compensate model: the filter's model has Young's modulus off by REL "
+                        "(a stated mismatch; default 0)")
+
+
+def _compensation(args, base=None) -> tuple[str | None, float | None]:
+    e = args.youngs_error
+    if e is not None and not (math.isfinite(e) and -0.5 < e < 0.5):
+        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {e}")
+    if args.compensate == "model" and base is not None and base.accelerometer is None:
+        raise VmeterError(f"--compensate: design {base.name!r} has no [accelerometer]")
+    return args.compensate, e
 
 
 def _cluster_args(p) -> None:
@@ -72,6 +94,13 @@ def _study(args) -> int:
 
     _check_workers(args)
     spec = load_spec(args.spec)
+    comp, err = _compensation(args, spec.base)
+    if comp is not None or err is not None:
+        import dataclasses  # noqa: PLC0415
+
+        spec = dataclasses.replace(
+            spec, compensate=comp if comp is not None else spec.compensate,
+            compensate_youngs_error=err if err is not None else spec.compensate_youngs_error)
     out = Path(args.out) if args.out else Path(f"{Path(args.spec).stem}-study")
     res = run_study(spec, out, scheduler=args.scheduler, workers=args.workers,
                     progress=not args.json, plots=not args.no_plots)
@@ -99,12 +128,16 @@ def _site(args) -> int:
         raise VmeterError(f"--axis: unknown casing axis {args.axis!r} (use one of {', '.join(AXES)})")
     spectrum = load_spectrum(args.floor, args.axis)
     designs = [(d, load_design(d)) for d in args.design] or [("default", load_design(None))]
-    rep = assess_site(spectrum, designs, args.axis)
+    for _, d in designs:
+        comp, err = _compensation(args, d)
+    rep = assess_site(spectrum, designs, args.axis, comp, err or 0.0)
     if args.json:
         print(dumps_json(rep))
         return 0
     print(f"floor {rep['spectrum']}: {rep['rms_m_s2']:.3g} m/s² RMS, class {rep['vc_class']} "
           f"(margin {rep['vc_margin']:.3g}x)")
+    if comp == "model":
+        print(f"  with model vibration compensation (filter's Young's modulus off by {err or 0:g})")
     for d in rep["designs"]:
         bands = ", ".join(f"{b['centre_hz']:g} Hz {100 * b['share']:.0f}%" for b in d["bands"])
         print(f"  {d['design']}: error {d['flow_error_g_h']:.4g} g/h RMS "
@@ -134,18 +167,20 @@ def _optimize(args) -> int:
     if args.min_sensitivity is not None and not (math.isfinite(args.min_sensitivity) and args.min_sensitivity >= 0):
         raise VmeterError(f"--min-sensitivity: must be a number >= 0, got {args.min_sensitivity}")
     base = load_design(args.base)
+    comp, err = _compensation(args, base)
     sp = load_spectrum(args.spectrum)
     s_min = args.min_sensitivity if args.min_sensitivity is not None else float(sensitivity(build_model(base)))
     problem = Problem(base=base, keys=tuple(DEFAULT_BOUNDS), bounds=tuple(DEFAULT_BOUNDS.values()),
                       spectrum=(sp.name, sp.f_hz, sp.psd), min_sensitivity=s_min,
-                      min_separation_hz=args.min_separation, max_f_act_hz=args.max_f_act)
+                      min_separation_hz=args.min_separation, max_f_act_hz=args.max_f_act,
+                      compensate=comp, compensate_youngs_error=err or 0.0)
     with dask_client(args.scheduler, args.workers) as client:
         res = optimize_design(problem, client, maxiter=args.maxiter, popsize=args.popsize, seed=args.seed)
     col = f"flow_error_kg_s:{sp.name}"
     check = None
     if args.check_duration > 0:
         check = time_domain_check(res.design, problem.spectrum, res.row[col], duration_s=args.check_duration,
-                                  seed=args.seed)
+                                  seed=args.seed, compensate=comp, youngs_error_rel=err or 0.0)
     tmp = out.with_suffix(".toml.tmp")
     tmp.write_text(f"# vmeter optimize: {sp.name}, S >= {s_min:.4g} rad·s/kg\n" + res.design.to_toml() + "\n")
     tmp.replace(out)
@@ -155,7 +190,8 @@ def _optimize(args) -> int:
         "base": {"sensitivity_rad_s_kg": res.base_row["sensitivity_rad_s_kg"], "flow_error_kg_s": res.base_row[col]},
         "best": {"sensitivity_rad_s_kg": res.row["sensitivity_rad_s_kg"], "flow_error_kg_s": res.row[col],
                  "valid": res.row["valid"], "reason": res.row["reason"], "f_act_hz": res.row["f_act_hz"]},
-        "improvement": res.improvement, "time_domain": check,
+        "improvement": res.improvement, "time_domain": check, "compensate": comp,
+        "compensate_youngs_error": err or 0.0,
     }
     if args.json:
         print(dumps_json(summary))

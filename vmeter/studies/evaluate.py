@@ -43,7 +43,8 @@ def result_columns(param_keys, spectrum_names) -> list[str]:
     return cols
 
 
-def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float = 10.0) -> dict:
+def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float = 10.0,
+                    compensate: str = "off", youngs_error_rel: float = 0.0) -> dict:
     """Modes, S, σ_Δφ and σ_Δφ/S for one design (no overrides, no bookkeeping).
 
     Parameters
@@ -51,6 +52,10 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
     design : Design
     spectra : sequence of (name, f_hz, psd)
         Acceleration PSDs along ``axis``.
+    compensate : str
+        ``"model"``: σ_Δφ is what the model compensation filter leaves with the design's casing
+        accelerometer (:func:`vmeter.comp_analysis.sigma_dphi_with`), its model off by
+        ``youngs_error_rel`` in Young's modulus.
 
     Returns
     -------
@@ -59,7 +64,8 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
         ``sensitivity_rad_s_kg``, ``f1_hz``…, ``sigma_dphi_rad:<name>``,
         ``flow_error_kg_s:<name>``.
     """
-    from vmeter.analysis import sensitivity, sigma_dphi
+    from vmeter.analysis import sensitivity
+    from vmeter.comp_analysis import sigma_dphi_with
     from vmeter.model import build_model
 
     row: dict = {}
@@ -94,7 +100,7 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
     if not s > 0:
         reasons.append(f"sensitivity {s:.3g} rad·s/kg is not > 0")
     for name, f, psd in spectra:
-        sig = float(sigma_dphi(model, f, psd, axis=axis, demod=True))
+        sig = float(sigma_dphi_with(model, f, psd, axis, compensate, youngs_error_rel))
         row[f"sigma_dphi_rad:{name}"] = sig
         row[f"flow_error_kg_s:{name}"] = sig / abs(s) if s != 0 else math.inf
     row["valid"] = not reasons
@@ -104,7 +110,8 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
 
 def evaluate_point(base, overrides: dict, spectra, axis: str = "ay",
                    min_separation_hz: float = 10.0, key: str = "", run_id: str = "",
-                   log_path: str | None = None) -> dict:
+                   log_path: str | None = None, compensate: str = "off",
+                   youngs_error_rel: float = 0.0) -> dict:
     """One row of a study: :func:`evaluate_design` of the base design with ``overrides``.
 
     A design the overrides make invalid gives a row with ``valid=False`` and the reason.
@@ -122,7 +129,8 @@ def evaluate_point(base, overrides: dict, spectra, axis: str = "ay",
         row.update(valid=False, reason=f"design: {exc}")
     else:
         try:
-            row.update(evaluate_design(design, spectra, axis, min_separation_hz))
+            row.update(evaluate_design(design, spectra, axis, min_separation_hz, compensate,
+                                       youngs_error_rel))
         except (ValueError, np.linalg.LinAlgError, DesignError) as exc:
             row.update(valid=False, reason=f"model: {exc}")
     row["compute_s"] = time.perf_counter() - t0

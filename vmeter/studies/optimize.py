@@ -49,6 +49,14 @@ class Problem:
     #: Keep f_act in the flat part of the criteria (≤ 100 Hz), so the optimum does not rest on
     #: the assumed fall of the curves above 100 Hz (vmeter.floor).
     max_f_act_hz: float = 100.0
+    #: Rank with vibration compensation ("model": what the filter leaves, with the design's
+    #: accelerometer and a model off by ``compensate_youngs_error``).
+    compensate: str = "off"
+    compensate_youngs_error: float = 0.0
+
+    def evaluate(self, design) -> dict:
+        return evaluate_design(design, [self.spectrum], self.axis, self.min_separation_hz,
+                               self.compensate, self.compensate_youngs_error)
 
     def overrides(self, x) -> dict[str, float]:
         return {k: float(v) for k, v in zip(self.keys, x, strict=True)}
@@ -58,7 +66,7 @@ def cost(x, problem: Problem) -> float:
     """log10 of the flow error (kg/s) plus constraint penalties."""
     try:
         design = apply_overrides(problem.base, problem.overrides(x))
-        row = evaluate_design(design, [problem.spectrum], problem.axis, problem.min_separation_hz)
+        row = problem.evaluate(design)
     except (DesignError, ValueError, np.linalg.LinAlgError):
         return INVALID_COST
     err = row[f"flow_error_kg_s:{problem.spectrum[0]}"]
@@ -98,7 +106,7 @@ class OptimizeResult:
 def optimize_design(problem: Problem, client=None, maxiter: int = 20, popsize: int = 8,
                     seed: int = 0, tol: float = 1e-3, x0=None) -> OptimizeResult:
     """Differential evolution over ``problem``; generations evaluated on ``client`` if given."""
-    base_row = evaluate_design(problem.base, [problem.spectrum], problem.axis, problem.min_separation_hz)
+    base_row = problem.evaluate(problem.base)
     kwargs = {}
     if client is not None:
         def dask_map(func, xs):
@@ -113,14 +121,19 @@ def optimize_design(problem: Problem, client=None, maxiter: int = 20, popsize: i
     )
     ov = problem.overrides(res.x)
     design = apply_overrides(problem.base, ov)
-    row = evaluate_design(design, [problem.spectrum], problem.axis, problem.min_separation_hz)
+    row = problem.evaluate(design)
     return OptimizeResult(design=design, overrides=ov, row=row, base_row=base_row,
                           cost=float(res.fun), n_evaluations=int(res.nfev), message=str(res.message))
 
 
 def time_domain_check(design, spectrum, predicted_kg_s: float, axis: str = "ay",
-                      duration_s: float = 60.0, seed: int = 0) -> dict:
+                      duration_s: float = 60.0, seed: int = 0, compensate: str = "off",
+                      youngs_error_rel: float = 0.0) -> dict:
     """Run the time-domain meter on the floor spectrum and compare its reading error.
+
+    With ``compensate="model"`` the meter runs the model compensation filter (its model off by
+    ``youngs_error_rel`` in Young's modulus) with its displacement-sensor noise off: what the
+    compensation leaves is then far below that noise floor, which the prediction leaves out.
 
     Returns ``{"simulated_kg_s", "predicted_kg_s", "ratio", "within_15pct"}``, or
     ``{"available": False}`` when the instrument has no ``simulate``.
@@ -130,7 +143,15 @@ def time_domain_check(design, spectrum, predicted_kg_s: float, axis: str = "ay",
     except ImportError:
         return {"available": False, "predicted_kg_s": predicted_kg_s}
     name, f, psd = spectrum
-    summary = simulate(design, duration_s, 0.0, psd=(f, psd), axis=axis, seed=seed)
+    config = None
+    if compensate != "off":
+        from vmeter.instrument.compensation import CompensationConfig, mismatched_design
+        from vmeter.instrument.meter import MeterConfig
+
+        cd = mismatched_design(design, youngs_error_rel) if youngs_error_rel else None
+        config = MeterConfig(seed=seed, sensor_noise=False,
+                             compensation=CompensationConfig(kind=compensate, model_design=cd))
+    summary = simulate(design, duration_s, 0.0, psd=(f, psd), axis=axis, seed=seed, config=config)
     sim = float(summary.reading_rms_error_kg_s)
     ratio = sim / predicted_kg_s if predicted_kg_s > 0 else math.inf
     return {"available": True, "simulated_kg_s": sim, "predicted_kg_s": predicted_kg_s,

@@ -169,7 +169,8 @@ def study_points(spec: StudySpec, spectra: list[Spectrum]) -> list[tuple[str, di
     ids = tuple(s.source_id for s in spectra)
     seen, out = set(), []
     for ov in spec.points():
-        k = point_key(spec.base, ov, ids, spec.axis, spec.min_separation_hz)
+        k = point_key(spec.base, ov, ids, spec.axis, spec.min_separation_hz,
+                      (spec.compensate, spec.compensate_youngs_error))
         if k not in seen:
             seen.add(k)
             out.append((k, ov))
@@ -208,6 +209,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
         "name": spec.name, "axis": spec.axis, "spectra": list(spec.spectra), "spectrum_names": names,
         "parameters": param_keys, "method": spec.method, "n": spec.n, "seed": spec.seed,
         "min_separation_hz": spec.min_separation_hz, "points": len(points),
+        "compensate": spec.compensate, "compensate_youngs_error": spec.compensate_youngs_error,
         "base_design": spec.base.to_dict(),
     }, indent=2))
     computed = 0
@@ -240,8 +242,8 @@ def _compute(client, spec, spectra, todo, table, run_id, out, progress, done_bef
         attempts[k] = attempts.get(k, 0) + 1
         return client.submit(
             evaluate_point, spec.base, overrides[k], spec_tuples, spec.axis,
-            spec.min_separation_hz, k, run_id, log_path,
-            key=f"vmeter-point-{k}-{run_id}-{attempts[k]}", pure=False, retries=2,
+            spec.min_separation_hz, k, run_id, log_path, spec.compensate,
+            spec.compensate_youngs_error, key=f"vmeter-point-{k}-{run_id}-{attempts[k]}", pure=False, retries=2,
         )
 
     live = {}  # dask key -> (future, point key); holding the future keeps the task alive

@@ -53,7 +53,8 @@ def dominant_frequencies(f_hz, cumulative_rms, n_bands: int = 3) -> dict:
     return out
 
 
-def assess_site(spectrum: Spectrum, designs, axis: str = "ay") -> dict:
+def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str = "off",
+                youngs_error_rel: float = 0.0) -> dict:
     """The floor's class and, per design, the predicted flow error and its dominant frequencies.
 
     Parameters
@@ -61,6 +62,10 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay") -> dict:
     spectrum : Spectrum
         Acceleration PSD of the floor along ``axis``.
     designs : sequence of (label, Design)
+    compensate : str
+        ``"model"``: what the model compensation filter leaves (each design's own casing
+        accelerometer, its model off by ``youngs_error_rel`` in Young's modulus); the dominant
+        frequencies are then those of the disturbance's part (the accelerometer noise is white).
     """
     from vmeter.analysis import cumulative_rms, sensitivity
     from vmeter.model import build_model
@@ -70,12 +75,20 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay") -> dict:
     except InputDataError as exc:  # a spectrum covering no whole 1–80 Hz band
         vc, margin = f"unknown ({exc})", float("nan")
     out = {"spectrum": spectrum.name, "rms_m_s2": spectrum.rms, "vc_class": vc,
-           "vc_margin": margin, "designs": []}
+           "vc_margin": margin, "compensate": compensate,
+           "compensate_youngs_error": youngs_error_rel, "designs": []}
     for label, design in designs:
         model = build_model(design)
         s = float(sensitivity(model))
-        cum = cumulative_rms(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
-        sig = float(cum[-1])
+        if compensate == "off":
+            cum = cumulative_rms(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
+            sig = float(cum[-1])
+        else:
+            from vmeter.comp_analysis import compensated_cumulative_rms  # noqa: PLC0415
+
+            cum, noise = compensated_cumulative_rms(model, spectrum.f_hz, spectrum.psd, axis,
+                                                    youngs_error_rel)
+            sig = float(np.hypot(cum[-1], noise))
         out["designs"].append({
             "design": label,
             "f_act_hz": float(model.f_act_hz),

@@ -84,6 +84,10 @@ class StudySpec:
     axis: str = "ay"
     min_separation_hz: float = 10.0
     source_dir: str = "."
+    #: Rank the designs with vibration compensation: "off" or "model" (and the stated
+    #: Young's-modulus error of the filter's model).
+    compensate: str = "off"
+    compensate_youngs_error: float = 0.0
 
     def points(self) -> list[dict[str, float]]:
         """The design overrides of every point, in a reproducible order."""
@@ -117,7 +121,8 @@ def load_spec(path: str | Path) -> StudySpec:
 
 def spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
                    default_name: str = "study") -> StudySpec:
-    known = {"name", "base", "axis", "spectra", "min_separation_hz", "sampling", "parameters"}
+    known = {"name", "base", "axis", "spectra", "min_separation_hz", "sampling", "parameters",
+             "compensate", "compensate_youngs_error"}
     for k in raw:
         if k not in known:
             raise StudySpecError(f"unknown key {k!r} (known: {', '.join(sorted(known))})")
@@ -162,12 +167,21 @@ def spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
     spectra_resolved = tuple(
         s if Path(s).suffix.lower() not in (".csv", ".mcap") else str(_resolve(src, s)) for s in spectra
     )
+    comp = raw.get("compensate", "off")
+    if comp not in ("off", "model"):
+        raise StudySpecError(f"compensate: must be 'off' or 'model', got {comp!r}")
+    if comp != "off" and base.accelerometer is None:
+        raise StudySpecError("compensate: the base design has no [accelerometer]")
+    comp_e = raw.get("compensate_youngs_error", 0.0)
+    if isinstance(comp_e, bool) or not isinstance(comp_e, (int, float)) or not -0.5 < comp_e < 0.5:
+        raise StudySpecError(f"compensate_youngs_error: must be a number in (-0.5, 0.5), got {comp_e!r}")
     grid_size = math.prod(len(p.grid()) for p in params) if method == "grid" else n
     if grid_size > 1_000_000:
         raise StudySpecError(f"parameters: {grid_size} points is too many (max 1e6)")
     return StudySpec(
         name=str(raw.get("name", default_name)), base=base, parameters=params,
         spectra=spectra_resolved, method=method, n=int(n), seed=int(seed), axis=axis,
+        compensate=comp, compensate_youngs_error=float(comp_e),
         min_separation_hz=float(sep), source_dir=str(src),
     )
 
@@ -298,10 +312,11 @@ def file_digest(path: str | Path) -> str:
 
 
 def point_key(base: Design, overrides: dict[str, float], spectra_ids: tuple[str, ...],
-              axis: str, min_separation_hz: float) -> str:
+              axis: str, min_separation_hz: float, compensation: tuple = ("off", 0.0)) -> str:
     """A 16-hex-digit hash of everything that determines a point's result."""
+    comp = {} if compensation[0] == "off" else {"comp": [compensation[0], repr(float(compensation[1]))]}
     payload = json.dumps(
-        {
+        comp | {
             "v": EVALUATION_VERSION,
             "base": base.to_toml(),
             "overrides": {k: repr(float(v)) for k, v in sorted(overrides.items())},
