@@ -35,14 +35,19 @@ CASES = (
 
 @dataclass(frozen=True)
 class CaseResult:
+    """One case: the RMS Δφ off / model / adaptive (model start) / adaptive (zero start) in the
+    time domain, and the frequency-domain estimate of off and model."""
+
     case: str
     noise_m_s2_rthz: float
     youngs_error_rel: float
     rms_off_rad: float
     rms_model_rad: float
     rms_adaptive_rad: float
+    rms_adaptive_zero_rad: float
     estimate_model_rad: float
     estimate_off_rad: float
+    window_end_after_lock_s: float
 
     @staticmethod
     def db(a: float, b: float) -> float:
@@ -57,13 +62,23 @@ class CaseResult:
         return self.db(self.rms_off_rad, self.rms_adaptive_rad)
 
     @property
+    def adaptive_zero_db(self) -> float:
+        return self.db(self.rms_off_rad, self.rms_adaptive_zero_rad)
+
+    @property
     def estimate_db(self) -> float:
         return self.db(self.estimate_off_rad, self.estimate_model_rad)
 
+    @property
+    def estimate_ratio(self) -> float:
+        """Frequency-domain estimate of the model filter's residual / time-domain RMS."""
+        return self.estimate_model_rad / self.rms_model_rad if self.rms_model_rad > 0 else float("nan")
+
     def as_dict(self) -> dict:
-        return dataclasses.asdict(self) | {"model_db": self.model_db,
-                                           "adaptive_db": self.adaptive_db,
-                                           "estimate_db": self.estimate_db}
+        return dataclasses.asdict(self) | {
+            "model_db": self.model_db, "adaptive_db": self.adaptive_db,
+            "adaptive_zero_db": self.adaptive_zero_db, "estimate_db": self.estimate_db,
+            "estimate_ratio": self.estimate_ratio}
 
 
 def with_accelerometer_noise(design: Design, noise_m_s2_rthz: float) -> Design:
@@ -113,13 +128,21 @@ def exp4_estimate(model, comp_model, design: Design) -> dict:
     return compensated_sigma_dphi(model, comp_model, accelerometer_of(design), f, p, "ay")
 
 
+def unlimited_range(design: Design) -> Design:
+    """``design`` with sensors that never reach their range (as Table 1's no-range runs)."""
+    return dataclasses.replace(design, sensors=dataclasses.replace(design.sensors, range_m=1.0))
+
+
 def compensation_table(design: Design, *, model=None, periods: int = 1, cases=CASES,
-                       model_of=None) -> list[CaseResult]:
-    """The four cases of :data:`CASES`, each with the model and the adaptive filter."""
+                       model_of=None, progress=None) -> list[CaseResult]:
+    """The cases of :data:`CASES`, each with the model filter and the adaptive one (started
+    from the model's weights and from zero), beside the uncompensated run of ``design``."""
     if model_of is None:
         from vmeter.model.modal import build_model as model_of  # noqa: PLC0415
     model = model if model is not None else model_of(design)
-    off = run_exp4(design, None, model=model, periods=periods).rms_rad
+    base = run_exp4(design, None, model=model, periods=periods)
+    off = base.rms_rad
+    lock = base.lock_time_s if base.lock_time_s is not None else float("nan")
     comp_models = {}
     rows = []
     for name, noise, e_rel in cases:
@@ -129,13 +152,17 @@ def compensation_table(design: Design, *, model=None, periods: int = 1, cases=CA
             comp_models[e_rel] = model if cd is None else model_of(cd)
         cm = comp_models[e_rel]
         rms = {}
-        for kind in ("model", "adaptive"):
-            cfg = CompensationConfig(kind=kind, model_design=cd)
-            rms[kind] = run_exp4(d, cfg, model=model, periods=periods).rms_rad
+        for key, cfg in (("model", CompensationConfig("model", cd)),
+                         ("adaptive", CompensationConfig("adaptive", cd)),
+                         ("zero", CompensationConfig("adaptive", cd, init="zero"))):
+            rms[key] = run_exp4(d, cfg, model=model, periods=periods).rms_rad
+            if progress:
+                progress(f"{name}: {key} {rms[key]:.4g} rad")
         est = exp4_estimate(model, cm, d)
         rows.append(CaseResult(case=name, noise_m_s2_rthz=noise, youngs_error_rel=e_rel,
                                rms_off_rad=off, rms_model_rad=rms["model"],
-                               rms_adaptive_rad=rms["adaptive"],
+                               rms_adaptive_rad=rms["adaptive"], rms_adaptive_zero_rad=rms["zero"],
                                estimate_model_rad=est["sigma_compensated_rad"],
-                               estimate_off_rad=est["sigma_uncompensated_rad"]))
+                               estimate_off_rad=est["sigma_uncompensated_rad"],
+                               window_end_after_lock_s=base.window_s[1] - lock))
     return rows
