@@ -33,6 +33,11 @@ CASES = (
 )
 
 
+#: LMS step and leakage of the adaptive filter started from zero weights (it has everything to
+#: learn: a larger step than the model-started filter's fine-tuning, and nothing to leak to).
+ZERO_START_STEP = 1e-2
+
+
 @dataclass(frozen=True)
 class CaseResult:
     """One case: the RMS Δφ off / model / adaptive (model start) / adaptive (zero start) in the
@@ -154,7 +159,8 @@ def compensation_table(design: Design, *, model=None, periods: int = 1, cases=CA
         rms = {}
         for key, cfg in (("model", CompensationConfig("model", cd)),
                          ("adaptive", CompensationConfig("adaptive", cd)),
-                         ("zero", CompensationConfig("adaptive", cd, init="zero"))):
+                         ("zero", CompensationConfig("adaptive", cd, init="zero",
+                                                     step=ZERO_START_STEP, leak_per_s=0.0))):
             rms[key] = run_exp4(d, cfg, model=model, periods=periods).rms_rad
             if progress:
                 progress(f"{name}: {key} {rms[key]:.4g} rad")

@@ -63,27 +63,28 @@ def accel_chunk(a, gain, sos, zi, lowpass, rng, sigma, out):
 
 
 @njit(cache=True, fastmath=True, nogil=True)
-def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, active, acc, s1, s2, theta,
-                     bp, zx, ze, pw, prm, cnt, adapt,
+def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, theta,
+                     bp, zx, zd, ze, pw, pd, prm, cnt, adapt,
                      ya_out, yc_out, p1_out, p2_out, w_out):
     """Predict and subtract the vibration-induced part of s1, s2, sample by sample.
 
-    Per sample k, with the regressors x = [Re ξ, Im ξ (per mode, interleaved), cos θ, sin θ]
-    taken *before* the state update (as the plant: D = 0, Eq 10):
+    Per sample k, with the modal regressors Re ξ_i, Im ξ_i taken *before* the state update (as
+    the plant: D = 0, Eq 10) and the weights ``w`` rows [y_act·Re, y_act·Im, y_cor·Re, y_cor·Im]:
 
-    * prediction ``ŷ_c = Σ_{j < 2n} w[c, j]·x_j`` for c = y_act, y_cor (the drive regressors
-      cos θ, sin θ are not part of the prediction);
+    * prediction ``ŷ_c = Σ_i w[2c, i]·Re ξ_i + w[2c+1, i]·Im ξ_i`` for c = y_act, y_cor;
     * outputs: measured ``y_act = (s1 − s2)/2``, ``y_cor = (s1 + s2)/2`` (Eq 8–9) minus ŷ;
-    * adaptation (``adapt`` and μ > 0): the regressors and the measured channels pass the same
-      band-pass around f₃ (``bp``; only f₃ ± a few Hz reaches Δφ, Fig 6), the band error is
-      ``e_c = BP(y_c) − Σ_j w[c, j]·BP(x_j)`` over *all* regressors (the drive's 70 µm at f₃ is
-      absorbed by the cos θ / sin θ weights instead of jittering the modal ones), and
-      ``w[c, j] += μ·e_c·BP(x_j) / (n_w·(P_j + ε·P̄)) − leak·(w[c, j] − w0[c, j])`` with P_j a
-      running power of BP(x_j) (a power-normalised LMS: per regressor, so mode responses of
-      very different size adapt at the same rate);
+    * adaptation (``adapt`` and μ > 0): the regressors of the ``active`` modes, the drive
+      reference cos θ, sin θ and the measured channels pass the same band-pass around f₃
+      (``bp``; only f₃ ± the low-pass reaches Δφ, Fig 6); the band error is
+      ``e_c = BP(y_c) − Σ w·BP(x)`` over all regressors (the drive's 70 µm at f₃ is absorbed by
+      the drive weights ``wd`` instead of jittering the modal ones; they are not part of the
+      prediction), and ``w += μ·e_c·BP(x) / (n_a·(P + ε·P̄)) − leak·(w − w0)``, with P a
+      running power of each band-passed regressor and P̄ their mean over the active modes (a
+      power-normalised LMS: mode responses of very different size adapt at the same rate);
     * the ZOH state update ``ξ ← e^{λT}ξ + Σ_a γ_a·acc[k, a]``.
 
-    Every ``prm[A_DECIM]`` samples the weights are written to the next row of ``w_out``.
+    Every ``prm[A_DECIM]`` samples the weights are written to the next row of ``w_out``, per
+    channel ``[Re ξ₁, Im ξ₁, …, Re ξₙ, Im ξₙ, cos θ, sin θ]``.
 
     Returns
     -------
@@ -93,8 +94,7 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, active, acc, s1, s2, theta,
     n = lr.shape[0]
     N = s1.shape[0]
     n_ax = gr.shape[0]
-    nw = w.shape[1]
-    nm2 = 2 * n
+    nw = 2 * n + 2
     mu = prm[A_MU]
     leak = prm[A_LEAK]
     alpha = prm[A_ALPHA]
@@ -104,21 +104,21 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, active, acc, s1, s2, theta,
     warm = prm[A_WARM]
     n_seen = cnt[C_N]
     do_adapt = adapt and mu > 0.0
-    x = np.empty(nw)  # regressors
-    xb = np.zeros(nw)  # band-passed regressors
+    na = 0
+    for i in range(n):
+        if active[i]:
+            na += 2
+    na_all = na + 2
+    br = np.zeros(n)  # band-passed regressors
+    bi = np.zeros(n)
+    bd = np.zeros(2)
     j_out = 0
     for k in range(N):
-        for i in range(n):
-            x[2 * i] = xr[i]
-            x[2 * i + 1] = xi[i]
-        c, s = math.cos(theta[k]), math.sin(theta[k])
-        x[nm2] = c
-        x[nm2 + 1] = s
         pa = 0.0
         pc = 0.0
-        for j in range(nm2):
-            pa += w[0, j] * x[j]
-            pc += w[1, j] * x[j]
+        for i in range(n):
+            pa += w[0, i] * xr[i] + w[1, i] * xi[i]
+            pc += w[2, i] * xr[i] + w[3, i] * xi[i]
         ya = 0.5 * (s1[k] - s2[k])
         yc = 0.5 * (s1[k] + s2[k])
         ya_out[k] = ya - pa
@@ -127,47 +127,62 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, active, acc, s1, s2, theta,
         p2_out[k] = pc - pa
         if do_adapt:
             pbar = 0.0
-            na = 0
-            for j in range(nw):
-                if not active[j]:
-                    continue
-                xb[j] = sos_step(bp, zx[j], x[j])
-                pw[j] += alpha * (xb[j] * xb[j] - pw[j])
-                if active[j]:
-                    na += 1
-                    if j < nm2:  # the modal regressors' mean power (not the drive's)
-                        pbar += pw[j]
-            pbar = pbar / max(na - 2, 1)
+            for i in range(n):
+                if active[i]:
+                    br[i] = sos_step(bp, zx[2 * i], xr[i])
+                    bi[i] = sos_step(bp, zx[2 * i + 1], xi[i])
+                    pw[0, i] += alpha * (br[i] * br[i] - pw[0, i])
+                    pw[1, i] += alpha * (bi[i] * bi[i] - pw[1, i])
+                    pbar += pw[0, i] + pw[1, i]
+            pbar /= max(na, 1)
+            bd[0] = sos_step(bp, zd[0], math.cos(theta[k]))
+            bd[1] = sos_step(bp, zd[1], math.sin(theta[k]))
             ea = sos_step(bp, ze[0], ya)
             ec = sos_step(bp, ze[1], yc)
-            for j in range(nw):
-                if active[j]:
-                    ea -= w[0, j] * xb[j]
-                    ec -= w[1, j] * xb[j]
+            for i in range(n):
+                if active[i]:
+                    ea -= w[0, i] * br[i] + w[1, i] * bi[i]
+                    ec -= w[2, i] * br[i] + w[3, i] * bi[i]
+            for q in range(2):
+                pd[q] += alpha * (bd[q] * bd[q] - pd[q])
+                ea -= wd[0, q] * bd[q]
+                ec -= wd[1, q] * bd[q]
             n_seen += 1.0
-            if n_seen <= warm:  # the power estimates are still building up
-                na = 0
-            for j in range(nw):
-                if na > 0 and active[j]:
-                    g = mu * xb[j] / (na * (pw[j] + eps * pbar) + 1e-300)
-                    w[0, j] += g * ea - leak * (w[0, j] - w0[0, j])
-                    w[1, j] += g * ec - leak * (w[1, j] - w0[1, j])
+            if n_seen > warm:  # once the power estimates have built up
+                for i in range(n):
+                    if active[i]:
+                        gr_ = mu * br[i] / (na_all * (pw[0, i] + eps * pbar) + 1e-300)
+                        gi_ = mu * bi[i] / (na_all * (pw[1, i] + eps * pbar) + 1e-300)
+                        w[0, i] += gr_ * ea - leak * (w[0, i] - w0[0, i])
+                        w[1, i] += gi_ * ea - leak * (w[1, i] - w0[1, i])
+                        w[2, i] += gr_ * ec - leak * (w[2, i] - w0[2, i])
+                        w[3, i] += gi_ * ec - leak * (w[3, i] - w0[3, i])
+                for q in range(2):
+                    g = mu * bd[q] / (na_all * pd[q] + 1e-300)
+                    wd[0, q] += g * ea
+                    wd[1, q] += g * ec
         for i in range(n):
             a_ = lr[i] * xr[i] - li[i] * xi[i]
             b_ = lr[i] * xi[i] + li[i] * xr[i]
-            for jj in range(n_ax):
-                u = acc[k, jj]
-                a_ += gr[jj, i] * u
-                b_ += gi[jj, i] * u
             xr[i] = a_
             xi[i] = b_
+        for jj in range(n_ax):
+            u = acc[k, jj]
+            for i in range(n):
+                xr[i] += gr[jj, i] * u
+                xi[i] += gi[jj, i] * u
         dec += 1
         if dec >= decim:
             dec = 0
             if j_out < w_out.shape[0]:
-                for j in range(nw):
-                    w_out[j_out, j] = w[0, j]
-                    w_out[j_out, nw + j] = w[1, j]
+                for i in range(n):
+                    w_out[j_out, 2 * i] = w[0, i]
+                    w_out[j_out, 2 * i + 1] = w[1, i]
+                    w_out[j_out, nw + 2 * i] = w[2, i]
+                    w_out[j_out, nw + 2 * i + 1] = w[3, i]
+                for q in range(2):
+                    w_out[j_out, 2 * n + q] = wd[0, q]
+                    w_out[j_out, nw + 2 * n + q] = wd[1, q]
                 j_out += 1
     cnt[C_DEC] = dec
     cnt[C_N] = n_seen

@@ -194,18 +194,16 @@ class CompensationFilter:
         gam = d.gam[:, cols].T  # (n_axes, n)
         self._lr, self._li = np.ascontiguousarray(d.lam_d.real), np.ascontiguousarray(d.lam_d.imag)
         self._gr, self._gi = np.ascontiguousarray(gam.real), np.ascontiguousarray(gam.imag)
-        # y = 2·Re(c·ξ) = Σ_i 2·Re c_i·Re ξ_i − 2·Im c_i·Im ξ_i  (rows y_act, y_cor of C W)
-        nw = 2 * n + 2
-        w0 = np.zeros((2, nw))
-        w0[:, 0:2 * n:2] = 2.0 * d.c[0:2].real
-        w0[:, 1:2 * n:2] = -2.0 * d.c[0:2].imag
-        self.model_weights = w0
+        # y = 2·Re(c·ξ) = Σ_i 2·Re c_i·Re ξ_i − 2·Im c_i·Im ξ_i  (rows y_act, y_cor of C W);
+        # kernel rows [y_act·Re, y_act·Im, y_cor·Re, y_cor·Im]
+        w0 = np.empty((4, n))
+        w0[0], w0[1] = 2.0 * d.c[0].real, -2.0 * d.c[0].imag
+        w0[2], w0[3] = 2.0 * d.c[1].real, -2.0 * d.c[1].imag
+        self._w_model = w0
+        # modes the measured axes excite and the sensors see (the others have nothing to learn)
         score = np.linalg.norm(gam, axis=0) * np.max(np.abs(d.c[0:2]), axis=0)
-        active = np.zeros(nw, dtype=np.bool_)
-        active[0:2 * n:2] = active[1:2 * n:2] = score > 1e-6 * max(score.max(), 1e-300)
-        active[2 * n:] = True
-        self.active = active
-        self.n_weights = nw
+        self.active = score > 1e-6 * max(score.max(), 1e-300)
+        self.n_weights = 2 * n + 2
         adaptive = config.kind == "adaptive"
         self._prm = np.zeros(K.A_SIZE)
         self._prm[K.A_MU] = config.step if adaptive else 0.0
@@ -226,14 +224,37 @@ class CompensationFilter:
         n = self.model.n_modes
         self._xr = np.zeros(n)
         self._xi = np.zeros(n)
-        w = self.model_weights.copy() if self.config.init == "model" else np.zeros_like(self.model_weights)
-        self.weights = w
+        w = self._w_model.copy() if self.config.init == "model" else np.zeros_like(self._w_model)
+        self._w = w
         self._w0 = w.copy()
+        self._wd = np.zeros((2, 2))
         ns = self._bp.shape[0]
-        self._zx = np.zeros((self.n_weights, ns, 2))
+        self._zx = np.zeros((2 * n, ns, 2))
+        self._zd = np.zeros((2, ns, 2))
         self._ze = np.zeros((2, ns, 2))
-        self._pw = np.zeros(self.n_weights)
+        self._pw = np.zeros((2, n))
+        self._pd = np.zeros(2)
         self._cnt = np.zeros(K.C_SIZE)
+
+    @staticmethod
+    def _layout(w: np.ndarray, wd: np.ndarray) -> np.ndarray:
+        n = w.shape[1]
+        out = np.zeros((2, 2 * n + 2))
+        for c in range(2):
+            out[c, 0:2 * n:2], out[c, 1:2 * n:2] = w[2 * c], w[2 * c + 1]
+            out[c, 2 * n:] = wd[c]
+        return out
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The current weights, (2, n_weights): rows y_act, y_cor, each
+        ``[Re ξ₁, Im ξ₁, …, Re ξₙ, Im ξₙ, cos θ, sin θ]``."""
+        return self._layout(self._w, self._wd)
+
+    @property
+    def model_weights(self) -> np.ndarray:
+        """The model's weights in the layout of :attr:`weights` (the drive weights are 0)."""
+        return self._layout(self._w_model, np.zeros((2, 2)))
 
     def process(self, acc: np.ndarray, s1: np.ndarray, s2: np.ndarray, theta: np.ndarray,
                 adapt: bool = True):
@@ -247,12 +268,18 @@ class CompensationFilter:
         """
         n = s1.shape[0]
         ya, yc, p1, p2 = (np.empty(n) for _ in range(4))
+        acc = np.ascontiguousarray(acc)
+        gr, gi = self._gr, self._gi
+        moving = np.flatnonzero(np.any(acc != 0.0, axis=0))
+        if moving.size < acc.shape[1]:  # leaving out still axes changes no bit (x + 0·g = x)
+            acc = np.ascontiguousarray(acc[:, moving])
+            gr, gi = np.ascontiguousarray(gr[moving]), np.ascontiguousarray(gi[moving])
         m_max = (int(self._cnt[K.C_DEC]) + n) // int(self._prm[K.A_DECIM])
         w_out = np.empty((m_max, 2 * self.n_weights))
-        m = K.compensate_chunk(self._lr, self._li, self._gr, self._gi, self._xr, self._xi,
-                               self.weights, self._w0, self.active,
-                               np.ascontiguousarray(acc), s1, s2, theta, self._bp, self._zx,
-                               self._ze, self._pw, self._prm, self._cnt, bool(adapt),
+        m = K.compensate_chunk(self._lr, self._li, gr, gi, self._xr, self._xi,
+                               self._w, self._w0, self._wd, self.active,
+                               acc, s1, s2, theta, self._bp, self._zx, self._zd,
+                               self._ze, self._pw, self._pd, self._prm, self._cnt, bool(adapt),
                                ya, yc, p1, p2, w_out)
         return ya, yc, p1, p2, w_out[:m]
 
