@@ -331,3 +331,25 @@ def test_exp4_ideal_exact_floor_and_adaptive_from_zero(air):
     assert 20 * np.log10(off / zero) >= 20
     assert compensated_sigma_dphi(air, air, d.accelerometer, *analysis.flat_psd(0.1492))[
         "sigma_compensated_rad"] == 0.0
+
+
+def test_replay_reruns_the_recorded_compensation(tmp_path, capsys):
+    """A replay of a compensated recording compensates too: its Δφ follows the original's."""
+    from vmeter.io.recording import open_recording
+    from vmeter.offline import replay
+
+    rec = tmp_path / "comp.mcap"
+    psd = tmp_path / "psd.csv"
+    from vmeter.psdfile import write_psd_csv
+
+    f = np.linspace(10, 500, 50)
+    write_psd_csv(psd, f, np.full(50, 0.1492**2 / 490))
+    assert main(["run", "--duration", "5", "--compensate", "model", "--psd", str(psd),
+                 "--record", str(rec), "--json"]) == 0
+    capsys.readouterr()
+    original = open_recording(rec).stream("reading")["dphi_rad"]
+    res = replay(rec, record=tmp_path / "replay.mcap")
+    again = open_recording(tmp_path / "replay.mcap").stream("reading")["dphi_rad"]
+    assert open_recording(tmp_path / "replay.mcap").config["meter"]["compensation"]["kind"] == "model"
+    np.testing.assert_allclose(again, original, atol=1e-9)
+    assert res is not None

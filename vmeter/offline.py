@@ -805,7 +805,14 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
     seed = rec.seed if rec.seed is not None else int(run_cfg.get("seed", 0) or 0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # modes above Nyquist: said by the meter's own model
-        meter = VirtualMeter(design, MeterConfig(drive=_drive_config(cfg), seed=seed),
+        # the recorded run's vibration compensation (vmeter run --compensate), when the
+        # replaying design has the accelerometer it needs
+        from vmeter.instrument.compensation import KINDS, CompensationConfig  # noqa: PLC0415
+
+        comp = run_cfg.get("compensate", "off")
+        comp = comp if comp in KINDS and design.accelerometer is not None else "off"
+        meter = VirtualMeter(design, MeterConfig(drive=_drive_config(cfg), seed=seed,
+                                                 compensation=CompensationConfig(comp)),
                              model=meter_model(design))
     fs = meter.fs_hz
     a_in = resample_accel(a0, fs_src, fs)
@@ -835,8 +842,10 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
     new_cfg["design"] = design.to_dict()
     new_cfg["meter"] = {"sensitivity_rad_s_kg": meter.sensitivity_rad_s_kg,
                         "drive_frequency_hz": meter.f_drive0_hz,
-                        "drive": dataclasses.asdict(meter.config.drive)}
-    new_cfg["run"] = {**run_cfg, "duration_s": duration, "seed": seed, "realtime": realtime}
+                        "drive": dataclasses.asdict(meter.config.drive),
+                        "compensation": meter.config.compensation.as_dict()}
+    new_cfg["run"] = {**run_cfg, "duration_s": duration, "seed": seed, "realtime": realtime,
+                      "compensate": comp}
     new_cfg["version"] = __version__
     new_cfg["replay"] = {"source": str(rec.path), "source_complete": rec.complete,
                          "source_fs_hz": fs_src, "fs_hz": fs, "resampled": resampled,
