@@ -262,14 +262,29 @@ def test_recorded_topics_read_by_mcap_and_protobuf(tmp_path, capsys):
     assert all(b.comp is None for b in open_recording(rec2).blocks())
 
 
-def test_rrd_has_the_compensation_panel_series(tmp_path, capsys):
-    import rerun.chunk as rc
+def test_viewer_shows_the_residual(tmp_path, capsys):
+    """The residual panel's series in the .rrd of a run, and in ``vmeter view`` of its MCAP, are
+    the recorded values (read back with Rerun's own reader)."""
+    from test_view_rrd import read_rrd, scal
 
-    rrd = tmp_path / "comp.rrd"
-    assert main(["run", "--duration", "1", "--compensate", "model", "--no-record",
+    from vmeter.io.recording import open_recording
+    from vmeter.view import layout as L
+
+    rrd, mcap = tmp_path / "comp.rrd", tmp_path / "comp.mcap"
+    assert main(["run", "--duration", "1", "--compensate", "model", "--record", str(mcap),
                  "--save", str(rrd)]) == 0
-    paths = {c.entity_path for c in rc.RrdReader(rrd).stream()}
-    assert {"/compensation/y_cor", "/compensation/residual"} <= paths
+    rec = open_recording(mcap)
+    res, sens = rec.stream("comp_residual"), rec.stream("sensors")
+    again = tmp_path / "view.rrd"
+    assert main(["view", str(mcap), "--save", str(again)]) == 0
+    for path in (rrd, again):
+        data, _ = read_rrd(path)
+        t, v = scal(data, L.COMP_RESIDUAL)
+        np.testing.assert_array_equal(t, res["t_ns"])
+        np.testing.assert_allclose(v[:, 0], res["y_cor_residual_m"] * L.UM_PER_M, rtol=1e-15)
+        t, v = scal(data, L.COMP_Y_COR)
+        np.testing.assert_allclose(v[:, 0], 0.5 * (sens["s1_m"] + sens["s2_m"]) * L.UM_PER_M,
+                                   rtol=1e-12, atol=1e-18)
 
 
 def test_estimate_cli_compensate_model(capsys):
@@ -353,3 +368,25 @@ def test_replay_reruns_the_recorded_compensation(tmp_path, capsys):
     assert open_recording(tmp_path / "replay.mcap").config["meter"]["compensation"]["kind"] == "model"
     np.testing.assert_allclose(again, original, atol=1e-9)
     assert res is not None
+
+
+@pytest.mark.parametrize("kind", ["model", "adaptive"])
+def test_compensation_keeps_the_flow_signal(air, kind):
+    """At a flow, the Coriolis signal in y_cor sits at f₃ like the vibration's part that matters;
+    the compensation must remove the vibration, not the flow: the reading's mean stays at the
+    true flow and its RMS error falls far below the uncompensated one (same disturbance, same
+    test)."""
+    d = unlimited_range(air.design.with_fluid("water").with_flow(2e-4))
+    water = build_model(d)
+    f, p = analysis.flat_psd(0.1492)
+
+    def run(comp):
+        meter = VirtualMeter(d, MeterConfig(seed=3, compensation=comp), model=water)
+        return run_meter(meter, 10.0, flow_kg_s=2e-4,
+                         casing=PsdCasing(f, p, meter.fs_hz, seed=3), progress=False).summary
+
+    off = run(CompensationConfig())
+    on = run(CompensationConfig(kind))
+    # what is left is the displacement sensors' noise floor (~0.035 mrad of dphi)
+    assert on.reading_rms_error_kg_s < off.reading_rms_error_kg_s / 20
+    assert abs(on.reading_mean_kg_s - 2e-4) < 3 * on.reading_rms_error_kg_s / np.sqrt(60)

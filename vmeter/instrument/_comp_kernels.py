@@ -25,12 +25,15 @@ A_ALPHA = 2  # one-pole coefficient of the regressor power estimates
 A_EPS = 3  # power floor, relative to the mean regressor power
 A_DECIM = 4  # output decimation (weights written every A_DECIM samples)
 A_WARM = 5  # samples of power estimation before the weights move
-A_SIZE = 6
+A_RANGE = 6  # the displacement sensors' range, m: a clipped sample is no linear data
+A_HOLD = 7  # samples the weights stay put after a clipped sample (the band-pass's memory)
+A_SIZE = 8
 
 # Counter state layout (float64, owned by the compensator).
 C_DEC = 0  # samples since the last output (decimation phase, as the meter's)
 C_N = 1  # samples processed
-C_SIZE = 2
+C_HOLD = 2  # samples left before the weights may move again (after a clipped sample)
+C_SIZE = 3
 
 
 @njit(cache=True, nogil=True)
@@ -81,6 +84,8 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
       prediction), and ``w += μ·e_c·BP(x) / (n_a·(P + ε·P̄)) − leak·(w − w0)``, with P a
       running power of each band-passed regressor and P̄ their mean over the active modes (a
       power-normalised LMS: mode responses of very different size adapt at the same rate);
+    * no weight moves while a sensor is at its range ``prm[A_RANGE]`` or within
+      ``prm[A_HOLD]`` samples after (a clipped sample is not a linear function of a0);
     * the ZOH state update ``ξ ← e^{λT}ξ + Σ_a γ_a·acc[k, a]``.
 
     Every ``prm[A_DECIM]`` samples the weights are written to the next row of ``w_out``, per
@@ -103,6 +108,8 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
     dec = int(cnt[C_DEC])
     warm = prm[A_WARM]
     n_seen = cnt[C_N]
+    hold = cnt[C_HOLD]
+    r_m = prm[A_RANGE]
     do_adapt = adapt and mu > 0.0
     na = 0
     for i in range(n):
@@ -148,7 +155,11 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
                 ea -= wd[0, q] * bd[q]
                 ec -= wd[1, q] * bd[q]
             n_seen += 1.0
-            if n_seen > warm:  # once the power estimates have built up
+            if abs(s1[k]) >= r_m or abs(s2[k]) >= r_m:
+                hold = prm[A_HOLD]  # a sensor at its range: the error is not linear in a0
+            elif hold > 0.0:
+                hold -= 1.0
+            if n_seen > warm and hold <= 0.0:  # power estimates built up, no clip nearby
                 for i in range(n):
                     if active[i]:
                         gr_ = mu * br[i] / (na_all * (pw[0, i] + eps * pbar) + 1e-300)
@@ -186,4 +197,5 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
                 j_out += 1
     cnt[C_DEC] = dec
     cnt[C_N] = n_seen
+    cnt[C_HOLD] = hold
     return j_out

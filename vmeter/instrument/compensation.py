@@ -180,10 +180,13 @@ class CompensationFilter:
     config : CompensationConfig
     mass_flow_kg_s : float
         Flow at which the model is discretised.
+    sensor_range_m : float
+        The displacement sensors' range: the adaptive weights hold still around clipped samples.
     """
 
     def __init__(self, model: ReducedModel, fs_hz: float, axes, f_drive_hz: float,
-                 decimation: int, config: CompensationConfig, mass_flow_kg_s: float = 0.0):
+                 decimation: int, config: CompensationConfig, mass_flow_kg_s: float = 0.0,
+                 sensor_range_m: float = math.inf):
         self.model = check_nyquist(model, fs_hz)
         self.fs_hz = float(fs_hz)
         self.config = config
@@ -212,6 +215,9 @@ class CompensationFilter:
         self._prm[K.A_EPS] = 1e-3
         self._prm[K.A_DECIM] = decimation
         self._prm[K.A_WARM] = round(5 * config.power_tau_s * fs_hz)
+        self._prm[K.A_RANGE] = sensor_range_m
+        # the band-pass's memory: ~ its order over its bandwidth
+        self._prm[K.A_HOLD] = round(config.band_order / (2 * config.band_hz) * fs_hz)
         lo, hi = f_drive_hz - config.band_hz, f_drive_hz + config.band_hz
         if not 0 < lo < hi < fs_hz / 2:
             raise InputDataError(f"compensation band {lo:g}-{hi:g} Hz is outside (0, fs/2)")
@@ -327,5 +333,5 @@ def build_compensator(config: CompensationConfig, design: Design, model: Reduced
             from vmeter.model.modal import build_model as model_of  # noqa: PLC0415
         fmodel = model_of(config.model_design)
     filt = CompensationFilter(fmodel, fs_hz, acc.axes, f_drive_hz, decimation, config,
-                              design.flow.mass_flow_kg_s)
+                              design.flow.mass_flow_kg_s, design.sensors.range_m)
     return Compensator(CasingAccelerometer(acc, fs_hz, seed), filt)

@@ -126,7 +126,9 @@ def _show_mcap(p: Path, sink: ViewSink, model_curves=None) -> int:
             curves = model_curves(model, recorded_psd(rec, axis), axis)
         except Exception as exc:  # the time series are still worth showing
             _warn(f"no model spectra ({_first_line(exc)})")
-    sink.log_model(geometry, **curves)
+    run = rec.config.get("run", {}) if isinstance(rec.config, dict) else {}
+    comp = isinstance(run, dict) and run.get("compensate", "off") not in ("off", None)
+    sink.log_model(geometry, **curves, compensation=comp)  # the residual panel when recorded
     n = 0
     for block in rec.blocks():
         sink.log_block(block)
