@@ -390,3 +390,23 @@ def test_compensation_keeps_the_flow_signal(air, kind):
     # what is left is the displacement sensors' noise floor (~0.035 mrad of dphi)
     assert on.reading_rms_error_kg_s < off.reading_rms_error_kg_s / 20
     assert abs(on.reading_mean_kg_s - 2e-4) < 3 * on.reading_rms_error_kg_s / np.sqrt(60)
+
+
+def test_compensation_follows_a_fluid_change(air):
+    """Air → water mid-run: the filter is rebuilt for the new fluid (as S is) and keeps
+    removing the vibration after the change (against the uncompensated run)."""
+    d = unlimited_range(air.design)
+    f, p = analysis.flat_psd(0.1492)
+
+    def run(comp):
+        meter = VirtualMeter(d, MeterConfig(seed=2, sensor_noise=False, compensation=comp),
+                             model=air)
+        res = run_meter(meter, 16.0, casing=PsdCasing(f, p, meter.fs_hz, seed=2),
+                        fluid_changes=((5.0, "water"),), progress=False)
+        sel = res.t_s > 11.0
+        return float(np.std(res.dphi_rad[sel])), meter
+
+    off, _ = run(CompensationConfig())
+    model, m = run(CompensationConfig("model"))
+    assert m._comp.filter.model.design.fluid.name == "water"
+    assert 20 * np.log10(off / model) > 40

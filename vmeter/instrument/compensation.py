@@ -297,10 +297,20 @@ class Compensator:
     plant/drive kernel and its demodulator.
     """
 
-    def __init__(self, accelerometer: CasingAccelerometer, filt: CompensationFilter):
+    def __init__(self, accelerometer: CasingAccelerometer, filt: CompensationFilter,
+                 config: CompensationConfig | None = None, model_of=None):
         self.accelerometer = accelerometer
         self.filter = filt
         self.kind = filt.kind
+        self.config = config or filt.config
+        self._model_of = model_of
+
+    def follow_design(self, design: Design, model: ReducedModel, f_drive_hz: float,
+                      decimation: int) -> None:
+        """A new filter for the meter's new design (a fluid change mid-run: the meter knows
+        its fluid, as it does for S); the accelerometer and its noise carry on."""
+        self.filter = _filter_for(self.config, design, model, self.filter.fs_hz, f_drive_hz,
+                                  decimation, self._model_of)
 
     def reset(self) -> None:
         self.accelerometer.reset()
@@ -326,12 +336,18 @@ def build_compensator(config: CompensationConfig, design: Design, model: Reduced
     if config.kind == "off":
         return None
     acc = accelerometer_of(design)
+    filt = _filter_for(config, design, model, fs_hz, f_drive_hz, decimation, model_of)
+    return Compensator(CasingAccelerometer(acc, fs_hz, seed), filt, config, model_of)
+
+
+def _filter_for(config, design, model, fs_hz, f_drive_hz, decimation, model_of):
+    acc = accelerometer_of(design)
     if config.model_design is None:
         fmodel = model
     else:
         if model_of is None:
             from vmeter.model.modal import build_model as model_of  # noqa: PLC0415
-        fmodel = model_of(config.model_design)
-    filt = CompensationFilter(fmodel, fs_hz, acc.axes, f_drive_hz, decimation, config,
+        # the filter's model holds the meter's fluid (its mismatch is the stated one only)
+        fmodel = model_of(dataclasses.replace(config.model_design, fluid=design.fluid))
+    return CompensationFilter(fmodel, fs_hz, acc.axes, f_drive_hz, decimation, config,
                               design.flow.mass_flow_kg_s, design.sensors.range_m)
-    return Compensator(CasingAccelerometer(acc, fs_hz, seed), filt)

@@ -187,6 +187,8 @@ class VirtualMeter:
         self.drive_state = drive_state
         self._params = params
         self._pending_events = [("fluid_change", self.design.fluid.name)]
+        if self._comp is not None:  # the compensation filter follows the fluid, as S does
+            self._comp.follow_design(self.design, self.model, self.f_drive0_hz, self.decimation)
 
     # ------------------------------------------------------------------ streaming
     def process(self, a0=None, flow_kg_s=0.0, n: int | None = None,
