@@ -410,3 +410,17 @@ def test_compensation_follows_a_fluid_change(air):
     model, m = run(CompensationConfig("model"))
     assert m._comp.filter.model.design.fluid.name == "water"
     assert 20 * np.log10(off / model) > 40
+
+
+def test_study_spec_compensation_keys(tmp_path):
+    from pathlib import Path
+
+    from vmeter.studies.spec import StudySpecError, load_spec, spec_from_dict
+
+    spec = load_spec(Path(__file__).parents[1] / "examples/studies/compensated.toml")
+    assert spec.compensate == "model" and spec.compensate_youngs_error == 0.01
+    assert spec_from_dict({}).compensate == "off"
+    with pytest.raises(StudySpecError, match="compensate"):
+        spec_from_dict({"compensate": "adaptive"})  # the frequency domain has no adaptive filter
+    with pytest.raises(StudySpecError, match="compensate_youngs_error"):
+        spec_from_dict({"compensate": "model", "compensate_youngs_error": "1%"})
