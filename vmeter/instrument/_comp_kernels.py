@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dsp._kernels import normal_pair, sos_step
+from dsp._kernels import _sincos, normal_pair, sos_step
 
 # Adaptation parameter vector layout (float64, owned by the compensator).
 A_MU = 0  # normalised step (0: a fixed filter)
@@ -28,6 +28,9 @@ A_WARM = 5  # samples of power estimation before the weights move
 A_RANGE = 6  # the displacement sensors' range, m: a clipped sample is no linear data
 A_HOLD = 7  # samples the weights stay put after a clipped sample (the band-pass's memory)
 A_SIZE = 8
+
+#: Samples between refreshes of the normalised steps (a power of two).
+_NORM = 32
 
 # Counter state layout (float64, owned by the compensator).
 C_DEC = 0  # samples since the last output (decimation phase, as the meter's)
@@ -63,6 +66,18 @@ def accel_chunk(a, gain, sos, zi, lowpass, rng, sigma, out):
                 out[k, j] += sigma * z1
                 if j + 1 < n_ax:
                     out[k, j + 1] += sigma * z2
+
+
+@njit(cache=True, inline="always")
+def _bp_step(sos, z, j, x):
+    """One sample of channel ``j`` through the band-pass sections (DF-II transposed; ``z`` is
+    (channels, sections, 2)): :func:`dsp._kernels.sos_step` without the per-call array view."""
+    for q in range(sos.shape[0]):
+        y = sos[q, 0] * x + z[j, q, 0]
+        z[j, q, 0] = sos[q, 1] * x - sos[q, 4] * y + z[j, q, 1]
+        z[j, q, 1] = sos[q, 2] * x - sos[q, 5] * y
+        x = y
+    return x
 
 
 @njit(cache=True, fastmath=True, nogil=True)
@@ -119,6 +134,8 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
     br = np.zeros(n)  # band-passed regressors
     bi = np.zeros(n)
     bd = np.zeros(2)
+    # normalised steps μ/(n_a·(P + ε·P̄)), refreshed every _NORM samples: rows 2, 3 of pw and
+    # entries 2, 3 of pd (carried state, so any split of the input gives the same output)
     j_out = 0
     for k in range(N):
         pa = 0.0
@@ -136,16 +153,17 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
             pbar = 0.0
             for i in range(n):
                 if active[i]:
-                    br[i] = sos_step(bp, zx[2 * i], xr[i])
-                    bi[i] = sos_step(bp, zx[2 * i + 1], xi[i])
+                    br[i] = _bp_step(bp, zx, 2 * i, xr[i])
+                    bi[i] = _bp_step(bp, zx, 2 * i + 1, xi[i])
                     pw[0, i] += alpha * (br[i] * br[i] - pw[0, i])
                     pw[1, i] += alpha * (bi[i] * bi[i] - pw[1, i])
                     pbar += pw[0, i] + pw[1, i]
             pbar /= max(na, 1)
-            bd[0] = sos_step(bp, zd[0], math.cos(theta[k]))
-            bd[1] = sos_step(bp, zd[1], math.sin(theta[k]))
-            ea = sos_step(bp, ze[0], ya)
-            ec = sos_step(bp, ze[1], yc)
+            sn, cs = _sincos(theta[k])
+            bd[0] = _bp_step(bp, zd, 0, cs)
+            bd[1] = _bp_step(bp, zd, 1, sn)
+            ea = _bp_step(bp, ze, 0, ya)
+            ec = _bp_step(bp, ze, 1, yc)
             for i in range(n):
                 if active[i]:
                     ea -= w[0, i] * br[i] + w[1, i] * bi[i]
@@ -155,6 +173,12 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
                 ea -= wd[0, q] * bd[q]
                 ec -= wd[1, q] * bd[q]
             n_seen += 1.0
+            if (int(n_seen) & (_NORM - 1)) == 1:  # the powers move slowly: refresh the steps
+                for i in range(n):
+                    pw[2, i] = mu / (na_all * (pw[0, i] + eps * pbar) + 1e-300)
+                    pw[3, i] = mu / (na_all * (pw[1, i] + eps * pbar) + 1e-300)
+                for q in range(2):
+                    pd[2 + q] = mu / (na_all * pd[q] + 1e-300)
             if abs(s1[k]) >= r_m or abs(s2[k]) >= r_m:
                 hold = prm[A_HOLD]  # a sensor at its range: the error is not linear in a0
             elif hold > 0.0:
@@ -162,14 +186,14 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
             if n_seen > warm and hold <= 0.0:  # power estimates built up, no clip nearby
                 for i in range(n):
                     if active[i]:
-                        gr_ = mu * br[i] / (na_all * (pw[0, i] + eps * pbar) + 1e-300)
-                        gi_ = mu * bi[i] / (na_all * (pw[1, i] + eps * pbar) + 1e-300)
+                        gr_ = pw[2, i] * br[i]
+                        gi_ = pw[3, i] * bi[i]
                         w[0, i] += gr_ * ea - leak * (w[0, i] - w0[0, i])
                         w[1, i] += gi_ * ea - leak * (w[1, i] - w0[1, i])
                         w[2, i] += gr_ * ec - leak * (w[2, i] - w0[2, i])
                         w[3, i] += gi_ * ec - leak * (w[3, i] - w0[3, i])
                 for q in range(2):
-                    g = mu * bd[q] / (na_all * pd[q] + 1e-300)
+                    g = pd[2 + q] * bd[q]
                     wd[0, q] += g * ea
                     wd[1, q] += g * ec
         for i in range(n):

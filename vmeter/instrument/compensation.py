@@ -238,8 +238,8 @@ class CompensationFilter:
         self._zx = np.zeros((2 * n, ns, 2))
         self._zd = np.zeros((2, ns, 2))
         self._ze = np.zeros((2, ns, 2))
-        self._pw = np.zeros((2, n))
-        self._pd = np.zeros(2)
+        self._pw = np.zeros((4, n))  # band powers of Re ξ, Im ξ; their normalised steps
+        self._pd = np.zeros(4)  # the same for cos θ, sin θ
         self._cnt = np.zeros(K.C_SIZE)
 
     @staticmethod
