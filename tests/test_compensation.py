@@ -424,3 +424,16 @@ def test_study_spec_compensation_keys(tmp_path):
         spec_from_dict({"compensate": "adaptive"})  # the frequency domain has no adaptive filter
     with pytest.raises(StudySpecError, match="compensate_youngs_error"):
         spec_from_dict({"compensate": "model", "compensate_youngs_error": "1%"})
+
+
+def test_live_view_batches_keep_the_compensation(air):
+    """The live view merges blocks into batches: the compensation streams go along."""
+    from vmeter.view.meter_view import merge_blocks
+
+    meter = VirtualMeter(air.design, MeterConfig(compensation=CompensationConfig("adaptive")),
+                         model=air)
+    blocks = [meter.process(None, 0.0, n=n) for n in (250, 300, 450)]
+    m = merge_blocks(blocks)
+    np.testing.assert_array_equal(m.comp.y_cor_residual_m,
+                                  np.concatenate([b.comp.y_cor_residual_m for b in blocks]))
+    assert m.comp.weights.shape == (10, 2 * (2 * air.n_modes + 2)) and m.n_out == 10
