@@ -109,6 +109,7 @@ def _run(args) -> int:
     s = result.summary
     if args.json:
         d = s.as_dict()
+        d["compensate"] = args.compensate
         d["files"] = {k: str(v) for k, v in written.items()}
         print(dumps_json(d))
         return 0
