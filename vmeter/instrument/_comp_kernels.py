@@ -16,7 +16,6 @@ import math
 import numpy as np
 from numba import njit
 
-from dsp._kernels import _sincos, normal_pair, sos_step
 
 # Adaptation parameter vector layout (float64, owned by the compensator).
 A_MU = 0  # normalised step (0: a fixed filter)
@@ -39,39 +38,10 @@ C_HOLD = 2  # samples left before the weights may move again (after a clipped sa
 C_SIZE = 3
 
 
-@njit(cache=True, nogil=True)
-def accel_chunk(a, gain, sos, zi, lowpass, rng, sigma, out):
-    """The casing accelerometer: ``out = gain·LPF(a) + σ·n`` per axis (n white, seeded).
-
-    Parameters
-    ----------
-    a : float (N, n_ax)   true casing acceleration of the measured axes
-    gain : float          1 + gain error
-    sos : float (n_sec, 6)   its low-pass (unused when ``lowpass`` is False)
-    zi : float (n_ax, n_sec, 2)   low-pass state, updated in place
-    rng : uint64 (4,)     noise generator state, updated in place
-    sigma : float         noise standard deviation per sample
-    out : float (N, n_ax)   written
-    """
-    N, n_ax = a.shape
-    for k in range(N):
-        for j in range(n_ax):
-            v = gain * a[k, j]
-            if lowpass:
-                v = sos_step(sos, zi[j], v)
-            out[k, j] = v
-        if sigma > 0.0:
-            for j in range(0, n_ax, 2):
-                z1, z2 = normal_pair(rng)
-                out[k, j] += sigma * z1
-                if j + 1 < n_ax:
-                    out[k, j + 1] += sigma * z2
-
-
 @njit(cache=True, inline="always")
 def _bp_step(sos, z, j, x):
-    """One sample of channel ``j`` through the band-pass sections (DF-II transposed; ``z`` is
-    (channels, sections, 2)): :func:`dsp._kernels.sos_step` without the per-call array view."""
+    """One sample of channel ``j`` through second-order sections (DF-II transposed, scipy's
+    layout; ``z`` is (channels, sections, 2))."""
     for q in range(sos.shape[0]):
         y = sos[q, 0] * x + z[j, q, 0]
         z[j, q, 0] = sos[q, 1] * x - sos[q, 4] * y + z[j, q, 1]
@@ -80,8 +50,33 @@ def _bp_step(sos, z, j, x):
     return x
 
 
+@njit(cache=True, nogil=True)
+def accel_chunk(a, gain, sos, zi, lowpass, noise, sigma, out):
+    """The casing accelerometer: ``out = gain·LPF(a) + σ·noise`` per axis.
+
+    Parameters
+    ----------
+    a : float (N, n_ax)   true casing acceleration of the measured axes
+    gain : float          1 + gain error
+    sos : float (n_sec, 6)   its low-pass (unused when ``lowpass`` is False)
+    zi : float (n_ax, n_sec, 2)   low-pass state, updated in place
+    noise : float (N, n_ax)   standard normal samples (unused when ``sigma`` is 0)
+    sigma : float         noise standard deviation per sample
+    out : float (N, n_ax)   written
+    """
+    N, n_ax = a.shape
+    for k in range(N):
+        for j in range(n_ax):
+            v = gain * a[k, j]
+            if lowpass:
+                v = _bp_step(sos, zi, j, v)
+            if sigma > 0.0:
+                v += sigma * noise[k, j]
+            out[k, j] = v
+
+
 @njit(cache=True, fastmath=True, nogil=True)
-def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, theta,
+def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, cos_t, sin_t,
                      bp, zx, zd, ze, pw, pd, prm, cnt, adapt,
                      ya_out, yc_out, p1_out, p2_out, w_out):
     """Predict and subtract the vibration-induced part of s1, s2, sample by sample.
@@ -159,9 +154,8 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, the
                     pw[1, i] += alpha * (bi[i] * bi[i] - pw[1, i])
                     pbar += pw[0, i] + pw[1, i]
             pbar /= max(na, 1)
-            sn, cs = _sincos(theta[k])
-            bd[0] = _bp_step(bp, zd, 0, cs)
-            bd[1] = _bp_step(bp, zd, 1, sn)
+            bd[0] = _bp_step(bp, zd, 0, cos_t[k])
+            bd[1] = _bp_step(bp, zd, 1, sin_t[k])
             ea = _bp_step(bp, ze, 0, ya)
             ec = _bp_step(bp, ze, 1, yc)
             for i in range(n):

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
-from dsp.blocks import gaussian_state
 from vmeter.errors import InputDataError
 from vmeter.instrument import _comp_kernels as K
 from vmeter.instrument.block import AXES, CompensationBlock
@@ -149,7 +148,8 @@ class CasingAccelerometer:
 
     def reset(self) -> None:
         self._zi = np.zeros((self.columns.size, self._sos.shape[0], 2))
-        self._rng = gaussian_state(np.random.SeedSequence([int(self._seed), 3]))
+        # seeded, and drawn in order: any split of the input gives the same noise
+        self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(self._seed), 3])))
 
     def measure(self, a0: np.ndarray | None, n: int) -> np.ndarray:
         """Measured acceleration of the accelerometer's axes, shape (n, n_axes)."""
@@ -158,9 +158,13 @@ class CasingAccelerometer:
         else:
             a = np.ascontiguousarray(a0[:, self.columns])
         out = np.empty_like(a)
+        noise = self._rng.standard_normal(a.shape) if self.sigma > 0 else _NO_NOISE
         K.accel_chunk(a, 1.0 + self.spec.gain_error, self._sos, self._zi, self._lowpass,
-                      self._rng, self.sigma, out)
+                      noise, self.sigma, out)
         return out
+
+
+_NO_NOISE = np.zeros((0, 0))
 
 
 class CompensationFilter:
@@ -275,6 +279,10 @@ class CompensationFilter:
         n = s1.shape[0]
         ya, yc, p1, p2 = (np.empty(n) for _ in range(4))
         acc = np.ascontiguousarray(acc)
+        if adapt and self._prm[K.A_MU] > 0:  # the drive reference regressors
+            cos_t, sin_t = np.cos(theta), np.sin(theta)
+        else:
+            cos_t = sin_t = theta[:0]
         gr, gi = self._gr, self._gi
         moving = np.flatnonzero(np.any(acc != 0.0, axis=0))
         if moving.size < acc.shape[1]:  # leaving out still axes changes no bit (x + 0·g = x)
@@ -284,7 +292,7 @@ class CompensationFilter:
         w_out = np.empty((m_max, 2 * self.n_weights))
         m = K.compensate_chunk(self._lr, self._li, gr, gi, self._xr, self._xi,
                                self._w, self._w0, self._wd, self.active,
-                               acc, s1, s2, theta, self._bp, self._zx, self._zd,
+                               acc, s1, s2, cos_t, sin_t, self._bp, self._zx, self._zd,
                                self._ze, self._pw, self._pd, self._prm, self._cnt, bool(adapt),
                                ya, yc, p1, p2, w_out)
         return ya, yc, p1, p2, w_out[:m]
