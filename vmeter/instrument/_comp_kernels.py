@@ -51,8 +51,9 @@ def _bp_step(sos, z, j, x):
 
 
 @njit(cache=True, nogil=True)
-def accel_chunk(a, gain, sos, zi, lowpass, noise, sigma, out):
-    """The casing accelerometer: ``out = gain·LPF(a) + σ·noise`` per axis.
+def accel_chunk(a, gain, sos, zi, lowpass, noise, sigma, out, hit):
+    """The casing accelerometer: ``out = gain·LPF(a) + σ·noise`` per axis; ``hit[j]`` is set
+    when axis j's output is not all zero in this chunk (still axes cost the filter nothing).
 
     Parameters
     ----------
@@ -63,8 +64,11 @@ def accel_chunk(a, gain, sos, zi, lowpass, noise, sigma, out):
     noise : float (N, n_ax)   standard normal samples (unused when ``sigma`` is 0)
     sigma : float         noise standard deviation per sample
     out : float (N, n_ax)   written
+    hit : bool (n_ax,)   written
     """
     N, n_ax = a.shape
+    for j in range(n_ax):
+        hit[j] = False
     for k in range(N):
         for j in range(n_ax):
             v = gain * a[k, j]
@@ -73,6 +77,8 @@ def accel_chunk(a, gain, sos, zi, lowpass, noise, sigma, out):
             if sigma > 0.0:
                 v += sigma * noise[k, j]
             out[k, j] = v
+            if v != 0.0:
+                hit[j] = True
 
 
 @njit(cache=True, fastmath=True, nogil=True)

@@ -159,8 +159,10 @@ class CasingAccelerometer:
             a = np.ascontiguousarray(a0[:, self.columns])
         out = np.empty_like(a)
         noise = self._rng.standard_normal(a.shape) if self.sigma > 0 else _NO_NOISE
+        hit = np.empty(a.shape[1], dtype=np.bool_)
         K.accel_chunk(a, 1.0 + self.spec.gain_error, self._sos, self._zi, self._lowpass,
-                      noise, self.sigma, out)
+                      noise, self.sigma, out, hit)
+        self.moving = np.flatnonzero(hit)  # axes whose measured signal is not all zero
         return out
 
 
@@ -267,8 +269,9 @@ class CompensationFilter:
         return self._layout(self._w_model, np.zeros((2, 2)))
 
     def process(self, acc: np.ndarray, s1: np.ndarray, s2: np.ndarray, theta: np.ndarray,
-                adapt: bool = True):
-        """Compensate one chunk.
+                adapt: bool = True, moving=None):
+        """Compensate one chunk (``moving``: the columns of ``acc`` that are not all zero, if
+        known).
 
         Returns
         -------
@@ -284,7 +287,8 @@ class CompensationFilter:
         else:
             cos_t = sin_t = theta[:0]
         gr, gi = self._gr, self._gi
-        moving = np.flatnonzero(np.any(acc != 0.0, axis=0))
+        if moving is None:
+            moving = np.flatnonzero(np.any(acc != 0.0, axis=0))
         if moving.size < acc.shape[1]:  # leaving out still axes changes no bit (x + 0·g = x)
             acc = np.ascontiguousarray(acc[:, moving])
             gr, gi = np.ascontiguousarray(gr[moving]), np.ascontiguousarray(gi[moving])
@@ -328,7 +332,8 @@ class Compensator:
         """Measure the casing, predict and subtract: ``(y_act, y_cor, CompensationBlock)``."""
         n = s1.shape[0]
         acc = self.accelerometer.measure(a0, n)
-        ya, yc, p1, p2, w = self.filter.process(acc, s1, s2, theta, adapt)
+        ya, yc, p1, p2, w = self.filter.process(acc, s1, s2, theta, adapt,
+                                                self.accelerometer.moving)
         return ya, yc, CompensationBlock(kind=self.kind, s1_pred_m=p1, s2_pred_m=p2,
                                          y_cor_residual_m=yc, weights=w)
 
