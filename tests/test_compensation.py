@@ -437,3 +437,16 @@ def test_live_view_batches_keep_the_compensation(air):
     np.testing.assert_array_equal(m.comp.y_cor_residual_m,
                                   np.concatenate([b.comp.y_cor_residual_m for b in blocks]))
     assert m.comp.weights.shape == (10, 2 * (2 * air.n_modes + 2)) and m.n_out == 10
+
+
+def test_run_records_the_stated_mismatch(tmp_path, capsys):
+    from vmeter.io.recording import open_recording
+
+    rec = tmp_path / "mis.mcap"
+    assert main(["run", "--duration", "1", "--compensate", "model", "--youngs-error", "0.01",
+                 "--record", str(rec), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["compensate"] == "model"
+    cfg = open_recording(rec).config
+    assert cfg["run"]["compensate_youngs_error"] == 0.01
+    assert "E +1.00%" in cfg["meter"]["compensation"]["model_design"]
+    assert main(["run", "--youngs-error", "0.01", "--no-record"]) == 2

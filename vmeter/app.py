@@ -44,11 +44,19 @@ class RunRequest:
     kind: str = "run"
     #: Vibration compensation: "off", "model" or "adaptive" (vmeter.instrument.compensation).
     compensate: str = "off"
+    #: The compensation filter's model has Young's modulus off by this (a stated mismatch).
+    compensate_youngs_error: float = 0.0
 
     def meter_config(self) -> MeterConfig:
-        from vmeter.instrument.compensation import CompensationConfig  # noqa: PLC0415
+        from vmeter.instrument.compensation import (  # noqa: PLC0415
+            CompensationConfig,
+            mismatched_design,
+        )
 
-        return MeterConfig(seed=self.seed, compensation=CompensationConfig(kind=self.compensate))
+        e = self.compensate_youngs_error
+        md = mismatched_design(self.design, e) if e else None
+        return MeterConfig(seed=self.seed,
+                           compensation=CompensationConfig(kind=self.compensate, model_design=md))
 
     def config(self, meter: VirtualMeter) -> dict:
         """The full resolved configuration that goes into the recording."""
@@ -60,6 +68,7 @@ class RunRequest:
                 "psd_rms_m_s2": (None if self.psd is None else _psd_rms(*self.psd)),
                 "fluid_changes": [list(c) for c in self.fluid_changes],
                 "compensate": self.compensate,
+                "compensate_youngs_error": self.compensate_youngs_error,
             },
             "meter": {
                 "sensitivity_rad_s_kg": meter.sensitivity_rad_s_kg,

@@ -74,6 +74,9 @@ def register(subparsers) -> None:
     p.add_argument("--compensate", choices=["off", "model", "adaptive"], default="off",
                    help="vibration compensation with the design's casing accelerometer: a fixed "
                         "filter from the model, or an adaptive one (default off)")
+    p.add_argument("--youngs-error", type=float, default=0.0, metavar="REL",
+                   help="with --compensate: build the filter's model with Young's modulus off by "
+                        "REL (e.g. 0.01), as a real meter's model would be (default 0: exact)")
     add_record_flags(p)
     add_view_flags(p)
     p.set_defaults(func=_run)
@@ -89,6 +92,10 @@ def _run(args) -> int:
     if args.out is not None and args.out.exists() and not args.force:
         raise VmeterError(f"--out {args.out}: exists; refusing to overwrite it (use --force)")
     design = load_design_from_args(args)
+    if not (math.isfinite(args.youngs_error) and -0.5 < args.youngs_error < 0.5):
+        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {args.youngs_error}")
+    if args.youngs_error and args.compensate == "off":
+        raise VmeterError("--youngs-error: needs --compensate model or adaptive")
     psd = None
     if args.psd is not None:
         from vmeter.psdfile import read_psd_csv  # noqa: PLC0415
@@ -100,7 +107,7 @@ def _run(args) -> int:
         psd=psd, axis=args.axis, seed=args.seed, realtime=args.realtime or live,
         record=record_target(args), force=args.force, view=view_options(args),
         command=shlex.join(["vmeter", *sys.argv[1:]]), chunk_s=0.05 if live else 1.0,
-        compensate=args.compensate,
+        compensate=args.compensate, compensate_youngs_error=args.youngs_error,
     )
     result, meter, written = execute_run(req)
     if args.out is not None:
