@@ -227,8 +227,8 @@ class CompensationFilter:
         lo, hi = f_drive_hz - config.band_hz, f_drive_hz + config.band_hz
         if not 0 < lo < hi < fs_hz / 2:
             raise InputDataError(f"compensation band {lo:g}-{hi:g} Hz is outside (0, fs/2)")
-        self._bp = np.ascontiguousarray(scipy.signal.butter(config.band_order, [lo, hi], btype="bandpass",
-                                                            fs=fs_hz, output="sos"))
+        self._bp = np.ascontiguousarray(scipy.signal.butter(
+            config.band_order, [lo, hi], btype="bandpass", fs=fs_hz, output="sos"))
         self.reset()
 
     def reset(self) -> None:
