@@ -450,3 +450,19 @@ def test_run_records_the_stated_mismatch(tmp_path, capsys):
     assert cfg["run"]["compensate_youngs_error"] == 0.01
     assert "E +1.00%" in cfg["meter"]["compensation"]["model_design"]
     assert main(["run", "--youngs-error", "0.01", "--no-record"]) == 2
+
+
+@pytest.mark.slow
+def test_adaptive_learns_what_the_model_filter_does_not_know(air):
+    """An accelerometer with a 200 Hz low-pass (37° of lag at f₃) and a 1 % gain error, on two
+    axes: the model filter takes it as ideal and leaves most of the vibration — as the
+    frequency-domain estimate says (within 15 %) — while the adaptive one learns the lag."""
+    acc = Accelerometer(axes=("ay", "rz"), bandwidth_hz=200.0, gain_error=0.01)
+    d = dataclasses.replace(unlimited_range(air.design), accelerometer=acc)
+    off = run_exp4(d, None, model=air).rms_rad
+    model = run_exp4(d, CompensationConfig("model"), model=air).rms_rad
+    adaptive = run_exp4(d, CompensationConfig("adaptive"), model=air).rms_rad
+    est = exp4_estimate(air, air, d)["sigma_compensated_rad"]
+    assert abs(est / model - 1) < 0.15
+    assert 20 * np.log10(off / model) < 10
+    assert 20 * np.log10(off / adaptive) >= 20
