@@ -25,8 +25,19 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from vmeter.experiments.compensation import compensation_table, unlimited_range  # noqa: E402
+import dataclasses  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from vmeter.experiments.compensation import (  # noqa: E402
+    compensation_table,
+    exp4_estimate,
+    run_exp4,
+    unlimited_range,
+)
+from vmeter.instrument.compensation import CompensationConfig  # noqa: E402
 from vmeter.model import build_model, default_design  # noqa: E402
+from vmeter.model.design import Accelerometer  # noqa: E402
 
 
 def _db(x: float) -> str:
@@ -76,6 +87,20 @@ def main(argv=None) -> int:
               "design": "Table 1 experiment 4, sensors with the design's 85 um range (exp 4 clips)"}
     for label, rows in out.items():
         print_table(rows, titles[label])
+        print()
+    if args.range != "design":
+        # beyond the four cases: an accelerometer the model filter takes as ideal
+        acc = Accelerometer(axes=("ay", "rz"), bandwidth_hz=200.0, gain_error=0.01)
+        d = dataclasses.replace(unlimited_range(design), accelerometer=acc)
+        off = run_exp4(d, None, model=model, periods=args.periods).rms_rad
+        r = {k: run_exp4(d, CompensationConfig(k), model=model, periods=args.periods).rms_rad
+             for k in ("model", "adaptive")}
+        est = exp4_estimate(model, model, d)["sigma_compensated_rad"]
+        print("Accelerometer on ay, rz with a 200 Hz 2nd-order low-pass and +1 % gain, exact model "
+              "(no range limit):")
+        print(f"  model {20 * np.log10(off / r['model']):.1f} dB, adaptive "
+              f"{20 * np.log10(off / r['adaptive']):.1f} dB; estimate of the model filter "
+              f"{20 * np.log10(off / est):.1f} dB (est./time {est / r['model']:.3f})")
         print()
     print(f"({time.perf_counter() - t0:.0f} s)")
     return 0
