@@ -20,8 +20,7 @@ import numpy as np
 import scipy.optimize
 import scipy.signal
 
-from vmeter.instrument.block import AXES
-from vmeter.model.modal import INPUTS, OUTPUTS, ReducedModel
+from vmeter.model.modal import AXES, INPUTS, OUTPUTS, ReducedModel
 
 
 @dataclass(frozen=True)

@@ -109,6 +109,65 @@ def model_curves(model, psd=None, axis: str = "ay", f_max_hz: float = 1000.0):
     return out
 
 
+def recording_model_view(rec) -> tuple:
+    """What a view shows of a recording's model: the tube and the model's spectra.
+
+    The model is rebuilt from the design file in the recording; the spectra use the Welch PSD
+    (about 1 Hz resolution) of the recorded casing acceleration along the run's axis.
+
+    Parameters
+    ----------
+    rec : vmeter.io.recording.Recording
+        An open recording.
+
+    Returns
+    -------
+    geometry : TubeGeometry or None
+        None when the recording has no design file or it does not build.
+    curves : dict
+        Keyword arguments of :meth:`vmeter.view.ViewSink.log_model` (see :func:`model_curves`).
+    notes : list of str
+        What could not be shown, and why (one line each).
+    """
+    from dsp.spectra import welch_psd
+    from vmeter.model import build_model
+    from vmeter.model.design import loads_design
+    from vmeter.model.modal import AXES
+
+    notes: list[str] = []
+    toml = rec.design_toml
+    if not toml:
+        return None, {}, notes
+    try:
+        model = build_model(loads_design(toml, source="<recording design.toml>"))
+        geometry = model.geometry()
+    except Exception as exc:  # a view without the tube is still a view
+        notes.append("no tube view or model spectra, the recording's design does not build "
+                     f"({_first_line(exc)})")
+        return None, {}, notes
+    run = rec.config.get("run", {}) if isinstance(rec.config, dict) else {}
+    axis = run.get("axis") if run.get("axis") in AXES else "ay"
+    try:
+        psd = None
+        try:
+            _, a0, fs_hz = rec.acceleration()
+        except VmeterError:  # no casing acceleration in the recording
+            a0 = None
+        if a0 is not None:
+            x = np.asarray(a0, dtype=float)[:, AXES.index(axis)]
+            if x.size >= 2 and np.any(x):
+                psd = welch_psd(x, fs_hz)
+        curves = model_curves(model, psd, axis)
+    except Exception as exc:  # the time series are still worth showing
+        notes.append(f"no model spectra ({_first_line(exc)})")
+        curves = {}
+    return geometry, curves, notes
+
+
+def _first_line(exc: Exception) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
 def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     """Run the meter, record it and view it as the request says.
 

@@ -37,7 +37,7 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from vmeter.app import model_curves
+    from vmeter.app import recording_model_view
     from vmeter.view import open_view
     from vmeter.view.replay import show_recording
 
@@ -53,7 +53,7 @@ def _run(args) -> int:
     sink = open_view(live=live, connect=args.connect, spawn=args.spawn, save=args.save,
                      bind=args.bind, force=args.force, app_id="vmeter")
     try:
-        n = show_recording(src, sink, model_curves=model_curves)
+        n = show_recording(src, sink, model_view=recording_model_view)
     except BaseException:
         sink.close(discard=True)
         raise

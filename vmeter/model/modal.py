@@ -17,9 +17,13 @@ from threadpoolctl import threadpool_limits
 
 from vmeter.model.design import Design
 from vmeter.model.fe import FEModel, build_fe
+from vmeter.model.geometry import TubeGeometry
 
-#: Input names of the state space, in order.
-INPUTS = ("M_act", "ax", "ay", "az", "rx", "ry", "rz")
+#: Casing-motion axis names, in the order of the columns of ``a0`` (Eq 10): translations in
+#: m/s², rotations in rad/s², about the design's reference point.
+AXES = ("ax", "ay", "az", "rx", "ry", "rz")
+#: Input names of the state space, in order: the actuator moment, then ``a0``.
+INPUTS = ("M_act",) + AXES
 #: Output names of the state space, in order.
 OUTPUTS = ("y_act", "y_cor", "s1", "s2")
 
@@ -152,10 +156,8 @@ class ReducedModel:
             B_a0=self.B_a0[keep], C_s=self.C_s[:, keep], modes=modes, act_mode=act,
         )
 
-    def geometry(self):
+    def geometry(self) -> TubeGeometry:
         """Tube geometry and mode shapes for 3D views."""
-        from vmeter.view.geometry import TubeGeometry  # noqa: PLC0415  (views are optional)
-
         mesh = self.fe.mesh
         n_nodes = len(mesh.nodes_m)
         full = np.zeros((6 * n_nodes, self.n_modes))

@@ -8,7 +8,7 @@ Only this package knows the entity paths and the blueprint (:mod:`vmeter.view.la
 >>> sink.close()
 """
 
-from vmeter.view.geometry import TubeGeometry
+from vmeter.model.geometry import TubeGeometry
 from vmeter.view.layout import default_blueprint
 from vmeter.view.meter_view import MeterView
 from vmeter.view.sink import ViewError, ViewSink, open_view

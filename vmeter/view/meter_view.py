@@ -14,8 +14,8 @@ import numpy as np
 import rerun as rr
 
 from vmeter.instrument.block import AXES, MeterBlock
+from vmeter.model.geometry import TubeGeometry
 from vmeter.view import layout as L
-from vmeter.view.geometry import TubeGeometry
 
 _COLORS = {
     "s1": (31, 119, 180), "s2": (255, 127, 14), "re": (44, 160, 44), "im": (214, 39, 40),

@@ -6,63 +6,28 @@ import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 from vmeter.errors import RecordingError
-from vmeter.instrument.block import AXES
-from vmeter.view.geometry import TubeGeometry
 from vmeter.view.sink import ViewSink
 
 
-def model_from_design_toml(toml: str | None):
-    """Rebuild the reduced model from a recording's design file (None without one)."""
-    if not toml:
-        return None
-    from vmeter.model import build_model
-    from vmeter.model.design import loads_design
-
-    return build_model(loads_design(toml, source="<recording design.toml>"))
-
-
-def geometry_from_design_toml(toml: str | None) -> TubeGeometry | None:
-    """Rebuild the tube geometry from a recording's design file (None if it cannot be)."""
-    model = model_from_design_toml(toml)
-    return None if model is None else model.geometry()
-
-
-def recorded_psd(rec, axis: str):
-    """Welch PSD (about 1 Hz resolution) of a recording's casing acceleration along ``axis``.
-
-    Returns
-    -------
-    (f_hz, psd) or None
-        None when the recording has no casing acceleration or it is zero on that axis.
-    """
-    from dsp.spectra import welch_psd
-
-    try:
-        _, a0, fs_hz = rec.acceleration()
-    except RecordingError:
-        return None
-    x = np.asarray(a0, dtype=float)[:, AXES.index(axis)]
-    if x.size < 2 or not np.any(x):
-        return None
-    return welch_psd(x, fs_hz)
-
-
-def show_recording(path: str | Path, sink: ViewSink, model_curves=None) -> int:
+def show_recording(path: str | Path, sink: ViewSink, model_view=None) -> int:
     """Log a recording into ``sink``, every sample at its own time.
 
-    ``.mcap``: the vmeter recording reader rebuilds the blocks, the design file the model (the
-    tube and, with ``model_curves``, the spectra).  ``.rrd``: its chunks are forwarded as they
-    are (the sink adds the vmeter blueprint).
+    ``.mcap``: the vmeter recording reader rebuilds the blocks; ``model_view`` says what to show
+    of the recording's model.  ``.rrd``: its chunks are forwarded as they are (the sink adds the
+    vmeter blueprint).  The view computes nothing: the model and its spectra come from
+    ``model_view``.
 
     Parameters
     ----------
-    model_curves : callable, optional
-        ``model_curves(model, psd, axis) -> dict`` of :meth:`ViewSink.log_model` keywords
-        (:func:`vmeter.app.model_curves`); given the recording's Welch PSD of the casing
-        acceleration along the run's axis (None if there is none).
+    path : str or Path
+        A ``.mcap`` or ``.rrd`` file.
+    sink : ViewSink
+        Where to log.
+    model_view : callable, optional
+        ``model_view(recording) -> (geometry, curves, notes)``: the tube geometry (or None),
+        the keywords of :meth:`ViewSink.log_model` and warnings to print
+        (:func:`vmeter.app.recording_model_view`).
 
     Returns
     -------
@@ -77,7 +42,7 @@ def show_recording(path: str | Path, sink: ViewSink, model_curves=None) -> int:
     if p.suffix == ".rrd":
         return _show_rrd(p, sink)
     if p.suffix == ".mcap":
-        return _show_mcap(p, sink, model_curves)
+        return _show_mcap(p, sink, model_view)
     raise RecordingError(f"{p}: expected a .mcap or .rrd file")
 
 
@@ -99,11 +64,7 @@ def _warn(msg: str) -> None:
     print(f"vmeter view: warning: {msg}", file=sys.stderr)
 
 
-def _first_line(exc: Exception) -> str:
-    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-
-
-def _show_mcap(p: Path, sink: ViewSink, model_curves=None) -> int:
+def _show_mcap(p: Path, sink: ViewSink, model_view=None) -> int:
     from vmeter.io.recording import RecoveredRecordingWarning, open_recording
 
     with warnings.catch_warnings(record=True) as caught:
@@ -111,21 +72,11 @@ def _show_mcap(p: Path, sink: ViewSink, model_curves=None) -> int:
         rec = open_recording(p)
     for w in caught:
         _warn(str(w.message))
-    model = geometry = None
-    try:
-        model = model_from_design_toml(rec.design_toml)
-        geometry = None if model is None else model.geometry()
-    except Exception as exc:  # a view without the tube is still a view
-        _warn(f"no tube view or model spectra, the recording's design does not build "
-              f"({_first_line(exc)})")
-    curves = {}
-    if model is not None and model_curves is not None:
-        run = rec.config.get("run", {}) if isinstance(rec.config, dict) else {}
-        axis = run.get("axis") if run.get("axis") in AXES else "ay"
-        try:
-            curves = model_curves(model, recorded_psd(rec, axis), axis)
-        except Exception as exc:  # the time series are still worth showing
-            _warn(f"no model spectra ({_first_line(exc)})")
+    geometry, curves = None, {}
+    if model_view is not None:
+        geometry, curves, notes = model_view(rec)
+        for note in notes:
+            _warn(note)
     sink.log_model(geometry, **curves)
     n = 0
     for block in rec.blocks():

@@ -23,7 +23,7 @@ import rerun as rr
 
 from vmeter.errors import VmeterError
 from vmeter.instrument.block import MeterBlock
-from vmeter.view.geometry import TubeGeometry
+from vmeter.model.geometry import TubeGeometry
 from vmeter.view.layout import default_blueprint
 from vmeter.view.meter_view import MeterView, merge_blocks
 

@@ -1,4 +1,4 @@
-"""Tube geometry for the 3D view: rest shape, mode shapes, sensor and actuator points."""
+"""Tube geometry: rest shape, mode shapes, sensor and actuator points (what a 3D view draws)."""
 
 from __future__ import annotations
 
