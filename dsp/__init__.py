@@ -15,7 +15,9 @@ generators
     Seeded, split-invariant excitation: band-limited white noise, PSD-shaped noise, multisine,
     exponential sweep (Eq 15).
 spectra
-    Welch PSD, band integrals / RMS / cumulative RMS, one-third-octave bands, PSD interpolation.
+    Welch PSD, band integrals / RMS / cumulative RMS, PSD interpolation.
+octave
+    One-third-octave bands (IEC 61260-1, base 10), band RMS ↔ PSD, velocity ↔ acceleration.
 transmissibility
     |T(f)| along a sweep (§3.2, Fig 8), H1 estimate with coherence, noise-floor mask.
 

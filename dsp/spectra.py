@@ -1,5 +1,6 @@
-"""Spectra: Welch PSD, RMS and band integrals of a PSD, one-third-octave bands (IEC 61260,
-base 10), log-log interpolation of a PSD.
+"""Spectra: Welch PSD, RMS and band integrals of a PSD, log-log interpolation of a PSD.
+
+One-third-octave bands live in :mod:`dsp.octave` (the one implementation).
 
 All PSDs are one-sided, units²/Hz, on an increasing frequency axis in Hz.  Integrals treat the
 PSD as piecewise linear between its points (trapezoid rule); a repeated frequency marks a jump
@@ -8,14 +9,11 @@ PSD as piecewise linear between its points (trapezoid rule); a repeated frequenc
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.signal as ss
 
 __all__ = [
-    "welch_psd", "band_integral", "rms_from_psd", "cumulative_rms", "ThirdOctaveBands",
-    "third_octave_bands", "psd_to_third_octave", "third_octave_to_psd", "interpolate_psd",
+    "welch_psd", "band_integral", "rms_from_psd", "cumulative_rms", "interpolate_psd",
 ]
 
 
@@ -100,135 +98,6 @@ def cumulative_rms(f, psd) -> np.ndarray:
     from scipy.integrate import cumulative_trapezoid
 
     return np.sqrt(np.maximum(cumulative_trapezoid(psd, f, initial=0.0, axis=-1), 0.0))
-
-
-# --------------------------------------------------------------------------- 1/3 octave
-
-_NOMINAL_R10 = np.array([1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0])
-
-
-@dataclass(frozen=True)
-class ThirdOctaveBands:
-    """One-third-octave bands, base 10 (IEC 61260-1): exact centre ``1000·10^(x/10)`` Hz for
-    integer band index ``x``, edges ``1000·10^((x ± 1/2)/10)``.
-
-    Attributes
-    ----------
-    index : ndarray of int
-        Band index x (0 → 1 kHz).
-    nominal_hz, centre_hz, lower_hz, upper_hz : ndarray
-    """
-
-    index: np.ndarray
-    nominal_hz: np.ndarray
-    centre_hz: np.ndarray
-    lower_hz: np.ndarray
-    upper_hz: np.ndarray
-
-    def __len__(self) -> int:
-        return int(self.index.shape[0])
-
-    @property
-    def bandwidth_hz(self) -> np.ndarray:
-        return self.upper_hz - self.lower_hz
-
-
-def _bands_from_index(x) -> ThirdOctaveBands:
-    x = np.asarray(x, dtype=int)
-    centre = 1000.0 * 10.0 ** (x / 10.0)
-    lower = 1000.0 * 10.0 ** ((x - 0.5) / 10.0)
-    upper = 1000.0 * 10.0 ** ((x + 0.5) / 10.0)
-    decade = np.floor_divide(x, 10)
-    nominal = _NOMINAL_R10[np.mod(x, 10)] * 1000.0 * 10.0 ** decade.astype(float)
-    nominal = np.round(nominal, 10)
-    return ThirdOctaveBands(x, nominal, centre, lower, upper)
-
-
-def _band_index(f_hz):
-    f = np.asarray(f_hz, dtype=float)
-    if np.any(f <= 0):
-        raise ValueError("band centres must be positive")
-    return np.rint(10.0 * np.log10(f / 1000.0)).astype(int)
-
-
-def third_octave_bands(f_lo: float, f_hi: float) -> ThirdOctaveBands:
-    """The bands whose exact centres lie in [f_lo, f_hi] (tolerant to nominal values, e.g.
-    ``third_octave_bands(10, 500)`` gives 10 … 500 Hz)."""
-    if not (0 < f_lo <= f_hi):
-        raise ValueError(f"need 0 < f_lo <= f_hi, got {f_lo}, {f_hi}")
-    x0 = int(np.ceil(10.0 * np.log10(f_lo / 1000.0) - 0.15))
-    x1 = int(np.floor(10.0 * np.log10(f_hi / 1000.0) + 0.15))
-    return _bands_from_index(np.arange(x0, x1 + 1))
-
-
-def psd_to_third_octave(f, psd, bands: ThirdOctaveBands | None = None):
-    """Band RMS in one-third-octave bands.
-
-    Parameters
-    ----------
-    f, psd : array_like
-        PSD (piecewise linear; repeated frequencies are jumps).
-    bands : ThirdOctaveBands, optional
-        Default: every band that lies entirely inside [f_min, f[-1]], f_min the lowest positive
-        frequency of ``f`` (e.g. the resolution of a Welch PSD).
-
-    Returns
-    -------
-    centre_hz, band_rms : ndarray
-        Exact centres and sqrt(∫ psd df) over each band.
-    """
-    f, psd = _check_fp(f, psd)
-    if bands is None:
-        pos = f[f > 0]
-        if pos.size == 0:
-            raise ValueError("no positive frequency in f")
-        lo = pos[0]
-        x = np.arange(int(np.ceil(10 * np.log10(lo / 1000) + 0.5 - 1e-9)),
-                      int(np.floor(10 * np.log10(f[-1] / 1000) - 0.5 + 1e-9)) + 1)
-        if x.size == 0:
-            raise ValueError("no complete one-third-octave band inside the frequency range")
-        bands = _bands_from_index(x)
-    ms = _segment_integrals(f, psd, bands.lower_hz, bands.upper_hz)
-    return bands.centre_hz, np.sqrt(np.maximum(ms, 0.0))
-
-
-def third_octave_to_psd(centres_hz, band_rms, f_hz=None):
-    """A PSD flat in each one-third-octave band, with the given band RMS.
-
-    Parameters
-    ----------
-    centres_hz : array_like
-        Band centres (exact or nominal; each is snapped to its band index).
-    band_rms : array_like
-    f_hz : array_like, optional
-        Frequencies at which to evaluate the PSD (a point on a shared edge belongs to the upper
-        band; zero outside all bands).  Default: the band edges, each repeated, so that the
-        returned (f, psd) is the exact step function.
-
-    Returns
-    -------
-    f_hz, psd : ndarray
-    """
-    idx = _band_index(centres_hz)
-    rms = np.asarray(band_rms, dtype=float)
-    if rms.shape != idx.shape or idx.ndim != 1:
-        raise ValueError("centres_hz and band_rms must be 1-D of equal length")
-    order = np.argsort(idx)
-    idx, rms = idx[order], rms[order]
-    if np.any(np.diff(idx) == 0):
-        raise ValueError("two values for the same one-third-octave band")
-    b = _bands_from_index(idx)
-    level = rms**2 / b.bandwidth_hz
-    if f_hz is None:
-        f = np.column_stack([b.lower_hz, b.upper_hz]).ravel()
-        return f, np.repeat(level, 2)
-    f = np.asarray(f_hz, dtype=float)
-    psd = np.zeros_like(f)
-    for k in range(len(b)):
-        last = k == len(b) - 1
-        inside = (f >= b.lower_hz[k]) & ((f < b.upper_hz[k]) | (last & (f == b.upper_hz[k])))
-        psd[inside] = level[k]
-    return f, psd
 
 
 # --------------------------------------------------------------------------- interpolation

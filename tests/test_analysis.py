@@ -7,10 +7,13 @@ import pytest
 import scipy.integrate
 import scipy.signal
 
+from dsp.filters import lowpass_response
 from vmeter import analysis as an
+from vmeter.experiments.paper import TABLE1 as PAPER_TABLE1
 
-#: Table 1 of the paper: disturbance RMS (m/s²) and the model's σ_Δφ (mrad), experiments 3–5.
-TABLE1 = [(0.0377, 0.826), (0.1492, 3.525), (0.2977, 7.024)]
+#: Table 1 of the paper: disturbance RMS (m/s²) and the model's σ_Δφ (mrad) of the flat
+#: experiments 3–5 (1–2 were not flat; see vmeter.experiments.disturbances).
+TABLE1 = [(r.disturbance_rms_m_s2, r.model_rad * 1e3) for r in PAPER_TABLE1[2:]]
 
 
 
@@ -102,7 +105,7 @@ def test_fig6_transmissibility_peaks_and_demodulation(air):
     fp_d, _ = _peaks(f, tdm)
     assert np.any(np.abs(fp_d - 42.0) < 0.5)
     assert 20 * np.log10(td(42.0) / td(f3)) < -20.0
-    lpf = an.lowpass_response([42.0 - f3], 5.0, 4, 10_000.0)[0]
+    lpf = lowpass_response([42.0 - f3], 5.0, 4, 10_000.0)[0]
     assert td(42.0) == pytest.approx(abs(lpf) * np.abs(an.transmissibility(air, [42.0], demod=False))[0], rel=1e-9)
     # inside the pass band the demodulator hardly changes it (4th-order Butterworth, 5 Hz)
     assert td(f3 + 1.0) == pytest.approx(np.abs(an.transmissibility(air, [f3 + 1.0], demod=False))[0], rel=1e-3)
@@ -115,10 +118,10 @@ def test_lowpass_response_is_a_digital_butterworth():
     """|H|² = 1/(1 + (tan(πf/fs)/tan(πf_c/fs))^2N) for the bilinear Butterworth; H(−f) = H(f)*."""
     fs, fc, order = 10_000.0, 5.0, 4
     f = np.array([-7.0, -1.0, 0.0, 2.0, 5.0, 20.0, 46.0])
-    h = an.lowpass_response(f, fc, order, fs)
+    h = lowpass_response(f, fc, order, fs)
     ref = 1 / np.sqrt(1 + (np.tan(np.pi * np.abs(f) / fs) / np.tan(np.pi * fc / fs)) ** (2 * order))
     np.testing.assert_allclose(np.abs(h), ref, rtol=1e-9)
-    np.testing.assert_allclose(h[[0, 1]], np.conj(an.lowpass_response([7.0, 1.0], fc, order, fs)), rtol=1e-12)
+    np.testing.assert_allclose(h[[0, 1]], np.conj(lowpass_response([7.0, 1.0], fc, order, fs)), rtol=1e-12)
 
 
 @pytest.mark.parametrize("rms, paper_mrad", TABLE1)
@@ -150,7 +153,7 @@ def test_sigma_dphi_by_independent_quadrature(air):
 def test_cumulative_rms_and_flat_psd(air):
     f, psd = an.flat_psd(0.0377)
     assert np.sqrt(np.trapezoid(psd, f)) == pytest.approx(0.0377, rel=1e-12)
-    c = an.cumulative_rms(air, f, psd)
+    c = an.cumulative_sigma_dphi(air, f, psd)
     assert c[0] == 0.0 and np.all(np.diff(c) >= 0)
     assert c[-1] == an.sigma_dphi(air, f, psd)
     # almost all of it comes from the 88 ± 10 Hz band
@@ -175,5 +178,5 @@ def test_coarse_psd_grid_does_not_miss_the_peaks(air):
     g = an.integration_grid(air, [10.0, 500.0])
     assert g[0] == 10.0 and g[-1] == 500.0 and np.all(np.diff(g) > 0)
     # at the PSD's own points the running value is reported
-    c = an.cumulative_rms(air, [10.0, 255.0, 500.0], psd[:3])
+    c = an.cumulative_sigma_dphi(air, [10.0, 255.0, 500.0], psd[:3])
     assert c.shape == (3,) and c[-1] == pytest.approx(dense, rel=1e-3)

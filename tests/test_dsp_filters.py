@@ -27,8 +27,22 @@ def test_dsp_imports_nothing_from_vmeter():
 
 
 def test_lowpass_sos_is_butterworth():
-    sos = lowpass_sos(5.0, 4, 1e4)
-    np.testing.assert_allclose(sos, ss.butter(4, 5.0, fs=1e4, output="sos"))
+    # Closed form of the bilinear Butterworth, not the butter() call it wraps: poles
+    # z = (1 + s/2fs)/(1 − s/2fs) of the prewarped analog poles s_k = Ω_c·e^{jπ(2k+N+1)/2N},
+    # Ω_c = 2 fs tan(π fc/fs); all N zeros at z = −1; unit gain at DC.
+    fc, order, fs = 5.0, 4, 1e4
+    sos = lowpass_sos(fc, order, fs)
+    assert sos.shape == (order // 2, 6)
+    wc = 2 * fs * np.tan(np.pi * fc / fs)
+    s_k = wc * np.exp(1j * np.pi * (2 * np.arange(order) + order + 1) / (2 * order))
+    z_ref = (1 + s_k / (2 * fs)) / (1 - s_k / (2 * fs))
+    poles = np.concatenate([np.roots(sec[3:]) for sec in sos])
+    zeros = np.concatenate([np.roots(sec[:3]) for sec in sos])
+    key = lambda z: (round(z.real, 9), round(z.imag, 9))  # noqa: E731
+    np.testing.assert_allclose(sorted(poles, key=key), sorted(z_ref, key=key), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(zeros, -1.0, atol=1e-3)  # a 4-fold root: sqrt(eps)-accurate
+    dc = np.prod([np.sum(sec[:3]) / np.sum(sec[3:]) for sec in sos])
+    assert dc == pytest.approx(1.0, rel=1e-9)
     h = lowpass_response(np.array([5.0]), 5.0, 4, 1e4)
     assert abs(abs(h[0]) - 1 / np.sqrt(2)) < 1e-9  # −3 dB at the cut-off
 

@@ -5,10 +5,7 @@ from dsp.spectra import (
     band_integral,
     cumulative_rms,
     interpolate_psd,
-    psd_to_third_octave,
     rms_from_psd,
-    third_octave_bands,
-    third_octave_to_psd,
     welch_psd,
 )
 
@@ -39,53 +36,6 @@ def test_band_integral_closed_forms():
     np.testing.assert_allclose(c**2, exact(0.0, f), rtol=1e-13)
     with pytest.raises(ValueError):
         band_integral(f, psd, 50.0, 10.0)
-
-
-def test_third_octave_bands_iec_61260():
-    b = third_octave_bands(10.0, 500.0)
-    nominal = [10, 12.5, 16, 20, 25, 31.5, 40, 50, 63, 80, 100, 125, 160, 200, 250, 315, 400,
-               500]
-    np.testing.assert_array_equal(b.nominal_hz, nominal)
-    np.testing.assert_allclose(b.centre_hz[b.index == 0], 1000.0)
-    np.testing.assert_allclose(b.upper_hz / b.lower_hz, 10 ** 0.1)
-    np.testing.assert_allclose(np.sqrt(b.upper_hz * b.lower_hz), b.centre_hz)
-    np.testing.assert_array_equal(b.upper_hz[:-1], b.lower_hz[1:])  # contiguous, exactly
-    # exact centres within 2 % of the nominal ones
-    assert np.max(np.abs(b.centre_hz / b.nominal_hz - 1)) < 0.02
-    assert len(third_octave_bands(0.9, 1.1)) == 1
-
-
-def test_third_octave_round_trips():
-    rng = np.random.default_rng(0)
-    b = third_octave_bands(1.0, 1000.0)
-    rms = rng.uniform(0.01, 1.0, len(b))
-    f, psd = third_octave_to_psd(b.nominal_hz, rms)
-    c, rms2 = psd_to_third_octave(f, psd)
-    np.testing.assert_allclose(c, b.centre_hz)
-    np.testing.assert_allclose(rms2, rms, rtol=1e-12)
-    # the other way: a band-flat PSD on a fine grid (edges included) survives both steps
-    grid = np.unique(np.r_[np.geomspace(b.lower_hz[0], b.upper_hz[-1], 4000), b.lower_hz,
-                           b.upper_hz])
-    _, p_grid = third_octave_to_psd(b.centre_hz, rms, grid)
-    f_step, p_step = third_octave_to_psd(*psd_to_third_octave(f, psd, bands=b))
-    interior = np.ones(grid.size, bool)
-    interior[np.isin(grid, b.lower_hz[1:])] = False  # edges: the step function jumps there
-    _, p_back = third_octave_to_psd(b.centre_hz, psd_to_third_octave(f_step, p_step, b)[1],
-                                    grid)
-    np.testing.assert_allclose(p_back[interior], p_grid[interior], rtol=1e-12)
-    # total power is preserved
-    assert band_integral(f, psd) == pytest.approx(np.sum(rms**2), rel=1e-12)
-
-
-def test_psd_to_third_octave_of_white_psd():
-    f = np.linspace(0, 2000, 200_001)
-    c, r = psd_to_third_octave(f, np.full_like(f, 1e-3))
-    b = third_octave_bands(0.01, 1600.0)  # default: every complete band inside [0, 2000]
-    np.testing.assert_allclose(c, b.centre_hz[b.lower_hz >= 0.01])
-    np.testing.assert_allclose(r, np.sqrt(1e-3 * b.bandwidth_hz[b.lower_hz >= 0.01]), rtol=1e-9)
-    b = third_octave_bands(10.0, 500.0)
-    _, r = psd_to_third_octave(f, np.full_like(f, 1e-3), bands=b)
-    np.testing.assert_allclose(r, np.sqrt(1e-3 * b.bandwidth_hz), rtol=1e-9)
 
 
 def test_interpolate_psd_loglog_exact_for_power_laws():

@@ -167,13 +167,27 @@ def test_table1_one_experiment_measured_equals_eq16_without_noise_or_range(air):
 
 
 def test_disturbance_shapes_reproduce_the_papers_ratio(air):
-    """Exps 1–2 hold less power near 88 Hz: our Eq 16 / RMS follows the paper's model / RMS."""
+    """Every disturbance has the paper's RMS.  Exps 3–5 are flat: our Eq 16 against the paper's
+    model column is an independent comparison there.  Exps 1–2 are *fitted* to that column (the
+    share of the RMS in the flat band is chosen from it), so comparing them with it would be
+    circular; what is tested instead is the physics the fit relies on: the 25 Hz platform peak,
+    far from f₃, adds RMS but (almost) no error (Fig 6), so σ_Δφ is that of the flat part alone.
+    """
     d, m = air
     for dist, row in zip(table1_disturbances(), TABLE1):
         f, p = dist.psd()
         assert abs(np.sqrt(np.trapezoid(p, f)) / row.disturbance_rms_m_s2 - 1) < 1e-9
-        ours = analysis.sigma_dphi(m, f, p) / row.disturbance_rms_m_s2
-        assert abs(ours / (row.model_rad / row.disturbance_rms_m_s2) - 1) < 0.30, dist.experiment
+        ours = analysis.sigma_dphi(m, f, p)
+        if row.experiment >= 3:
+            assert dist.band_fraction == 1.0
+            assert abs(ours / row.model_rad - 1) < 0.30, dist.experiment
+        else:
+            assert 0.05 < dist.band_fraction < 0.95
+            assert np.trapezoid(p[f > 40.0], f[f > 40.0]) < 1.05 * (
+                dist.band_fraction * row.disturbance_rms_m_s2) ** 2
+            fl, pl = analysis.flat_psd(dist.band_fraction * row.disturbance_rms_m_s2)
+            flat_only = analysis.sigma_dphi(m, fl, pl)
+            assert abs(ours / flat_only - 1) < 0.02, (dist.experiment, ours / flat_only)
 
 
 # --------------------------------------------------------------------------- CLI

@@ -248,4 +248,16 @@ def test_casing_translation_moves_the_whole_tube_mass(dry_straight):
         carried = r @ fe.M @ r
         # the clamped end nodes each keep half an element's lumped share, ≈ m·h/2 each
         assert carried == pytest.approx(m_t * L_M * (1 - 1.0 / N_EL), rel=0.02)
-    np.testing.assert_allclose(fe.M12, fe.M @ fe.R)
+    # M12 against rigid casing motion built here from the node positions (Eq 3): a translation
+    # moves every free node by a0; a rotation α about the reference point p moves node x by
+    # α × (x − p) and turns it by α.
+    nodes = fe.mesh.nodes_m[1:-1]  # the free nodes (both ends clamped)
+    p = np.asarray(d.model.reference_point_m, float)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        a0 = rng.standard_normal(6)
+        u = np.zeros((len(nodes), 6))
+        u[:, :3] = a0[:3] + np.cross(a0[3:], nodes - p)
+        u[:, 3:] = a0[3:]
+        np.testing.assert_allclose(fe.M12 @ a0, fe.M @ u.ravel(), rtol=1e-12,
+                                   atol=1e-12 * np.abs(fe.M @ u.ravel()).max())

@@ -32,7 +32,11 @@ def test_mass_normalised_modes(air):
 def test_reduced_coriolis_matrix(water):
     """Fig 3(b): skew-symmetric, zero at zero flow, linear in Φ; mode 3 ↔ modes 1, 4, not 2."""
     g = water.G_red
-    assert np.max(np.abs(g + g.T)) == 0.0
+    # the projection of the assembled FE gyroscopic matrix is skew by itself (the model then
+    # removes the round-off), and the model's G is that projection
+    proj = water.V.T @ water.fe.G_per_flow @ water.V
+    assert np.max(np.abs(proj + proj.T)) <= 1e-10 * np.max(np.abs(proj))
+    np.testing.assert_allclose(g, proj, rtol=0, atol=1e-10 * np.max(np.abs(proj)))
     n = water.n_modes
     damping = np.diag(2 * water.zeta * water.omega_rad_s)
     _, c0 = water.modal_matrices(0.0)

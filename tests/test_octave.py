@@ -23,6 +23,17 @@ def test_nominal_and_exact_centres_follow_iec_61260():
     assert len(oc.third_octave_bands(1.0, 1000 * 10 ** (-10.5 / 10) * 1.001)) == 21
 
 
+def test_bands_10_to_500_hz_nominal_and_contiguous():
+    b = oc.third_octave_bands(10.0, 500.0)
+    nominal = [10, 12.5, 16, 20, 25, 31.5, 40, 50, 63, 80, 100, 125, 160, 200, 250, 315, 400,
+               500]
+    np.testing.assert_array_equal(b.nominal_hz, nominal)
+    np.testing.assert_allclose(oc.bands_from_index([0]).centre_hz, 1000.0)
+    np.testing.assert_allclose(b.upper_hz / b.lower_hz, 10 ** 0.1)
+    np.testing.assert_allclose(b.upper_hz[:-1], b.lower_hz[1:], rtol=1e-15)
+    assert len(oc.third_octave_bands(0.9, 1.1)) == 1
+
+
 def test_band_rms_of_flat_psd_is_closed_form():
     f = np.linspace(0.0, 2000.0, 20001)
     s0 = 3e-4

@@ -129,7 +129,7 @@ def test_model_spectra_in_the_file_are_the_models(run):
     static, meter = run["static"], run["meter"]
     model = meter.model
     f, p = run["psd"]
-    sigma = analysis.cumulative_rms(model, f, p, "ay", demod=True) * L.MRAD_PER_RAD
+    sigma = analysis.cumulative_sigma_dphi(model, f, p, "ay", demod=True) * L.MRAD_PER_RAD
     pts = np.array(static["/" + L.CUM_RMS + "/0_cumulative_RMS_of"]["LineStrips2D:strips"][0][0],
                    dtype=float)
     (lx0, lx1), (ybot, ytop) = plot_ranges([("", f, sigma, None)], "linear")

@@ -54,7 +54,7 @@ TABLE1_DURATION_S = 25.0
 
 def shipped_design(fs_hz: float = 2000.0):
     """The default design at ``fs_hz`` keeping only the modes below 0.45·fs (see the notes)."""
-    from vmeter.offline import meter_model  # noqa: PLC0415
+    from vmeter.offline import meter_model
 
     d = default_design()
     d = dataclasses.replace(d, name=d.name + f" ({fs_hz / 1000:g} kHz electronics)",
@@ -104,7 +104,7 @@ def make_sweep(out: Path, force: bool, command: str, seed: int = 1) -> Path:
     design = shipped_design()
     path = out / "sweep-35-100hz.mcap"
     try:
-        from vmeter.experiments.sweep import SweepConfig, run_sweep  # noqa: PLC0415
+        from vmeter.experiments.sweep import SweepConfig, run_sweep
     except ImportError:
         run_sweep = None
     if run_sweep is not None:
@@ -137,7 +137,7 @@ def make_table1(out: Path, force: bool, command: str) -> list[Path]:
     multisine disturbances, one ≈20 s measurement period each), else flat-PSD noise."""
     design = shipped_design()
     try:
-        from vmeter.experiments.table1 import (  # noqa: PLC0415
+        from vmeter.experiments.table1 import (
             run_one,
             table1_disturbances,
             table1_recording_name,
@@ -145,7 +145,7 @@ def make_table1(out: Path, force: bool, command: str) -> list[Path]:
     except ImportError:
         run_one = None
     if run_one is not None:
-        from vmeter.offline import meter_model  # noqa: PLC0415
+        from vmeter.offline import meter_model
 
         model = meter_model(design)
         paths = []

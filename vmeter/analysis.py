@@ -18,8 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
-import scipy.signal
 
+from dsp import spectra
+from dsp.filters import lowpass_response
 from vmeter.model.modal import AXES, INPUTS, OUTPUTS, ReducedModel
 
 
@@ -108,14 +109,6 @@ def sensitivity(model: ReducedModel, mass_flow_kg_s: float | None = None) -> flo
     return dphi_at(model, f3, phi) / phi
 
 
-def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.ndarray:
-    """Complex response of the demodulator's Butterworth low-pass at (signed) baseband frequencies."""
-    sos = scipy.signal.butter(order, cutoff_hz, fs=fs_hz, output="sos")
-    f = np.asarray(f_hz, dtype=float)
-    _, h = scipy.signal.sosfreqz(sos, worN=np.abs(f), fs=fs_hz)
-    return np.where(f >= 0, h, np.conj(h))
-
-
 def transmissibility(model: ReducedModel, f_hz, axis: str = "ay", demod: bool = True,
                      mass_flow_kg_s: float = 0.0, f_drive_hz: float | None = None) -> np.ndarray:
     """T_Δφ,a0 (Eq 14) for one casing axis, rad per (m/s²) (or per rad/s² for rotations).
@@ -194,8 +187,8 @@ def integration_grid(model: ReducedModel, f_hz, demod: bool = True) -> np.ndarra
     return np.append(grid, f[-1])
 
 
-def cumulative_rms(model: ReducedModel, f_hz, psd, axis: str = "ay", demod: bool = True,
-                   mass_flow_kg_s: float = 0.0) -> np.ndarray:
+def cumulative_sigma_dphi(model: ReducedModel, f_hz, psd, axis: str = "ay", demod: bool = True,
+                          mass_flow_kg_s: float = 0.0) -> np.ndarray:
     """Running σ_Δφ(f) = sqrt(∫₀^f |T|²·PSD dν) at the PSD's frequencies (Eq 16), rad.
 
     The PSD is taken as linear between its points (so its own trapezoid RMS is kept) and the
@@ -205,15 +198,19 @@ def cumulative_rms(model: ReducedModel, f_hz, psd, axis: str = "ay", demod: bool
     f, p = _check_psd(f_hz, psd)
     grid = integration_grid(model, f, demod)
     t2 = np.abs(transmissibility(model, grid, axis, demod, mass_flow_kg_s)) ** 2
-    g = t2 * np.interp(grid, f, p)
-    cum = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(grid))])
-    return np.sqrt(cum[np.searchsorted(grid, f)])
+    cum = spectra.cumulative_rms(grid, t2 * np.interp(grid, f, p))
+    return cum[np.searchsorted(grid, f)]
+
+
+#: Old name of :func:`cumulative_sigma_dphi`; only vmeter/offline.py still calls it (offline
+#: stream): remove when it does not.
+cumulative_rms = cumulative_sigma_dphi
 
 
 def sigma_dphi(model: ReducedModel, f_hz, psd, axis: str = "ay", demod: bool = True,
                mass_flow_kg_s: float = 0.0) -> float:
     """σ_Δφ of Eq 16: RMS phase error caused by an acceleration PSD along one axis, rad."""
-    return float(cumulative_rms(model, f_hz, psd, axis, demod, mass_flow_kg_s)[-1])
+    return float(cumulative_sigma_dphi(model, f_hz, psd, axis, demod, mass_flow_kg_s)[-1])
 
 
 def flat_psd(rms: float, f_lo_hz: float = 10.0, f_hi_hz: float = 500.0, n: int = 4000):

@@ -17,6 +17,7 @@ import numpy as np
 from vmeter import __version__, analysis
 from vmeter.analysis import flat_psd
 from vmeter.errors import VmeterError
+from vmeter.experiments.paper import TABLE1
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import PsdCasing, RunResult, run_meter
 from vmeter.model.design import Design
@@ -103,7 +104,7 @@ def model_curves(model, psd=None, axis: str = "ay", f_max_hz: float = 1000.0):
     if psd is not None:
         fp, pp = (np.asarray(a, dtype=float) for a in psd)
         # Eq 16 over the whole PSD; shown up to f_max_hz (beyond it the demodulated T is ~0)
-        cum = analysis.cumulative_rms(model, fp, pp, axis, demod=True)
+        cum = analysis.cumulative_sigma_dphi(model, fp, pp, axis, demod=True)
         keep = fp <= f_max_hz
         out.update(psd_freq_hz=fp[keep], psd=pp[keep], cum_rms=cum[keep])
     return out
@@ -235,22 +236,12 @@ def print_table(rows, headers, file=sys.stdout) -> None:
             print("  ".join("-" * w for w in widths), file=file)
 
 
-# Table 1 of the paper: disturbance RMS (m/s²), measured and modelled σ_Δφ (rad).
-PAPER_TABLE1 = (
-    (0.0072, 0.041e-3, 0.022e-3),
-    (0.0113, 0.189e-3, 0.194e-3),
-    (0.0377, 0.756e-3, 0.826e-3),
-    (0.1492, 3.184e-3, 3.525e-3),
-    (0.2977, 7.797e-3, 7.024e-3),
-)
-
-
 def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path | None = None,
              live: bool = False, seed: int = 0, file=sys.stdout) -> dict:
     """The main job: the model, Eq 16 for the paper's spectra, and a shaken virtual meter."""
-    import time  # noqa: PLC0415
+    import time
 
-    from vmeter.model import build_model, default_design  # noqa: PLC0415
+    from vmeter.model import build_model, default_design
 
     def say(*a):
         print(*a, file=file, flush=True)
@@ -279,7 +270,8 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
     say(f"\nActuation resonance f3 = {f3:.3f} Hz; sensitivity S = {S:.4g} rad·s/kg (Eq 12)")
     say("\nFlow error predicted for the paper's shaker spectra (flat 10-500 Hz along a_y, Eq 16):")
     rows = []
-    for rms, meas, mod in PAPER_TABLE1:
+    for row in TABLE1:
+        rms, meas, mod = row.disturbance_rms_m_s2, row.measured_rad, row.model_rad
         f, p = flat_psd(rms)
         sig = analysis.sigma_dphi(model, f, p)
         rows.append((f"{rms:.4f}", f"{sig * 1e3:.3f}", f"{mod * 1e3:.3f}", f"{meas * 1e3:.3f}",

@@ -55,7 +55,7 @@ def write_text_atomic(path, text: str) -> Path:
 
 def save_figure(fig, path, dpi: int = 120) -> Path:
     """Save a matplotlib figure as PNG to ``path`` whole or not at all, and close it."""
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt
 
     def write(fd, tmp):
         os.close(fd)
@@ -69,9 +69,9 @@ def save_figure(fig, path, dpi: int = 120) -> Path:
 
 def _plain(x):
     """JSON-ready plain data: numpy scalars and arrays unpacked, non-finite floats as None."""
-    import math  # noqa: PLC0415
+    import math
 
-    import numpy as np  # noqa: PLC0415
+    import numpy as np
 
     if isinstance(x, dict):
         return {str(k): _plain(v) for k, v in x.items()}
@@ -90,6 +90,6 @@ def _plain(x):
 
 def dumps_json(obj, indent: int | None = 2) -> str:
     """Strict JSON for scripts (``--json``): NaN and ±Inf become null, numpy types plain."""
-    import json  # noqa: PLC0415
+    import json
 
     return json.dumps(_plain(obj), indent=indent, allow_nan=False)

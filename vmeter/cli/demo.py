@@ -26,7 +26,7 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from vmeter.app import run_demo  # noqa: PLC0415
+    from vmeter.app import run_demo
 
     run_demo(duration_s=args.duration, rms_m_s2=args.rms, out_dir=args.out, live=args.live,
              seed=args.seed)

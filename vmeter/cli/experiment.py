@@ -14,7 +14,7 @@ NAMES = ("sweep", "table1", "fig6", "fig9", "all")
 
 
 def register(subparsers) -> None:
-    from vmeter.cli.run import add_model_flags  # noqa: PLC0415
+    from vmeter.cli.run import add_model_flags
 
     p = subparsers.add_parser(
         "experiment", help="the paper's shaker experiments on the virtual meter (Fig 6, 8, 9, Table 1)",
@@ -65,16 +65,16 @@ def _check(args) -> None:
 
 def _run(args) -> int:
     _check(args)
-    from vmeter.cli.run import load_design_from_args  # noqa: PLC0415
-    from vmeter.experiments.paper import SWEEP_DURATION_S  # noqa: PLC0415
-    from vmeter.experiments.report import (  # noqa: PLC0415
+    from vmeter.cli.run import load_design_from_args
+    from vmeter.experiments.paper import SWEEP_DURATION_S
+    from vmeter.experiments.report import (
         ALL_SWEEP_S,
         Options,
         run_experiment_named,
         table1_json_rows,
     )
-    from vmeter.experiments.sweep import SweepConfig  # noqa: PLC0415
-    from vmeter.experiments.table1 import DEFAULT_PERIODS, FULL_PERIODS  # noqa: PLC0415
+    from vmeter.experiments.sweep import SweepConfig
+    from vmeter.experiments.table1 import DEFAULT_PERIODS, FULL_PERIODS
 
     design = load_design_from_args(args)
     if args.f2 >= 0.5 * design.electronics.fs_hz:
@@ -94,7 +94,7 @@ def _run(args) -> int:
                                     amplitude_m_s2=args.amplitude, seed=args.seed),
                   periods=periods)
     opt.sweep.validate()
-    from vmeter.model.modal import build_model  # noqa: PLC0415
+    from vmeter.model.modal import build_model
 
     model = build_model(design)
     res = run_experiment_named(args.name, design, model, opt)
@@ -135,7 +135,7 @@ def _run(args) -> int:
 
 
 def _print_table1(rows) -> None:
-    from vmeter.app import print_table  # noqa: PLC0415
+    from vmeter.app import print_table
 
     print("Table 1 on the virtual meter (mrad):")
     print_table([(r.experiment, f"{r.disturbance_rms_m_s2:g}", f"{r.measured_rms_rad * 1e3:.4f}",
@@ -145,6 +145,8 @@ def _print_table1(rows) -> None:
                  for r in rows],
                 ["exp", "RMS m/s2", "measured", "Eq 16", "ratio", "no range", "at range",
                  "paper meas.", "paper Eq 16"])
+    print("(rows 1-2: the disturbance shapes are fitted to the paper's Eq 16 column, so 'Eq 16' "
+          "matches 'paper Eq 16' there by construction; rows 3-5 are flat and compare independently)")
 
 
 def _print_sweep(s: dict) -> None:

@@ -15,18 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from vmeter.errors import InputDataError, VmeterError
-from vmeter.instrument.block import AXES
-
-#: Table 1 of the paper: experiment, disturbance RMS (m/s²), measured and modelled σ (mrad).
-TABLE1 = (
-    (1, 0.0072, 0.041, 0.022),
-    (2, 0.0113, 0.189, 0.194),
-    (3, 0.0377, 0.756, 0.826),
-    (4, 0.1492, 3.184, 3.525),
-    (5, 0.2977, 7.797, 7.024),
-)
-#: The paper's multisine band (§3.3).
-FLAT_BAND_HZ = (10.0, 500.0)
+from vmeter.experiments.paper import TABLE1
+from vmeter.experiments.paper import TABLE1_BAND_HZ as FLAT_BAND_HZ
+from vmeter.model.modal import AXES
 
 
 def register(subparsers) -> None:
@@ -64,7 +55,7 @@ def _common(p) -> None:
 
 
 def _model(args):
-    from vmeter.model import build_model, load_design  # noqa: PLC0415  (heavy: only when run)
+    from vmeter.model import build_model, load_design  # (heavy: only when run)
     design = load_design(args.design)
     if args.fluid is not None:
         design = design.with_fluid(args.fluid)
@@ -84,7 +75,7 @@ def _model(args):
 
 def _sensitivity(model, flow):
     """S at the given flow (or 1 % of full scale); None when the tube holds no fluid."""
-    from vmeter import analysis  # noqa: PLC0415
+    from vmeter import analysis
     if model.fe.fluid_mass_per_m <= 0:
         return None
     try:
@@ -132,7 +123,7 @@ def _check_output(path: str | None, flag: str, inputs) -> Path | None:
 
 
 def cmd_modes(args) -> int:
-    from vmeter import analysis  # noqa: PLC0415
+    from vmeter import analysis
     model, flow = _model(args)
     s = _sensitivity(model, flow)
     f_act = analysis.actuation_frequency_hz(model, flow)
@@ -166,8 +157,8 @@ def _frequencies(args) -> np.ndarray:
 
 
 def cmd_response(args) -> int:
-    from vmeter import analysis  # noqa: PLC0415
-    from vmeter.psdfile import write_text_atomic  # noqa: PLC0415
+    from vmeter import analysis
+    from vmeter.psdfile import write_text_atomic
     csv_path = _check_output(args.csv, "--csv", [args.design])
     png_path = _check_output(args.png, "--png", [args.design, args.csv])
     f = _frequencies(args)
@@ -236,14 +227,14 @@ def _plot(path: Path, model, f, t, td, axis, unit, f3) -> None:
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
-    from vmeter.files import save_figure  # noqa: PLC0415
+    from vmeter.files import save_figure
 
     save_figure(fig, path, dpi=100)
 
 
 def cmd_estimate(args) -> int:
-    from vmeter import analysis  # noqa: PLC0415
-    from vmeter.psdfile import read_psd_csv  # noqa: PLC0415
+    from vmeter import analysis
+    from vmeter.psdfile import read_psd_csv
     if args.rms is not None and not (math.isfinite(args.rms) and args.rms >= 0):
         raise VmeterError(f"--rms: must be a finite RMS acceleration >= 0, got {args.rms}")
     psd_data = read_psd_csv(args.psd) if args.psd else None
@@ -283,10 +274,12 @@ def cmd_estimate(args) -> int:
         return 0
 
     cases = []
-    for exp, rms, measured, modelled in TABLE1:
+    for row in TABLE1:
+        rms = row.disturbance_rms_m_s2
         sig, sflow = one(*analysis.flat_psd(rms, *FLAT_BAND_HZ))
-        cases.append({"experiment": exp, "rms_m_s2": rms, "sigma_dphi_rad": sig, "sigma_flow_kg_s": sflow,
-                      "paper_measured_mrad": measured, "paper_model_mrad": modelled})
+        cases.append({"experiment": row.experiment, "rms_m_s2": rms, "sigma_dphi_rad": sig,
+                      "sigma_flow_kg_s": sflow, "paper_measured_mrad": row.measured_rad * 1e3,
+                      "paper_model_mrad": row.model_rad * 1e3})
     out = head | {
         "spectrum": f"paper Table 1: flat {FLAT_BAND_HZ[0]:g}-{FLAT_BAND_HZ[1]:g} Hz",
         "cases": cases,

@@ -21,7 +21,7 @@ def add_model_flags(p) -> None:
 
 
 def load_design_from_args(args):
-    from vmeter.model.design import load_design  # noqa: PLC0415
+    from vmeter.model.design import load_design
 
     d = load_design(args.design)
     if getattr(args, "fluid", None):
@@ -51,7 +51,7 @@ def view_options(args) -> dict:
 
 
 def register(subparsers) -> None:
-    from vmeter.cli.view import add_view_flags  # noqa: PLC0415
+    from vmeter.cli.view import add_view_flags
 
     p = subparsers.add_parser(
         "run", help="run the virtual meter in the time domain",
@@ -77,9 +77,9 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    import math  # noqa: PLC0415
+    import math
 
-    from vmeter.app import RunRequest, execute_run, save_npz  # noqa: PLC0415
+    from vmeter.app import RunRequest, execute_run, save_npz
 
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise VmeterError(f"--duration {args.duration}: must be a positive number of seconds")
@@ -88,7 +88,7 @@ def _run(args) -> int:
     design = load_design_from_args(args)
     psd = None
     if args.psd is not None:
-        from vmeter.psdfile import read_psd_csv  # noqa: PLC0415
+        from vmeter.psdfile import read_psd_csv
 
         psd = read_psd_csv(args.psd)
     live = bool(args.live or args.connect or args.spawn)

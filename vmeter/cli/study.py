@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 from vmeter.errors import VmeterError
@@ -90,8 +89,8 @@ def _study(args) -> int:
 
 
 def _site(args) -> int:
-    from vmeter.instrument.block import AXES
     from vmeter.model.design import load_design
+    from vmeter.model.modal import AXES
     from vmeter.studies.site import assess_site
     from vmeter.studies.spectra import load_spectrum
 
@@ -164,9 +163,7 @@ def _optimize(args) -> int:
         print(f"best: S {res.row['sensitivity_rad_s_kg']:.4g} rad·s/kg, error {res.row[col] * 3.6e6:.4g} g/h "
               f"({res.improvement:.2f}x lower), {res.n_evaluations} evaluations -> {out}")
         print("  " + ", ".join(f"{k}={v:.4g}" for k, v in res.overrides.items()))
-        if check and check.get("available"):
+        if check is not None:
             print(f"time domain ({check['duration_s']:g} s): {check['simulated_kg_s'] * 3.6e6:.4g} g/h, "
                   f"{check['ratio']:.3f}x the prediction ({'within' if check['within_15pct'] else 'NOT within'} 15%)")
-        elif check is not None:
-            print("time domain check: not available (vmeter.instrument.simulate missing)", file=sys.stderr)
     return 0

@@ -216,7 +216,9 @@ def report_markdown(design: Design, model, opt: Options, res: dict, times: dict)
           "* Shapes of the disturbances: experiments 3–5 flat 10–500 Hz; experiments 1 and 2 hold "
           "the fraction (paper model/RMS) / (paper model/RMS of the flat experiments 4, 5) of their "
           "RMS in the flat band (13 %, 73 %) and the rest in a narrow peak at the shaker platform's "
-          "25 Hz suspension mode (see `vmeter.experiments.disturbances`).",
+          "25 Hz suspension mode (see `vmeter.experiments.disturbances`). Those two shapes are "
+          "fitted to the paper's model column, so for rows 1–2 our Eq 16 matches the paper's model "
+          "by construction: only rows 3–5 compare the model with the paper independently.",
           "* Multisines, not random noise: the tone grid puts f₃ a quarter spacing off a tone, so "
           "over each ≈ 20 s measurement period the reading's mean square is exactly Eq 16 for the "
           "tones; with random noise a run of this length scatters by several per cent.",

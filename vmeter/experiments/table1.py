@@ -155,6 +155,6 @@ def table1_recording_name(experiment: int) -> str:
 
 
 def _model(design: Design):
-    from vmeter.model.modal import build_model  # noqa: PLC0415
+    from vmeter.model.modal import build_model
 
     return build_model(design)

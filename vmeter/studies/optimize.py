@@ -122,17 +122,15 @@ def time_domain_check(design, spectrum, predicted_kg_s: float, axis: str = "ay",
                       duration_s: float = 60.0, seed: int = 0) -> dict:
     """Run the time-domain meter on the floor spectrum and compare its reading error.
 
-    Returns ``{"simulated_kg_s", "predicted_kg_s", "ratio", "within_15pct"}``, or
-    ``{"available": False}`` when the instrument has no ``simulate``.
+    Returns ``{"simulated_kg_s", "predicted_kg_s", "ratio", "within_15pct", "dphi_rms_rad",
+    "duration_s"}``.
     """
-    try:
-        from vmeter.instrument import simulate
-    except ImportError:
-        return {"available": False, "predicted_kg_s": predicted_kg_s}
+    from vmeter.instrument import simulate
+
     name, f, psd = spectrum
     summary = simulate(design, duration_s, 0.0, psd=(f, psd), axis=axis, seed=seed)
     sim = float(summary.reading_rms_error_kg_s)
     ratio = sim / predicted_kg_s if predicted_kg_s > 0 else math.inf
-    return {"available": True, "simulated_kg_s": sim, "predicted_kg_s": predicted_kg_s,
+    return {"simulated_kg_s": sim, "predicted_kg_s": predicted_kg_s,
             "ratio": ratio, "within_15pct": bool(abs(ratio - 1.0) <= 0.15),
             "dphi_rms_rad": float(getattr(summary, "dphi_rms_rad", math.nan)), "duration_s": duration_s}

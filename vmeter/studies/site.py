@@ -62,7 +62,7 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay") -> dict:
         Acceleration PSD of the floor along ``axis``.
     designs : sequence of (label, Design)
     """
-    from vmeter.analysis import cumulative_rms, sensitivity
+    from vmeter.analysis import cumulative_sigma_dphi, sensitivity
     from vmeter.model import build_model
 
     try:
@@ -74,7 +74,7 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay") -> dict:
     for label, design in designs:
         model = build_model(design)
         s = float(sensitivity(model))
-        cum = cumulative_rms(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
+        cum = cumulative_sigma_dphi(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
         sig = float(cum[-1])
         out["designs"].append({
             "design": label,

@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 
 from vmeter.errors import DesignError, VmeterError
-from vmeter.instrument.block import AXES
 from vmeter.model.design import Design, load_design, validate
+from vmeter.model.modal import AXES
 
 #: Convenience keys: both points of the pair at x = ±offset on the top bar.
 OFFSET_KEYS = ("sensors.offset_m", "actuator.offset_m")

@@ -18,7 +18,7 @@ import scipy.signal
 
 from vmeter.errors import InputDataError, RecordingError
 from vmeter.floor import CURVES, curve_name, floor_curve
-from vmeter.instrument.block import AXES
+from vmeter.model.modal import AXES
 from vmeter.psdfile import read_psd_csv  # noqa: F401  (one reader for PSD files)
 
 #: Segment length of the Welch estimate of a recording, seconds.
@@ -82,10 +82,8 @@ def load_spectra(sources, axis: str = "ay") -> list[Spectrum]:
 
 def recording_psd(path: str | Path, axis: str = "ay") -> tuple[np.ndarray, np.ndarray]:
     """Welch PSD of the casing acceleration of one axis in a recording."""
-    try:
-        from vmeter.io.recording import open_recording
-    except ImportError:
-        raise RecordingError(f"{path}: reading recordings is not available in this build") from None
+    from vmeter.io.recording import open_recording
+
     rec = open_recording(path)
     t_ns, a0, fs = rec.acceleration()  # (t_ns, a0 (n, 6), fs_hz)
     a = np.asarray(a0, dtype=float)
