@@ -8,11 +8,14 @@ if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
   .venv/bin/python -m pip install -q --upgrade pip >&2
 fi
-# Reinstall when pyproject.toml changed since the last install.
+# Install the exact versions of requirements.lock (tools/lock regenerates it from
+# pyproject.toml), then vmeter itself without letting pip pick other versions.
+# Reinstall when pyproject.toml or the lock changed since the last install.
 stamp=.venv/.vmeter-installed
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-  echo "[setup] installing vmeter and its dependencies into .venv" >&2
-  .venv/bin/python -m pip install -q -e '.[test]' >&2
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ requirements.lock -nt "$stamp" ]; then
+  echo "[setup] installing the locked dependencies (requirements.lock) and vmeter into .venv" >&2
+  .venv/bin/python -m pip install -q -r requirements.lock >&2
+  .venv/bin/python -m pip install -q --no-deps -e . >&2
   touch "$stamp"
 fi
 export PATH="$ROOT/.venv/bin:$PATH"

@@ -18,3 +18,35 @@ class InputDataError(VmeterError):
 
 class RecordingError(VmeterError):
     """A recording that cannot be read: empty, garbage, foreign, wrong schema, missing topic."""
+
+
+def require(module: str, extra: str, what: str):
+    """Import an optional dependency, or fail with one line that names the extra to install.
+
+    Parameters
+    ----------
+    module : str
+        Module to import, e.g. ``"matplotlib.pyplot"``.
+    extra : str
+        The ``vmeter[...]`` extra that brings it (``plots``, ``dask``, ``formats``).
+    what : str
+        What needs it, for the message (e.g. ``"--plot"``).
+
+    Returns
+    -------
+    module
+        The imported module.
+
+    Raises
+    ------
+    VmeterError
+        When the module is not installed.
+    """
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        dist = module.split(".")[0]
+        raise VmeterError(f"{what} needs {dist}, which is not installed "
+                          f"(pip install 'vmeter[{extra}]')") from None

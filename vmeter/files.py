@@ -11,7 +11,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from vmeter.errors import VmeterError
+from vmeter.errors import VmeterError, require
 
 
 def _mode() -> int:
@@ -53,9 +53,22 @@ def write_text_atomic(path, text: str) -> Path:
     return _atomic(path, write)
 
 
+def pyplot(what: str = "figures"):
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (the ``plots`` extra).
+
+    Parameters
+    ----------
+    what : str
+        What needs the figures, for the one-line error when matplotlib is missing.
+    """
+    matplotlib = require("matplotlib", "plots", what)
+    matplotlib.use("Agg")
+    return require("matplotlib.pyplot", "plots", what)
+
+
 def save_figure(fig, path, dpi: int = 120) -> Path:
     """Save a matplotlib figure as PNG to ``path`` whole or not at all, and close it."""
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     def write(fd, tmp):
         os.close(fd)

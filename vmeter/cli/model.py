@@ -200,10 +200,9 @@ def cmd_response(args) -> int:
 
 
 def _plot(path: Path, model, f, t, td, axis, unit, f3) -> None:
-    import matplotlib
+    from vmeter.files import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot("--png")
 
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     bottom = max(t.min(), 1e-300) * 1e-4

@@ -17,12 +17,9 @@ COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd")
 
 
 def _plt():
-    import matplotlib
+    from vmeter.files import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot("the experiment figures")
 
 
 def fig6_data(model, axis: str = "ay") -> dict[str, np.ndarray]:

@@ -43,10 +43,9 @@ def write_outputs(out_dir: Path, rows: list[dict], front: list[dict], param_keys
     tmp.replace(out_dir / "pareto.csv")
     if not plots or not rows:
         return []
-    import matplotlib
+    from vmeter.files import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot("study plots")
 
     col = f"flow_error_kg_s:{primary}"
     valid = [r for r in rows if r.get("valid")]

@@ -22,7 +22,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from vmeter.errors import VmeterError
+from vmeter.errors import VmeterError, require
 from vmeter.studies.evaluate import evaluate_point, result_columns
 from vmeter.studies.spec import StudySpec, point_key
 from vmeter.studies.spectra import Spectrum, load_spectra
@@ -44,7 +44,8 @@ def dask_client(scheduler: str | None = None, workers: int = 2):
     The local cluster has ``workers`` worker processes with one thread each (the per-point
     work is single-threaded numpy; BLAS is limited to one thread per process) and no dashboard.
     """
-    from distributed import Client, LocalCluster
+    distributed = require("distributed", "dask", "vmeter study")
+    Client, LocalCluster = distributed.Client, distributed.LocalCluster
 
     if scheduler:
         try:
@@ -228,7 +229,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
 
 
 def _compute(client, spec, spectra, todo, table, run_id, out, progress, done_before, total) -> int:
-    from distributed import as_completed
+    as_completed = require("distributed", "dask", "vmeter study").as_completed
     from tqdm import tqdm
 
     spec_tuples = [(s.name, s.f_hz, s.psd) for s in spectra]
