@@ -28,6 +28,14 @@ from vmeter.errors import DesignError
 FLUIDS = {"air": 1.2, "water": 998.0, "none": 0.0}
 #: The densest fluid a design may name (mercury is 13 534 kg/m³).
 MAX_FLUID_DENSITY_KG_M3 = 15_000.0
+#: Sane magnitudes (a design outside them is a typo, and its arithmetic would overflow).
+MAX_SIZE_M = 10.0            # any length or coordinate
+MAX_ELEMENTS = 600           # FE elements along the tube (dense matrices of 6 DOFs per node)
+MIN_POINT_SEPARATION_M = 1e-6
+MODULUS_RANGE_PA = (1e5, 1e13)
+SOLID_DENSITY_RANGE_KG_M3 = (1.0, 1e5)
+MAX_MASS_FLOW_KG_S = 1e3
+MAX_FS_HZ = 1e8
 
 
 @dataclass(frozen=True)
@@ -369,38 +377,66 @@ def validate(d: Design) -> None:
         if not x > 0:
             raise DesignError(f"{key}: must be > 0, got {x:g}")
 
-    positive("tube.outer_diameter_m", t.outer_diameter_m)
-    positive("tube.wall_m", t.wall_m)
+    def length(key, x, zero_ok=False):
+        if not (x >= 0 if zero_ok else x > 0):
+            raise DesignError(f"{key}: must be {'>=' if zero_ok else '>'} 0, got {x:g}")
+        if x > MAX_SIZE_M:
+            raise DesignError(f"{key}: {x:g} m is not a plausible size (max {MAX_SIZE_M:g} m)")
+
+    def within(key, x, lo, hi, unit):
+        if not lo <= x <= hi:
+            raise DesignError(f"{key}: must be in [{lo:g}, {hi:g}] {unit}, got {x:g}")
+
+    def coordinates(key, pts):
+        a = np.asarray(pts, dtype=float)
+        if np.any(np.abs(a) > MAX_SIZE_M):
+            raise DesignError(f"{key}: coordinates must be within ±{MAX_SIZE_M:g} m")
+
+    def unit_direction(key, v):
+        a = np.asarray(v, dtype=float)
+        if np.any(np.abs(a) > 1e6):
+            raise DesignError(f"{key}: components must be within ±1e6 (a direction, scaled to 1)")
+        if np.linalg.norm(a) < 1e-9:
+            raise DesignError(f"{key}: must not be zero")
+
+    length("tube.outer_diameter_m", t.outer_diameter_m)
+    length("tube.wall_m", t.wall_m)
     if t.wall_m >= t.outer_diameter_m / 2:
         raise DesignError(
             f"tube.wall_m: wall {t.wall_m:g} m must be less than the outer radius {t.outer_diameter_m / 2:g} m"
         )
-    positive("tube.element_length_m", t.element_length_m)
-    if t.bend_radius_m < 0:
-        raise DesignError(f"tube.bend_radius_m: must be >= 0, got {t.bend_radius_m:g}")
+    length("tube.element_length_m", t.element_length_m)
+    length("tube.bend_radius_m", t.bend_radius_m, zero_ok=True)
     if t.window is not None and t.path_m is None:
         w = t.window
         for name in ("leg_height_m", "bottom_width_m", "top_width_m", "height_m"):
-            positive(f"tube.window.{name}", getattr(w, name))
-        if w.leg_gap_m < 0:
-            raise DesignError(f"tube.window.leg_gap_m: must be >= 0, got {w.leg_gap_m:g}")
+            length(f"tube.window.{name}", getattr(w, name))
+        length("tube.window.leg_gap_m", w.leg_gap_m, zero_ok=True)
         if w.leg_gap_m >= w.bottom_width_m:
             raise DesignError("tube.window.leg_gap_m: must be less than bottom_width_m")
     path = d.path()
     key = "tube.path_m" if t.path_m is not None else "tube.window"
     if path.shape[0] < 2:
         raise DesignError(f"{key}: needs at least two points")
+    coordinates(key, path)
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     if np.any(seg < 1e-9):
         i = int(np.argmin(seg))
         raise DesignError(f"{key}: repeated point {i + 1} ({path[i].tolist()})")
+    n_el = float(np.sum(np.ceil(seg / t.element_length_m)))
+    if n_el > MAX_ELEMENTS:
+        raise DesignError(f"tube.element_length_m: {t.element_length_m:g} m makes {n_el:.3g} "
+                          f"elements along the tube (max {MAX_ELEMENTS}); use longer elements")
     m = d.material
-    positive("material.youngs_modulus_pa", m.youngs_modulus_pa)
-    positive("material.density_kg_m3", m.density_kg_m3)
+    within("material.youngs_modulus_pa", m.youngs_modulus_pa, *MODULUS_RANGE_PA, "Pa")
+    within("material.density_kg_m3", m.density_kg_m3, *SOLID_DENSITY_RANGE_KG_M3, "kg/m3")
     if not -1.0 < m.poisson_ratio < 0.5:
         raise DesignError(f"material.poisson_ratio: must be in (-1, 0.5), got {m.poisson_ratio:g}")
     parse_fluid(d.fluid.density_kg_m3)
     positive("flow.nominal_max_kg_s", d.flow.nominal_max_kg_s)
+    within("flow.nominal_max_kg_s", d.flow.nominal_max_kg_s, 0.0, MAX_MASS_FLOW_KG_S, "kg/s")
+    within("flow.mass_flow_kg_s", d.flow.mass_flow_kg_s, -MAX_MASS_FLOW_KG_S, MAX_MASS_FLOW_KG_S,
+           "kg/s")
     if d.flow.mass_flow_kg_s != 0 and d.fluid.density_kg_m3 <= 0:
         raise DesignError("flow.mass_flow_kg_s: a mass flow needs a fluid with a density > 0")
     for z in d.damping.ratio:
@@ -409,22 +445,25 @@ def validate(d: Design) -> None:
     for name, part in (("actuator", d.actuator), ("sensors", d.sensors)):
         if len(part.points_m) != 2:
             raise DesignError(f"{name}.points_m: needs exactly two points")
+        coordinates(f"{name}.points_m", part.points_m)
+        gap = float(np.linalg.norm(np.subtract(*part.points_m)))
+        if gap < MIN_POINT_SEPARATION_M:
+            raise DesignError(f"{name}.points_m: the two points coincide ({gap:.3g} m apart); "
+                              f"they must be two distinct points on the tube")
         for i, p in enumerate(part.points_m):
             dist = distance_to_path(path, np.asarray(p))
             if dist > max(1e-6, 0.5 * t.outer_diameter_m):
                 raise DesignError(
                     f"{name}.points_m: point {i + 1} {list(p)} is not on the tube ({dist * 1e3:.3g} mm away)"
                 )
-        if np.linalg.norm(part.direction) < 1e-12:
-            raise DesignError(f"{name}.direction: must not be zero")
-    positive("actuator.amplitude_m", d.actuator.amplitude_m)
-    positive("sensors.range_m", d.sensors.range_m)
-    if d.sensors.noise_density_m_rthz < 0:
-        raise DesignError("sensors.noise_density_m_rthz: must be >= 0")
+        unit_direction(f"{name}.direction", part.direction)
+    length("actuator.amplitude_m", d.actuator.amplitude_m)
+    length("sensors.range_m", d.sensors.range_m)
+    within("sensors.noise_density_m_rthz", d.sensors.noise_density_m_rthz, 0.0, 1.0, "m/sqrt(Hz)")
     if d.actuator.amplitude_m >= d.sensors.range_m:
         raise DesignError("actuator.amplitude_m: must be below sensors.range_m")
     e = d.electronics
-    positive("electronics.fs_hz", e.fs_hz)
+    within("electronics.fs_hz", e.fs_hz, 1.0, MAX_FS_HZ, "Hz")
     positive("electronics.output_rate_hz", e.output_rate_hz)
     positive("electronics.lpf_cutoff_hz", e.lpf_cutoff_hz)
     if abs(1e9 / e.fs_hz - round(1e9 / e.fs_hz)) > 1e-6:
@@ -438,6 +477,7 @@ def validate(d: Design) -> None:
         raise DesignError(f"electronics.lpf_order: must be 1..12, got {e.lpf_order}")
     if not 1 <= d.model.n_modes <= 60:
         raise DesignError(f"model.n_modes: must be 1..60, got {d.model.n_modes}")
+    coordinates("model.reference_point_m", d.model.reference_point_m)
 
 
 def distance_to_path(path: np.ndarray, p: np.ndarray) -> float:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from vmeter.errors import DesignError
 from vmeter.model.design import Design
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
@@ -122,6 +123,14 @@ def build_mesh(design: Design) -> Mesh:
 
     act = tuple(nearest(p) for p in design.actuator.points_m)
     sen = tuple(nearest(p) for p in design.sensors.points_m)
+    ends = (0, len(nodes) - 1)
+    for name, pair in (("actuator", act), ("sensors", sen)):
+        if pair[0] == pair[1]:
+            raise DesignError(f"{name}.points_m: both points fall on the same FE node; "
+                              "move them apart or use shorter tube.element_length_m")
+        if any(i in ends for i in pair):
+            raise DesignError(f"{name}.points_m: a point sits on a clamped end of the tube, "
+                              "where it cannot move")
     return Mesh(nodes_m=nodes, actuator_nodes=act, sensor_nodes=sen)
 
 
