@@ -286,7 +286,7 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
         f"{rms_m_s2:g} m/s2 RMS (10-500 Hz)" + (" — live, at wall-clock pace" if live else "") + " ...")
     view = {"save": rrd}
     if live:
-        view["live"] = True
+        view.update(live=True, hold=True)  # the viewer keeps the finished run (serve_held)
     req = RunRequest(design=design, duration_s=duration_s, flow_kg_s=0.0, psd=(f, p), seed=seed,
                      realtime=live, record=mcap, view=view, command="vmeter demo",
                      chunk_s=0.05 if live else 1.0, progress=None, kind="demo")

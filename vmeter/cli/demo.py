@@ -27,7 +27,11 @@ def register(subparsers) -> None:
 
 def _run(args) -> int:
     from vmeter.app import run_demo
+    from vmeter.view import serve_held
 
-    run_demo(duration_s=args.duration, rms_m_s2=args.rms, out_dir=args.out, live=args.live,
-             seed=args.seed)
+    try:
+        run_demo(duration_s=args.duration, rms_m_s2=args.rms, out_dir=args.out, live=args.live,
+                 seed=args.seed)
+    finally:
+        serve_held()  # with --live: the finished run stays in the viewer until Ctrl-C
     return 0

@@ -46,8 +46,9 @@ def record_target(args):
 
 
 def view_options(args) -> dict:
+    # hold: when the run ends its live viewer keeps serving it (vmeter.view.serve_held)
     return dict(live=args.live, connect=args.connect, spawn=args.spawn, save=args.save,
-                bind=args.bind, force=args.force)
+                bind=args.bind, force=args.force, hold=args.live)
 
 
 def register(subparsers) -> None:
@@ -79,7 +80,7 @@ def register(subparsers) -> None:
 def _run(args) -> int:
     import math
 
-    from vmeter.app import RunRequest, execute_run, save_npz
+    from vmeter.app import RunRequest, execute_run
 
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise VmeterError(f"--duration {args.duration}: must be a positive number of seconds")
@@ -99,6 +100,18 @@ def _run(args) -> int:
         command=shlex.join(["vmeter", *sys.argv[1:]]), chunk_s=0.05 if live else 1.0,
     )
     result, meter, written = execute_run(req)
+    try:
+        _report(args, design, result, meter, written)
+    finally:
+        from vmeter.view import serve_held
+
+        serve_held()  # with --live: the finished run stays in the viewer until Ctrl-C
+    return 0
+
+
+def _report(args, design, result, meter, written) -> None:
+    from vmeter.app import save_npz
+
     if args.out is not None:
         save_npz(args.out, result, force=args.force)
         written["npz"] = args.out
@@ -106,8 +119,8 @@ def _run(args) -> int:
     if args.json:
         d = s.as_dict()
         d["files"] = {k: str(v) for k, v in written.items()}
-        print(dumps_json(d))
-        return 0
+        print(dumps_json(d), flush=True)
+        return
     S = s.sensitivity_rad_s_kg
     print(f"virtual meter: {design.name}, {design.fluid.name}, {s.duration_s:g} s at "
           f"{meter.fs_hz:g} Hz, drive {meter.f_drive0_hz:.3f} Hz")
@@ -121,4 +134,4 @@ def _run(args) -> int:
     print(f"  speed            {s.realtime_factor:.0f}x real time")
     for k, v in written.items():
         print(f"  wrote {k:5s}      {v}")
-    return 0
+    sys.stdout.flush()

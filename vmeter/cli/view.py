@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 from vmeter.errors import VmeterError
@@ -59,16 +58,7 @@ def _run(args) -> int:
         raise
     print(f"vmeter view: {src}: {n} {'chunks' if src.suffix == '.rrd' else 'blocks'} sent",
           file=sys.stderr)
-    if sink.servers:
-        sink.flush()
-        print("vmeter view: serving; Ctrl-C to stop", file=sys.stderr)
-        t_end = None if args.serve_s is None else time.monotonic() + args.serve_s
-        try:
-            while (t_end is None or time.monotonic() < t_end) and sink.has_live_viewer():
-                time.sleep(0.2)
-                sink.poll()
-        except KeyboardInterrupt:
-            pass
+    sink.serve(args.serve_s)  # with --live: until Ctrl-C (or --serve-s)
     sink.close()
     if args.save is not None:
         print(f"vmeter view: wrote {args.save}", file=sys.stderr)

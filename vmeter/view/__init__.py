@@ -11,6 +11,7 @@ Only this package knows the entity paths and the blueprint (:mod:`vmeter.view.la
 from vmeter.model.geometry import TubeGeometry
 from vmeter.view.layout import default_blueprint
 from vmeter.view.meter_view import MeterView
-from vmeter.view.sink import ViewError, ViewSink, open_view
+from vmeter.view.sink import ViewError, ViewSink, open_view, serve_held
 
-__all__ = ["MeterView", "TubeGeometry", "ViewError", "ViewSink", "default_blueprint", "open_view"]
+__all__ = ["MeterView", "TubeGeometry", "ViewError", "ViewSink", "default_blueprint", "open_view",
+           "serve_held"]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import rerun.blueprint as rrb
 
 from vmeter.instrument.block import AXES
@@ -74,13 +75,46 @@ def raw_range_um(amplitude_m: float | None = None) -> tuple[float, float]:
     return (-top, top)
 
 
-def default_blueprint(raw_amplitude_m: float | None = None) -> rrb.Blueprint:
+#: Vertical field of view of Rerun's 3D camera (degrees) and the margin around the tubes.
+_EYE_FOV_Y_DEG = 55.0
+_EYE_MARGIN = 1.25
+
+
+def tube_offsets(nodes_m) -> dict[str, np.ndarray]:
+    """Where each drawn tube (``TUBE_PARTS``) sits: the second one beside the first, along x."""
+    nodes = np.asarray(nodes_m, dtype=float)
+    width = float(np.ptp(nodes[:, 0]))
+    shift = 1.4 * (width if width > 0 else float(np.max(np.ptp(nodes, axis=0))))
+    return {"total": np.zeros(3), "coriolis": np.array([shift, 0.0, 0.0])}
+
+
+def tube_eye(nodes_m, aspect: float = 1.6) -> rrb.EyeControls3D:
+    """A camera that sees both drawn tubes whole, from the front.
+
+    The window lies in the x–z plane (z up): the eye looks along +y at the middle of the two
+    tubes from far enough that their width (at the panel's ``aspect``) and height fit the
+    field of view with a margin.
+    """
+    nodes = np.asarray(nodes_m, dtype=float)
+    pts = np.vstack([nodes + off for off in tube_offsets(nodes).values()])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * max(float(hi[0] - lo[0]) / aspect, float(hi[2] - lo[2]), 1e-6)
+    dist = _EYE_MARGIN * half / math.tan(math.radians(_EYE_FOV_Y_DEG) / 2.0)
+    return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital,
+                             position=(float(centre[0]), float(centre[1] - dist), float(centre[2])),
+                             look_target=tuple(float(c) for c in centre), eye_up=(0.0, 0.0, 1.0))
+
+
+def default_blueprint(raw_amplitude_m: float | None = None, tube_nodes_m=None) -> rrb.Blueprint:
     """The vmeter layout: time series left and middle, tube and spectra right.
 
     Parameters
     ----------
     raw_amplitude_m : float, optional
         The drive amplitude |y_act| that sets the raw panel's y range (see :func:`raw_range_um`).
+    tube_nodes_m : array_like, shape (N, 3), optional
+        The tube at rest: frames the 3D view on it, from the front (:func:`tube_eye`).
     """
     recent = rrb.VisibleTimeRange(
         TIMELINE,
@@ -112,7 +146,8 @@ def default_blueprint(raw_amplitude_m: float | None = None) -> rrb.Blueprint:
         row_shares=list(READING_ROW_SHARES),
     )
     col_model = rrb.Vertical(
-        rrb.Spatial3DView(origin=TUBE, name="Tube (exaggerated): total | without drive mode"),
+        rrb.Spatial3DView(origin=TUBE, name="Tube (exaggerated): total | without drive mode",
+                          eye_controls=None if tube_nodes_m is None else tube_eye(tube_nodes_m)),
         rrb.Spatial2DView(origin=TRANSMISSIBILITY, name="Transmissibility |T_Δφ,a0|(f) (Eq 14)",
                           visual_bounds=plot_bounds),
         rrb.Horizontal(
@@ -131,4 +166,5 @@ def default_blueprint(raw_amplitude_m: float | None = None) -> rrb.Blueprint:
     )
 
 
-__all__ = ["AXES", "TIMELINE", "default_blueprint", "raw_range_um", "tube_path"]
+__all__ = ["AXES", "TIMELINE", "default_blueprint", "raw_range_um", "tube_eye", "tube_offsets",
+           "tube_path"]

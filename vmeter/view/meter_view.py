@@ -193,8 +193,7 @@ class MeterView:
         rec = self.rec
         self.geometry = geometry
         nodes = np.asarray(geometry.node_xyz_m, dtype=float)
-        shift = 1.4 * float(np.ptp(nodes[:, 0])) if np.ptp(nodes[:, 0]) > 0 else 1.4 * geometry.size_m()
-        self._offsets = {"total": np.zeros(3), "coriolis": np.array([shift, 0.0, 0.0])}
+        self._offsets = L.tube_offsets(nodes)
         self._sensor_nodes = geometry.nearest_nodes(geometry.sensor_points_m)
         self._actuator_nodes = geometry.nearest_nodes(geometry.actuator_points_m)
         rec.log(L.TUBE, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)

@@ -8,6 +8,7 @@ missing or goes away never stops the run: the sink warns once on stderr and drop
 
 from __future__ import annotations
 
+import atexit
 import os
 import shutil
 import socket
@@ -177,15 +178,20 @@ class _Target:
             self.view.log_block(merge_blocks(blocks))
 
 
+#: Live sinks whose run has ended but whose viewer still serves it (see :func:`serve_held`).
+_HELD: list["ViewSink"] = []
+
+
 class ViewSink:
     """The destinations of one run's view; see :func:`open_view`."""
 
     def __init__(self, targets: list[_Target], *, final_paths: dict[str, tuple[Path, Path]] | None = None,
-                 warn=None):
+                 warn=None, hold: bool = False):
         self._targets = targets
         self._final_paths = final_paths or {}
         self._warn = warn or (lambda msg: print(f"vmeter view: warning: {msg}", file=sys.stderr))
         self._closed = False
+        self._hold = hold
 
     @property
     def urls(self) -> list[str]:
@@ -235,12 +241,16 @@ class ViewSink:
                   raw_amplitude_m: float | None = None) -> None:
         """Static model data to every destination; see :meth:`MeterView.log_model`.
 
-        With ``raw_amplitude_m`` (the drive amplitude |y_act|) the blueprint is sent again with
-        the raw panel's y range set from it (:func:`vmeter.view.layout.raw_range_um`).
+        With ``raw_amplitude_m`` (the drive amplitude |y_act|) or a ``geometry`` the blueprint
+        is sent again with the raw panel's y range set from it
+        (:func:`vmeter.view.layout.raw_range_um`) and the 3D view framed on the tube, seen from
+        the front (:func:`vmeter.view.layout.tube_eye`).
         """
+        nodes = None if geometry is None else geometry.node_xyz_m
+
         def one(t: _Target) -> None:
-            if raw_amplitude_m is not None:
-                t.rec.send_blueprint(default_blueprint(raw_amplitude_m), make_active=True,
+            if raw_amplitude_m is not None or nodes is not None:
+                t.rec.send_blueprint(default_blueprint(raw_amplitude_m, nodes), make_active=True,
                                      make_default=True)
             t.view.log_model(geometry, freq_hz, t_abs, t_demod_abs, psd_freq_hz, psd, cum_rms,
                              axis=axis)
@@ -272,13 +282,44 @@ class ViewSink:
             if t.alive and t.server is not None and not t.server.alive():
                 self._drop(t, "the viewer server exited")
 
+    def serve(self, serve_s: float | None = None, file=None) -> None:
+        """Keep the live viewers serving what was logged until Ctrl-C (or ``serve_s`` seconds).
+
+        Returns early when every viewer went away.  The caller closes the sink afterwards.
+        """
+        if not self.servers:
+            return
+        file = file or sys.stderr
+        self.flush()
+        urls = ", ".join(self.urls)
+        print(f"vmeter: serving the finished run at {urls}; Ctrl-C to stop", file=file, flush=True)
+        t_end = None if serve_s is None else time.monotonic() + serve_s
+        try:
+            while (t_end is None or time.monotonic() < t_end) and self.has_live_viewer():
+                time.sleep(0.2)
+                self.poll()
+        except KeyboardInterrupt:
+            pass
+
     def close(self, *, stop_servers: bool = True, discard: bool = False) -> None:
         """Flush everything, finish the files, and stop the web servers.
 
         With ``discard`` (an aborted run) the ``.part`` files are removed and no file is
-        replaced.
+        replaced.  A sink opened with ``hold`` (a live run) finishes its files but keeps its
+        viewers serving the finished run until :func:`serve_held` (the command's last step).
         """
         if self._closed:
+            return
+        if self._hold and not discard and self.servers:
+            self._hold = False
+            self._send_pending()
+            for t in self._targets:  # the files are complete: finish them now
+                if not t.is_viewer and t.alive:
+                    t.rec.flush(timeout_sec=1e9)
+                    t.rec.disconnect()
+                    t.alive = False
+            self._rename_files()
+            _HELD.append(self)
             return
         self._closed = True
         if not discard:
@@ -296,21 +337,44 @@ class ViewSink:
                     self._drop(t, str(exc).splitlines()[0])
             if not t.is_viewer or t.alive:
                 t.rec.disconnect()
+        self._rename_files(discard)
+        if stop_servers:
+            for srv in self.servers:
+                srv.stop()
+
+    def _rename_files(self, discard: bool = False) -> None:
         for tmp, final in self._final_paths.values():
             if tmp.exists():
                 if discard:
                     tmp.unlink()
                 else:
                     os.replace(tmp, final)
-        if stop_servers:
-            for srv in self.servers:
-                srv.stop()
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+def serve_held(serve_s: float | None = None, file=None) -> None:
+    """Serve the finished live runs (sinks opened with ``hold``) until Ctrl-C, then close them.
+
+    A command that ran with ``--live`` calls this as its last step, after printing its results,
+    so the web viewer keeps showing the whole run instead of losing its data source.
+    """
+    try:
+        for sink in list(_HELD):
+            sink.serve(serve_s, file=file)
+    finally:
+        _close_held()
+
+
+@atexit.register
+def _close_held() -> None:
+    # a command that ended another way (an error, Ctrl-C during the run) stops them here
+    while _HELD:
+        _HELD.pop().close()
 
 
 def _has_display() -> bool:
@@ -321,7 +385,8 @@ def _has_display() -> bool:
 def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = False,
               save: Path | str | None = None, bind: str = "127.0.0.1", app_id: str = "vmeter",
               recording_id: str | None = None, grpc_port: int | None = None,
-              web_port: int | None = None, quiet: bool = False, force: bool = False) -> ViewSink:
+              web_port: int | None = None, quiet: bool = False, force: bool = False,
+              hold: bool = False) -> ViewSink:
     """Open the view destinations of a run.
 
     Parameters
@@ -344,6 +409,10 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
         Do not print the live URL.
     force : bool
         Replace an existing ``save`` file (otherwise that is an error).
+    hold : bool
+        With ``live``: :meth:`ViewSink.close` keeps the viewer serving the finished run until
+        :func:`serve_held` (instead of stopping the server, which leaves the page with "Data
+        source failed").
 
     Returns
     -------
@@ -418,4 +487,4 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
                                        batch_s=LIVE_BATCH_S))
             except Exception as exc:
                 warn(f"--spawn: could not start the native viewer ({exc})")
-    return ViewSink(targets, final_paths=finals)
+    return ViewSink(targets, final_paths=finals, hold=hold and live)
