@@ -57,6 +57,7 @@ class Bands:
 
     @property
     def bandwidth_hz(self) -> np.ndarray:
+        """Exact band widths f_hi − f_lo, Hz."""
         return self.upper_hz - self.lower_hz
 
     def __len__(self) -> int:
@@ -87,6 +88,7 @@ def nominal_centre_hz(index) -> np.ndarray:
 
 
 def bands_from_index(index) -> Bands:
+    """The bands with band numbers ``index`` (0 at 1 kHz)."""
     x = np.atleast_1d(np.asarray(index, dtype=int))
     fm = exact_centre_hz(x)
     return Bands(index=x, nominal_hz=nominal_centre_hz(x), centre_hz=fm,

@@ -6,6 +6,7 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
+    """Add ``vmeter demo`` to the command parsers."""
     p = subparsers.add_parser(
         "demo", help="the main job: model, Eq 16 estimates and a shaken virtual meter",
         description="Print the default meter's modes and sensitivity and the Eq 16 flow-error "

@@ -14,6 +14,7 @@ NAMES = ("sweep", "table1", "fig6", "fig9", "all")
 
 
 def register(subparsers) -> None:
+    """Add ``vmeter experiment`` to the command parsers."""
     from vmeter.cli.run import add_model_flags
 
     p = subparsers.add_parser(

@@ -8,6 +8,7 @@ import warnings
 
 
 def register(subparsers) -> None:
+    """Add ``vmeter info`` to the command parsers."""
     p = subparsers.add_parser(
         "info", help="describe a recording: topics, schemas, counts, rates, time range",
         description="Describe an MCAP recording: topics, schemas, message and sample counts, "

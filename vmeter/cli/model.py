@@ -21,6 +21,7 @@ from vmeter.model.modal import AXES
 
 
 def register(subparsers) -> None:
+    """Add ``vmeter modes``, ``response`` and ``estimate`` to the command parsers."""
     p = subparsers.add_parser("modes", help="natural frequencies, mode roles and the sensitivity S (Eq 12)")
     _common(p)
     p.set_defaults(func=cmd_modes)
@@ -123,6 +124,7 @@ def _check_output(path: str | None, flag: str, inputs) -> Path | None:
 
 
 def cmd_modes(args) -> int:
+    """``vmeter modes``: natural frequencies, mode roles and S (Eq 12)."""
     from vmeter import analysis
     model, flow = _model(args)
     s = _sensitivity(model, flow)
@@ -157,6 +159,7 @@ def _frequencies(args) -> np.ndarray:
 
 
 def cmd_response(args) -> int:
+    """``vmeter response``: T_Δφ,a0 with and without demodulation (Eq 14)."""
     from vmeter import analysis
     from vmeter.psdfile import write_text_atomic
     csv_path = _check_output(args.csv, "--csv", [args.design])
@@ -232,6 +235,7 @@ def _plot(path: Path, model, f, t, td, axis, unit, f3) -> None:
 
 
 def cmd_estimate(args) -> int:
+    """``vmeter estimate``: σ_Δφ of a PSD (Eq 16) and the flow error σ_Δφ / S."""
     from vmeter import analysis
     from vmeter.psdfile import read_psd_csv
     if args.rms is not None and not (math.isfinite(args.rms) and args.rms >= 0):

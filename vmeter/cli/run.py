@@ -21,6 +21,7 @@ def add_model_flags(p) -> None:
 
 
 def load_design_from_args(args):
+    """The design of ``--design``, ``--fluid`` and ``--flow``."""
     from vmeter.model.design import load_design
 
     d = load_design(args.design)
@@ -32,6 +33,7 @@ def load_design_from_args(args):
 
 
 def add_record_flags(p) -> None:
+    """Add ``--record`` / ``--no-record`` to a command parser."""
     g = p.add_argument_group("recording")
     g.add_argument("--record", metavar="PATH", type=Path,
                    help="write the full-rate MCAP recording here (default: a new file under "
@@ -40,18 +42,21 @@ def add_record_flags(p) -> None:
 
 
 def record_target(args):
+    """The MCAP target of the flags: a path, None (the default place) or False."""
     if args.no_record and args.record:
         raise VmeterError("--record and --no-record exclude each other")
     return False if args.no_record else args.record
 
 
 def view_options(args) -> dict:
+    """Keyword arguments of :func:`vmeter.view.open_view` from the view flags."""
     # hold: when the run ends its live viewer keeps serving it (vmeter.view.serve_held)
     return dict(live=args.live, connect=args.connect, spawn=args.spawn, save=args.save,
                 bind=args.bind, force=args.force, hold=args.live)
 
 
 def register(subparsers) -> None:
+    """Add ``vmeter run`` to the command parsers."""
     from vmeter.cli.view import add_view_flags
 
     p = subparsers.add_parser(

@@ -10,6 +10,7 @@ from vmeter.files import dumps_json
 
 
 def register(sub) -> None:
+    """Add ``vmeter study``, ``site`` and ``optimize`` to the command parsers."""
     p = sub.add_parser("study", help="evaluate a grid or random sample of designs against floor spectra (Dask)",
                        description="Evaluate the designs of a study spec (TOML) against floor spectra on a "
                                    "Dask cluster; results are appended to DIR/results.csv as they arrive and "

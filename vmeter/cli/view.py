@@ -23,6 +23,7 @@ def add_view_flags(p, *, default_live: bool = False) -> None:
 
 
 def register(subparsers) -> None:
+    """Add ``vmeter view`` to the command parsers."""
     p = subparsers.add_parser(
         "view", help="show a recording (.mcap or .rrd) in Rerun",
         description="Show a vmeter recording (.mcap) or a Rerun file (.rrd) with the vmeter "

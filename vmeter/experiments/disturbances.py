@@ -74,6 +74,7 @@ class Disturbance:
 
     @property
     def shape(self) -> str:
+        """The spectrum's shape in words (says when it is fitted to the paper)."""
         if self.band_fraction >= 1.0:
             return "flat 10-500 Hz"
         return (f"flat 10-500 Hz with {100 * self.band_fraction:.0f} % of the RMS, "

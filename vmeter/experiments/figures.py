@@ -34,6 +34,7 @@ def fig6_data(model, axis: str = "ay") -> dict[str, np.ndarray]:
 
 
 def write_fig6(model, out: Path) -> dict[str, Path]:
+    """Write Fig 6 (T with and without demodulation) as CSV and PNG into ``out``."""
     d = fig6_data(model)
     csv, png = Path(out) / "fig6.csv", Path(out) / "fig6.png"
     write_csv(csv, d, "Fig 6: |T_dphi,ay| (Eq 14), rad per m/s2, without and with phase demodulation + LPF")
@@ -74,6 +75,7 @@ def fig9_data(disturbances, fs_hz: float, f_drive_hz: float) -> dict[str, np.nda
 
 def write_fig9(disturbances: tuple[Disturbance, ...], fs_hz: float, f_drive_hz: float,
                out: Path) -> dict[str, Path]:
+    """Write Fig 9 (the disturbance PSDs and the VC curves) as CSV and PNG into ``out``."""
     d = fig9_data(disturbances, fs_hz, f_drive_hz)
     csv, png = Path(out) / "fig9.csv", Path(out) / "fig9.png"
     f = d["frequency_hz"]

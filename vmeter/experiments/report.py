@@ -44,6 +44,7 @@ class Options:
 
     @property
     def rec_dir(self) -> Path:
+        """Where the experiments' recordings go."""
         return self.out / "recordings"
 
 
@@ -72,16 +73,19 @@ def _log(msg: str) -> None:
 
 
 def do_fig6(design: Design, model, opt: Options) -> dict:
+    """The Fig 6 step of the report."""
     return {"files": {k: str(v) for k, v in figures.write_fig6(model, opt.out).items()}}
 
 
 def do_fig9(design: Design, model, opt: Options) -> dict:
+    """The Fig 9 step of the report."""
     f_drive = analysis.actuation_frequency_hz(model)
     paths = figures.write_fig9(table1_disturbances(), design.electronics.fs_hz, f_drive, opt.out)
     return {"files": {k: str(v) for k, v in paths.items()}}
 
 
 def do_sweep(design: Design, model, opt: Options) -> dict:
+    """The Fig 8 sweep step of the report."""
     c = opt.sweep
     rec = opt.rec_dir / "sweep.mcap" if opt.record else None
     noise_rec = opt.rec_dir / "sweep-noise.mcap" if opt.record else None
@@ -104,6 +108,7 @@ def do_sweep(design: Design, model, opt: Options) -> dict:
 
 
 def do_table1(design: Design, model, opt: Options) -> dict:
+    """The Table 1 step of the report."""
     t0 = time.perf_counter()
     rows = run_table1(design, model=model, periods=opt.periods,
                       record_dir=opt.rec_dir if opt.record else None, command=opt.command,

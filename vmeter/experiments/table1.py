@@ -55,6 +55,7 @@ class Table1Result:
         return self.measured_rms_rad / self.model_rad
 
     def as_dict(self) -> dict:
+        """Plain-data form (for JSON and CSV)."""
         return dataclasses.asdict(self)
 
 
@@ -151,6 +152,7 @@ def run_table1(design: Design, *, model=None, periods: int = DEFAULT_PERIODS,
 
 
 def table1_recording_name(experiment: int) -> str:
+    """File name of experiment ``experiment``'s recording."""
     return f"table1-exp{experiment}.mcap"
 
 

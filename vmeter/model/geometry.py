@@ -40,6 +40,7 @@ class TubeGeometry:
 
     @property
     def n_modes(self) -> int:
+        """Number of mode shapes."""
         return int(np.asarray(self.mode_shapes_xyz).shape[0])
 
     def size_m(self) -> float:

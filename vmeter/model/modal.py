@@ -30,6 +30,8 @@ OUTPUTS = ("y_act", "y_cor", "s1", "s2")
 
 @dataclass(frozen=True)
 class ModeInfo:
+    """One mode of the reduced model: frequency, plane, symmetry and role."""
+
     index: int  # 1-based, as in the paper
     frequency_hz: float
     plane: str  # 'in-plane' | 'out-of-plane'
@@ -37,6 +39,7 @@ class ModeInfo:
     role: str  # 'actuation' | 'coriolis' | 'other'
 
     def as_dict(self) -> dict:
+        """Plain-data form."""
         return {
             "index": self.index,
             "frequency_hz": self.frequency_hz,
@@ -98,10 +101,12 @@ class ReducedModel:
 
     @property
     def n_modes(self) -> int:
+        """Number of modes kept."""
         return int(self.omega_rad_s.shape[0])
 
     @property
     def frequencies_hz(self) -> np.ndarray:
+        """Undamped zero-flow natural frequencies, Hz."""
         return self.omega_rad_s / (2 * np.pi)
 
     @property
@@ -116,6 +121,7 @@ class ReducedModel:
         return np.vstack([(s1 - s2) / 2, (s1 + s2) / 2])
 
     def check_flow(self, mass_flow_kg_s: float) -> float:
+        """``mass_flow_kg_s`` as a float, or ValueError when it is not finite or needs a fluid."""
         phi = float(mass_flow_kg_s)
         if not np.isfinite(phi):
             raise ValueError("mass flow must be finite")

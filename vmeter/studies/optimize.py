@@ -39,6 +39,8 @@ INVALID_COST = 10.0
 
 @dataclass(frozen=True)
 class Problem:
+    """A design optimisation: parameters, bounds, the spectrum and the constraints."""
+
     base: object  # Design
     keys: tuple[str, ...]
     bounds: tuple[tuple[float, float], ...]
@@ -51,6 +53,7 @@ class Problem:
     max_f_act_hz: float = 100.0
 
     def overrides(self, x) -> dict[str, float]:
+        """The design overrides of a parameter vector ``x``."""
         return {k: float(v) for k, v in zip(self.keys, x, strict=True)}
 
 
@@ -80,6 +83,8 @@ def cost(x, problem: Problem) -> float:
 
 @dataclass
 class OptimizeResult:
+    """The best design found, its row and the optimiser's report."""
+
     design: object
     overrides: dict[str, float]
     row: dict

@@ -103,6 +103,7 @@ class ResultsTable:
                 fh.truncate(good)
 
     def append(self, row: dict) -> None:
+        """Append one result row to the table file."""
         with open(self.path, "a", newline="") as fh:
             csv.writer(fh).writerow([_fmt(row.get(c, "")) for c in self.columns])
             fh.flush()
@@ -135,6 +136,8 @@ def parse_row(row: dict) -> dict:
 
 @dataclass
 class StudyResult:
+    """Where a study wrote its results, and its rows and Pareto front."""
+
     out_dir: Path
     results_path: Path
     n_points: int
@@ -147,6 +150,7 @@ class StudyResult:
     primary: str = ""
 
     def summary(self) -> dict:
+        """Plain-data summary: counts, the best design and the files written."""
         valid = [r for r in self.rows if r.get("valid")]
         col = f"flow_error_kg_s:{self.primary}"
         best = min(valid, key=lambda r: r[col]) if valid else None

@@ -62,11 +62,13 @@ class Parameter:
     values: tuple[float, ...] | None = None
 
     def grid(self) -> np.ndarray:
+        """The parameter's grid values."""
         if self.values is not None:
             return np.asarray(self.values, dtype=float)
         return np.linspace(self.min, self.max, self.n or 2)
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` random values of the parameter."""
         if self.values is not None:
             return rng.choice(np.asarray(self.values, dtype=float), size=n)
         return rng.uniform(self.min, self.max, size=n)
@@ -74,6 +76,8 @@ class Parameter:
 
 @dataclass(frozen=True)
 class StudySpec:
+    """A study: base design, parameters, spectra and sampling (from TOML)."""
+
     name: str
     base: Design
     parameters: tuple[Parameter, ...]
@@ -117,6 +121,7 @@ def load_spec(path: str | Path) -> StudySpec:
 
 def spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
                    default_name: str = "study") -> StudySpec:
+    """A :class:`StudySpec` from parsed TOML; :class:`StudySpecError` names a bad key."""
     known = {"name", "base", "axis", "spectra", "min_separation_hz", "sampling", "parameters"}
     for k in raw:
         if k not in known:
@@ -290,6 +295,7 @@ def _replace_path(obj, path: list[str], value: float, full: str):
 
 
 def file_digest(path: str | Path) -> str:
+    """SHA-256 of a file's bytes (hex)."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):

@@ -41,6 +41,7 @@ class Spectrum:
 
 
 def is_curve(s: str) -> bool:
+    """Whether ``s`` names a vibration criterion curve (e.g. ``VC-C``)."""
     try:
         curve_name(s)
         return True
@@ -72,6 +73,7 @@ def load_spectrum(source: str, axis: str = "ay") -> Spectrum:
 
 
 def load_spectra(sources, axis: str = "ay") -> list[Spectrum]:
+    """The floor spectra of ``sources`` (curves, PSD files, recordings), names unique."""
     out = [load_spectrum(s, axis) for s in sources]
     names = [s.name for s in out]
     dup = {n for n in names if names.count(n) > 1}

@@ -60,6 +60,7 @@ PLOT_H = 60.0
 
 
 def tube_path(part: str, what: str) -> str:
+    """Entity path of one part of one drawn tube."""
     return f"{TUBE}/{part}/{what}"
 
 
@@ -77,7 +78,7 @@ def raw_range_um(amplitude_m: float | None = None) -> tuple[float, float]:
 
 #: Vertical field of view of Rerun's 3D camera (degrees) and the margin around the tubes.
 _EYE_FOV_Y_DEG = 55.0
-_EYE_MARGIN = 1.25
+_EYE_MARGIN = 1.7
 
 
 def tube_offsets(nodes_m) -> dict[str, np.ndarray]:

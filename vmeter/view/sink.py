@@ -94,16 +94,20 @@ class WebServer:
 
     @property
     def grpc_url(self) -> str:
+        """The gRPC URL a recording stream connects to."""
         return f"rerun+http://{self.bind}:{self.grpc_port}/proxy"
 
     @property
     def viewer_url(self) -> str:
+        """The web-viewer URL to open, pointing at the gRPC server."""
         return f"http://{self.bind}:{self.web_port}/?url={urllib.parse.quote(self.grpc_url, safe='')}"
 
     def alive(self) -> bool:
+        """Whether the server process still runs."""
         return self.proc.poll() is None
 
     def stop(self, timeout_s: float = 5.0) -> None:
+        """Terminate the server (kill it after ``timeout_s``)."""
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -200,9 +204,11 @@ class ViewSink:
 
     @property
     def servers(self) -> list[WebServer]:
+        """The web servers of the live destinations."""
         return [t.server for t in self._targets if t.server is not None]
 
     def has_live_viewer(self) -> bool:
+        """Whether a viewer destination is still connected."""
         return any(t.alive and t.is_viewer for t in self._targets)
 
     def _drop(self, t: _Target, why: str) -> None:
