@@ -17,6 +17,7 @@ import numpy as np
 from vmeter import __version__, analysis
 from vmeter.analysis import flat_psd
 from vmeter.errors import VmeterError
+from vmeter.experiments.paper import TABLE1
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import PsdCasing, RunResult, run_meter
 from vmeter.model.design import Design
@@ -103,10 +104,69 @@ def model_curves(model, psd=None, axis: str = "ay", f_max_hz: float = 1000.0):
     if psd is not None:
         fp, pp = (np.asarray(a, dtype=float) for a in psd)
         # Eq 16 over the whole PSD; shown up to f_max_hz (beyond it the demodulated T is ~0)
-        cum = analysis.cumulative_rms(model, fp, pp, axis, demod=True)
+        cum = analysis.cumulative_sigma_dphi(model, fp, pp, axis, demod=True)
         keep = fp <= f_max_hz
         out.update(psd_freq_hz=fp[keep], psd=pp[keep], cum_rms=cum[keep])
     return out
+
+
+def recording_model_view(rec) -> tuple:
+    """What a view shows of a recording's model: the tube and the model's spectra.
+
+    The model is rebuilt from the design file in the recording; the spectra use the Welch PSD
+    (about 1 Hz resolution) of the recorded casing acceleration along the run's axis.
+
+    Parameters
+    ----------
+    rec : vmeter.io.recording.Recording
+        An open recording.
+
+    Returns
+    -------
+    geometry : TubeGeometry or None
+        None when the recording has no design file or it does not build.
+    curves : dict
+        Keyword arguments of :meth:`vmeter.view.ViewSink.log_model` (see :func:`model_curves`).
+    notes : list of str
+        What could not be shown, and why (one line each).
+    """
+    from dsp.spectra import welch_psd
+    from vmeter.model import build_model
+    from vmeter.model.design import loads_design
+    from vmeter.model.modal import AXES
+
+    notes: list[str] = []
+    toml = rec.design_toml
+    if not toml:
+        return None, {}, notes
+    try:
+        model = build_model(loads_design(toml, source="<recording design.toml>"))
+        geometry = model.geometry()
+    except Exception as exc:  # a view without the tube is still a view
+        notes.append("no tube view or model spectra, the recording's design does not build "
+                     f"({_first_line(exc)})")
+        return None, {}, notes
+    run = rec.config.get("run", {}) if isinstance(rec.config, dict) else {}
+    axis = run.get("axis") if run.get("axis") in AXES else "ay"
+    try:
+        psd = None
+        try:
+            _, a0, fs_hz = rec.acceleration()
+        except VmeterError:  # no casing acceleration in the recording
+            a0 = None
+        if a0 is not None:
+            x = np.asarray(a0, dtype=float)[:, AXES.index(axis)]
+            if x.size >= 2 and np.any(x):
+                psd = welch_psd(x, fs_hz)
+        curves = model_curves(model, psd, axis)
+    except Exception as exc:  # the time series are still worth showing
+        notes.append(f"no model spectra ({_first_line(exc)})")
+        curves = {}
+    return geometry, curves, notes
+
+
+def _first_line(exc: Exception) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
@@ -176,22 +236,12 @@ def print_table(rows, headers, file=sys.stdout) -> None:
             print("  ".join("-" * w for w in widths), file=file)
 
 
-# Table 1 of the paper: disturbance RMS (m/s²), measured and modelled σ_Δφ (rad).
-PAPER_TABLE1 = (
-    (0.0072, 0.041e-3, 0.022e-3),
-    (0.0113, 0.189e-3, 0.194e-3),
-    (0.0377, 0.756e-3, 0.826e-3),
-    (0.1492, 3.184e-3, 3.525e-3),
-    (0.2977, 7.797e-3, 7.024e-3),
-)
-
-
 def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path | None = None,
              live: bool = False, seed: int = 0, file=sys.stdout) -> dict:
     """The main job: the model, Eq 16 for the paper's spectra, and a shaken virtual meter."""
-    import time  # noqa: PLC0415
+    import time
 
-    from vmeter.model import build_model, default_design  # noqa: PLC0415
+    from vmeter.model import build_model, default_design
 
     def say(*a):
         print(*a, file=file, flush=True)
@@ -220,7 +270,8 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
     say(f"\nActuation resonance f3 = {f3:.3f} Hz; sensitivity S = {S:.4g} rad·s/kg (Eq 12)")
     say("\nFlow error predicted for the paper's shaker spectra (flat 10-500 Hz along a_y, Eq 16):")
     rows = []
-    for rms, meas, mod in PAPER_TABLE1:
+    for row in TABLE1:
+        rms, meas, mod = row.disturbance_rms_m_s2, row.measured_rad, row.model_rad
         f, p = flat_psd(rms)
         sig = analysis.sigma_dphi(model, f, p)
         rows.append((f"{rms:.4f}", f"{sig * 1e3:.3f}", f"{mod * 1e3:.3f}", f"{meas * 1e3:.3f}",
@@ -235,7 +286,7 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
         f"{rms_m_s2:g} m/s2 RMS (10-500 Hz)" + (" — live, at wall-clock pace" if live else "") + " ...")
     view = {"save": rrd}
     if live:
-        view["live"] = True
+        view.update(live=True, hold=True)  # the viewer keeps the finished run (serve_held)
     req = RunRequest(design=design, duration_s=duration_s, flow_kg_s=0.0, psd=(f, p), seed=seed,
                      realtime=live, record=mcap, view=view, command="vmeter demo",
                      chunk_s=0.05 if live else 1.0, progress=None, kind="demo")

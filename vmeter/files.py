@@ -11,7 +11,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from vmeter.errors import VmeterError
+from vmeter.errors import VmeterError, require
 
 
 def _mode() -> int:
@@ -53,9 +53,22 @@ def write_text_atomic(path, text: str) -> Path:
     return _atomic(path, write)
 
 
+def pyplot(what: str = "figures"):
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (the ``plots`` extra).
+
+    Parameters
+    ----------
+    what : str
+        What needs the figures, for the one-line error when matplotlib is missing.
+    """
+    matplotlib = require("matplotlib", "plots", what)
+    matplotlib.use("Agg")
+    return require("matplotlib.pyplot", "plots", what)
+
+
 def save_figure(fig, path, dpi: int = 120) -> Path:
     """Save a matplotlib figure as PNG to ``path`` whole or not at all, and close it."""
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     def write(fd, tmp):
         os.close(fd)
@@ -69,9 +82,9 @@ def save_figure(fig, path, dpi: int = 120) -> Path:
 
 def _plain(x):
     """JSON-ready plain data: numpy scalars and arrays unpacked, non-finite floats as None."""
-    import math  # noqa: PLC0415
+    import math
 
-    import numpy as np  # noqa: PLC0415
+    import numpy as np
 
     if isinstance(x, dict):
         return {str(k): _plain(v) for k, v in x.items()}
@@ -90,6 +103,6 @@ def _plain(x):
 
 def dumps_json(obj, indent: int | None = 2) -> str:
     """Strict JSON for scripts (``--json``): NaN and ±Inf become null, numpy types plain."""
-    import json  # noqa: PLC0415
+    import json
 
     return json.dumps(_plain(obj), indent=indent, allow_nan=False)

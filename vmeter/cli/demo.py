@@ -6,6 +6,7 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
+    """Add ``vmeter demo`` to the command parsers."""
     p = subparsers.add_parser(
         "demo", help="the main job: model, Eq 16 estimates and a shaken virtual meter",
         description="Print the default meter's modes and sensitivity and the Eq 16 flow-error "
@@ -26,8 +27,12 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from vmeter.app import run_demo  # noqa: PLC0415
+    from vmeter.app import run_demo
+    from vmeter.view import serve_held
 
-    run_demo(duration_s=args.duration, rms_m_s2=args.rms, out_dir=args.out, live=args.live,
-             seed=args.seed)
+    try:
+        run_demo(duration_s=args.duration, rms_m_s2=args.rms, out_dir=args.out, live=args.live,
+                 seed=args.seed)
+    finally:
+        serve_held()  # with --live: the finished run stays in the viewer until Ctrl-C
     return 0

@@ -17,12 +17,9 @@ COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd")
 
 
 def _plt():
-    import matplotlib  # noqa: PLC0415
+    from vmeter.files import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    return plt
+    return pyplot("the experiment figures")
 
 
 def fig6_data(model, axis: str = "ay") -> dict[str, np.ndarray]:
@@ -37,6 +34,7 @@ def fig6_data(model, axis: str = "ay") -> dict[str, np.ndarray]:
 
 
 def write_fig6(model, out: Path) -> dict[str, Path]:
+    """Write Fig 6 (T with and without demodulation) as CSV and PNG into ``out``."""
     d = fig6_data(model)
     csv, png = Path(out) / "fig6.csv", Path(out) / "fig6.png"
     write_csv(csv, d, "Fig 6: |T_dphi,ay| (Eq 14), rad per m/s2, without and with phase demodulation + LPF")
@@ -77,6 +75,7 @@ def fig9_data(disturbances, fs_hz: float, f_drive_hz: float) -> dict[str, np.nda
 
 def write_fig9(disturbances: tuple[Disturbance, ...], fs_hz: float, f_drive_hz: float,
                out: Path) -> dict[str, Path]:
+    """Write Fig 9 (the disturbance PSDs and the VC curves) as CSV and PNG into ``out``."""
     d = fig9_data(disturbances, fs_hz, f_drive_hz)
     csv, png = Path(out) / "fig9.csv", Path(out) / "fig9.png"
     f = d["frequency_hz"]

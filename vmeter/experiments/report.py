@@ -44,6 +44,7 @@ class Options:
 
     @property
     def rec_dir(self) -> Path:
+        """Where the experiments' recordings go."""
         return self.out / "recordings"
 
 
@@ -72,16 +73,19 @@ def _log(msg: str) -> None:
 
 
 def do_fig6(design: Design, model, opt: Options) -> dict:
+    """The Fig 6 step of the report."""
     return {"files": {k: str(v) for k, v in figures.write_fig6(model, opt.out).items()}}
 
 
 def do_fig9(design: Design, model, opt: Options) -> dict:
+    """The Fig 9 step of the report."""
     f_drive = analysis.actuation_frequency_hz(model)
     paths = figures.write_fig9(table1_disturbances(), design.electronics.fs_hz, f_drive, opt.out)
     return {"files": {k: str(v) for k, v in paths.items()}}
 
 
 def do_sweep(design: Design, model, opt: Options) -> dict:
+    """The Fig 8 sweep step of the report."""
     c = opt.sweep
     rec = opt.rec_dir / "sweep.mcap" if opt.record else None
     noise_rec = opt.rec_dir / "sweep-noise.mcap" if opt.record else None
@@ -104,6 +108,7 @@ def do_sweep(design: Design, model, opt: Options) -> dict:
 
 
 def do_table1(design: Design, model, opt: Options) -> dict:
+    """The Table 1 step of the report."""
     t0 = time.perf_counter()
     rows = run_table1(design, model=model, periods=opt.periods,
                       record_dir=opt.rec_dir if opt.record else None, command=opt.command,
@@ -216,7 +221,9 @@ def report_markdown(design: Design, model, opt: Options, res: dict, times: dict)
           "* Shapes of the disturbances: experiments 3–5 flat 10–500 Hz; experiments 1 and 2 hold "
           "the fraction (paper model/RMS) / (paper model/RMS of the flat experiments 4, 5) of their "
           "RMS in the flat band (13 %, 73 %) and the rest in a narrow peak at the shaker platform's "
-          "25 Hz suspension mode (see `vmeter.experiments.disturbances`).",
+          "25 Hz suspension mode (see `vmeter.experiments.disturbances`). Those two shapes are "
+          "fitted to the paper's model column, so for rows 1–2 our Eq 16 matches the paper's model "
+          "by construction: only rows 3–5 compare the model with the paper independently.",
           "* Multisines, not random noise: the tone grid puts f₃ a quarter spacing off a tone, so "
           "over each ≈ 20 s measurement period the reading's mean square is exactly Eq 16 for the "
           "tones; with random noise a run of this length scatters by several per cent.",

@@ -55,6 +55,7 @@ class Table1Result:
         return self.measured_rms_rad / self.model_rad
 
     def as_dict(self) -> dict:
+        """Plain-data form (for JSON and CSV)."""
         return dataclasses.asdict(self)
 
 
@@ -151,10 +152,11 @@ def run_table1(design: Design, *, model=None, periods: int = DEFAULT_PERIODS,
 
 
 def table1_recording_name(experiment: int) -> str:
+    """File name of experiment ``experiment``'s recording."""
     return f"table1-exp{experiment}.mcap"
 
 
 def _model(design: Design):
-    from vmeter.model.modal import build_model  # noqa: PLC0415
+    from vmeter.model.modal import build_model
 
     return build_model(design)

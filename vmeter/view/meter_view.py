@@ -14,8 +14,8 @@ import numpy as np
 import rerun as rr
 
 from vmeter.instrument.block import AXES, MeterBlock
+from vmeter.model.geometry import TubeGeometry
 from vmeter.view import layout as L
-from vmeter.view.geometry import TubeGeometry
 
 _COLORS = {
     "s1": (31, 119, 180), "s2": (255, 127, 14), "re": (44, 160, 44), "im": (214, 39, 40),
@@ -193,8 +193,7 @@ class MeterView:
         rec = self.rec
         self.geometry = geometry
         nodes = np.asarray(geometry.node_xyz_m, dtype=float)
-        shift = 1.4 * float(np.ptp(nodes[:, 0])) if np.ptp(nodes[:, 0]) > 0 else 1.4 * geometry.size_m()
-        self._offsets = {"total": np.zeros(3), "coriolis": np.array([shift, 0.0, 0.0])}
+        self._offsets = L.tube_offsets(nodes)
         self._sensor_nodes = geometry.nearest_nodes(geometry.sensor_points_m)
         self._actuator_nodes = geometry.nearest_nodes(geometry.actuator_points_m)
         rec.log(L.TUBE, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
