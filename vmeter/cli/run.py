@@ -21,7 +21,8 @@ def add_model_flags(p) -> None:
 
 
 def load_design_from_args(args):
-    from vmeter.model.design import load_design  # noqa: PLC0415
+    """The design of ``--design``, ``--fluid`` and ``--flow``."""
+    from vmeter.model.design import load_design
 
     d = load_design(args.design)
     if getattr(args, "fluid", None):
@@ -32,6 +33,7 @@ def load_design_from_args(args):
 
 
 def add_record_flags(p) -> None:
+    """Add ``--record`` / ``--no-record`` to a command parser."""
     g = p.add_argument_group("recording")
     g.add_argument("--record", metavar="PATH", type=Path,
                    help="write the full-rate MCAP recording here (default: a new file under "
@@ -40,18 +42,22 @@ def add_record_flags(p) -> None:
 
 
 def record_target(args):
+    """The MCAP target of the flags: a path, None (the default place) or False."""
     if args.no_record and args.record:
         raise VmeterError("--record and --no-record exclude each other")
     return False if args.no_record else args.record
 
 
 def view_options(args) -> dict:
+    """Keyword arguments of :func:`vmeter.view.open_view` from the view flags."""
+    # hold: when the run ends its live viewer keeps serving it (vmeter.view.serve_held)
     return dict(live=args.live, connect=args.connect, spawn=args.spawn, save=args.save,
-                bind=args.bind, force=args.force)
+                bind=args.bind, force=args.force, hold=args.live)
 
 
 def register(subparsers) -> None:
-    from vmeter.cli.view import add_view_flags  # noqa: PLC0415
+    """Add ``vmeter run`` to the command parsers."""
+    from vmeter.cli.view import add_view_flags
 
     p = subparsers.add_parser(
         "run", help="run the virtual meter in the time domain",
@@ -83,9 +89,9 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    import math  # noqa: PLC0415
+    import math
 
-    from vmeter.app import RunRequest, execute_run, save_npz  # noqa: PLC0415
+    from vmeter.app import RunRequest, execute_run
 
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise VmeterError(f"--duration {args.duration}: must be a positive number of seconds")
@@ -98,7 +104,7 @@ def _run(args) -> int:
         raise VmeterError("--youngs-error: needs --compensate model or adaptive")
     psd = None
     if args.psd is not None:
-        from vmeter.psdfile import read_psd_csv  # noqa: PLC0415
+        from vmeter.psdfile import read_psd_csv
 
         psd = read_psd_csv(args.psd)
     live = bool(args.live or args.connect or args.spawn)
@@ -110,6 +116,18 @@ def _run(args) -> int:
         compensate=args.compensate, compensate_youngs_error=args.youngs_error,
     )
     result, meter, written = execute_run(req)
+    try:
+        _report(args, design, result, meter, written)
+    finally:
+        from vmeter.view import serve_held
+
+        serve_held()  # with --live: the finished run stays in the viewer until Ctrl-C
+    return 0
+
+
+def _report(args, design, result, meter, written) -> None:
+    from vmeter.app import save_npz
+
     if args.out is not None:
         save_npz(args.out, result, force=args.force)
         written["npz"] = args.out
@@ -118,8 +136,8 @@ def _run(args) -> int:
         d = s.as_dict()
         d["compensate"] = args.compensate
         d["files"] = {k: str(v) for k, v in written.items()}
-        print(dumps_json(d))
-        return 0
+        print(dumps_json(d), flush=True)
+        return
     S = s.sensitivity_rad_s_kg
     print(f"virtual meter: {design.name}, {design.fluid.name}, {s.duration_s:g} s at "
           f"{meter.fs_hz:g} Hz, drive {meter.f_drive0_hz:.3f} Hz")
@@ -136,4 +154,4 @@ def _run(args) -> int:
     print(f"  speed            {s.realtime_factor:.0f}x real time")
     for k, v in written.items():
         print(f"  wrote {k:5s}      {v}")
-    return 0
+    sys.stdout.flush()

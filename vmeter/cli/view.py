@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 from vmeter.errors import VmeterError
@@ -24,6 +23,7 @@ def add_view_flags(p, *, default_live: bool = False) -> None:
 
 
 def register(subparsers) -> None:
+    """Add ``vmeter view`` to the command parsers."""
     p = subparsers.add_parser(
         "view", help="show a recording (.mcap or .rrd) in Rerun",
         description="Show a vmeter recording (.mcap) or a Rerun file (.rrd) with the vmeter "
@@ -37,7 +37,7 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from vmeter.app import model_curves
+    from vmeter.app import recording_model_view
     from vmeter.view import open_view
     from vmeter.view.replay import show_recording
 
@@ -53,22 +53,13 @@ def _run(args) -> int:
     sink = open_view(live=live, connect=args.connect, spawn=args.spawn, save=args.save,
                      bind=args.bind, force=args.force, app_id="vmeter")
     try:
-        n = show_recording(src, sink, model_curves=model_curves)
+        n = show_recording(src, sink, model_view=recording_model_view)
     except BaseException:
         sink.close(discard=True)
         raise
     print(f"vmeter view: {src}: {n} {'chunks' if src.suffix == '.rrd' else 'blocks'} sent",
           file=sys.stderr)
-    if sink.servers:
-        sink.flush()
-        print("vmeter view: serving; Ctrl-C to stop", file=sys.stderr)
-        t_end = None if args.serve_s is None else time.monotonic() + args.serve_s
-        try:
-            while (t_end is None or time.monotonic() < t_end) and sink.has_live_viewer():
-                time.sleep(0.2)
-                sink.poll()
-        except KeyboardInterrupt:
-            pass
+    sink.serve(args.serve_s)  # with --live: until Ctrl-C (or --serve-s)
     sink.close()
     if args.save is not None:
         print(f"vmeter view: wrote {args.save}", file=sys.stderr)

@@ -17,15 +17,21 @@ from threadpoolctl import threadpool_limits
 
 from vmeter.model.design import Design
 from vmeter.model.fe import FEModel, build_fe
+from vmeter.model.geometry import TubeGeometry
 
-#: Input names of the state space, in order.
-INPUTS = ("M_act", "ax", "ay", "az", "rx", "ry", "rz")
+#: Casing-motion axis names, in the order of the columns of ``a0`` (Eq 10): translations in
+#: m/s², rotations in rad/s², about the design's reference point.
+AXES = ("ax", "ay", "az", "rx", "ry", "rz")
+#: Input names of the state space, in order: the actuator moment, then ``a0``.
+INPUTS = ("M_act",) + AXES
 #: Output names of the state space, in order.
 OUTPUTS = ("y_act", "y_cor", "s1", "s2")
 
 
 @dataclass(frozen=True)
 class ModeInfo:
+    """One mode of the reduced model: frequency, plane, symmetry and role."""
+
     index: int  # 1-based, as in the paper
     frequency_hz: float
     plane: str  # 'in-plane' | 'out-of-plane'
@@ -33,6 +39,7 @@ class ModeInfo:
     role: str  # 'actuation' | 'coriolis' | 'other'
 
     def as_dict(self) -> dict:
+        """Plain-data form."""
         return {
             "index": self.index,
             "frequency_hz": self.frequency_hz,
@@ -94,10 +101,12 @@ class ReducedModel:
 
     @property
     def n_modes(self) -> int:
+        """Number of modes kept."""
         return int(self.omega_rad_s.shape[0])
 
     @property
     def frequencies_hz(self) -> np.ndarray:
+        """Undamped zero-flow natural frequencies, Hz."""
         return self.omega_rad_s / (2 * np.pi)
 
     @property
@@ -112,6 +121,7 @@ class ReducedModel:
         return np.vstack([(s1 - s2) / 2, (s1 + s2) / 2])
 
     def check_flow(self, mass_flow_kg_s: float) -> float:
+        """``mass_flow_kg_s`` as a float, or ValueError when it is not finite or needs a fluid."""
         phi = float(mass_flow_kg_s)
         if not np.isfinite(phi):
             raise ValueError("mass flow must be finite")
@@ -152,10 +162,8 @@ class ReducedModel:
             B_a0=self.B_a0[keep], C_s=self.C_s[:, keep], modes=modes, act_mode=act,
         )
 
-    def geometry(self):
+    def geometry(self) -> TubeGeometry:
         """Tube geometry and mode shapes for 3D views."""
-        from vmeter.view.geometry import TubeGeometry  # noqa: PLC0415  (views are optional)
-
         mesh = self.fe.mesh
         n_nodes = len(mesh.nodes_m)
         full = np.zeros((6 * n_nodes, self.n_modes))

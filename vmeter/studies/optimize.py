@@ -39,6 +39,8 @@ INVALID_COST = 10.0
 
 @dataclass(frozen=True)
 class Problem:
+    """A design optimisation: parameters, bounds, the spectrum and the constraints."""
+
     base: object  # Design
     keys: tuple[str, ...]
     bounds: tuple[tuple[float, float], ...]
@@ -59,6 +61,7 @@ class Problem:
                                self.compensate, self.compensate_youngs_error)
 
     def overrides(self, x) -> dict[str, float]:
+        """The design overrides of a parameter vector ``x``."""
         return {k: float(v) for k, v in zip(self.keys, x, strict=True)}
 
 
@@ -88,6 +91,8 @@ def cost(x, problem: Problem) -> float:
 
 @dataclass
 class OptimizeResult:
+    """The best design found, its row and the optimiser's report."""
+
     design: object
     overrides: dict[str, float]
     row: dict
@@ -135,13 +140,11 @@ def time_domain_check(design, spectrum, predicted_kg_s: float, axis: str = "ay",
     ``youngs_error_rel`` in Young's modulus) with its displacement-sensor noise off: what the
     compensation leaves is then far below that noise floor, which the prediction leaves out.
 
-    Returns ``{"simulated_kg_s", "predicted_kg_s", "ratio", "within_15pct"}``, or
-    ``{"available": False}`` when the instrument has no ``simulate``.
+    Returns ``{"simulated_kg_s", "predicted_kg_s", "ratio", "within_15pct", "dphi_rms_rad",
+    "duration_s"}``.
     """
-    try:
-        from vmeter.instrument import simulate
-    except ImportError:
-        return {"available": False, "predicted_kg_s": predicted_kg_s}
+    from vmeter.instrument import simulate
+
     name, f, psd = spectrum
     config = None
     if compensate != "off":
@@ -154,6 +157,6 @@ def time_domain_check(design, spectrum, predicted_kg_s: float, axis: str = "ay",
     summary = simulate(design, duration_s, 0.0, psd=(f, psd), axis=axis, seed=seed, config=config)
     sim = float(summary.reading_rms_error_kg_s)
     ratio = sim / predicted_kg_s if predicted_kg_s > 0 else math.inf
-    return {"available": True, "simulated_kg_s": sim, "predicted_kg_s": predicted_kg_s,
+    return {"simulated_kg_s": sim, "predicted_kg_s": predicted_kg_s,
             "ratio": ratio, "within_15pct": bool(abs(ratio - 1.0) <= 0.15),
             "dphi_rms_rad": float(getattr(summary, "dphi_rms_rad", math.nan)), "duration_s": duration_s}

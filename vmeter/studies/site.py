@@ -67,7 +67,7 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
         accelerometer, its model off by ``youngs_error_rel`` in Young's modulus); the dominant
         frequencies are then those of the disturbance's part (the accelerometer noise is white).
     """
-    from vmeter.analysis import cumulative_rms, sensitivity
+    from vmeter.analysis import cumulative_sigma_dphi, sensitivity
     from vmeter.model import build_model
 
     try:
@@ -81,7 +81,7 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
         model = build_model(design)
         s = float(sensitivity(model))
         if compensate == "off":
-            cum = cumulative_rms(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
+            cum = cumulative_sigma_dphi(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
             sig = float(cum[-1])
         else:
             from vmeter.comp_analysis import compensated_cumulative_rms  # noqa: PLC0415

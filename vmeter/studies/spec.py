@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 
 from vmeter.errors import DesignError, VmeterError
-from vmeter.instrument.block import AXES
 from vmeter.model.design import Design, load_design, validate
+from vmeter.model.modal import AXES
 
 #: Convenience keys: both points of the pair at x = ±offset on the top bar.
 OFFSET_KEYS = ("sensors.offset_m", "actuator.offset_m")
@@ -62,11 +62,13 @@ class Parameter:
     values: tuple[float, ...] | None = None
 
     def grid(self) -> np.ndarray:
+        """The parameter's grid values."""
         if self.values is not None:
             return np.asarray(self.values, dtype=float)
         return np.linspace(self.min, self.max, self.n or 2)
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` random values of the parameter."""
         if self.values is not None:
             return rng.choice(np.asarray(self.values, dtype=float), size=n)
         return rng.uniform(self.min, self.max, size=n)
@@ -74,6 +76,8 @@ class Parameter:
 
 @dataclass(frozen=True)
 class StudySpec:
+    """A study: base design, parameters, spectra and sampling (from TOML)."""
+
     name: str
     base: Design
     parameters: tuple[Parameter, ...]
@@ -121,6 +125,7 @@ def load_spec(path: str | Path) -> StudySpec:
 
 def spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
                    default_name: str = "study") -> StudySpec:
+    """A :class:`StudySpec` from parsed TOML; :class:`StudySpecError` names a bad key."""
     known = {"name", "base", "axis", "spectra", "min_separation_hz", "sampling", "parameters",
              "compensate", "compensate_youngs_error"}
     for k in raw:
@@ -304,6 +309,7 @@ def _replace_path(obj, path: list[str], value: float, full: str):
 
 
 def file_digest(path: str | Path) -> str:
+    """SHA-256 of a file's bytes (hex)."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):

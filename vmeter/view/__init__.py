@@ -8,9 +8,10 @@ Only this package knows the entity paths and the blueprint (:mod:`vmeter.view.la
 >>> sink.close()
 """
 
-from vmeter.view.geometry import TubeGeometry
+from vmeter.model.geometry import TubeGeometry
 from vmeter.view.layout import default_blueprint
 from vmeter.view.meter_view import MeterView
-from vmeter.view.sink import ViewError, ViewSink, open_view
+from vmeter.view.sink import ViewError, ViewSink, open_view, serve_held
 
-__all__ = ["MeterView", "TubeGeometry", "ViewError", "ViewSink", "default_blueprint", "open_view"]
+__all__ = ["MeterView", "TubeGeometry", "ViewError", "ViewSink", "default_blueprint", "open_view",
+           "serve_held"]

@@ -1,4 +1,4 @@
-"""Tube geometry for the 3D view: rest shape, mode shapes, sensor and actuator points."""
+"""Tube geometry: rest shape, mode shapes, sensor and actuator points (what a 3D view draws)."""
 
 from __future__ import annotations
 
@@ -40,6 +40,7 @@ class TubeGeometry:
 
     @property
     def n_modes(self) -> int:
+        """Number of mode shapes."""
         return int(np.asarray(self.mode_shapes_xyz).shape[0])
 
     def size_m(self) -> float:
