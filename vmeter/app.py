@@ -49,6 +49,7 @@ class RunRequest:
     compensate_youngs_error: float = 0.0
 
     def meter_config(self) -> MeterConfig:
+        """The meter's configuration: seed and vibration compensation of this request."""
         from vmeter.instrument.compensation import (  # noqa: PLC0415
             CompensationConfig,
             mismatched_design,

@@ -56,22 +56,27 @@ class CaseResult:
 
     @staticmethod
     def db(a: float, b: float) -> float:
+        """20·log10(a / b): the reduction from RMS a to RMS b, dB."""
         return float(20 * np.log10(a / b)) if b > 0 else float("inf")
 
     @property
     def model_db(self) -> float:
+        """Reduction by the model filter, dB (time domain)."""
         return self.db(self.rms_off_rad, self.rms_model_rad)
 
     @property
     def adaptive_db(self) -> float:
+        """Reduction by the adaptive filter started from the model's weights, dB."""
         return self.db(self.rms_off_rad, self.rms_adaptive_rad)
 
     @property
     def adaptive_zero_db(self) -> float:
+        """Reduction by the adaptive filter started from zero weights, dB."""
         return self.db(self.rms_off_rad, self.rms_adaptive_zero_rad)
 
     @property
     def estimate_db(self) -> float:
+        """Reduction by the model filter, frequency-domain estimate, dB."""
         return self.db(self.estimate_off_rad, self.estimate_model_rad)
 
     @property
@@ -80,6 +85,7 @@ class CaseResult:
         return self.estimate_model_rad / self.rms_model_rad if self.rms_model_rad > 0 else float("nan")
 
     def as_dict(self) -> dict:
+        """Plain data with the reductions in dB."""
         return dataclasses.asdict(self) | {
             "model_db": self.model_db, "adaptive_db": self.adaptive_db,
             "adaptive_zero_db": self.adaptive_zero_db, "estimate_db": self.estimate_db,
@@ -87,6 +93,7 @@ class CaseResult:
 
 
 def with_accelerometer_noise(design: Design, noise_m_s2_rthz: float) -> Design:
+    """``design`` with its accelerometer's noise density set (m/s²/√Hz)."""
     acc = accelerometer_of(design)
     return dataclasses.replace(design, accelerometer=dataclasses.replace(
         acc, noise_density_m_s2_rthz=float(noise_m_s2_rthz)))

@@ -93,6 +93,7 @@ class CompensationConfig:
             raise InputDataError("compensation: band_hz and power_tau_s must be > 0")
 
     def as_dict(self) -> dict:
+        """Plain data for the recorded configuration (the model design by name)."""
         d = {k: v for k, v in dataclasses.asdict(self).items() if k != "model_design"}
         d["model_design"] = None if self.model_design is None else self.model_design.name
         return d
@@ -147,6 +148,7 @@ class CasingAccelerometer:
         self.reset()
 
     def reset(self) -> None:
+        """Back to the initial state: low-pass at rest, noise from its seed."""
         self._zi = np.zeros((self.columns.size, self._sos.shape[0], 2))
         # seeded, and drawn in order: any split of the input gives the same noise
         self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(self._seed), 3])))
@@ -325,6 +327,7 @@ class Compensator:
                                   decimation, self._model_of)
 
     def reset(self) -> None:
+        """Back to the initial state (accelerometer and filter)."""
         self.accelerometer.reset()
         self.filter.reset()
 

@@ -57,6 +57,7 @@ class Problem:
     compensate_youngs_error: float = 0.0
 
     def evaluate(self, design) -> dict:
+        """:func:`evaluate_design` of ``design`` on this problem's spectrum and compensation."""
         return evaluate_design(design, [self.spectrum], self.axis, self.min_separation_hz,
                                self.compensate, self.compensate_youngs_error)
 
