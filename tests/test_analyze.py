@@ -17,7 +17,7 @@ from vmeter import analysis, offline
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
 from vmeter.floor import classify_psd
-from vmeter.io.recording import RecoveredRecordingWarning
+from vmeter.io import RecoveredRecordingWarning
 from vmeter.model.design import default_design
 
 ROOT = Path(__file__).resolve().parents[1]

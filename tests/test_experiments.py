@@ -208,7 +208,7 @@ def test_cli_fig6_fig9_and_recording(tmp_path, capsys):
 
 
 def test_cli_sweep_records_and_reads_back(tmp_path, capsys):
-    from vmeter.io.recording import open_recording
+    from vmeter.io import open_recording
 
     out = tmp_path / "s"
     rc = main(["experiment", "sweep", "--f1", "60", "--f2", "120", "--duration", "8",

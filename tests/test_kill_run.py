@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from vmeter.io.recording import RecoveredRecordingWarning, open_recording
+from vmeter.io import RecoveredRecordingWarning, open_recording
 from vmeter.offline import analyze
 
 VMETER = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "vmeter"

@@ -22,7 +22,7 @@ from vmeter.cli import main as cli_main
 from vmeter.errors import RecordingError
 from vmeter.instrument.block import MeterEvent, synthetic_blocks
 from vmeter.io import schema
-from vmeter.io.recording import (
+from vmeter.io import (
     Recorder,
     RecoveredRecordingWarning,
     default_recording_path,
@@ -451,11 +451,111 @@ def test_bench_reports_medians(tmp_path):
     assert r["samples"] == 2000 and r["write_samples_per_s"] > 0 and r["read_samples_per_s"] > 0
 
 
-def test_fast_block_encoder_matches_reference_encoder(blocks):
-    from vmeter.io.recording import _block_fields, _encode_block
+def _by_topic(path):
+    """Message bytes per topic, read by the mcap package's own reader."""
+    out: dict = {}
+    with open(path, "rb") as f:
+        for _sch, ch, msg in make_reader(f).iter_messages():
+            out.setdefault(ch.topic, []).append(bytes(msg.data))
+    return out
 
-    for b in blocks:
-        ref = {s: b"".join(schema.encode(schema.STREAMS[s], v))
-               for s, v in _block_fields(b).items()}
-        fast = {s: b"".join(parts) for s, parts in _encode_block(b)}
-        assert fast == ref
+
+def test_write_stream_gives_the_messages_of_write(tmp_path, blocks):
+    """write_stream with the schema's field names, spelled out here from the block attributes,
+    writes byte for byte the messages write(block) writes."""
+    a = _record(tmp_path / "a.mcap", blocks)
+    with Recorder(tmp_path / "b.mcap", config=CONFIG, design_toml=DESIGN, seed=42) as rec:
+        for b in blocks:
+            full = {"seq": b.seq, "t0_ns": b.t0_ns, "dt_ns": b.dt_ns}
+            out = {"seq": b.seq, "t0_ns": b.out_t0_ns, "dt_ns": b.out_dt_ns}
+            rec.write_stream("sensors", **full, s1_m=b.s1_m, s2_m=b.s2_m)
+            rec.write_stream("drive", **full, m_act_nm=b.m_act_nm)
+            rec.write_stream("drive_status", **out, drive_freq_hz=b.drive_freq_hz,
+                             drive_gain_nm=b.drive_gain_nm, locked=b.locked)
+            rec.write_stream("accel", **full, ax_m_s2=b.a0[:, 0], ay_m_s2=b.a0[:, 1],
+                             az_m_s2=b.a0[:, 2], rx_rad_s2=b.a0[:, 3], ry_rad_s2=b.a0[:, 4],
+                             rz_rad_s2=b.a0[:, 5])
+            rec.write_stream("demod", **out, y_act_re_m=b.y_act.real, y_act_im_m=b.y_act.imag,
+                             y_cor_re_m=b.y_cor.real, y_cor_im_m=b.y_cor.imag)
+            rec.write_stream("reading", **out, dphi_rad=b.dphi_rad,
+                             flow_reading_kg_s=b.flow_reading_kg_s)
+            rec.write_stream("flow_true", **full, flow_true_kg_s=b.flow_true_kg_s)
+            rec.write_stream("modal", **out, z_modal=b.z_modal)
+    ma, mb = _by_topic(a), _by_topic(tmp_path / "b.mcap")
+    assert set(ma) - set(mb) == {"/meter/events"} and set(mb) < set(ma)
+    for topic, msgs in mb.items():
+        assert msgs == ma[topic], topic
+    with pytest.raises(ValueError, match="missing field"):
+        with Recorder(tmp_path / "c.mcap", config={}, design_toml=None, seed=None) as rec:
+            rec.write_stream("sensors", seq=0, t0_ns=0, dt_ns=100, s1_m=np.zeros(3))
+    for bad, match in [(dict(dt_ns=0), "dt_ns > 0"), (dict(s2_m=np.zeros(4)), "unequal"),
+                       (dict(bogus=1), "unknown field")]:
+        kw = {"seq": 0, "t0_ns": 0, "dt_ns": 100, "s1_m": np.zeros(3), "s2_m": np.zeros(3),
+              **bad}
+        with Recorder(tmp_path / "d.mcap", config={}, design_toml=None, seed=None,
+                      force=True) as rec:
+            with pytest.raises(ValueError, match=match):
+                rec.write_stream("sensors", **kw)
+    with Recorder(tmp_path / "e.mcap", config={}, design_toml=None, seed=None) as rec:
+        with pytest.raises(ValueError, match="event stream"):
+            rec.write_stream("events", seq=0, t0_ns=0, dt_ns=1)
+
+
+def test_partial_recording_from_write_stream(tmp_path, capsys):
+    """Only /meter/sensors and /casing/accel: the reader, info and iter_stream say so."""
+    rng = np.random.default_rng(7)
+    n, dt = 2500, 100_000
+    s = rng.standard_normal((n, 2))
+    a = rng.standard_normal((n, 6))
+    path = tmp_path / "lab.mcap"
+    with Recorder(path, config={"import": True}, design_toml=None, seed=None, streams=(),
+                  flush_data_s=0.05) as rec:
+        for k, i in enumerate(range(0, n, 700)):
+            j = min(n, i + 700)
+            rec.write_stream("sensors", seq=k, t0_ns=i * dt, dt_ns=dt, s1_m=s[i:j, 0],
+                             s2_m=s[i:j, 1])
+            rec.write_stream("accel", seq=k, t0_ns=i * dt, dt_ns=dt,
+                             **{name: a[i:j, c] for c, (name, _) in
+                                enumerate(schema.STREAMS["accel"].fields[3:])})
+    assert set(_by_topic(path)) == {"/meter/sensors", "/casing/accel"}
+    r = open_recording(path)
+    assert r.complete and r.streams == ("sensors", "accel")
+    assert r.has_stream("sensors") and r.has_stream("/casing/accel")
+    assert not r.has_stream("reading") and not r.has_stream("events")
+    with pytest.raises(RecordingError, match="unknown stream"):
+        r.has_stream("nonsense")
+    with pytest.raises(RecordingError, match="has no topic /meter/reading"):
+        r.stream("reading")
+    with pytest.raises(RecordingError, match="has no topic"):
+        r.blocks()
+    assert r.acceleration_rate_hz() == 10_000.0
+    got = list(r.iter_acceleration(1000))
+    assert [x[0].size for x in got] == [1000, 1000, 500]
+    assert _same_array(np.concatenate([x[1] for x in got]), a)
+    assert _same_array(np.concatenate([x[0] for x in got]), np.arange(n) * dt)
+    parts = list(r.iter_stream("sensors", 999))
+    assert [p["t_ns"].size for p in parts] == [999, 999, 502]
+    assert _same_array(np.concatenate([p["s2_m"] for p in parts]), s[:, 1])
+    assert [p["t_ns"].size for p in r.iter_stream("sensors")] == [700, 700, 700, 400]
+    d = info(path)
+    assert d["streams"] == ["sensors", "accel"] and "reading" in d["missing_streams"]
+    assert set(d["topics"]) == {"/meter/sensors", "/casing/accel"}
+    assert cli_main(["info", str(path)]) == 0
+    assert "missing" in capsys.readouterr().out
+
+
+def test_iter_stream_equals_stream(rec_path, blocks):
+    """Blocks of any size concatenate to stream(); every stream, including events."""
+    rec = open_recording(rec_path)
+    for name in schema.STREAMS:
+        whole = rec.stream(name)
+        for bs in (None, 1, 333, 10**6):
+            parts = list(rec.iter_stream(name, bs))
+            if bs is not None:
+                assert all(p["t_ns"].size == bs for p in parts[:-1])
+            for key, v in whole.items():
+                cat = np.concatenate([p[key] for p in parts]) if parts else v
+                assert cat.shape == v.shape and (cat.dtype == object or _same_array(cat, v)), \
+                    (name, bs, key)
+    with pytest.raises(ValueError):
+        rec.iter_stream("sensors", 0)

@@ -11,13 +11,13 @@ import time
 
 import pytest
 
-from vmeter.io.recording import RecoveredRecordingWarning, open_recording
+from vmeter.io import RecoveredRecordingWarning, open_recording
 
 # Records synthetic blocks paced to the wall clock (data time = wall time since start).
 CHILD = textwrap.dedent("""
     import sys, time
     from vmeter.instrument.block import synthetic_blocks
-    from vmeter.io.recording import Recorder
+    from vmeter.io import Recorder
 
     blocks = synthetic_blocks(n_blocks=400, n=200)      # 20 ms blocks at 10 kHz, 8 s
     with Recorder(sys.argv[1], config={"paced": True}, design_toml="a = 1", seed=1) as rec:

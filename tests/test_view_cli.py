@@ -19,7 +19,7 @@ def blocks():
 
 @pytest.fixture(scope="module")
 def mcap(tmp_path_factory, blocks):
-    from vmeter.io.recording import Recorder
+    from vmeter.io import Recorder
 
     path = tmp_path_factory.mktemp("rec") / "run.mcap"
     with Recorder(path, config={"test": True}, design_toml=default_design().to_toml(),
@@ -134,7 +134,7 @@ def test_view_shipped_recording_fills_every_panel(rec, tmp_path):
         for c in curves:
             assert len(static[c]["LineStrips2D:strips"][0][0]) > 50, (rec.name, c)
     # the raw samples are the recording's, at the recording's rate
-    from vmeter.io.recording import open_recording
+    from vmeter.io import open_recording
 
     blocks = list(open_recording(rec).blocks())
     t, v = scal(data, L.RAW_S1)

@@ -92,7 +92,7 @@ def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True):
     sinks = ()
     rec = None
     if record_path is not None:
-        from vmeter.io.recording import Recorder
+        from vmeter.io import Recorder
 
         rec = Recorder(record_path, config={"bench": True}, design_toml=d.to_toml(), seed=1,
                        force=True)
@@ -106,7 +106,7 @@ def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True):
 
 def bench_read(seconds: float = 60.0, repeats: int = 5) -> dict:
     """Reading back a real recording of the meter (every topic), full-rate samples per second."""
-    from vmeter.io.recording import open_recording
+    from vmeter.io import open_recording
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "read.mcap"

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from vmeter.instrument.block import synthetic_blocks
-from vmeter.io.recording import Recorder, open_recording
+from vmeter.io import Recorder, open_recording
 from vmeter.io.schema import STREAMS
 
 

@@ -43,7 +43,7 @@ from dsp.generators import ExpSweep  # noqa: E402
 from vmeter import __version__, analysis  # noqa: E402
 from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s  # noqa: E402
 from vmeter.instrument.run import PsdCasing, run_meter  # noqa: E402
-from vmeter.io.recording import Recorder  # noqa: E402
+from vmeter.io import Recorder  # noqa: E402
 from vmeter.model.design import default_design  # noqa: E402
 
 #: Table 1 of the paper: disturbance RMS (m/s²) of the five experiments.

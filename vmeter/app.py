@@ -122,7 +122,7 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     with contextlib.ExitStack() as stack:
         sinks = []
         if req.record is not False:
-            from vmeter.io.recording import Recorder, default_recording_path  # noqa: PLC0415
+            from vmeter.io import Recorder, default_recording_path  # noqa: PLC0415
 
             path = default_recording_path(req.kind) if req.record in (None, True) else Path(req.record)
             rec = Recorder(path, config=req.config(meter), design_toml=req.design.to_toml(),

@@ -35,7 +35,7 @@ def recovered_warnings(command: str):
     """Context manager printing RecoveredRecordingWarning as one stderr line each."""
     import contextlib  # noqa: PLC0415
 
-    from vmeter.io.recording import RecoveredRecordingWarning  # noqa: PLC0415
+    from vmeter.io import RecoveredRecordingWarning  # noqa: PLC0415
 
     @contextlib.contextmanager
     def cm():

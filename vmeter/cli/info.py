@@ -16,7 +16,7 @@ def register(subparsers) -> None:
     p.add_argument("recording", metavar="REC.mcap", help="the recording to describe")
     p.add_argument("--json", action="store_true",
                    help="print a JSON object (keys: duration_s, complete, topics{messages, "
-                        "samples, rate_hz, t0_ns, t1_ns, ...}, config, ...)")
+                        "samples, rate_hz, t0_ns, t1_ns, ...}, streams, missing_streams, config, ...)")
     p.set_defaults(func=_run)
 
 
@@ -25,7 +25,7 @@ def _fmt_rate(hz) -> str:
 
 
 def _run(args) -> int:
-    from vmeter.io.recording import RecoveredRecordingWarning, info
+    from vmeter.io import RecoveredRecordingWarning, info
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveredRecordingWarning)
@@ -50,4 +50,6 @@ def _run(args) -> int:
     for topic, t in d["topics"].items():
         print(f"  {topic:<22}{t['schema']:<22}{t['messages']:>10}{t['samples']:>12}"
               f"{_fmt_rate(t['rate_hz']):>12}")
+    if d["missing_streams"]:
+        print(f"  missing (no topic or no samples): {', '.join(d['missing_streams'])}")
     return 0

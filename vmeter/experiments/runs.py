@@ -1,5 +1,5 @@
 """Running one virtual-meter experiment: a casing source on one axis, an optional full-rate MCAP
-recording (:class:`vmeter.io.recording.Recorder`) and the series the analyses need."""
+recording (:class:`vmeter.io.Recorder`) and the series the analyses need."""
 
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ def run_experiment(design: Design, duration_s: float, source_of: Callable[[Virtu
     with contextlib.ExitStack() as stack:
         sinks = []
         if record is not None:
-            from vmeter.io.recording import Recorder  # noqa: PLC0415
+            from vmeter.io import Recorder  # noqa: PLC0415
 
             run = {"duration_s": float(duration_s), "flow_kg_s": design.flow.mass_flow_kg_s,
                    "axis": (excitation or {}).get("axis", "ay"), "seed": seed,

@@ -141,7 +141,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
     casing : AccelSource, optional
         Casing acceleration; default a still casing.
     sinks : tuple
-        Objects with ``write(block)`` (e.g. :class:`vmeter.io.recording.Recorder`).
+        Objects with ``write(block)`` (e.g. :class:`vmeter.io.Recorder`).
     chunk_s : float
         Simulated time per chunk.
     realtime : bool

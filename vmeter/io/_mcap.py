@@ -14,14 +14,13 @@ read back in the tests by the ``mcap`` package's readers and by Rerun.
 
 from __future__ import annotations
 
-import io
 import struct
 import zlib
 from collections import defaultdict
 from typing import NamedTuple
 
 import zstandard
-from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
@@ -225,85 +224,249 @@ class McapFileWriter:
         self._f.flush()
 
 
-# -- fast chunk parsing (reading) ------------------------------------------------------------
+# -- reading: bounded record parsers ---------------------------------------------------------
+#
+# Every byte of a file is untrusted: each length is checked against the bytes that hold it
+# before anything is sliced or allocated, every string is decoded with a guard, and every
+# failure is a RecordError (a ValueError) naming what is wrong.  No mcap internals are used.
+
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 0x07, 0x08, 0x09, 0x0A
+OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = (
+    0x0B, 0x0C, 0x0D, 0x0E, 0x0F)
+#: Chunks whose stated uncompressed size is above this are refused (no absurd allocation).
+MAX_CHUNK_BYTES = 1 << 30
+
+_REC = struct.Struct("<BQ")
+
+
+class RecordError(ValueError):
+    """A record that is cut off, corrupt, or holds something impossible."""
+
+
+class TruncatedError(RecordError):
+    """The file ends inside a record (a killed writer), as opposed to damage."""
+
+
+class _Buf:
+    """A cursor over one record body; every read is bounds-checked."""
+
+    __slots__ = ("mv", "pos", "what")
+
+    def __init__(self, mv, what: str):
+        self.mv = mv
+        self.pos = 0
+        self.what = what
+
+    def _take(self, n: int):
+        end = self.pos + n
+        if n < 0 or end > len(self.mv):
+            raise RecordError(f"{self.what} record is cut off")
+        out = self.mv[self.pos:end]
+        self.pos = end
+        return out
+
+    def u16(self) -> int:
+        return int.from_bytes(self._take(2), "little")
+
+    def u32(self) -> int:
+        return int.from_bytes(self._take(4), "little")
+
+    def u64(self) -> int:
+        return int.from_bytes(self._take(8), "little")
+
+    def string(self) -> str:
+        raw = self._take(self.u32())
+        try:
+            return bytes(raw).decode("utf-8")
+        except UnicodeDecodeError:
+            raise RecordError(f"{self.what} record holds a string that is not UTF-8") from None
+
+    def bytes32(self):
+        return self._take(self.u32())
+
+    def bytes64(self):
+        return self._take(self.u64())
+
+    def str_map(self) -> dict[str, str]:
+        sub = _Buf(self._take(self.u32()), self.what)
+        out = {}
+        while sub.pos < len(sub.mv):
+            k = sub.string()
+            out[k] = sub.string()
+        return out
+
+    def rest(self):
+        return self._take(len(self.mv) - self.pos)
+
+
+class SchemaRec(NamedTuple):
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+class ChannelRec(NamedTuple):
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+
+
+class AttachmentRec(NamedTuple):
+    name: str
+    media_type: str
+    data: bytes
+
+
+class FooterRec(NamedTuple):
+    summary_start: int
+    summary_offset_start: int
+    summary_crc: int
+
 
 class ChunkMessage(NamedTuple):
-    """A message from a chunk; ``data`` is a memoryview into the decompressed chunk."""
+    """A message; ``data`` is a memoryview into its record (or its decompressed chunk)."""
 
     channel_id: int
     log_time: int
     data: memoryview
 
 
-_REC = struct.Struct("<BQ")
-_MSG = struct.Struct("<HIQQ")
-_CHUNK_HEAD = struct.Struct("<QQQI")
+def parse_schema(mv) -> SchemaRec:
+    b = _Buf(mv, "Schema")
+    return SchemaRec(b.u16(), b.string(), b.string(), bytes(b.bytes32()))
+
+
+def parse_channel(mv) -> ChannelRec:
+    b = _Buf(mv, "Channel")
+    rec = ChannelRec(b.u16(), b.u16(), b.string(), b.string())
+    b.str_map()  # channel metadata: checked, unused
+    return rec
+
+
+def parse_message(mv) -> ChunkMessage:
+    b = _Buf(mv, "Message")
+    cid = b.u16()
+    b.u32()  # sequence
+    log_time = b.u64()
+    b.u64()  # publish time
+    return ChunkMessage(cid, log_time, b.rest())
+
+
+def parse_metadata(mv) -> tuple[str, dict[str, str]]:
+    b = _Buf(mv, "Metadata")
+    return b.string(), b.str_map()
+
+
+def parse_attachment(mv) -> AttachmentRec:
+    """An Attachment record; its CRC (of everything before it) is checked when not 0."""
+    b = _Buf(mv, "Attachment")
+    b.u64()  # log time
+    b.u64()  # create time
+    name = b.string()
+    media_type = b.string()
+    data = bytes(b.bytes64())
+    end = b.pos
+    crc = b.u32()
+    if crc and zlib.crc32(mv[:end]) != crc:
+        raise RecordError(f"attachment {name!r} fails its CRC check")
+    return AttachmentRec(name, media_type, data)
+
+
+def parse_statistics_count(mv) -> int:
+    """The message count of a Statistics record."""
+    return _Buf(mv, "Statistics").u64()
+
+
+def parse_footer(mv) -> FooterRec:
+    b = _Buf(mv, "Footer")
+    return FooterRec(b.u64(), b.u64(), b.u32())
+
+
+def _decompress(compression: str, data, usize: int) -> bytes:
+    if usize > MAX_CHUNK_BYTES:
+        raise RecordError(f"chunk claims {usize} uncompressed bytes (limit {MAX_CHUNK_BYTES})")
+    if compression == "zstd":
+        try:
+            declared = zstandard.frame_content_size(data)
+        except zstandard.ZstdError as exc:
+            raise RecordError(f"zstd: {exc}") from None
+        if declared >= 0 and declared != usize:
+            raise RecordError(f"chunk's zstd frame holds {declared} bytes, its record says {usize}")
+        try:
+            return _decompressor.decompress(data, max_output_size=usize)
+        except zstandard.ZstdError as exc:
+            raise RecordError(f"zstd: {exc}") from None
+    if compression == "":
+        return bytes(data)
+    if compression == "lz4":
+        try:
+            import lz4.frame
+        except ImportError:
+            raise RecordError("an lz4-compressed chunk needs the lz4 package "
+                              "(pip install lz4)") from None
+        try:
+            return lz4.frame.decompress(bytes(data))
+        except RuntimeError as exc:
+            raise RecordError(f"lz4: {exc}") from None
+    raise RecordError(f"unknown chunk compression {compression[:20]!r}")
+
+
 _decompressor = zstandard.ZstdDecompressor()
 
 
-class ChunkError(ValueError):
-    """A chunk that is cut off, corrupt or in an unknown compression."""
+def chunk_messages(mv) -> tuple[list[ChunkMessage], list]:
+    """Decompress the body of a Chunk record and split it: (messages, schemas and channels).
 
-
-def chunk_records(compression: str, data, uncompressed_size: int, crc: int,
-                  validate_crc: bool) -> tuple[list[ChunkMessage], list]:
-    """Decompress a chunk's records and split them: (messages, other records).
-
-    Other records are Schema and Channel records (as :mod:`mcap.records` objects).
+    The chunk's CRC is checked when not 0; records are parsed with bounds checks.
     """
-    try:
-        if compression == "zstd":
-            raw = _decompressor.decompress(data, max_output_size=uncompressed_size)
-        elif compression == "":
-            raw = bytes(data)
-        elif compression == "lz4":
-            import lz4.frame
-
-            raw = lz4.frame.decompress(bytes(data))
-        else:
-            raise ChunkError(f"unknown chunk compression {compression!r}")
-    except zstandard.ZstdError as exc:
-        raise ChunkError(f"zstd: {exc}") from None
-    if len(raw) != uncompressed_size:
-        raise ChunkError("decompressed chunk has the wrong size")
-    if validate_crc and crc and zlib.crc32(raw) != crc:
-        raise ChunkError("chunk CRC mismatch")
-    mv = memoryview(raw)
+    b = _Buf(mv, "Chunk")
+    b.u64()  # message start time
+    b.u64()  # message end time
+    usize = b.u64()
+    crc = b.u32()
+    compression = b.string()
+    raw = _decompress(compression, b.bytes64(), usize)
+    if len(raw) != usize:
+        raise RecordError("decompressed chunk has the wrong size")
+    if crc and zlib.crc32(raw) != crc:
+        raise RecordError("chunk fails its CRC check")
+    rmv = memoryview(raw)
     msgs: list[ChunkMessage] = []
-    other = []
+    other: list = []
     pos, n = 0, len(raw)
     while pos < n:
         if pos + 9 > n:
-            raise ChunkError("record header cut off inside a chunk")
-        op, length = _REC.unpack_from(mv, pos)
+            raise RecordError("record header cut off inside a chunk")
+        op, length = _REC.unpack_from(rmv, pos)
         body = pos + 9
         end = body + length
         if end > n:
-            raise ChunkError("record cut off inside a chunk")
-        if op == Opcode.MESSAGE:
-            cid, _seq, log_time, _pub = _MSG.unpack_from(mv, body)
-            msgs.append(ChunkMessage(cid, log_time, mv[body + 22:end]))
-        elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-            stream = ReadDataStream(io.BytesIO(mv[body:end].tobytes()))
-            other.append((Schema if op == Opcode.SCHEMA else Channel).read(stream))
+            raise RecordError("record cut off inside a chunk")
+        if op == OP_MESSAGE:
+            msgs.append(parse_message(rmv[body:end]))
+        elif op == OP_SCHEMA:
+            other.append(parse_schema(rmv[body:end]))
+        elif op == OP_CHANNEL:
+            other.append(parse_channel(rmv[body:end]))
         pos = end
     return msgs, other
 
 
-def read_chunk_at(f, offset: int, length: int, validate_crc: bool = False):
-    """Read and split the Chunk record at ``offset`` of a seekable file (see chunk_records)."""
-    f.seek(offset)
-    buf = f.read(length)
-    if len(buf) != length or buf[0] != Opcode.CHUNK:
-        raise ChunkError(f"no chunk record at offset {offset}")
-    mv = memoryview(buf)
-    _start, _end, usize, crc = _CHUNK_HEAD.unpack_from(mv, 9)
-    pos = 9 + _CHUNK_HEAD.size
-    (clen,) = struct.unpack_from("<I", mv, pos)
-    compression = bytes(mv[pos + 4:pos + 4 + clen]).decode()
-    pos += 4 + clen
-    (rlen,) = struct.unpack_from("<Q", mv, pos)
-    data = mv[pos + 8:pos + 8 + rlen]
-    if len(data) != rlen:
-        raise ChunkError(f"chunk at offset {offset} is cut off")
-    return chunk_records(compression, data, usize, crc, validate_crc)
+def read_record_head(f, pos: int, size: int) -> tuple[int, int] | None:
+    """(opcode, body length) of the record at ``pos``; None when the file ends there.
+
+    Raises RecordError when the header or the body would run past the end of the file.
+    """
+    if pos == size:
+        return None
+    if pos + 9 > size:
+        raise TruncatedError(f"record header at offset {pos} is cut off (file ends)")
+    f.seek(pos)
+    op, length = _REC.unpack(f.read(9))
+    if length > size - pos - 9:
+        raise TruncatedError(f"record at offset {pos} (opcode 0x{op:02x}, {length} bytes) is cut "
+                          "off (file ends)")
+    return op, length

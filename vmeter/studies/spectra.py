@@ -83,7 +83,7 @@ def load_spectra(sources, axis: str = "ay") -> list[Spectrum]:
 def recording_psd(path: str | Path, axis: str = "ay") -> tuple[np.ndarray, np.ndarray]:
     """Welch PSD of the casing acceleration of one axis in a recording."""
     try:
-        from vmeter.io.recording import open_recording
+        from vmeter.io import open_recording
     except ImportError:
         raise RecordingError(f"{path}: reading recordings is not available in this build") from None
     rec = open_recording(path)

@@ -104,7 +104,7 @@ def _first_line(exc: Exception) -> str:
 
 
 def _show_mcap(p: Path, sink: ViewSink, model_curves=None) -> int:
-    from vmeter.io.recording import RecoveredRecordingWarning, open_recording
+    from vmeter.io import RecoveredRecordingWarning, open_recording
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveredRecordingWarning)

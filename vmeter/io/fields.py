@@ -1,0 +1,138 @@
+"""The one mapping between :class:`~vmeter.instrument.block.MeterBlock` attributes and the
+fields of the recorded messages (used by the writer and the reader alike).
+
+A stream's ``double[]`` / ``bool[]`` fields map to the block attribute of the same name unless
+:data:`SHAPES` says otherwise, so adding a topic to :data:`vmeter.io.schema.STREAMS` whose
+fields are named like block attributes needs no entry here.  The shaped cases:
+
+* ``columns``: one 2-D attribute stored as one field per column (``a0`` -> ``ax_m_s2`` ...);
+* ``complex``: a complex attribute stored as real and imaginary parts (``y_act`` ->
+  ``y_act_re_m``, ``y_act_im_m``);
+* ``matrix``: a 2-D attribute stored row-major with its column count (``z_modal``,
+  ``n_modes``).
+
+Full-rate streams carry the block's ``t0_ns``/``dt_ns``, output-rate streams its
+``out_t0_ns``/``out_dt_ns`` (see the ``rate`` of each :class:`~vmeter.io.schema.TopicSpec`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from vmeter.io.schema import STREAMS, TopicSpec
+
+#: Per stream: (kind, block attribute, field names) for the fields not mapped one to one.
+SHAPES: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
+    "accel": (("columns", "a0", ("ax_m_s2", "ay_m_s2", "az_m_s2",
+                                 "rx_rad_s2", "ry_rad_s2", "rz_rad_s2")),),
+    "demod": (("complex", "y_act", ("y_act_re_m", "y_act_im_m")),
+              ("complex", "y_cor", ("y_cor_re_m", "y_cor_im_m"))),
+    "modal": (("matrix", "z_modal", ("z_modal", "n_modes")),),
+}
+
+#: Sampled (non-event) streams, in writing order.
+SAMPLED: tuple[TopicSpec, ...] = tuple(s for s in STREAMS.values() if s.rate != "event")
+
+
+def array_fields(spec: TopicSpec) -> tuple[str, ...]:
+    """The per-sample (array) fields of a stream, in schema order."""
+    return tuple(name for name, kind in spec.fields if kind.endswith("[]"))
+
+
+def _plan(spec: TopicSpec) -> list[tuple[str, str, tuple[str, ...]]]:
+    """(kind, attribute, fields) for every attribute of a stream, in field order."""
+    shaped = SHAPES.get(spec.stream, ())
+    taken = {f for _, _, fs in shaped for f in fs}
+    plan = []
+    for name in array_fields(spec):
+        if name in taken:
+            for item in shaped:
+                if item[2][0] == name:
+                    plan.append(item)
+        else:
+            plan.append(("plain", name, (name,)))
+    return plan
+
+
+_PLANS = {s.stream: _plan(s) for s in SAMPLED}
+
+
+def block_messages(b) -> Iterator[tuple[TopicSpec, int, int, dict]]:
+    """``(spec, t0_ns, dt_ns, fields)`` of every sampled stream of one block.
+
+    ``fields`` maps the message's field names to arrays (and ``n_modes`` to an int), ready for
+    :func:`vmeter.io.schema.encode`; ``seq`` is the block's.
+    """
+    for spec in SAMPLED:
+        fields: dict = {}
+        for kind, attr, names in _PLANS[spec.stream]:
+            v = getattr(b, attr)
+            if kind == "plain":
+                fields[names[0]] = v
+            elif kind == "columns":
+                a = np.asarray(v, dtype="<f8")
+                for i, name in enumerate(names):
+                    fields[name] = a[:, i]
+            elif kind == "complex":
+                c = np.asarray(v, dtype=np.complex128)
+                fields[names[0]], fields[names[1]] = c.real, c.imag
+            else:  # matrix
+                z = np.asarray(v, dtype="<f8")
+                fields[names[0]] = z.ravel()
+                fields[names[1]] = z.shape[1] if z.ndim == 2 else 0
+        if spec.rate == "full":
+            yield spec, b.t0_ns, b.dt_ns, fields
+        else:
+            yield spec, b.out_t0_ns, b.out_dt_ns, fields
+
+
+def _complex(re_, im_) -> np.ndarray:
+    out = np.empty(re_.shape, np.complex128)
+    out.real = re_  # bit-exact (re + 1j*im would turn -0.0 into 0.0)
+    out.imag = im_
+    return out
+
+
+def block_arrays(stream: str, d: dict) -> dict[str, np.ndarray]:
+    """Decoded fields of one stream (one message, or several concatenated) -> arrays named like
+    the attributes of MeterBlock (``a0`` (n, 6), ``y_act`` complex, ``z_modal`` (m, k))."""
+    out = {}
+    for kind, attr, names in _PLANS[stream]:
+        if kind == "plain":
+            out[attr] = d[names[0]]
+        elif kind == "columns":
+            cols = [d[name] for name in names]
+            a = np.empty((cols[0].size, len(cols)), np.float64)
+            for i, c in enumerate(cols):
+                a[:, i] = c
+            out[attr] = a
+        elif kind == "complex":
+            out[attr] = _complex(d[names[0]], d[names[1]])
+        else:
+            k = int(d[names[1]])
+            z = d[names[0]]
+            out[attr] = z.reshape(-1, k) if k else z.reshape(0, 0)
+    return out
+
+
+def sample_count(spec: TopicSpec, d: dict) -> int:
+    """Samples in one decoded message; ValueError when its arrays disagree."""
+    if spec.stream in SHAPES:
+        for kind, _attr, names in _PLANS[spec.stream]:
+            if kind == "matrix":
+                k = int(d[names[1]])
+                size = d[names[0]].size
+                if (k == 0 and size) or (k and size % k):
+                    raise ValueError(f"{names[0]} of {size} values is not a multiple of "
+                                     f"{names[1]}={k}")
+                rows = size // k if k else 0
+                others = {d[f].size for f in array_fields(spec) if f != names[0]}
+                if others - {rows}:
+                    raise ValueError(f"arrays of different lengths {sorted(others | {rows})}")
+                return rows
+    sizes = {d[f].size for f in array_fields(spec)}
+    if len(sizes) > 1:
+        raise ValueError(f"arrays of different lengths {sorted(sizes)}")
+    return sizes.pop() if sizes else 0

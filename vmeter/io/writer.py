@@ -1,0 +1,452 @@
+"""Writing MCAP recordings of a virtual meter: :class:`Recorder` and its writer thread.
+
+Topic names and message layouts are listed in :mod:`vmeter.io.schema`; the mapping of
+:class:`~vmeter.instrument.block.MeterBlock` attributes to message fields is
+:mod:`vmeter.io.fields`.  A recording holds
+
+* one message per meter block on every sampled topic (``/meter/sensors``, ``/meter/drive``,
+  ``/meter/drive_status``, ``/casing/accel``, ``/meter/demod``, ``/meter/reading``,
+  ``/flow/true``, ``/meter/modal``) and one message per event (``/meter/events``), protobuf
+  encoded, in zstd chunks -- or, written with :meth:`Recorder.write_stream` (an imported
+  foreign file), only the streams that were written;
+* a Metadata record ``vmeter`` with ``config_json`` (the full resolved configuration),
+  ``version``, ``seed``, ``command``, ``created_utc``, ``format`` and ``crc32`` (of the other
+  entries, so that the reader can tell a damaged record);
+* the design file as an attachment ``design.toml`` (media type ``application/toml``, with the
+  MCAP attachment CRC).
+
+Kill safety.  The recorder writes to the final path and closes a chunk whenever the open chunk
+holds ``flush_data_s`` of data time or has been open ``flush_interval_s`` of wall-clock time.  A
+background thread encodes blocks, compresses closed chunks and writes them to the operating
+system (no fsync: a SIGKILL does not lose what the kernel has), and closes the open chunk by the
+clock even when :meth:`Recorder.write` is not being called, so a killed run leaves a file that
+:func:`vmeter.io.open_recording` reads up to at most about one flush interval (0.5 s) before the
+kill.  Schema, Channel, Metadata and Attachment records are written unchunked before the data
+they describe.  An existing file is never overwritten unless ``force=True``; then it is deleted
+before the new one is created (a temporary file renamed at close would lose everything on a
+kill).
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import re
+import secrets
+import threading
+import time
+import zlib
+from collections.abc import Iterable
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from vmeter import __version__
+from vmeter.errors import RecordingError
+from vmeter.instrument.block import MeterBlock
+from vmeter.io import schema as _schema
+from vmeter.io._mcap import McapFileWriter
+from vmeter.io.fields import array_fields, block_messages
+from vmeter.io.schema import STREAMS
+
+__all__ = ["Recorder", "default_recording_path", "metadata_crc"]
+
+METADATA_NAME = "vmeter"
+DESIGN_ATTACHMENT = "design.toml"
+
+
+def metadata_crc(entries: dict[str, str]) -> str:
+    """CRC-32 (8 hex digits) of the ``vmeter`` metadata entries other than ``crc32``."""
+    crc = 0
+    for k in sorted(entries):
+        if k != "crc32":
+            crc = zlib.crc32(k.encode("utf-8") + b"\0" + entries[k].encode("utf-8") + b"\0",
+                             crc)
+    return f"{crc:08x}"
+
+
+def default_recording_path(kind: str = "run") -> Path:
+    """A new, unique file name ``recordings/runs/<kind>-<UTC time>-<random>.mcap``.
+
+    The folder (git-ignored) is created; the file is not.  ``$VMETER_RECORDINGS_DIR`` replaces
+    ``recordings/runs`` of the source checkout (or of the working directory when vmeter is
+    installed elsewhere).
+    """
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", kind):
+        raise ValueError(f"recording kind must be letters, digits, _ or -, not {kind!r}")
+    env = os.environ.get("VMETER_RECORDINGS_DIR")
+    if env:
+        folder = Path(env)
+    else:
+        root = Path(__file__).resolve().parents[2]
+        base = root if (root / "pyproject.toml").is_file() else Path.cwd()
+        folder = base / "recordings" / "runs"
+    folder.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    while True:
+        path = folder / f"{kind}-{stamp}-{secrets.token_hex(3)}.mcap"
+        if not path.exists():
+            return path
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, (set, frozenset, tuple)):
+        return list(obj)
+    raise TypeError(f"configuration value of type {type(obj).__name__} is not JSON-serialisable")
+
+
+def _check_block(b: MeterBlock) -> None:
+    n, m = b.n_samples, b.n_out
+    for name in ("s1_m", "s2_m", "m_act_nm", "flow_true_kg_s"):
+        if np.shape(getattr(b, name)) != (n,):
+            raise ValueError(f"block {b.seq}: {name} has shape {np.shape(getattr(b, name))}, "
+                             f"expected ({n},)")
+    if np.shape(b.a0) != (n, 6):
+        raise ValueError(f"block {b.seq}: a0 has shape {np.shape(b.a0)}, expected ({n}, 6)")
+    for name in ("drive_freq_hz", "drive_gain_nm", "locked", "y_act", "y_cor",
+                 "flow_reading_kg_s"):
+        if np.shape(getattr(b, name)) != (m,):
+            raise ValueError(f"block {b.seq}: {name} has shape {np.shape(getattr(b, name))}, "
+                             f"expected ({m},)")
+    if np.ndim(b.z_modal) != 2 or np.shape(b.z_modal)[0] != m:
+        raise ValueError(f"block {b.seq}: z_modal has shape {np.shape(b.z_modal)}, "
+                         f"expected ({m}, n_modes)")
+    if b.t0_ns < 0 or (m and b.out_t0_ns < 0) or b.dt_ns <= 0:
+        raise ValueError(f"block {b.seq}: times must be >= 0 ns and dt_ns > 0 (MCAP log "
+                         "times are unsigned)")
+
+
+class Recorder:
+    """Record meter blocks to an MCAP file; a context manager.
+
+    Parameters
+    ----------
+    path : path-like
+        The file to create.  Its folder is created if needed.
+    config : dict
+        The full resolved configuration, stored as JSON in the ``vmeter`` metadata record.
+    design_toml : str or None
+        The design file's text, stored as the attachment ``design.toml``.
+    seed : int or None
+        The run's random seed.
+    command : str
+        The command line that made the recording.
+    force : bool
+        Overwrite an existing file (it is deleted first; see the module notes).
+    flush_interval_s : float
+        Wall-clock time after which an open chunk is closed and written.
+    flush_data_s : float
+        Data time after which an open chunk is closed and written.
+    zstd_level : int
+        zstd level of the chunks.  The default -1 (zstd's fast mode) is ~3x faster than level 1
+        and makes files ~3 % bigger: the float64 noise of a meter barely compresses (0.85 of
+        the raw size at -1, 0.83 at 1, 0.80 at 3), and a full-rate recording must keep up with
+        a meter running ~1000x real time.
+    streams : iterable of str, optional
+        The streams whose topics are created before any data.  By default all of them (a
+        simulated run: :meth:`write` fills every topic).  An importer that writes only some
+        streams with :meth:`write_stream` passes ``streams=()``: a stream's topic is then
+        created by its first message, and the file holds only the topics written.
+
+    Raises
+    ------
+    RecordingError
+        When ``path`` exists (and not ``force``), is a folder, or cannot be created.
+    """
+
+    def __init__(self, path, *, config: dict, design_toml: str | None, seed: int | None,
+                 command: str = "", force: bool = False, flush_interval_s: float = 0.5,
+                 flush_data_s: float = 0.5, zstd_level: int = -1,
+                 streams: Iterable[str] | None = None):
+        if not flush_interval_s > 0 or not flush_data_s > 0:
+            raise ValueError("flush_interval_s and flush_data_s must be > 0")
+        self.path = Path(path)
+        self._flush_interval_s = float(flush_interval_s)
+        self._flush_data_ns = int(flush_data_s * 1e9)
+        config_json = json.dumps(config, default=_json_default)  # fail before touching a file
+        up_front = list(STREAMS) if streams is None else list(streams)
+        for name in up_front:
+            if name not in STREAMS:
+                raise ValueError(f"unknown stream {name!r}; streams: {', '.join(STREAMS)}")
+        if self.path.is_dir():
+            raise RecordingError(f"{self.path} is a folder, not a recording file")
+        if self.path.exists() or self.path.is_symlink():
+            if not force:
+                raise RecordingError(f"{self.path} exists; refusing to overwrite it "
+                                     "(use --force / force=True)")
+            self.path.unlink()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "xb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise RecordingError(f"cannot create {self.path}: {exc.strerror}") from None
+        self._w = McapFileWriter(self._file, zstd_level=zstd_level,
+                                 library=f"vmeter {__version__}")
+        meta = {
+            "format": f"vmeter-mcap/{_schema.FORMAT_VERSION}",
+            "version": __version__,
+            "seed": "" if seed is None else str(int(seed)),
+            "command": command,
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "config_json": config_json,
+        }
+        meta["crc32"] = metadata_crc(meta)
+        self._w.add_metadata(METADATA_NAME, meta)
+        if design_toml:
+            self._w.add_attachment(DESIGN_ATTACHMENT, "application/toml",
+                                   design_toml.encode("utf-8"))
+        self._cid: dict[str, int] = {}
+        for name in up_front:
+            self._channel(name)
+        self._file.flush()
+        self._n_blocks = 0
+        self._chunk_t0_ns = None  # data time of the open chunk's first block
+        self._pending_since = None  # wall-clock time of the open chunk's first block
+        self._queue: collections.deque = collections.deque()  # blocks and chunk ends, in order
+        self._busy = False  # the writer thread is writing a chunk
+        self._stop = False
+        self._error: BaseException | None = None
+        self._cv = threading.Condition()
+        self._thread = threading.Thread(target=self._writer_loop, name="vmeter-recorder",
+                                        daemon=True)
+        self._thread.start()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._w is None
+
+    @property
+    def n_blocks(self) -> int:
+        """Blocks written so far."""
+        return self._n_blocks
+
+    def write(self, block: MeterBlock) -> None:
+        """Append one block (all its streams and events).
+
+        The block is checked here and queued; encoding, compression and the file write happen
+        on the background thread (the meter's kernels release the GIL, so it runs beside
+        them).  The block's arrays must not be changed afterwards (the meter hands out new
+        arrays with every block).
+        """
+        _check_block(block)
+        self._enqueue(block, block.t0_ns, block.t0_ns + block.n_samples * block.dt_ns)
+        self._n_blocks += 1
+
+    def _enqueue(self, item, t0_ns: int, t_end_ns: int) -> None:
+        with self._cv:
+            self._check_usable()
+            self._queue.append(item)
+            if self._chunk_t0_ns is None:
+                self._chunk_t0_ns = t0_ns
+                self._pending_since = time.monotonic()
+            if t_end_ns - self._chunk_t0_ns >= self._flush_data_ns:
+                self._take_locked()
+            self._cv.notify_all()
+            while len(self._queue) > _MAX_QUEUED and self._error is None:
+                self._cv.wait()  # back-pressure: the writer thread is behind
+            self._check_usable()
+
+    def write_stream(self, stream: str, *, seq: int, t0_ns: int, dt_ns: int, **fields) -> None:
+        """Append one message of one stream, without a MeterBlock (e.g. an imported file).
+
+        Parameters
+        ----------
+        stream : str
+            A sampled stream of :data:`vmeter.io.schema.STREAMS` (``"sensors"``, ``"drive"``,
+            ``"drive_status"``, ``"accel"``, ``"demod"``, ``"reading"``, ``"flow_true"``,
+            ``"modal"``).  Its topic is created by its first message when it was not declared
+            with ``streams=`` (see the class).
+        seq : int
+            Block number (>= 0); messages of one instant on different streams share it.
+        t0_ns, dt_ns : int
+            Time of the first sample (>= 0) and the sample interval (> 0), nanoseconds.
+        **fields
+            Every array field of the stream's message, by its schema name (e.g. ``s1_m``,
+            ``s2_m``; ``ax_m_s2`` ... ``rz_rad_s2``), 1-D and of equal length.  For
+            ``"modal"``: ``z_modal`` of shape (m, n_modes) (or flat with ``n_modes=``).
+
+        Raises
+        ------
+        ValueError
+            Unknown stream or field, a missing field, arrays of unequal length, bad times.
+        RecordingError
+            The writer thread failed (e.g. the disk is full).
+
+        Notes
+        -----
+        The message is encoded here (the arrays are copied), so the caller may reuse them.
+        :meth:`write` goes through the same encoder (:func:`vmeter.io.schema.encode`) and the
+        same field names (:func:`vmeter.io.fields.block_messages`).
+        """
+        spec = STREAMS.get(stream)
+        if spec is None or spec.rate == "event":
+            names = ", ".join(s for s, v in STREAMS.items() if v.rate != "event")
+            raise ValueError(f"write_stream: unknown or event stream {stream!r}; streams: {names}")
+        seq, t0_ns, dt_ns = int(seq), int(t0_ns), int(dt_ns)
+        if seq < 0 or t0_ns < 0 or dt_ns <= 0:
+            raise ValueError(f"write_stream({stream!r}): need seq >= 0, t0_ns >= 0 and "
+                             f"dt_ns > 0 (got {seq}, {t0_ns}, {dt_ns})")
+        wanted = array_fields(spec)
+        extra = set(fields) - set(wanted) - {n for n, k in spec.fields if not k.endswith("[]")}
+        extra -= {"seq", "t0_ns", "dt_ns"}
+        if extra:
+            raise ValueError(f"write_stream({stream!r}): unknown field(s) {sorted(extra)}; "
+                             f"fields: {', '.join(wanted)}")
+        missing = [f for f in wanted if f not in fields]
+        if missing:
+            raise ValueError(f"write_stream({stream!r}): missing field(s) {missing}")
+        values: dict = {"seq": seq, "t0_ns": t0_ns, "dt_ns": dt_ns}
+        for name, kind in spec.fields[3:]:
+            if kind.endswith("[]"):
+                a = np.asarray(fields[name], dtype=bool if kind == "bool[]" else "<f8")
+                if stream == "modal" and name == "z_modal" and a.ndim == 2:
+                    values.setdefault("n_modes", a.shape[1])
+                    a = a.ravel()
+                if a.ndim != 1:
+                    raise ValueError(f"write_stream({stream!r}): {name} must be 1-D, has "
+                                     f"shape {a.shape}")
+                values[name] = a
+            elif name in fields:
+                values.setdefault(name, int(fields[name]))
+        lengths = {k: v.size for k, v in values.items() if isinstance(v, np.ndarray)}
+        if stream == "modal":
+            k = int(values.get("n_modes", 0))
+            z = lengths.pop("z_modal")
+            if (k == 0 and z) or (k and z % k):
+                raise ValueError(f"write_stream('modal'): z_modal of {z} values is not a "
+                                 f"multiple of n_modes={k}")
+            lengths["z_modal rows"] = z // k if k else 0
+        if len(set(lengths.values())) > 1:
+            raise ValueError(f"write_stream({stream!r}): arrays of unequal length {lengths}")
+        n = next(iter(lengths.values()), 0)
+        parts = _schema.encode(spec, values)
+        self._enqueue(("msg", stream, seq, t0_ns, parts), t0_ns, t0_ns + n * dt_ns)
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything to the operating system; wait for it."""
+        with self._cv:
+            self._check_usable()
+            self._take_locked()
+            while (self._queue or self._busy) and self._error is None:
+                self._cv.wait()
+            self._check_usable()
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the footer; close the file.  Idempotent."""
+        if self._w is None:
+            return
+        with self._cv:
+            if self._error is None:
+                self._take_locked()
+            self._stop = True
+            self._cv.notify_all()
+        self._thread.join()
+        try:
+            if self._error is None:
+                self._w.finish()
+        except OSError as exc:
+            self._error = exc
+        finally:
+            self._w = None
+            self._file.close()
+        if self._error is not None:
+            raise RecordingError(f"writing {self.path} failed: {self._error}")
+
+    # -- internals ---------------------------------------------------------------------------
+    def _check_usable(self):
+        if self._w is None:
+            raise ValueError(f"recorder for {self.path} is closed")
+        if self._error is not None:
+            raise RecordingError(f"writing {self.path} failed: {self._error}")
+
+    def _take_locked(self):
+        """Queue the end of the open chunk (the writer thread takes and writes it)."""
+        if self._chunk_t0_ns is not None:
+            self._queue.append(_TAKE)
+            self._cv.notify_all()
+        self._chunk_t0_ns = None
+        self._pending_since = None
+
+    def _channel(self, stream: str) -> int:
+        """The channel of a stream, created (with its schema) on first use."""
+        cid = self._cid.get(stream)
+        if cid is None:
+            spec = STREAMS[stream]
+            sid = self._w.add_schema(spec.schema_name, "protobuf", _schema.schema_bytes())
+            cid = self._cid[stream] = self._w.add_channel(spec.topic, "protobuf", sid)
+        return cid
+
+    def _add_block(self, block: MeterBlock) -> None:
+        """Encode one block into the open chunk (writer thread)."""
+        w = self._w
+        seq = block.seq
+        t_out = block.out_t0_ns if block.n_out else block.t0_ns
+        for spec, t0_ns, dt_ns, fields in block_messages(block):
+            fields.update(seq=seq, t0_ns=t0_ns, dt_ns=dt_ns)
+            w.add_message(self._channel(spec.stream),
+                          block.t0_ns if spec.rate == "full" else t_out,
+                          _schema.encode(spec, fields), seq)
+        ev_spec = STREAMS["events"]
+        ev_cid = self._channel("events")
+        for e in block.events:
+            parts = _schema.encode(ev_spec, {"seq": seq, "t_ns": e.t_ns, "kind": e.kind,
+                                             "detail": e.detail})
+            w.add_message(ev_cid, max(int(e.t_ns), 0), parts, seq)
+
+    def _writer_loop(self):
+        period = self._flush_interval_s / 4
+        while True:
+            with self._cv:
+                while not self._queue and not self._stop:
+                    if (self._pending_since is not None
+                            and time.monotonic() - self._pending_since >= self._flush_interval_s):
+                        self._take_locked()  # the meter is slow or stalled: flush by the clock
+                        break
+                    self._cv.wait(period)
+                if not self._queue:
+                    return  # stopped and drained
+                item = self._queue.popleft()
+                self._busy = True
+                self._cv.notify_all()
+            try:
+                if item is _TAKE:
+                    pc = self._w.take_chunk()
+                    if pc is not None:
+                        self._w.write_chunk(pc)
+                elif isinstance(item, tuple):
+                    _, stream, seq, log_time, parts = item
+                    self._w.add_message(self._channel(stream), log_time, parts, seq)
+                else:
+                    self._add_block(item)
+            except BaseException as exc:  # noqa: BLE001 - reported by the next write/close
+                with self._cv:
+                    self._error = exc
+                    self._busy = False
+                    self._queue.clear()
+                    self._cv.notify_all()
+                return
+            with self._cv:
+                self._busy = False
+                self._cv.notify_all()
+
+
+#: Marks the end of a chunk in the writer thread's queue.
+_TAKE = object()
+#: Queued blocks and chunk ends before :meth:`Recorder.write` blocks (a few seconds of data).
+_MAX_QUEUED = 16
+
+
