@@ -19,6 +19,7 @@ import zlib
 from collections import defaultdict
 from typing import NamedTuple
 
+import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -45,6 +46,7 @@ class PendingChunk(NamedTuple):
     """A chunk detached from the writer, waiting to be compressed and written."""
 
     parts: list
+    size: int
     index: dict
     start: int
     end: int
@@ -124,7 +126,11 @@ class McapFileWriter:
         return self._size
 
     def add_message(self, channel_id: int, log_time: int, parts: list, sequence: int = 0):
-        """Append a message whose data is ``b"".join(parts)`` to the open chunk."""
+        """Append a message whose data is ``b"".join(parts)`` to the open chunk.
+
+        The parts (bytes, or byte memoryviews of arrays) are kept, not copied, until the chunk
+        is written: buffers must not change until then.
+        """
         length = sum(map(len, parts))
         self._index[channel_id].append((log_time, self._size))
         self._parts.append(_MSG_HEAD.pack(Opcode.MESSAGE, 22 + length, channel_id,
@@ -140,7 +146,7 @@ class McapFileWriter:
         """Detach the open chunk (None when empty); a new one is opened."""
         if not self._parts:
             return None
-        pc = PendingChunk(self._parts, self._index, self._c_start, self._c_end)
+        pc = PendingChunk(self._parts, self._size, self._index, self._c_start, self._c_end)
         self._reset_chunk()
         return pc
 
@@ -149,7 +155,9 @@ class McapFileWriter:
 
         Chunks must be written in the order they were taken; only one thread may call this.
         """
-        raw = b"".join(pc.parts)
+        # one gathering copy, by numpy, which releases the GIL (b"".join does not): the meter
+        # thread runs on while the chunk is assembled, compressed and written
+        raw = np.concatenate([np.frombuffer(p, np.uint8) for p in pc.parts])
         comp = self._zstd.compress(raw)  # releases the GIL, as does write
         comp_name = b"zstd"
         # Chunk: start, end, uncompressed size, crc, compression, records

@@ -72,9 +72,9 @@ def block_messages(b) -> Iterator[tuple[TopicSpec, int, int, dict]]:
             if kind == "plain":
                 fields[names[0]] = v
             elif kind == "columns":
-                a = np.asarray(v, dtype="<f8")
+                a = np.asarray(v, dtype="<f8").T.copy()  # one pass; each column contiguous
                 for i, name in enumerate(names):
-                    fields[name] = a[:, i]
+                    fields[name] = a[i]
             elif kind == "complex":
                 c = np.asarray(v, dtype=np.complex128)
                 fields[names[0]], fields[names[1]] = c.real, c.imag

@@ -212,11 +212,13 @@ def _enc_table(spec: TopicSpec) -> tuple:
     return t
 
 
-def encode(spec: TopicSpec, values: dict) -> list:
+def encode(spec: TopicSpec, values: dict, copy: bool = True) -> list:
     """Encode one message as a list of byte strings (join them to get the message).
 
     ``values`` maps field names to ints, strings or 1-D arrays; missing and empty fields are
-    omitted (proto3 defaults).  Arrays are copied (``tobytes``), so callers may reuse them.
+    omitted (proto3 defaults).  Arrays are copied (``tobytes``), so callers may reuse them;
+    with ``copy=False`` the parts of contiguous little-endian arrays are memoryviews of them
+    (the writer's path: the chunk buffer copies them at once).
     """
     parts = []
     for name, kind, tag in _enc_table(spec):
@@ -224,9 +226,11 @@ def encode(spec: TopicSpec, values: dict) -> list:
         if v is None:
             continue
         if kind == "double[]":
-            raw = np.asarray(v, dtype="<f8").tobytes()
+            a = np.asarray(v, dtype="<f8")
+            raw = a.data.cast("B") if not copy and a.flags.c_contiguous else a.tobytes()
         elif kind == "bool[]":
-            raw = np.asarray(v, dtype=bool).view(np.uint8).tobytes()
+            a = np.asarray(v, dtype=bool).view(np.uint8)
+            raw = a.data.cast("B") if not copy and a.flags.c_contiguous else a.tobytes()
         elif kind == "string":
             raw = v.encode("utf-8")
         else:
@@ -346,36 +350,3 @@ def decode(spec: TopicSpec, data) -> dict:
             if name not in out:
                 out[name] = _DEFAULTS[kind]
     return out
-
-
-def encode_header(seq: int, t0_ns: int, dt_ns: int) -> bytes:
-    """Fields 1-3 (seq, t0_ns, dt_ns), shared by every sampled topic's message."""
-    out = b""
-    if seq:
-        out += b"\x08" + _varint(seq)
-    if t0_ns:
-        out += b"\x10" + _varint(t0_ns)
-    if dt_ns:
-        out += b"\x18" + _varint(dt_ns)
-    return out
-
-
-def encode_arrays(spec: TopicSpec, head: bytes, raws) -> list:
-    """A message from its encoded header and ``(field name, little-endian bytes)`` pairs.
-
-    The fast path of :func:`encode` for the writer: the bytes are packed arrays already
-    (``float64`` or one byte per bool); empty ones are omitted.
-    """
-    tags = _TAGS.get(spec.schema_name)
-    if tags is None:
-        tags = _TAGS[spec.schema_name] = {name: tag for name, _, tag in _enc_table(spec)}
-    parts = [head]
-    for name, raw in raws:
-        n = len(raw)
-        if n:
-            parts.append(tags[name] + _len_varint(n))
-            parts.append(raw)
-    return parts
-
-
-_TAGS: dict[str, dict[str, bytes]] = {}

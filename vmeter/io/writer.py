@@ -399,7 +399,7 @@ class Recorder:
             fields.update(seq=seq, t0_ns=t0_ns, dt_ns=dt_ns)
             w.add_message(self._channel(spec.stream),
                           block.t0_ns if spec.rate == "full" else t_out,
-                          _schema.encode(spec, fields), seq)
+                          _schema.encode(spec, fields, copy=False), seq)
         ev_spec = STREAMS["events"]
         ev_cid = self._channel("events")
         for e in block.events:
