@@ -1,7 +1,10 @@
-"""A recorder killed with SIGKILL leaves a file readable up to at most ~1 s before the kill."""
+"""A recorder killed with SIGKILL leaves a file that reads back bit for bit up to about one
+flush interval of data before the kill (checked against what the child reports it wrote, not
+against the wall clock)."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -9,24 +12,28 @@ import sys
 import textwrap
 import time
 
+import numpy as np
 import pytest
 
+from vmeter.instrument.block import synthetic_blocks
 from vmeter.io import RecoveredRecordingWarning, open_recording
 
-# Records synthetic blocks paced to the wall clock (data time = wall time since start).
-CHILD = textwrap.dedent("""
+N_BLOCKS, N = 400, 200  # 20 ms blocks at 10 kHz, 8 s of data
+# Records synthetic blocks paced to the wall clock and prints each block's seq once written.
+CHILD = textwrap.dedent(f"""
     import sys, time
     from vmeter.instrument.block import synthetic_blocks
     from vmeter.io import Recorder
 
-    blocks = synthetic_blocks(n_blocks=400, n=200)      # 20 ms blocks at 10 kHz, 8 s
-    with Recorder(sys.argv[1], config={"paced": True}, design_toml="a = 1", seed=1) as rec:
+    blocks = synthetic_blocks(n_blocks={N_BLOCKS}, n={N})
+    with Recorder(sys.argv[1], config={{"paced": True}}, design_toml="a = 1", seed=1) as rec:
         t_start = time.monotonic()
-        print(f"{t_start!r}", flush=True)
+        print("start", flush=True)
         for b in blocks:
             t_end = (b.t0_ns + b.n_samples * b.dt_ns) / 1e9
             time.sleep(max(0.0, t_start + t_end - time.monotonic()))
             rec.write(b)
+            print(b.seq, flush=True)
 """)
 
 
@@ -36,22 +43,32 @@ def test_sigkill_leaves_recent_data(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE,
                             text=True)
     try:
-        t_start = float(proc.stdout.readline())  # CLOCK_MONOTONIC is system-wide on Linux
+        assert proc.stdout.readline().strip() == "start"
         time.sleep(3.0)
-        elapsed = time.monotonic() - t_start
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
+        written = [int(x) for x in proc.stdout.read().split()]
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == -signal.SIGKILL
+    assert written == list(range(len(written))) and 0 < len(written) < N_BLOCKS
     with pytest.warns(RecoveredRecordingWarning, match="recovered"):
         rec = open_recording(path)
     assert not rec.complete
-    recovered_s = rec.duration_s()
-    print(f"killed after {elapsed:.3f} s of data, recovered {recovered_s:.3f} s")
-    assert recovered_s >= elapsed - 1.0, (recovered_s, elapsed)
-    assert recovered_s <= elapsed + 0.1
     assert rec.config == {"paced": True} and rec.design_toml == "a = 1"
-    blocks = list(rec.blocks())
-    assert [b.seq for b in blocks] == list(range(len(blocks)))
+    got = list(rec.blocks())
+    # whole blocks 0..k-1, bit for bit what was written
+    want = synthetic_blocks(n_blocks=N_BLOCKS, n=N)
+    for a, b in zip(got, want):
+        for f in dataclasses.fields(a):
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            assert (np.array_equal(x, y, equal_nan=True) if isinstance(x, np.ndarray)
+                    else x == y), (a.seq, f.name)
+    k, last = len(got), len(written)  # blocks recovered, blocks whose write() returned
+    print(f"wrote {last} blocks before the kill, recovered {k}")
+    assert k <= last + 1  # nothing that was not handed to the recorder
+    # what was lost is at most the open chunk (flush_data_s = 0.5 s of data) and the one being
+    # written: 1 s of data (50 blocks of 20 ms)
+    assert (last - k) * N / 10_000 <= 1.0
+    assert rec.duration_s() == pytest.approx(k * N / 10_000)

@@ -20,6 +20,11 @@ def register(subparsers) -> None:
     p.set_defaults(func=_run)
 
 
+def _printable(text) -> str:
+    """Text read from a file, with control characters shown as '?' (one line, no escapes)."""
+    return "".join(c if c.isprintable() else "?" for c in str(text))
+
+
 def _fmt_rate(hz) -> str:
     return "-" if hz is None else f"{hz:g} Hz"
 
@@ -40,9 +45,10 @@ def _run(args) -> int:
     state = "complete" if d["complete"] else "INCOMPLETE (recovered up to the last chunk)"
     seed = "-" if d["seed"] is None else d["seed"]
     print(f"{d['path']}: {state}, {d['size_bytes'] / 1e6:.2f} MB, {d['chunks']} chunks")
-    print(f"  vmeter {d['version']}, seed {seed}, created {d['created_utc']}")
+    print(f"  vmeter {_printable(d['version'])}, seed {seed}, "
+          f"created {_printable(d['created_utc'])}")
     if d["command"]:
-        print(f"  command: {d['command']}")
+        print(f"  command: {_printable(d['command'])}")
     if d["t0_ns"] is not None:
         print(f"  time {d['t0_ns'] / 1e9:.6f} .. {d['t1_ns'] / 1e9:.6f} s "
               f"({d['duration_s']:.6g} s of data)")

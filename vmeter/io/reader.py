@@ -390,7 +390,8 @@ class Recording:
             if scan.foreign:
                 shown = ", ".join(sorted(scan.foreign)[:5]) + (
                     ", ..." if len(scan.foreign) > 5 else "")
-                raise RecordingError(f"{path}: not a vmeter recording (topics: {shown}){why}")
+                raise RecordingError(_one_line(f"{path}: not a vmeter recording (topics: "
+                                               f"{shown}){why}", 1000))
             raise RecordingError(f"{path}: no vmeter topics (empty or truncated before any "
                                  f"data){why}")
         if scan.stop and not scan.truncated and scan.n_data_messages == 0:
