@@ -559,3 +559,112 @@ def test_iter_stream_equals_stream(rec_path, blocks):
                     (name, bs, key)
     with pytest.raises(ValueError):
         rec.iter_stream("sensors", 0)
+
+
+# --- damage: every byte untrusted ---------------------------------------------------------------
+
+def _chunks(path):
+    """(offset, length) of every Chunk record, from the mcap package's own index."""
+    with open(path, "rb") as f:
+        return sorted((c.chunk_start_offset, c.chunk_length)
+                      for c in make_reader(f).get_summary().chunk_indexes)
+
+
+def _open_warned(path):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rec = open_recording(path)
+    notes = [str(w.message) for w in caught if issubclass(w.category, RecoveredRecordingWarning)]
+    assert len(notes) == 1 and "\n" not in notes[0], notes
+    return rec, notes[0]
+
+
+def test_damage_is_set_aside_or_recovered(tmp_path, blocks):
+    src = _record(tmp_path / "src.mcap", blocks, flush_data_s=0.1)  # a chunk per block
+    data = src.read_bytes()
+    chunks = _chunks(src)
+    assert len(chunks) == len(blocks)
+
+    def flipped(at):
+        b = bytearray(data)
+        b[at] ^= 0x20
+        return bytes(b)
+
+    # a flipped byte in the design attachment: its CRC fails, the design is set aside
+    p = tmp_path / "att.mcap"
+    p.write_bytes(flipped(data.index(b"quoted")))
+    rec, note = _open_warned(p)
+    assert rec.design_toml is None and "design.toml" in note and "CRC" in note
+    assert len(list(rec.blocks())) == len(blocks) and rec.config["fs_hz"] == 10_000.0
+
+    # a flipped byte in the configuration JSON: the metadata CRC fails, the metadata is set aside
+    p = tmp_path / "meta.mcap"
+    p.write_bytes(flipped(data.index(b'"fs_hz"') + 2))
+    rec, note = _open_warned(p)
+    assert rec.config == {} and rec.seed is None and "metadata" in note
+    assert rec.design_toml == DESIGN
+
+    # a flipped byte inside the third chunk: read up to the second (zstd frame checksum)
+    off, length = chunks[2]
+    p = tmp_path / "chunk.mcap"
+    p.write_bytes(flipped(off + length // 2))
+    rec, note = _open_warned(p)
+    got = list(rec.blocks())
+    assert len(got) == 2 and "stopped at" in note and "2 complete chunks" in note
+    for a, b in zip(blocks, got):
+        _assert_same_block(a, b)
+
+    # a chunk record duplicated in place: its repeated messages go back in time and are skipped
+    off, length = chunks[1]
+    p = tmp_path / "dup.mcap"
+    p.write_bytes(data[:off + length] + data[off:])
+    rec, note = _open_warned(p)
+    assert "skipped" in note
+    got = list(rec.blocks())
+    assert [b.seq for b in got] == [b.seq for b in blocks]
+    for a, b in zip(blocks, got):
+        _assert_same_block(a, b)
+
+    # an absurd uncompressed size in a chunk header: refused before anything is allocated
+    off, _ = chunks[1]
+    b = bytearray(data)
+    b[off + 9 + 16:off + 9 + 24] = (1 << 50).to_bytes(8, "little")
+    p = tmp_path / "size.mcap"
+    p.write_bytes(bytes(b))
+    rec, note = _open_warned(p)
+    assert "limit" in note and len(list(rec.blocks())) == 1
+
+    # a record length running past the end of the file: a truncated file
+    b = bytearray(data)
+    b[chunks[2][0] + 1:chunks[2][0] + 9] = (1 << 62).to_bytes(8, "little")
+    p = tmp_path / "len.mcap"
+    p.write_bytes(bytes(b))
+    rec, note = _open_warned(p)
+    assert "cut off" in note and len(list(rec.blocks())) == 2
+
+
+def test_impossible_messages_are_refused(tmp_path):
+    """Messages whose header or arrays cannot be right: one line each."""
+    spec = schema.STREAMS["sensors"]
+    cases = {
+        "dt": ({"seq": 0, "t0_ns": 0, "dt_ns": 0, "s1_m": np.ones(3), "s2_m": np.ones(3)},
+               "impossible times"),
+        "negative dt": ({"seq": 0, "t0_ns": 5, "dt_ns": -100, "s1_m": np.ones(3),
+                         "s2_m": np.ones(3)}, "impossible times"),
+        "huge t0": ({"seq": 0, "t0_ns": 2**63 - 1, "dt_ns": 100, "s1_m": np.ones(3),
+                     "s2_m": np.ones(3)}, "impossible times"),
+        "lengths": ({"seq": 0, "t0_ns": 0, "dt_ns": 100, "s1_m": np.ones(3), "s2_m": np.ones(2)},
+                    "different lengths"),
+    }
+    for name, (vals, match) in cases.items():
+        p = _foreign(tmp_path / f"{name}.mcap", topic=spec.topic, schema_name=spec.schema_name,
+                     data=schema.schema_bytes(), msg=b"".join(schema.encode(spec, vals)))
+        with pytest.raises(RecordingError, match=match) as exc:
+            open_recording(p)
+        assert "\n" not in str(exc.value), name
+    spec = schema.STREAMS["modal"]
+    p = _foreign(tmp_path / "modal.mcap", topic=spec.topic, schema_name=spec.schema_name,
+                 data=schema.schema_bytes(), msg=b"".join(schema.encode(spec, {
+                     "seq": 0, "t0_ns": 0, "dt_ns": 100, "n_modes": 4, "z_modal": np.ones(6)})))
+    with pytest.raises(RecordingError, match="not a multiple of n_modes"):
+        open_recording(p)

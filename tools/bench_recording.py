@@ -103,10 +103,18 @@ def _modal_steps(state, lam, b, u, c, y):  # pragma: no cover - numba
 
 
 def bench_meter_slowdown(data_s: float = 2.0, block_samples: int = 1000, n_modes: int = 12,
-                         repeats: int = 3, folder=None) -> dict:
+                         repeats: int = 5, folder=None) -> dict:
     """Slowdown of a stand-in meter loop (12-mode modal plant per sample, numba) by recording.
 
-    Returns ``meter_samples_per_s`` without recording and ``slowdown`` (fractional, medians).
+    Runs without and with a recorder alternate (``repeats`` pairs); each pair gives one ratio.
+
+    Returns
+    -------
+    dict
+        ``meter_samples_per_s`` (median, no recording), ``recorded_samples_per_s``,
+        ``slowdown`` (median of the pairs' wall-clock ratios - 1) with ``slowdown_min`` /
+        ``slowdown_max``, and ``cpu_extra`` (median of the pairs' process-CPU ratios - 1, all
+        threads: what recording costs when no core is free) with its min and max.
     """
     fs_hz = 10_000.0
     n_blocks = max(1, int(round(data_s * fs_hz / block_samples)))
@@ -122,6 +130,7 @@ def bench_meter_slowdown(data_s: float = 2.0, block_samples: int = 1000, n_modes
     _modal_steps(state, lam, bmat, u[0], cmat, y)  # compile / load cache
 
     def run(rec):
+        c = time.process_time()
         t = time.perf_counter()
         for b, ub in zip(blocks, u):
             _modal_steps(state, lam, bmat, ub, cmat, y)
@@ -129,7 +138,7 @@ def bench_meter_slowdown(data_s: float = 2.0, block_samples: int = 1000, n_modes
                 rec.write(b)
         if rec is not None:
             rec.close()
-        return time.perf_counter() - t
+        return time.perf_counter() - t, time.process_time() - c
 
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         path = Path(tmp) / "bench.mcap"
@@ -137,22 +146,79 @@ def bench_meter_slowdown(data_s: float = 2.0, block_samples: int = 1000, n_modes
         for _ in range(repeats):
             bare.append(run(None))
             recorded.append(run(Recorder(path, config={}, design_toml="", seed=0, force=True)))
-    t_bare = statistics.median(bare)
-    t_rec = statistics.median(recorded)
+    wall = [r[0] / b[0] - 1.0 for b, r in zip(bare, recorded)]
+    cpu = [r[1] / b[1] - 1.0 for b, r in zip(bare, recorded)]
     n = n_blocks * block_samples
-    return {"meter_samples_per_s": n / t_bare, "recorded_samples_per_s": n / t_rec,
-            "slowdown": t_rec / t_bare - 1.0, "block_samples": block_samples}
+    return {"meter_samples_per_s": n / statistics.median(b[0] for b in bare),
+            "recorded_samples_per_s": n / statistics.median(r[0] for r in recorded),
+            "slowdown": statistics.median(wall), "slowdown_min": min(wall),
+            "slowdown_max": max(wall), "cpu_extra": statistics.median(cpu),
+            "cpu_extra_min": min(cpu), "cpu_extra_max": max(cpu),
+            "block_samples": block_samples, "repeats": repeats}
+
+
+def bench_real_meter_cost(data_s: float = 60.0, repeats: int = 5, folder=None) -> dict:
+    """What full-rate recording costs a real run: the default design's meter, shaken by a flat
+    floor PSD (pregenerated), with and without a :class:`Recorder`, alternating.
+
+    Returns
+    -------
+    dict
+        ``slowdown`` (median wall-clock ratio - 1 of the pairs, with min and max),
+        ``cpu_extra`` (median process-CPU ratio - 1, all threads, with min and max) and
+        ``realtime_factor`` (median, no recording).
+    """
+    from vmeter import analysis
+    from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
+    from vmeter.instrument.run import PsdCasing, SignalCasing
+    from vmeter.model import build_model, default_design
+
+    d = default_design()
+    model = build_model(d)
+    f, p = analysis.flat_psd(0.1492)
+
+    def run(path):
+        meter = VirtualMeter(d, MeterConfig(seed=1), model=model)
+        casing = SignalCasing(PsdCasing(f, p, meter.fs_hz, seed=1).next(
+            int(round(data_s * meter.fs_hz))))
+        rec = None if path is None else Recorder(path, config={"bench": True},
+                                                 design_toml=d.to_toml(), seed=1, force=True)
+        c = time.process_time()
+        t = time.perf_counter()
+        run_meter(meter, data_s, flow_kg_s=1e-4, casing=casing,
+                  sinks=() if rec is None else (rec,), progress=False)
+        if rec is not None:
+            rec.close()
+        return time.perf_counter() - t, time.process_time() - c
+
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        path = Path(tmp) / "bench.mcap"
+        run(None), run(path)  # compile / warm up
+        bare, recorded = [], []
+        for _ in range(repeats):
+            bare.append(run(None))
+            recorded.append(run(path))
+    wall = [r[0] / b[0] - 1.0 for b, r in zip(bare, recorded)]
+    cpu = [r[1] / b[1] - 1.0 for b, r in zip(bare, recorded)]
+    return {"slowdown": statistics.median(wall), "slowdown_min": min(wall),
+            "slowdown_max": max(wall), "cpu_extra": statistics.median(cpu),
+            "cpu_extra_min": min(cpu), "cpu_extra_max": max(cpu),
+            "realtime_factor": data_s / statistics.median(b[0] for b in bare),
+            "data_s": data_s, "repeats": repeats}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="data seconds per run")
     ap.add_argument("--block-samples", type=int, nargs="+", default=[1000, 10000])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--real-seconds", type=float, default=60.0,
+                    help="data seconds per run of the real-meter recording cost")
     args = ap.parse_args()
     for n in args.block_samples:
         print(json.dumps(bench_read_write(args.seconds, n, repeats=args.repeats)))
         print(json.dumps(bench_meter_slowdown(args.seconds, n, repeats=args.repeats)))
+    print(json.dumps({"real_meter": bench_real_meter_cost(args.real_seconds, args.repeats)}))
 
 
 if __name__ == "__main__":
