@@ -21,13 +21,13 @@ from mcap.writer import Writer
 from vmeter.cli import main as cli_main
 from vmeter.errors import RecordingError
 from vmeter.instrument.block import MeterEvent, synthetic_blocks
-from vmeter.io import schema
 from vmeter.io import (
     Recorder,
     RecoveredRecordingWarning,
     default_recording_path,
     info,
     open_recording,
+    schema,
 )
 
 CONFIG = {"design": {"tube": {"od_m": 0.7e-3, "wall_m": 1e-4}, "name": "défaut"},

@@ -18,8 +18,7 @@ from vmeter.cli import main as cli_main
 from vmeter.errors import RecordingError
 from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
 from vmeter.instrument.run import run_meter
-from vmeter.io import open_recording, schema
-from vmeter.io import Recorder
+from vmeter.io import Recorder, open_recording, schema
 from vmeter.model.design import default_design
 
 ROOT = Path(__file__).resolve().parents[1]

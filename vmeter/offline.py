@@ -786,8 +786,7 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
     """
     from vmeter.instrument.meter import MeterConfig, VirtualMeter  # noqa: PLC0415
     from vmeter.instrument.run import SignalCasing, run_meter  # noqa: PLC0415
-    from vmeter.io import open_recording  # noqa: PLC0415
-    from vmeter.io import Recorder, default_recording_path  # noqa: PLC0415
+    from vmeter.io import Recorder, default_recording_path, open_recording  # noqa: PLC0415
 
     rec = source if hasattr(source, "topics") else open_recording(source)
     streams = {t["stream"] for t in rec.topics().values()}
