@@ -212,3 +212,36 @@ def test_fuzz_info_analyze_replay(recording, scratch, cached_models, cached_pars
     assert not failures, f"{len(failures)} failures; first: " + "\n".join(failures[:5])
     assert codes[("info", 0)] > 0 and codes[("info", 2)] > 0  # both outcomes were exercised
     assert codes[("analyze", 0)] > 0 and codes[("replay", 0)] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("streams", [("accel",), ("sensors", "accel"),
+                                     ("sensors", "accel", "drive", "flow_true", "reading")])
+def test_partial_recordings_through_the_cli(recording, tmp_path, streams):
+    """A recording written with write_stream holding only some topics (an imported lab log) goes
+    through info, analyze and replay; info names what is missing."""
+    from vmeter.io import Recorder, open_recording
+
+    src = open_recording(recording)
+    path = tmp_path / "partial.mcap"
+    with Recorder(path, config={"import": True}, design_toml=src.design_toml, seed=None,
+                  streams=()) as rec:
+        for s in streams:
+            for k, part in enumerate(src.iter_stream(s, 4096)):
+                t = part.pop("t_ns")
+                if s == "accel":
+                    a = part.pop("a0")
+                    part = dict(zip(("ax_m_s2", "ay_m_s2", "az_m_s2", "rx_rad_s2", "ry_rad_s2",
+                                     "rz_rad_s2"), a.T))
+                rec.write_stream(s, seq=k, t0_ns=int(t[0]), dt_ns=int(t[1] - t[0]), **part)
+    got = open_recording(path)
+    assert got.streams == tuple(s for s in ("sensors", "drive", "accel", "reading", "flow_true")
+                                if s in streams)
+    for s in streams:
+        a, b = got.stream(s), src.stream(s)
+        assert all(np.array_equal(a[k], b[k]) for k in b), s
+    rc, err = _cli(["info", str(path), "--json"])
+    assert rc == 0, err
+    for cmd in (["analyze", str(path), "--json"], ["replay", str(path), "--no-record", "--json"]):
+        rc, err = _cli(cmd)
+        assert rc == 0, (cmd[0], err)
