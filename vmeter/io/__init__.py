@@ -6,7 +6,8 @@
   :func:`info`;
 * :mod:`vmeter.io.fields`: the one mapping of MeterBlock attributes to message fields;
 * :mod:`vmeter.io.schema`: topic names, protobuf schemas, wire codec;
-* :mod:`vmeter.io._mcap`: the MCAP writer and the bounded record parsers.
+* :mod:`vmeter.io._mcap`: the MCAP writer and the bounded record parsers;
+* :mod:`vmeter.io._scan`: the reader's checking and indexing pass.
 """
 
 from vmeter.errors import RecordingError

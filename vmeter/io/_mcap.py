@@ -1,5 +1,5 @@
-"""A small MCAP writer tuned for few, large messages and frequent chunk flushes, and a fast
-chunk parser for reading.
+"""A small MCAP writer tuned for few, large messages and frequent chunk flushes, and bounded
+parsers of MCAP records for reading (no mcap internals; see "reading" below).
 
 Why not :class:`mcap.writer.Writer`: it compresses at zstd's default level 3, computes a crc32
 of every chunk and copies every message through a ``BytesIO`` three times.  On the float64 noise
