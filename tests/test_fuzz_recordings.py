@@ -79,13 +79,9 @@ def _cli(args: list[str]) -> tuple[int, str]:
     return rc, err.getvalue()
 
 
-def _content_key(path) -> str:
+def _content_key(rec) -> str:
     """A digest of everything the reader gives from a file (see the module notes)."""
-    from vmeter.io import open_recording
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        rec = open_recording(path)
+    path = rec.path
     h = hashlib.sha256()
     s = rec._s  # the reader's index: what is kept, where
     with open(path, "rb") as f:
@@ -156,8 +152,24 @@ def scratch(tmp_path):
         yield tmp_path
 
 
+@pytest.fixture()
+def opened(monkeypatch):
+    """The Recordings opened (spied on, unchanged), so that the content key needs no re-read."""
+    from vmeter.io import reader
+
+    seen = []
+    real = reader.Recording.__init__
+
+    def init(self, *args, **kw):
+        real(self, *args, **kw)
+        seen.append(self)
+
+    monkeypatch.setattr(reader.Recording, "__init__", init)
+    return seen
+
+
 @pytest.mark.slow
-def test_fuzz_info_analyze_replay(recording, scratch, cached_models, cached_parser):
+def test_fuzz_info_analyze_replay(recording, scratch, cached_models, cached_parser, opened):
     tmp_path = scratch
     data = recording.read_bytes()
     # the head: everything before the first chunk (metadata, attachment, schemas, channels)
@@ -191,9 +203,11 @@ def test_fuzz_info_analyze_replay(recording, scratch, cached_models, cached_pars
         mutated, kind = mutate(data, rng, head)
         kinds[kind] += 1
         target.write_bytes(mutated)
+        opened.clear()
         if check("info", i, kind, ["info", str(target), "--json"]) != 0:
             continue
-        key = _content_key(target)
+        assert len(opened) == 1
+        key = _content_key(opened[0])
         if key in analyzed:
             analyzed[key] += 1
             continue
