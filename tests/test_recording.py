@@ -561,6 +561,40 @@ def test_iter_stream_equals_stream(rec_path, blocks):
         rec.iter_stream("sensors", 0)
 
 
+def test_iter_stream_blocks_own_their_memory(tmp_path):
+    """Yielded arrays are new: none is a view into a decompressed chunk (which would keep the
+    chunk, and with a long block of an output-rate stream many chunks, in memory)."""
+    path = _record(tmp_path / "many.mcap", synthetic_blocks(n_blocks=30, n=500),
+                   flush_data_s=0.05)  # a chunk per block
+    rec = open_recording(path)
+    assert rec.n_chunks == 30
+    for name in schema.STREAMS:
+        for bs in (None, 7, 10**6):
+            for part in rec.iter_stream(name, bs):
+                for key, v in part.items():
+                    b = v
+                    while isinstance(b, np.ndarray):
+                        b = b.base
+                    assert b is None, (name, bs, key, type(b))
+    # memory: one long block of an output-rate stream spans every chunk; what waits for the
+    # next message must not keep its decompressed chunk (traced peak well below all chunks)
+    with open(path, "rb") as f:
+        raw = sum(c.uncompressed_size for c in make_reader(f).get_summary().chunk_indexes)
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        for name in ("reading", "drive_status", "modal"):
+            for _ in rec.iter_stream(name, 10**6):
+                pass
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    assert peak < raw / 3, (peak, raw)
+
+
 # --- damage: every byte untrusted ---------------------------------------------------------------
 
 def _chunks(path):

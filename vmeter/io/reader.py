@@ -20,6 +20,7 @@ Files are opened read-only.
 
 from __future__ import annotations
 
+import collections
 import json
 import warnings
 from collections.abc import Iterator
@@ -37,6 +38,10 @@ from vmeter.io.schema import BY_TOPIC, STREAMS, TopicSpec
 from vmeter.io.writer import DESIGN_ATTACHMENT, METADATA_NAME, metadata_crc
 
 __all__ = ["Recording", "RecoveredRecordingWarning", "info", "open_recording"]
+
+
+#: Decompressed chunks kept per open recording (bounded memory: a few MB).
+_CACHED_CHUNKS = 4
 
 
 class RecoveredRecordingWarning(UserWarning):
@@ -118,6 +123,7 @@ class Recording:
     def __init__(self, path: Path, scan: _Scan):
         self.path = path
         self._s = scan
+        self._cache: collections.OrderedDict = collections.OrderedDict()
         for cid in scan.channels:  # topics with no messages are checked too
             if cid not in scan.cid_stream:
                 ch = scan.channels[cid]
@@ -236,18 +242,24 @@ class Recording:
     # -- reading data ------------------------------------------------------------------------
     def _segments(self, wanted: dict[int, list]) -> Iterator[tuple[int, list]]:
         """(segment number, its messages) for the segments in ``wanted``, in file order."""
+        cache = self._cache  # the last few chunks: iterators zipped over streams share them
         with open(self.path, "rb") as f:
             for seg in sorted(wanted):
-                body, length, is_chunk = self._s.segments[seg]
-                try:
-                    buf = _read(f, body, length)
-                    if is_chunk:
-                        msgs, _ = _mcap.chunk_messages(buf)
-                    else:
-                        msgs = [_mcap.parse_message(buf)]
-                except (ValueError, OSError) as exc:
-                    raise RecordingError(f"{self.path}: changed since it was opened "
-                                         f"({_one_line(exc)})") from None
+                msgs = cache.get(seg)
+                if msgs is None:
+                    body, length, is_chunk = self._s.segments[seg]
+                    try:
+                        buf = _read(f, body, length)
+                        if is_chunk:
+                            msgs, _ = _mcap.chunk_messages(buf)
+                        else:
+                            msgs = [_mcap.parse_message(buf)]
+                    except (ValueError, OSError) as exc:
+                        raise RecordingError(f"{self.path}: changed since it was opened "
+                                             f"({_one_line(exc)})") from None
+                    cache[seg] = msgs
+                    while len(cache) > _CACHED_CHUNKS:
+                        cache.popitem(last=False)
                 yield seg, msgs
 
     def _iter_messages(self, spec: TopicSpec) -> Iterator[tuple[int, dict]]:
@@ -509,23 +521,48 @@ class Recording:
         return self._s.n_chunks
 
 
+def _pins(v: np.ndarray) -> bool:
+    """True for a view into a decompressed chunk (it keeps the whole chunk in memory)."""
+    b = v.base
+    while isinstance(b, np.ndarray):
+        b = b.base
+    return b is not None
+
+
 def _rebuffer(parts: Iterator[dict], block_samples: int | None) -> Iterator[dict]:
-    """Re-cut a stream of dicts of equally long arrays into blocks of ``block_samples``."""
+    """Re-cut a stream of dicts of equally long arrays into blocks of ``block_samples``.
+
+    Every yielded array is new, and every sample is copied once.
+    """
     if block_samples is None:
         for p in parts:
             yield {k: np.array(v) for k, v in p.items()}
         return
-    held: list[dict] = []
+    held: collections.deque = collections.deque()  # views, in order
     have = 0
     for p in parts:
+        n = p["t_ns"].shape[0]
+        if not n:
+            continue
         held.append(p)
-        have += p["t_ns"].shape[0]
+        have += n
         while have >= block_samples:
-            cat = {k: np.concatenate([h[k] for h in held]) for k in held[0]}
-            yield {k: v[:block_samples].copy() for k, v in cat.items()}
-            rest = {k: v[block_samples:] for k, v in cat.items()}
+            take, need = [], block_samples
+            while need:
+                h = held[0]
+                m = h["t_ns"].shape[0]
+                if m <= need:
+                    take.append(held.popleft())
+                    need -= m
+                else:
+                    take.append({k: v[:need] for k, v in h.items()})
+                    held[0] = {k: v[need:] for k, v in h.items()}
+                    need = 0
             have -= block_samples
-            held = [rest] if have else []
+            yield {k: np.concatenate([t[k] for t in take]) for k in take[0]}
+        for i, h in enumerate(held):  # what waits for the next message must not pin its chunk
+            if any(_pins(v) for v in h.values()):
+                held[i] = {k: v.copy() if _pins(v) else v for k, v in h.items()}
     if have:
         yield {k: np.concatenate([h[k] for h in held]) for k in held[0]}
 
