@@ -702,3 +702,35 @@ def test_impossible_messages_are_refused(tmp_path):
                      "seq": 0, "t0_ns": 0, "dt_ns": 100, "n_modes": 4, "z_modal": np.ones(6)})))
     with pytest.raises(RecordingError, match="not a multiple of n_modes"):
         open_recording(p)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none", "lz4"])
+def test_files_of_the_mcap_writer_read_complete(tmp_path, compression):
+    """Files from the mcap package's own Writer (its chunk CRCs, summary, attachments, metadata)
+    read back complete, with no warning, in each chunk compression."""
+    from mcap.writer import CompressionType
+
+    if compression == "lz4":
+        pytest.importorskip("lz4")
+    spec = schema.STREAMS["accel"]
+    a0 = np.random.default_rng(1).standard_normal((1000, 6))
+    path = tmp_path / "w.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType[compression.upper()], chunk_size=2000)
+        w.start()
+        sid = w.register_schema(spec.schema_name, "protobuf", schema.schema_bytes())
+        cid = w.register_channel(spec.topic, "protobuf", sid)
+        for k in range(4):
+            vals = {"seq": k, "t0_ns": k * 250 * 200_000, "dt_ns": 200_000}
+            vals.update({name: a0[k * 250:(k + 1) * 250, i]
+                         for i, (name, _) in enumerate(spec.fields[3:])})
+            w.add_message(cid, log_time=vals["t0_ns"], publish_time=0,
+                          data=b"".join(schema.encode(spec, vals)))
+        w.add_attachment(create_time=0, log_time=0, name="x.bin", media_type="a/b", data=b"1")
+        w.add_metadata("other", {"a": "b"})
+        w.finish()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rec = open_recording(path)
+    assert rec.complete and rec.n_chunks == 4 and rec.config == {}
+    assert _same_array(rec.stream("accel")["a0"], a0)
