@@ -21,13 +21,13 @@ from mcap.writer import Writer
 from vmeter.cli import main as cli_main
 from vmeter.errors import RecordingError
 from vmeter.instrument.block import MeterEvent, synthetic_blocks
-from vmeter.io import schema
-from vmeter.io.recording import (
+from vmeter.io import (
     Recorder,
     RecoveredRecordingWarning,
     default_recording_path,
     info,
     open_recording,
+    schema,
 )
 
 CONFIG = {"design": {"tube": {"od_m": 0.7e-3, "wall_m": 1e-4}, "name": "défaut"},
@@ -451,11 +451,286 @@ def test_bench_reports_medians(tmp_path):
     assert r["samples"] == 2000 and r["write_samples_per_s"] > 0 and r["read_samples_per_s"] > 0
 
 
-def test_fast_block_encoder_matches_reference_encoder(blocks):
-    from vmeter.io.recording import _block_fields, _encode_block
+def _by_topic(path):
+    """Message bytes per topic, read by the mcap package's own reader."""
+    out: dict = {}
+    with open(path, "rb") as f:
+        for _sch, ch, msg in make_reader(f).iter_messages():
+            out.setdefault(ch.topic, []).append(bytes(msg.data))
+    return out
 
-    for b in blocks:
-        ref = {s: b"".join(schema.encode(schema.STREAMS[s], v))
-               for s, v in _block_fields(b).items()}
-        fast = {s: b"".join(parts) for s, parts in _encode_block(b)}
-        assert fast == ref
+
+def test_write_stream_gives_the_messages_of_write(tmp_path, blocks):
+    """write_stream with the schema's field names, spelled out here from the block attributes,
+    writes byte for byte the messages write(block) writes."""
+    a = _record(tmp_path / "a.mcap", blocks)
+    with Recorder(tmp_path / "b.mcap", config=CONFIG, design_toml=DESIGN, seed=42) as rec:
+        for b in blocks:
+            full = {"seq": b.seq, "t0_ns": b.t0_ns, "dt_ns": b.dt_ns}
+            out = {"seq": b.seq, "t0_ns": b.out_t0_ns, "dt_ns": b.out_dt_ns}
+            rec.write_stream("sensors", **full, s1_m=b.s1_m, s2_m=b.s2_m)
+            rec.write_stream("drive", **full, m_act_nm=b.m_act_nm)
+            rec.write_stream("drive_status", **out, drive_freq_hz=b.drive_freq_hz,
+                             drive_gain_nm=b.drive_gain_nm, locked=b.locked)
+            rec.write_stream("accel", **full, ax_m_s2=b.a0[:, 0], ay_m_s2=b.a0[:, 1],
+                             az_m_s2=b.a0[:, 2], rx_rad_s2=b.a0[:, 3], ry_rad_s2=b.a0[:, 4],
+                             rz_rad_s2=b.a0[:, 5])
+            rec.write_stream("demod", **out, y_act_re_m=b.y_act.real, y_act_im_m=b.y_act.imag,
+                             y_cor_re_m=b.y_cor.real, y_cor_im_m=b.y_cor.imag)
+            rec.write_stream("reading", **out, dphi_rad=b.dphi_rad,
+                             flow_reading_kg_s=b.flow_reading_kg_s)
+            rec.write_stream("flow_true", **full, flow_true_kg_s=b.flow_true_kg_s)
+            rec.write_stream("modal", **out, z_modal=b.z_modal)
+    ma, mb = _by_topic(a), _by_topic(tmp_path / "b.mcap")
+    assert set(ma) - set(mb) == {"/meter/events"} and set(mb) < set(ma)
+    for topic, msgs in mb.items():
+        assert msgs == ma[topic], topic
+    with pytest.raises(ValueError, match="missing field"):
+        with Recorder(tmp_path / "c.mcap", config={}, design_toml=None, seed=None) as rec:
+            rec.write_stream("sensors", seq=0, t0_ns=0, dt_ns=100, s1_m=np.zeros(3))
+    for bad, match in [(dict(dt_ns=0), "dt_ns > 0"), (dict(s2_m=np.zeros(4)), "unequal"),
+                       (dict(bogus=1), "unknown field")]:
+        kw = {"seq": 0, "t0_ns": 0, "dt_ns": 100, "s1_m": np.zeros(3), "s2_m": np.zeros(3),
+              **bad}
+        with Recorder(tmp_path / "d.mcap", config={}, design_toml=None, seed=None,
+                      force=True) as rec:
+            with pytest.raises(ValueError, match=match):
+                rec.write_stream("sensors", **kw)
+    with Recorder(tmp_path / "e.mcap", config={}, design_toml=None, seed=None) as rec:
+        with pytest.raises(ValueError, match="event stream"):
+            rec.write_stream("events", seq=0, t0_ns=0, dt_ns=1)
+
+
+def test_partial_recording_from_write_stream(tmp_path, capsys):
+    """Only /meter/sensors and /casing/accel: the reader, info and iter_stream say so."""
+    rng = np.random.default_rng(7)
+    n, dt = 2500, 100_000
+    s = rng.standard_normal((n, 2))
+    a = rng.standard_normal((n, 6))
+    path = tmp_path / "lab.mcap"
+    with Recorder(path, config={"import": True}, design_toml=None, seed=None, streams=(),
+                  flush_data_s=0.05) as rec:
+        for k, i in enumerate(range(0, n, 700)):
+            j = min(n, i + 700)
+            rec.write_stream("sensors", seq=k, t0_ns=i * dt, dt_ns=dt, s1_m=s[i:j, 0],
+                             s2_m=s[i:j, 1])
+            rec.write_stream("accel", seq=k, t0_ns=i * dt, dt_ns=dt,
+                             **{name: a[i:j, c] for c, (name, _) in
+                                enumerate(schema.STREAMS["accel"].fields[3:])})
+    assert set(_by_topic(path)) == {"/meter/sensors", "/casing/accel"}
+    r = open_recording(path)
+    assert r.complete and r.streams == ("sensors", "accel")
+    assert r.has_stream("sensors") and r.has_stream("/casing/accel")
+    assert not r.has_stream("reading") and not r.has_stream("events")
+    with pytest.raises(RecordingError, match="unknown stream"):
+        r.has_stream("nonsense")
+    with pytest.raises(RecordingError, match="has no topic /meter/reading"):
+        r.stream("reading")
+    with pytest.raises(RecordingError, match="has no topic"):
+        r.blocks()
+    assert r.acceleration_rate_hz() == 10_000.0
+    got = list(r.iter_acceleration(1000))
+    assert [x[0].size for x in got] == [1000, 1000, 500]
+    assert _same_array(np.concatenate([x[1] for x in got]), a)
+    assert _same_array(np.concatenate([x[0] for x in got]), np.arange(n) * dt)
+    parts = list(r.iter_stream("sensors", 999))
+    assert [p["t_ns"].size for p in parts] == [999, 999, 502]
+    assert _same_array(np.concatenate([p["s2_m"] for p in parts]), s[:, 1])
+    assert [p["t_ns"].size for p in r.iter_stream("sensors")] == [700, 700, 700, 400]
+    d = info(path)
+    assert d["streams"] == ["sensors", "accel"] and "reading" in d["missing_streams"]
+    assert set(d["topics"]) == {"/meter/sensors", "/casing/accel"}
+    assert cli_main(["info", str(path)]) == 0
+    assert "missing" in capsys.readouterr().out
+
+
+def test_iter_stream_equals_stream(rec_path, blocks):
+    """Blocks of any size concatenate to stream(); every stream, including events."""
+    rec = open_recording(rec_path)
+    for name in schema.STREAMS:
+        whole = rec.stream(name)
+        for bs in (None, 1, 333, 10**6):
+            parts = list(rec.iter_stream(name, bs))
+            if bs is not None:
+                assert all(p["t_ns"].size == bs for p in parts[:-1])
+            for key, v in whole.items():
+                cat = np.concatenate([p[key] for p in parts]) if parts else v
+                assert cat.shape == v.shape and (cat.dtype == object or _same_array(cat, v)), \
+                    (name, bs, key)
+    with pytest.raises(ValueError):
+        rec.iter_stream("sensors", 0)
+
+
+def test_iter_stream_blocks_own_their_memory(tmp_path):
+    """Yielded arrays are new: none is a view into a decompressed chunk (which would keep the
+    chunk, and with a long block of an output-rate stream many chunks, in memory)."""
+    path = _record(tmp_path / "many.mcap", synthetic_blocks(n_blocks=30, n=500),
+                   flush_data_s=0.05)  # a chunk per block
+    rec = open_recording(path)
+    assert rec.n_chunks == 30
+    for name in schema.STREAMS:
+        for bs in (None, 7, 10**6):
+            for part in rec.iter_stream(name, bs):
+                for key, v in part.items():
+                    b = v
+                    while isinstance(b, np.ndarray):
+                        b = b.base
+                    assert b is None, (name, bs, key, type(b))
+    # memory: one long block of an output-rate stream spans every chunk; what waits for the
+    # next message must not keep its decompressed chunk (traced peak well below all chunks)
+    with open(path, "rb") as f:
+        raw = sum(c.uncompressed_size for c in make_reader(f).get_summary().chunk_indexes)
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        for name in ("reading", "drive_status", "modal"):
+            for _ in rec.iter_stream(name, 10**6):
+                pass
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    assert peak < raw / 3, (peak, raw)
+
+
+# --- damage: every byte untrusted ---------------------------------------------------------------
+
+def _chunks(path):
+    """(offset, length) of every Chunk record, from the mcap package's own index."""
+    with open(path, "rb") as f:
+        return sorted((c.chunk_start_offset, c.chunk_length)
+                      for c in make_reader(f).get_summary().chunk_indexes)
+
+
+def _open_warned(path):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rec = open_recording(path)
+    notes = [str(w.message) for w in caught if issubclass(w.category, RecoveredRecordingWarning)]
+    assert len(notes) == 1 and "\n" not in notes[0], notes
+    return rec, notes[0]
+
+
+def test_damage_is_set_aside_or_recovered(tmp_path, blocks):
+    src = _record(tmp_path / "src.mcap", blocks, flush_data_s=0.1)  # a chunk per block
+    data = src.read_bytes()
+    chunks = _chunks(src)
+    assert len(chunks) == len(blocks)
+
+    def flipped(at):
+        b = bytearray(data)
+        b[at] ^= 0x20
+        return bytes(b)
+
+    # a flipped byte in the design attachment: its CRC fails, the design is set aside
+    p = tmp_path / "att.mcap"
+    p.write_bytes(flipped(data.index(b"quoted")))
+    rec, note = _open_warned(p)
+    assert rec.design_toml is None and "design.toml" in note and "CRC" in note
+    assert len(list(rec.blocks())) == len(blocks) and rec.config["fs_hz"] == 10_000.0
+
+    # a flipped byte in the configuration JSON: the metadata CRC fails, the metadata is set aside
+    p = tmp_path / "meta.mcap"
+    p.write_bytes(flipped(data.index(b'"fs_hz"') + 2))
+    rec, note = _open_warned(p)
+    assert rec.config == {} and rec.seed is None and "metadata" in note
+    assert rec.design_toml == DESIGN
+
+    # a flipped byte inside the third chunk: read up to the second (zstd frame checksum)
+    off, length = chunks[2]
+    p = tmp_path / "chunk.mcap"
+    p.write_bytes(flipped(off + length // 2))
+    rec, note = _open_warned(p)
+    got = list(rec.blocks())
+    assert len(got) == 2 and "stopped at" in note and "2 complete chunks" in note
+    for a, b in zip(blocks, got):
+        _assert_same_block(a, b)
+
+    # a chunk record duplicated in place: its repeated messages go back in time and are skipped
+    off, length = chunks[1]
+    p = tmp_path / "dup.mcap"
+    p.write_bytes(data[:off + length] + data[off:])
+    rec, note = _open_warned(p)
+    assert "skipped" in note
+    got = list(rec.blocks())
+    assert [b.seq for b in got] == [b.seq for b in blocks]
+    for a, b in zip(blocks, got):
+        _assert_same_block(a, b)
+
+    # an absurd uncompressed size in a chunk header: refused before anything is allocated
+    off, _ = chunks[1]
+    b = bytearray(data)
+    b[off + 9 + 16:off + 9 + 24] = (1 << 50).to_bytes(8, "little")
+    p = tmp_path / "size.mcap"
+    p.write_bytes(bytes(b))
+    rec, note = _open_warned(p)
+    assert "limit" in note and len(list(rec.blocks())) == 1
+
+    # a record length running past the end of the file: a truncated file
+    b = bytearray(data)
+    b[chunks[2][0] + 1:chunks[2][0] + 9] = (1 << 62).to_bytes(8, "little")
+    p = tmp_path / "len.mcap"
+    p.write_bytes(bytes(b))
+    rec, note = _open_warned(p)
+    assert "cut off" in note and len(list(rec.blocks())) == 2
+
+
+def test_impossible_messages_are_refused(tmp_path):
+    """Messages whose header or arrays cannot be right: one line each."""
+    spec = schema.STREAMS["sensors"]
+    cases = {
+        "dt": ({"seq": 0, "t0_ns": 0, "dt_ns": 0, "s1_m": np.ones(3), "s2_m": np.ones(3)},
+               "impossible times"),
+        "negative dt": ({"seq": 0, "t0_ns": 5, "dt_ns": -100, "s1_m": np.ones(3),
+                         "s2_m": np.ones(3)}, "impossible times"),
+        "huge t0": ({"seq": 0, "t0_ns": 2**63 - 1, "dt_ns": 100, "s1_m": np.ones(3),
+                     "s2_m": np.ones(3)}, "impossible times"),
+        "lengths": ({"seq": 0, "t0_ns": 0, "dt_ns": 100, "s1_m": np.ones(3), "s2_m": np.ones(2)},
+                    "different lengths"),
+    }
+    for name, (vals, match) in cases.items():
+        p = _foreign(tmp_path / f"{name}.mcap", topic=spec.topic, schema_name=spec.schema_name,
+                     data=schema.schema_bytes(), msg=b"".join(schema.encode(spec, vals)))
+        with pytest.raises(RecordingError, match=match) as exc:
+            open_recording(p)
+        assert "\n" not in str(exc.value), name
+    spec = schema.STREAMS["modal"]
+    p = _foreign(tmp_path / "modal.mcap", topic=spec.topic, schema_name=spec.schema_name,
+                 data=schema.schema_bytes(), msg=b"".join(schema.encode(spec, {
+                     "seq": 0, "t0_ns": 0, "dt_ns": 100, "n_modes": 4, "z_modal": np.ones(6)})))
+    with pytest.raises(RecordingError, match="not a multiple of n_modes"):
+        open_recording(p)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none", "lz4"])
+def test_files_of_the_mcap_writer_read_complete(tmp_path, compression):
+    """Files from the mcap package's own Writer (its chunk CRCs, summary, attachments, metadata)
+    read back complete, with no warning, in each chunk compression."""
+    from mcap.writer import CompressionType
+
+    if compression == "lz4":
+        pytest.importorskip("lz4")
+    spec = schema.STREAMS["accel"]
+    a0 = np.random.default_rng(1).standard_normal((1000, 6))
+    path = tmp_path / "w.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType[compression.upper()], chunk_size=2000)
+        w.start()
+        sid = w.register_schema(spec.schema_name, "protobuf", schema.schema_bytes())
+        cid = w.register_channel(spec.topic, "protobuf", sid)
+        for k in range(4):
+            vals = {"seq": k, "t0_ns": k * 250 * 200_000, "dt_ns": 200_000}
+            vals.update({name: a0[k * 250:(k + 1) * 250, i]
+                         for i, (name, _) in enumerate(spec.fields[3:])})
+            w.add_message(cid, log_time=vals["t0_ns"], publish_time=0,
+                          data=b"".join(schema.encode(spec, vals)))
+        w.add_attachment(create_time=0, log_time=0, name="x.bin", media_type="a/b", data=b"1")
+        w.add_metadata("other", {"a": "b"})
+        w.finish()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rec = open_recording(path)
+    assert rec.complete and rec.n_chunks == 4 and rec.config == {}
+    assert _same_array(rec.stream("accel")["a0"], a0)

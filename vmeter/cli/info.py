@@ -17,8 +17,13 @@ def register(subparsers) -> None:
     p.add_argument("recording", metavar="REC.mcap", help="the recording to describe")
     p.add_argument("--json", action="store_true",
                    help="print a JSON object (keys: duration_s, complete, topics{messages, "
-                        "samples, rate_hz, t0_ns, t1_ns, ...}, config, ...)")
+                        "samples, rate_hz, t0_ns, t1_ns, ...}, streams, missing_streams, config, ...)")
     p.set_defaults(func=_run)
+
+
+def _printable(text) -> str:
+    """Text read from a file, with control characters shown as '?' (one line, no escapes)."""
+    return "".join(c if c.isprintable() else "?" for c in str(text))
 
 
 def _fmt_rate(hz) -> str:
@@ -26,7 +31,7 @@ def _fmt_rate(hz) -> str:
 
 
 def _run(args) -> int:
-    from vmeter.io.recording import RecoveredRecordingWarning, info
+    from vmeter.io import RecoveredRecordingWarning, info
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveredRecordingWarning)
@@ -41,9 +46,10 @@ def _run(args) -> int:
     state = "complete" if d["complete"] else "INCOMPLETE (recovered up to the last chunk)"
     seed = "-" if d["seed"] is None else d["seed"]
     print(f"{d['path']}: {state}, {d['size_bytes'] / 1e6:.2f} MB, {d['chunks']} chunks")
-    print(f"  vmeter {d['version']}, seed {seed}, created {d['created_utc']}")
+    print(f"  vmeter {_printable(d['version'])}, seed {seed}, "
+          f"created {_printable(d['created_utc'])}")
     if d["command"]:
-        print(f"  command: {d['command']}")
+        print(f"  command: {_printable(d['command'])}")
     if d["t0_ns"] is not None:
         print(f"  time {d['t0_ns'] / 1e9:.6f} .. {d['t1_ns'] / 1e9:.6f} s "
               f"({d['duration_s']:.6g} s of data)")
@@ -51,4 +57,6 @@ def _run(args) -> int:
     for topic, t in d["topics"].items():
         print(f"  {topic:<22}{t['schema']:<22}{t['messages']:>10}{t['samples']:>12}"
               f"{_fmt_rate(t['rate_hz']):>12}")
+    if d["missing_streams"]:
+        print(f"  missing (no topic or no samples): {', '.join(d['missing_streams'])}")
     return 0

@@ -84,7 +84,7 @@ def load_spectra(sources, axis: str = "ay") -> list[Spectrum]:
 
 def recording_psd(path: str | Path, axis: str = "ay") -> tuple[np.ndarray, np.ndarray]:
     """Welch PSD of the casing acceleration of one axis in a recording."""
-    from vmeter.io.recording import open_recording
+    from vmeter.io import open_recording
 
     rec = open_recording(path)
     t_ns, a0, fs = rec.acceleration()  # (t_ns, a0 (n, 6), fs_hz)

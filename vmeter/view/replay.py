@@ -65,7 +65,7 @@ def _warn(msg: str) -> None:
 
 
 def _show_mcap(p: Path, sink: ViewSink, model_view=None) -> int:
-    from vmeter.io.recording import RecoveredRecordingWarning, open_recording
+    from vmeter.io import RecoveredRecordingWarning, open_recording
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveredRecordingWarning)
