@@ -130,20 +130,19 @@ def test_replayed_sweep_gives_the_model_transmissibility(sweep_rec, tmp_path):
     demodulator's low-pass): within 2 dB over 83-93 Hz."""
     res = offline.replay(sweep_rec, record=tmp_path / "r.mcap")
     sw = res.sweep
-    assert sw is not None and sw.frequency_source == "config"
+    assert sw is not None and sw.meta["frequency_source"] == "config"
     assert sw.freq_hz.min() < 82 and sw.freq_hz.max() > 94
-    assert sw.deviation_db(83, 93, "phasor") < 2.0
+    assert sw.max_abs_error_db((83, 93), "lockin") < 2.0
+    assert sw.max_abs_error_db((83, 93), "h1") < 2.0
     # the paper's RMS ratio: fine away from f_drive, biased where |f - f3| < 1/window
-    assert sw.deviation_db(83, 93, "rms", exclude_hz=1.0) < 2.0
+    assert sw.max_abs_error_db((83, 93), "rms", exclude_hz=1.0) < 2.0
     # the replay's recording carries the sweep law: offline analysis of it gives the same
     again = offline.analyze(res.written)
-    assert again["sweep"]["max_deviation_db_83_93_hz"]["phasor"] < 2.0
-    # without the law in the configuration, the chirp is detected from the acceleration
-    data = offline.run_data(open_recording(sweep_rec))
-    data.config = {}
-    found = offline.analyze_sweep(data)
-    assert found.frequency_source == "measured"
-    assert found.deviation_db(83, 93, "phasor") < 2.0
+    assert again["sweep"]["max_deviation_db_83_93_hz"]["lockin"] < 2.0
+    # without the law of the configuration, the chirp is detected from the acceleration
+    found = offline.analyze(sweep_rec, recorded_sweep_law=False)["_arrays"]["sweep"]
+    assert found.meta["frequency_source"] == "measured"
+    assert found.max_abs_error_db((83, 93), "lockin") < 2.0
 
 
 def test_cli_replay_prints_the_comparison(shaken, tmp_path, capsys):
@@ -230,11 +229,11 @@ def test_shipped_sweep_replay_reproduces_fig8():
     res = offline.replay(SHIPPED_SWEEP, record=False)
     sw = res.sweep
     assert res.difference["identical"]
-    assert sw.deviation_db(83, 93, "phasor") < 2.0
-    assert sw.deviation_db(83, 93, "rms", exclude_hz=1.0) < 2.0
-    f, t = sw.freq_hz, sw.phasor
+    assert sw.max_abs_error_db((83, 93), "lockin") < 2.0
+    assert sw.max_abs_error_db((83, 93), "rms", exclude_hz=1.0) < 2.0
+    f, t = sw.freq_hz, sw.magnitude
     peak = np.max(t[(f > 41.5) & (f < 42.6)])
-    floor = np.median(t[((f > 37) & (f < 40)) | ((f > 45) & (f < 50))])
+    floor = np.nanmedian(t[((f > 37) & (f < 40)) | ((f > 45) & (f < 50))])  # NaN: ν at the output Nyquist
     assert peak > 4 * floor  # > 12 dB
     model_peak = np.max(sw.model[(f > 41.5) & (f < 42.6)])
     assert 0.3 < peak / model_peak < 3  # within 10 dB of the model's peak (smeared by the sweep)

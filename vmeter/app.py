@@ -18,7 +18,7 @@ from vmeter import __version__, analysis
 from vmeter.analysis import flat_psd
 from vmeter.errors import VmeterError
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import PsdCasing, RunResult, run_meter
+from vmeter.instrument.run import PsdCasing, RunResult
 from vmeter.model.design import Design
 
 
@@ -43,23 +43,20 @@ class RunRequest:
     fluid_changes: tuple[tuple[float, str], ...] = ()
     kind: str = "run"
 
+    def run_params(self) -> dict:
+        """The ``run`` part of the recorded configuration."""
+        return {
+            "duration_s": self.duration_s, "flow_kg_s": self.flow_kg_s, "axis": self.axis,
+            "seed": self.seed, "realtime": self.realtime,
+            "psd_rms_m_s2": (None if self.psd is None else _psd_rms(*self.psd)),
+            "fluid_changes": [list(c) for c in self.fluid_changes],
+        }
+
     def config(self, meter: VirtualMeter) -> dict:
         """The full resolved configuration that goes into the recording."""
-        return {
-            "design": self.design.to_dict(),
-            "run": {
-                "duration_s": self.duration_s, "flow_kg_s": self.flow_kg_s, "axis": self.axis,
-                "seed": self.seed, "realtime": self.realtime,
-                "psd_rms_m_s2": (None if self.psd is None else _psd_rms(*self.psd)),
-                "fluid_changes": [list(c) for c in self.fluid_changes],
-            },
-            "meter": {
-                "sensitivity_rad_s_kg": meter.sensitivity_rad_s_kg,
-                "drive_frequency_hz": meter.f_drive0_hz,
-                "drive": meter.config.drive.__dict__,
-            },
-            "version": __version__,
-        }
+        from vmeter.io.runs import run_config
+
+        return run_config(self.design, meter, self.run_params())
 
 
 def _psd_rms(f, p) -> float:
@@ -119,19 +116,12 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     if req.psd is not None:
         casing = PsdCasing(req.psd[0], req.psd[1], meter.fs_hz, axis=req.axis, seed=req.seed)
     written: dict[str, Path] = {}
+    from vmeter.io.runs import record_run
+
     with contextlib.ExitStack() as stack:
         sinks = []
-        if req.record is not False:
-            from vmeter.io.recording import Recorder, default_recording_path  # noqa: PLC0415
-
-            path = default_recording_path(req.kind) if req.record in (None, True) else Path(req.record)
-            rec = Recorder(path, config=req.config(meter), design_toml=req.design.to_toml(),
-                           seed=req.seed, command=req.command, force=req.force)
-            stack.callback(rec.close)
-            sinks.append(rec)
-            written["mcap"] = path
         if req.view and any(req.view.get(k) for k in ("live", "connect", "spawn", "save")):
-            from vmeter.view import open_view  # noqa: PLC0415
+            from vmeter.view import open_view
 
             sink = open_view(**req.view)
             stack.callback(sink.close)
@@ -143,11 +133,14 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
             sinks.append(_ViewAdapter(sink))
             if req.view.get("save"):
                 written["rrd"] = Path(req.view["save"])
-        result = run_meter(
-            meter, req.duration_s, flow_kg_s=req.flow_kg_s, casing=casing, sinks=tuple(sinks),
-            chunk_s=req.chunk_s, realtime=req.realtime, progress=req.progress,
-            fluid_changes=req.fluid_changes,
+        result, mcap = record_run(
+            meter, req.duration_s, run=req.run_params(), record=req.record, kind=req.kind,
+            command=req.command, force=req.force, sinks=tuple(sinks),
+            flow_kg_s=req.flow_kg_s, casing=casing, chunk_s=req.chunk_s,
+            realtime=req.realtime, progress=req.progress, fluid_changes=req.fluid_changes,
         )
+        if mcap is not None:
+            written = {"mcap": mcap, **written}
     return result, meter, written
 
 

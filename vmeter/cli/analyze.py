@@ -1,5 +1,5 @@
 """``vmeter analyze REC.mcap [REC2.mcap ...] [--json] [--out DIR]``: offline analysis of
-recordings (nothing is simulated again)."""
+recordings (nothing is simulated again); several recordings run on a Dask cluster."""
 
 from __future__ import annotations
 
@@ -18,7 +18,11 @@ def register(subparsers) -> None:
                     "reading error and its cumulative RMS; the transmissibility when the "
                     "recording is a sweep (Fig 8); and the Eq 16 estimate from the recorded "
                     "PSD, with the model rebuilt from the recorded design, beside the measured "
-                    "error.  Several recordings give one Table-1-like summary.")
+                    "error.  A real meter's log (s1, s2 but no demodulated stream) is "
+                    "demodulated here like the virtual meter does, with the drive frequency "
+                    "found from y_act = (s1 - s2)/2.  Several recordings are analysed on a "
+                    "Dask cluster (--scheduler / --workers, as `vmeter study`) and give one "
+                    "Table-1-like summary.")
     p.add_argument("recordings", metavar="REC.mcap", nargs="+", type=Path,
                    help="recordings to analyse")
     p.add_argument("--json", action="store_true",
@@ -27,15 +31,24 @@ def register(subparsers) -> None:
                    help="write PNG figures and <name>-analysis.json into this folder")
     p.add_argument("--window", metavar="S", type=float, default=1.0,
                    help="window of the sweep transmissibility estimates (default 1 s)")
+    p.add_argument("--design", metavar="FILE", type=Path,
+                   help="the meter's design (default: the design recorded in the file)")
+    p.add_argument("--sensitivity", metavar="RAD_S_KG", type=float,
+                   help="sensitivity S for the reading = dphi / S (default: Eq 12 from the "
+                        "design)")
     p.add_argument("--force", action="store_true", help="overwrite files in --out")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="analyse several recordings on this Dask scheduler")
+    p.add_argument("--workers", type=int, default=2,
+                   help="local Dask worker processes for several recordings (default 2)")
     p.set_defaults(func=_run)
 
 
 def recovered_warnings(command: str):
     """Context manager printing RecoveredRecordingWarning as one stderr line each."""
-    import contextlib  # noqa: PLC0415
+    import contextlib
 
-    from vmeter.io.recording import RecoveredRecordingWarning  # noqa: PLC0415
+    from vmeter.io import RecoveredRecordingWarning
 
     @contextlib.contextmanager
     def cm():
@@ -53,18 +66,41 @@ def recovered_warnings(command: str):
 
 
 def _run(args) -> int:
-    from vmeter import offline  # noqa: PLC0415
-    from vmeter.app import print_table  # noqa: PLC0415
-    from vmeter.errors import VmeterError  # noqa: PLC0415
+    import math
+
+    from vmeter import offline
+    from vmeter.app import print_table
+    from vmeter.errors import VmeterError
 
     if not (args.window > 0):
         raise VmeterError(f"--window {args.window}: must be a positive number of seconds")
+    if args.sensitivity is not None and not (math.isfinite(args.sensitivity)
+                                             and args.sensitivity != 0):
+        raise VmeterError(f"--sensitivity {args.sensitivity}: must be a finite, non-zero "
+                          "number (rad s/kg)")
+    if args.workers < 1:
+        raise VmeterError(f"--workers: must be >= 1, got {args.workers}")
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise VmeterError(f"--out {args.out}: exists and is not a folder")
-    results = []
-    for path in args.recordings:
-        with recovered_warnings("analyze"):
-            results.append(offline.analyze(path, window_s=args.window))
+    design = None
+    if args.design is not None:
+        from vmeter.model.design import load_design
+
+        design = load_design(args.design)
+    kw = dict(window_s=args.window, design=design, sensitivity_rad_s_kg=args.sensitivity)
+    if len(args.recordings) > 1 or args.scheduler:
+        for path in args.recordings:  # one clear line before any worker starts
+            if not path.is_file():
+                raise VmeterError(f"{path}: no such file")
+        from vmeter.studies.runner import dask_client
+
+        with recovered_warnings("analyze"), dask_client(args.scheduler, args.workers) as client:
+            results = offline.analyze_many(args.recordings, client, **kw)
+    else:
+        results = []
+        for path in args.recordings:
+            with recovered_warnings("analyze"):
+                results.append(offline.analyze(path, **kw))
     written = []
     if args.out is not None:
         for r in results:  # check every target first: nothing is half-written
@@ -100,6 +136,12 @@ def _print_one(r: dict) -> None:
     state = "complete" if r["complete"] else "INCOMPLETE (recovered)"
     print(f"{r['path']}: {state}, {r['duration_s']:.6g} s, design {r['design']!r}, "
           f"S = {r['sensitivity_rad_s_kg']:.5g} rad s/kg")
+    dm = r.get("demodulation") or {}
+    if r.get("drive_frequency_hz") is not None:
+        how = (f"demodulated here from s1, s2 (reference {dm['f_ref_hz']:.4f} Hz from the "
+               "y_act spectrum, drive frequency from the slope of arg Y_act)"
+               if "f_ref_hz" in dm else "recorded")
+        print(f"  drive frequency {r['drive_frequency_hz']:.4f} Hz; Δφ {how}")
     print(f"  {'topic':<22}{'samples':>10}{'rate':>12}")
     for topic, c in r["channels"].items():
         rate = "-" if c["rate_hz"] is None else f"{c['rate_hz']:g} Hz"
@@ -115,7 +157,9 @@ def _print_one(r: dict) -> None:
     er = r["error"]
     if er:
         print(f"  reading error after {r['settle_s']:g} s: RMS {er['rms_error_kg_s']:.4g} kg/s "
-              f"({er['rms_error_g_h']:.4g} g/h), Δφ RMS {er['dphi_rms_rad'] * 1e3:.4g} mrad")
+              f"({er['rms_error_g_h']:.4g} g/h), Δφ RMS {er['dphi_rms_rad'] * 1e3:.4g} mrad, "
+              f"mean Δφ {er['dphi_mean_rad'] * 1e3:.4g} mrad (reading "
+              f"{er['mean_reading_kg_s']:.4g} kg/s)")
         cum = er.get("cumulative_rms_rad_at_hz")
         if cum:
             print("  cumulative RMS Δφ up to " + ", ".join(
@@ -129,11 +173,11 @@ def _print_one(r: dict) -> None:
     sw = r["sweep"]
     if sw:
         dev = sw["max_deviation_db_83_93_hz"]
-        print(f"  sweep ({sw['frequency_source']} law, {len(sw['freq_hz'])} windows of "
-              f"{sw['window_s']:g} s, f_drive {sw['f_drive_hz']:.3f} Hz): largest deviation "
-              f"from the model over 83-93 Hz: {_db(dev['phasor'])} (phasor), "
-              f"{_db(dev['rms'])} (RMS Δφ; {_db(dev['rms_beyond_1hz_of_f_drive'])} beyond "
-              "±1 Hz of f_drive)")
+        print(f"  sweep ({sw['frequency_source']} law, {len(sw['freq_hz'])} lock-in points, "
+              f"f_drive {sw['f_drive_hz']:.3f} Hz): largest deviation from the model over "
+              f"83-93 Hz: {_db(dev['lockin'])} (lock-in), {_db(dev['h1'])} (H1), "
+              f"{_db(dev['rms'])} (RMS Δφ in {sw['window_s']:g} s windows; "
+              f"{_db(dev['rms_beyond_1hz_of_f_drive'])} beyond ±1 Hz of f_drive)")
     for n in r["notes"]:
         print(f"  note: {n}")
 

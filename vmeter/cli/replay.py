@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
-    from vmeter.cli.run import add_record_flags  # noqa: PLC0415
+    from vmeter.cli.run import add_record_flags
 
     p = subparsers.add_parser(
         "replay", help="replay a recording's casing acceleration through a virtual meter",
@@ -33,15 +33,15 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from vmeter import offline  # noqa: PLC0415
-    from vmeter.cli.analyze import recovered_warnings  # noqa: PLC0415
-    from vmeter.cli.run import record_target  # noqa: PLC0415
-    from vmeter.errors import VmeterError  # noqa: PLC0415
+    from vmeter import offline
+    from vmeter.cli.analyze import recovered_warnings
+    from vmeter.cli.run import record_target
+    from vmeter.errors import VmeterError
 
     record = record_target(args)
     design = None
     if args.design is not None:
-        from vmeter.model.design import load_design  # noqa: PLC0415
+        from vmeter.model.design import load_design
 
         design = load_design(args.design)
     if args.out is not None and args.out.exists() and not args.out.is_dir():
@@ -63,7 +63,7 @@ def _run(args) -> int:
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         if res.sweep is not None:
-            written.append(offline.sweep_figure(res.sweep, res.data.design, targets[1],
+            written.append(offline.sweep_figure(res.sweep, res.design, targets[1],
                                                 title=f"replay of {args.recording.name}"))
         tmp = targets[0].with_name(targets[0].name + ".tmp")
         tmp.write_text(json.dumps(doc, indent=2) + "\n")
@@ -101,7 +101,7 @@ def _run(args) -> int:
     if sw:
         dev = sw["max_deviation_db_83_93_hz"]
         print(f"  sweep: transmissibility vs model over 83-93 Hz, largest deviation "
-              f"{_db(dev['phasor'])} (phasor), {_db(dev['rms'])} (RMS Δφ; "
+              f"{_db(dev['lockin'])} (lock-in), {_db(dev['h1'])} (H1), {_db(dev['rms'])} (RMS Δφ; "
               f"{_db(dev['rms_beyond_1hz_of_f_drive'])} beyond ±1 Hz of f_drive)")
     for p in written:
         print(f"  wrote {p}")

@@ -108,7 +108,7 @@ def write_fig9(disturbances: tuple[Disturbance, ...], fs_hz: float, f_drive_hz: 
 
 
 def write_fig8(result, out: Path, title_extra: str = "") -> dict[str, Path]:
-    """Fig 8 from a :class:`vmeter.experiments.sweep.SweepAnalysis`."""
+    """Fig 8 from a :class:`dsp.transmissibility.SweepEstimate` (:func:`vmeter.experiments.sweep.analyse_sweep`)."""
     a = result
     csv, csv_h1, png = Path(out) / "fig8.csv", Path(out) / "fig8_h1.csv", Path(out) / "fig8.png"
     write_csv(csv, {"frequency_hz": a.freq_hz, "sweep_rad_per_m_s2": a.magnitude,

@@ -16,7 +16,7 @@ from vmeter.experiments import figures
 from vmeter.experiments.disturbances import table1_disturbances
 from vmeter.experiments.paper import FIT_BAND_HZ, SWEEP_DURATION_S, TABLE1
 from vmeter.experiments.runs import check_writable, write_csv, write_text_atomic
-from vmeter.experiments.sweep import SweepConfig, analyse_sweep, run_sweep
+from vmeter.experiments.sweep import SweepConfig, analyse_sweep, run_sweep, sweep_summary
 from vmeter.experiments.table1 import (
     DEFAULT_PERIODS,
     FULL_PERIODS,
@@ -89,14 +89,14 @@ def do_sweep(design: Design, model, opt: Options) -> dict:
     run = run_sweep(design, c, model=model, record=rec, noise_record=noise_rec,
                     command=opt.command, force=opt.force, progress=opt.progress)
     a = analyse_sweep(run, model)
-    s = a.summary()
+    s = sweep_summary(a)
     s.update(f1_hz=c.f1_hz, f2_hz=c.f2_hz, duration_s=c.duration_s,
              saturated_samples=run.saturated_samples, wall_s=time.perf_counter() - t0,
              recordings=run.recordings)
     paths = figures.write_fig8(a, opt.out, f" ({c.f1_hz:g}→{c.f2_hz:g} Hz in {c.duration_s:g} s, "
                                            f"{run.amplitude_m_s2:g} m/s²)")
     s["files"] = {k: str(v) for k, v in paths.items()}
-    f, e = a.error_db()
+    f, e = a.error_db(FIT_BAND_HZ)
     s["fit_band_errors_db"] = {f"{fi:.2f}": round(float(ei), 3) for fi, ei in zip(f, e)}
     write_text_atomic(opt.out / "sweep.json", json.dumps(s, indent=2) + "\n")
     s["files"]["json"] = str(opt.out / "sweep.json")

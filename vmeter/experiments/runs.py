@@ -3,19 +3,17 @@ recording (:class:`vmeter.io.recording.Recorder`) and the series the analyses ne
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from vmeter import __version__
 from vmeter.errors import VmeterError
 from vmeter.files import save_figure, write_text_atomic  # noqa: F401  (re-exported)
 from vmeter.instrument.block import AXES, MeterBlock
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import RunResult, run_meter
+from vmeter.instrument.run import RunResult
+from vmeter.io.runs import record_run
 from vmeter.model.design import Design
 
 
@@ -36,27 +34,14 @@ class DelayedSource:
         return a0
 
 
-def run_config(design: Design, meter: VirtualMeter, run: dict) -> dict:
-    """The full resolved configuration of a run, as recorded (same layout as ``vmeter run``)."""
-    return {
-        "design": design.to_dict(),
-        "run": run,
-        "meter": {
-            "sensitivity_rad_s_kg": meter.sensitivity_rad_s_kg,
-            "drive_frequency_hz": meter.f_drive0_hz,
-            "drive": dataclasses.asdict(meter.config.drive),
-        },
-        "version": __version__,
-    }
-
-
 def run_experiment(design: Design, duration_s: float, source_of: Callable[[VirtualMeter], object],
                    *, model=None, seed: int = 0, record: Path | None = None,
                    excitation: dict | None = None, command: str = "", force: bool = False,
                    progress: bool | None = None,
                    on_block: Callable[[MeterBlock], None] | None = None,
                    ) -> tuple[RunResult, VirtualMeter]:
-    """Run a fresh meter of ``design`` for ``duration_s`` with the casing ``source_of(meter)``.
+    """Run a fresh meter of ``design`` for ``duration_s`` with the casing ``source_of(meter)``
+    (through the one run-and-record path, :func:`vmeter.io.runs.record_run`).
 
     Parameters
     ----------
@@ -67,21 +52,13 @@ def run_experiment(design: Design, duration_s: float, source_of: Callable[[Virtu
     """
     meter = VirtualMeter(design, MeterConfig(seed=seed), model=model)
     source = source_of(meter)
-    with contextlib.ExitStack() as stack:
-        sinks = []
-        if record is not None:
-            from vmeter.io.recording import Recorder  # noqa: PLC0415
-
-            run = {"duration_s": float(duration_s), "flow_kg_s": design.flow.mass_flow_kg_s,
-                   "axis": (excitation or {}).get("axis", "ay"), "seed": seed,
-                   "realtime": False, "excitation": excitation or {}, "fluid_changes": []}
-            rec = Recorder(record, config=run_config(design, meter, run),
-                           design_toml=design.to_toml(), seed=seed, command=command, force=force)
-            stack.callback(rec.close)
-            sinks.append(rec)
-        result = run_meter(meter, duration_s, flow_kg_s=design.flow.mass_flow_kg_s,
-                           casing=source, sinks=tuple(sinks), progress=progress,
-                           on_block=on_block)
+    run = {"duration_s": float(duration_s), "flow_kg_s": design.flow.mass_flow_kg_s,
+           "axis": (excitation or {}).get("axis", "ay"), "seed": seed,
+           "realtime": False, "excitation": excitation or {}, "fluid_changes": []}
+    result, _ = record_run(meter, duration_s, run=run, record=record if record is not None
+                           else False, command=command, force=force,
+                           flow_kg_s=design.flow.mass_flow_kg_s, casing=source,
+                           progress=progress, on_block=on_block)
     return result, meter
 
 

@@ -1,0 +1,522 @@
+"""Offline analysis of one recording, streamed block by block (nothing is simulated again).
+
+:func:`analyze` reads the casing acceleration, the meter's output and, for a real meter's log,
+its two sensor signals, in blocks; it holds only output-rate series (100 Hz) and fixed-size
+accumulators, so an hour-long file costs what a minute does.  It reports
+
+* the channels and their rates;
+* the casing acceleration: RMS per axis, Welch PSD (streaming, :class:`dsp.accumulate.StreamingWelch`)
+  of the settled span, the dominant axis and its VC class;
+* the Eq 16 estimate σ_Δφ from the *recorded* PSD with the model rebuilt from the recorded
+  design (or ``design``), beside the measured error (Table 1);
+* the reading error: RMS, Δφ RMS and mean, the measured cumulative RMS;
+* the Fig 8 transmissibility when the acceleration is a sweep (:mod:`vmeter.offline.sweep`).
+
+A real meter's log (``s1``, ``s2`` but no demodulated stream) is demodulated here with the
+same block the virtual meter runs (:class:`dsp.demod.PhaseDemodulator`: I/Q mixing, the
+design's Butterworth low-pass, decimation to the output rate, Δφ = 2·Im(Y_cor/Y_act), Eq 11)
+with a reference recovered from y_act = (s1 − s2)/2, see :func:`demodulate_sensors`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dsp.accumulate import RunningMoments, StreamingWelch
+from dsp.demod import PhaseDemodulator
+from dsp.spectra import cumulative_rms, rms_from_psd, welch_psd
+from vmeter import analysis
+from vmeter.errors import InputDataError, RecordingError, VmeterError
+from vmeter.instrument.block import AXES
+from vmeter.offline.loading import (
+    FlowAtInstants,
+    has_stream,
+    iter_stream,
+    meter_model,
+    open_source,
+    recorded_design_or,
+    stream_info,
+)
+from vmeter.offline.sweep import SweepCollector, lowpass_delay_s, sweep_from_config
+
+__all__ = ["analyze", "demodulate_sensors", "OutputSeries", "error_stats", "table_rows",
+           "to_json", "FIT_BAND_HZ"]
+
+_TRANSLATIONS = AXES[:3]
+#: The band of Fig 8 where the sweep is compared with the model.
+FIT_BAND_HZ = (83.0, 93.0)
+
+
+def _settle_s(design) -> float:
+    from vmeter.instrument.meter import settle_time_s
+
+    return settle_time_s(design)
+
+
+def _psd_nperseg(fs_hz: float, n: int) -> int:
+    return int(min(n, 2 ** math.ceil(math.log2(max(fs_hz, 2.0)))))  # ≈ 1 Hz resolution
+
+
+class OutputSeries:
+    """Output-rate series of a meter (recorded or demodulated here), on the recording's clock.
+
+    Attributes: ``t_ns`` (int64), ``dphi_rad``, ``reading_kg_s``, ``flow_true_kg_s``,
+    ``y_act``, ``y_cor`` (complex, or None), ``theta_rad`` (the drive phase at the output
+    instants, or None), ``drive_freq_hz`` (per sample, or None), ``drive_frequency_hz``
+    (one value), ``source`` (``"recorded"`` or ``"demodulated"``), ``notes``.
+    """
+
+    def __init__(self, **kw):
+        self.y_act = self.y_cor = self.theta_rad = self.drive_freq_hz = None
+        self.drive_frequency_hz = None
+        self.demodulation = None
+        self.notes = []
+        self.__dict__.update(kw)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self.t_ns * 1e-9
+
+    @property
+    def rate_hz(self) -> float | None:
+        if self.t_ns.size < 2:
+            return None
+        return float(1e9 / np.median(np.diff(self.t_ns)))
+
+
+def _cat(parts, dtype=float):
+    return np.concatenate(parts) if parts else np.empty(0, dtype)
+
+
+def _flow_true(rec, t_ns, design, notes) -> np.ndarray:
+    if has_stream(rec, "flow_true"):
+        v = FlowAtInstants(rec).at(t_ns)
+        if v.size and np.all(np.isfinite(v)):
+            return v
+    run = rec.config.get("run", {}) if isinstance(rec.config.get("run"), dict) else {}
+    try:
+        flow = float(run.get("flow_kg_s", design.flow.mass_flow_kg_s) or 0.0)
+    except (TypeError, ValueError):
+        flow = 0.0
+    notes.append(f"no true-flow topic: taking {flow:g} kg/s from the configuration")
+    return np.full(t_ns.size, flow)
+
+
+def recorded_output(rec, design, S: float) -> OutputSeries:
+    """The meter's own output-rate series from ``/meter/reading`` (+ demod, drive status)."""
+    t, d, r = [], [], []
+    for b in iter_stream(rec, "reading"):
+        t.append(b["t_ns"])
+        d.append(b["dphi_rad"])
+        r.append(b["flow_reading_kg_s"])
+    out = OutputSeries(t_ns=_cat(t, np.int64), dphi_rad=_cat(d), reading_kg_s=_cat(r),
+                       source="recorded")
+    out.flow_true_kg_s = _flow_true(rec, out.t_ns, design, out.notes)
+    if has_stream(rec, "demod"):
+        tt, a, c = [], [], []
+        for b in iter_stream(rec, "demod"):
+            tt.append(b["t_ns"])
+            a.append(b["y_act"])
+            c.append(b["y_cor"])
+        if np.array_equal(_cat(tt, np.int64), out.t_ns):
+            out.y_act, out.y_cor = _cat(a, complex), _cat(c, complex)
+    if has_stream(rec, "drive_status"):
+        tt, fd = [], []
+        for b in iter_stream(rec, "drive_status"):
+            tt.append(b["t_ns"])
+            fd.append(b["drive_freq_hz"])
+        if np.array_equal(_cat(tt, np.int64), out.t_ns) and out.t_ns.size:
+            out.drive_freq_hz = _cat(fd)
+            fo = out.rate_hz or 1.0
+            out.theta_rad = 2 * np.pi * np.cumsum(out.drive_freq_hz) / fo
+    out.demodulation = {"source": "recorded (/meter/reading, the meter's own demodulator)"}
+    return out
+
+
+def _parabolic_peak(f, p, lo_hz, hi_hz) -> float:
+    sel = np.flatnonzero((f >= lo_hz) & (f <= hi_hz))
+    if sel.size < 3:
+        raise InputDataError("sensor signals: no spectral peak to take the drive frequency from")
+    k = sel[np.argmax(p[sel])]
+    k = int(np.clip(k, sel[0] + 1, sel[-1] - 1))
+    la, lb, lc = np.log(p[k - 1:k + 2] + 1e-300)
+    den = la - 2 * lb + lc
+    delta = 0.0 if den == 0 else float(np.clip(0.5 * (la - lc) / den, -0.5, 0.5))
+    return float(f[k] + delta * (f[1] - f[0]))
+
+
+def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
+    """Demodulate a real meter's s1, s2 offline, the way the virtual meter does.
+
+    The drive frequency is found from y_act = (s1 − s2)/2 in two steps:
+
+    1. the peak of its Welch PSD (0.25 Hz bins, Hann) refined by parabolic interpolation of the
+       log power: the reference frequency f_ref;
+    2. y_act and y_cor are demodulated against θ_ref = 2π·f_ref·t (continuous phase) with the
+       design's low-pass and output rate (:class:`dsp.demod.PhaseDemodulator`, the meter's own
+       block, with the meter's amplitude floor); the drive phase at the output instants is
+       θ_ref + unwrap(arg Y_act), and the drive frequency is f_ref plus the slope of
+       unwrap(arg Y_act), a least-squares line over the settled span.
+
+    Δφ = 2·Im(Y_cor/Y_act) is a ratio of two channels mixed with the same reference, so the
+    reference phase cancels: only a reference frequency well inside the low-pass band matters.
+    """
+    info = stream_info(rec, "sensors")
+    fs = info["rate_hz"] if info else None
+    if not fs:
+        raise RecordingError(f"{rec.path}: sensor signals without a sample rate")
+    e = design.electronics
+    dec = max(1, int(round(fs / e.output_rate_hz)))
+    if e.lpf_cutoff_hz >= 0.45 * fs / dec:
+        raise InputDataError(f"{rec.path}: output rate {fs / dec:g} Hz too low for the "
+                             f"design's {e.lpf_cutoff_hz:g} Hz low-pass")
+    nper = 4 * int(2 ** math.ceil(math.log2(fs)))
+    welch = StreamingWelch(fs, nper)
+    t0_ns = None
+    for b in iter_stream(rec, "sensors"):
+        if t0_ns is None and b["t_ns"].size:
+            t0_ns = int(b["t_ns"][0])
+        welch.update(0.5 * (b["s1_m"] - b["s2_m"]))
+    if t0_ns is None or welch.n_samples < 4 * dec:
+        raise RecordingError(f"{rec.path}: too few sensor samples to demodulate")
+    f, p = welch.psd()
+    f_ref = _parabolic_peak(f, p, 2.0, 0.45 * fs)
+    demod = PhaseDemodulator(fs, e.lpf_cutoff_hz, e.lpf_order, dec,
+                             amp_floor=0.5 * design.actuator.amplitude_m)
+    a_parts, b_parts, d_parts = [], [], []
+    k = 0
+    cyc = f_ref / fs
+    for b in iter_stream(rec, "sensors"):
+        s1, s2 = b["s1_m"], b["s2_m"]
+        n = s1.size
+        idx = k + np.arange(n, dtype=np.int64)
+        theta = 2 * np.pi * np.mod(idx * cyc, 1.0)  # continuous phase, |θ| < 2π
+        r = demod.process(0.5 * (s1 - s2), 0.5 * (s1 + s2), theta)
+        a_parts.append(r.a)
+        b_parts.append(r.b)
+        d_parts.append(r.dphi)
+        k += n
+    ya, yc, dphi = _cat(a_parts, complex), _cat(b_parts, complex), _cat(d_parts)
+    dt_ns = 1e9 / fs
+    j = np.arange(dphi.size)
+    t_ns = t0_ns + np.round(((j + 1) * dec - 1) * dt_ns).astype(np.int64)
+    fo = fs / dec
+    phase = np.unwrap(np.angle(ya))
+    t_s = t_ns * 1e-9
+    sel = t_s >= t0_ns * 1e-9 + settle_s
+    if np.count_nonzero(sel) < 8:
+        sel = np.ones(t_s.size, bool)
+    slope = np.polyfit(t_s[sel] - t_s[sel][0], phase[sel], 1)[0]
+    f_drive = f_ref + slope / (2 * np.pi)
+    out = OutputSeries(t_ns=t_ns, dphi_rad=dphi, reading_kg_s=dphi / S, y_act=ya, y_cor=yc,
+                       source="demodulated")
+    out.theta_rad = 2 * np.pi * f_ref * t_s + phase
+    out.drive_frequency_hz = float(f_drive)
+    out.flow_true_kg_s = _flow_true(rec, t_ns, design, out.notes)
+    out.demodulation = {
+        "source": "demodulated offline from s1, s2 (the meter's PhaseDemodulator)",
+        "reference": "f_ref from the Welch peak of y_act = (s1 - s2)/2 (parabolic "
+                     "interpolation), continuous phase 2*pi*f_ref*t; drive frequency = f_ref "
+                     "+ slope of unwrap(arg Y_act) over the settled span",
+        "f_ref_hz": f_ref, "fs_hz": fs, "output_rate_hz": fo,
+        "lpf_cutoff_hz": e.lpf_cutoff_hz, "lpf_order": e.lpf_order, "decimation": dec}
+    return out
+
+
+def error_stats(t_s, dphi, reading, flow, S, settle_s) -> tuple[dict, np.ndarray]:
+    """Reading-error statistics after ``settle_s`` and the settled mask."""
+    sel = t_s >= settle_s
+    if not np.any(sel):
+        sel = np.ones(t_s.shape, bool)
+    err_kg_s = reading[sel] - flow[sel]
+    e = dphi[sel] - S * flow[sel]
+    er = {"rms_error_kg_s": float(np.sqrt(np.mean(err_kg_s**2))),
+          "mean_error_kg_s": float(np.mean(err_kg_s)),
+          "dphi_rms_rad": float(np.std(e)),
+          "dphi_mean_rad": float(np.mean(dphi[sel])),
+          "mean_reading_kg_s": float(np.mean(reading[sel])),
+          "samples": int(sel.sum()), "from_s": float(t_s[sel][0])}
+    er["rms_error_g_h"] = er["rms_error_kg_s"] * 3.6e6
+    return er, sel
+
+
+def _accel_pass(rec, settle_s, out, arrays, collector_args, window_s):
+    """Casing acceleration: RMS, streaming Welch PSD of the settled span, and (when there is
+    a meter output) the sweep collector, in one pass."""
+    info = stream_info(rec, "accel")
+    fs = info["rate_hz"] if info else None
+    n = int(info["samples"]) if info else 0
+    if not fs or n < 2:
+        out["notes"].append("casing acceleration without samples or a sample rate")
+        return None, None
+    t0_s = info["t0_ns"] * 1e-9
+    k0 = int(max(0.0, settle_s - t0_s) * fs)
+    if n - k0 < 2 * fs:
+        if k0:
+            out["notes"].append("recording shorter than settling + 2 s: PSD over all of it")
+        k0 = 0
+    n_used = n - k0
+    welch = StreamingWelch(fs, _psd_nperseg(fs, n_used), n_channels=6)
+    moments = RunningMoments(6)
+    coll = SweepCollector(fs, window_s=window_s, **collector_args) if collector_args else None
+    k = 0
+    for b in iter_stream(rec, "accel"):
+        a0 = np.asarray(b["a0"], dtype=float)
+        if not np.all(np.isfinite(a0)):
+            raise RecordingError(f"{rec.path}: casing acceleration holds NaN or Inf")
+        lo = max(0, k0 - k)
+        if lo < a0.shape[0]:
+            welch.update(a0[lo:].T)
+            moments.update(a0[lo:])
+        if coll is not None:
+            coll.add_accel(a0)
+        k += a0.shape[0]
+    rms = np.asarray(moments.rms, dtype=float)
+    nonzero = [ax for ax, r in zip(AXES, rms) if r > 0]
+    acc = {"rms": dict(zip(AXES, map(float, rms))), "axes_excited": nonzero,
+           "dominant_axis": None, "vc_class": None, "vc_margin": None, "psd_rms_m_s2": None,
+           "fs_hz": fs}
+    out["fs_hz"] = fs
+    out["accel"] = acc
+    if not nonzero:
+        return coll, None
+    f, p = welch.psd()
+    arrays["psd_f_hz"], arrays["psd"] = f, p
+    trans = rms[:3]
+    dom = _TRANSLATIONS[int(np.argmax(trans))] if np.any(trans > 0) else None
+    if dom is not None:
+        from vmeter.floor import classify_psd
+
+        pd = p[AXES.index(dom)]
+        acc["dominant_axis"] = dom
+        acc["psd_rms_m_s2"] = float(rms_from_psd(f, pd))
+        try:
+            acc["vc_class"], margin = classify_psd(f, pd)
+            acc["vc_margin"] = None if not math.isfinite(margin) else margin
+        except VmeterError as exc:
+            out["notes"].append(str(exc))
+    return coll, (f, p, nonzero)
+
+
+def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: float | None = None,
+            recorded_sweep_law: bool = True) -> dict:
+    """Everything ``vmeter analyze`` reports about one recording, JSON-ready.
+
+    Parameters
+    ----------
+    rec : Recording or path-like
+    window_s : float
+        Window of the RMS-ratio sweep estimate and of the chirp detection.
+    design : Design, optional
+        The meter's design (default: the recorded design attachment).
+    sensitivity_rad_s_kg : float, optional
+        S for the reading Φ = Δφ/S (default: Eq 12 from the design's model).
+    recorded_sweep_law : bool
+        Take a sweep's law from the configuration when it has one (else, and when False, the
+        chirp is detected from the acceleration).
+
+    Returns
+    -------
+    dict
+        ``path``, ``complete``, ``channels`` (per topic: samples, rate), ``design``,
+        ``sensitivity_rad_s_kg``, ``settle_s``, ``drive_frequency_hz``, ``demodulation``,
+        ``accel`` (per axis RMS; dominant axis, its VC class and margin), ``error`` (RMS reading
+        error in kg/s and g/h, Δφ RMS and mean in rad, the measured cumulative RMS),
+        ``estimate`` (Eq 16 per axis and in all, rad; ratio measured/estimate), ``sweep`` (or
+        None), ``notes``, and ``_arrays`` (for figures; not JSON).
+    """
+    from vmeter.model.design import default_design
+
+    rec = open_source(rec)
+    notes: list[str] = []
+    if design is None:
+        design = recorded_design_or(rec, None)
+        if design is None:
+            design = default_design()
+            notes.append("the recording holds no design: using the default design "
+                         "(give --design)")
+    model = meter_model(design)
+    S = float(sensitivity_rad_s_kg) if sensitivity_rad_s_kg else analysis.sensitivity(model)
+    if not (math.isfinite(S) and S != 0):
+        raise InputDataError(f"sensitivity {S!r}: must be a finite, non-zero number (rad s/kg)")
+    settle = _settle_s(design)
+    out: dict = {
+        "path": str(rec.path), "complete": rec.complete, "recovered_note": rec.recovered_note,
+        "duration_s": rec.duration_s(), "design": design.name,
+        "fs_hz": None, "output_rate_hz": None,
+        "sensitivity_rad_s_kg": S, "settle_s": settle, "drive_frequency_hz": None,
+        "demodulation": None,
+        "channels": {topic: {"stream": t["stream"], "messages": t["messages"],
+                             "samples": t["samples"], "rate_hz": t["rate_hz"]}
+                     for topic, t in rec.topics().items()},
+        "accel": None, "error": None, "estimate": None, "sweep": None, "notes": notes,
+    }
+    arrays: dict = {"design": design}
+    # -- the meter's output: recorded, or demodulated here from s1, s2
+    series = None
+    if has_stream(rec, "sensors") and not has_stream(rec, "demod"):
+        series = demodulate_sensors(rec, design, S, settle)
+    elif has_stream(rec, "reading"):
+        series = recorded_output(rec, design, S)
+    else:
+        notes.append("no reading (/meter/reading) and no sensor signals (/meter/sensors): "
+                     "the floor only, no error statistics")
+    if series is not None:
+        notes.extend(series.notes)
+        out["demodulation"] = series.demodulation
+        out["output_rate_hz"] = series.rate_hz
+        if series.drive_frequency_hz is None and series.drive_freq_hz is not None:
+            sel = series.t_s >= settle
+            if np.any(sel):
+                series.drive_frequency_hz = float(np.median(series.drive_freq_hz[sel]))
+        out["drive_frequency_hz"] = series.drive_frequency_hz
+    # -- the acceleration (one streaming pass; the sweep's inputs gathered on the way)
+    delay = lowpass_delay_s(design)
+    collector_args = None
+    has_accel = has_stream(rec, "accel")
+    if has_accel and series is not None and series.t_ns.size >= 16:
+        ai = stream_info(rec, "accel")
+        if ai and ai["rate_hz"] and ai["t0_ns"] is not None:
+            fs_a = ai["rate_hz"]
+            t_rel0 = (series.t_ns[0] - ai["t0_ns"]) * 1e-9 - delay
+            law = sweep_from_config(rec.config) if recorded_sweep_law else None
+            collector_args = dict(
+                first_out_index=int(round(t_rel0 * fs_a)),
+                step=max(1, int(round(fs_a / (series.rate_hz or fs_a)))),
+                f_min_hz=0.5 * law.f_lo_hz if law is not None else 4.0,
+                axes=(law.axis,) if law is not None else _TRANSLATIONS,
+                t_start_y_s=t_rel0)
+    coll = None
+    if has_accel:
+        coll, psd = _accel_pass(rec, settle, out, arrays, collector_args, window_s)
+        if psd is not None:
+            f, p, nonzero = psd
+            # -- Eq 16 from the recorded PSD, per excited axis; axes taken as uncorrelated
+            per, cum = {}, {}
+            for ax in nonzero:
+                c = analysis.cumulative_rms(model, f, p[AXES.index(ax)], ax, demod=True)
+                per[ax] = float(c[-1])
+                cum[ax] = c
+            arrays["eq16_cum"] = cum
+            total = math.sqrt(sum(v**2 for v in per.values()))
+            out["estimate"] = {"sigma_dphi_rad": total, "per_axis_rad": per,
+                               "sigma_flow_kg_s": total / S}
+    else:
+        notes.append("no casing acceleration (/casing/accel)")
+    # -- the reading error
+    if series is not None and series.t_ns.size:
+        t = series.t_s
+        er, sel = error_stats(t, series.dphi_rad, series.reading_kg_s, series.flow_true_kg_s,
+                              S, settle)
+        if not np.any(t >= settle):
+            notes.append("recording shorter than the settling time: error over all of it")
+        dphi_err = series.dphi_rad - S * series.flow_true_kg_s
+        e = dphi_err[sel]
+        fo = series.rate_hz
+        if fo and e.size >= 16:
+            fe, pe = welch_psd(e, fo, nperseg=min(e.size, int(8 * fo)))
+            ce = cumulative_rms(fe, pe)
+            arrays["err_f_hz"], arrays["err_cum"] = fe, ce
+            er["cumulative_rms_rad_at_hz"] = {f"{x:g}": float(np.interp(x, fe, ce))
+                                              for x in (0.5, 1, 2, 5, 10) if x <= fe[-1]}
+        arrays["t_out_s"], arrays["dphi_err"], arrays["settle_s"] = t, dphi_err, settle
+        out["error"] = er
+        if out["estimate"] is not None and out["estimate"]["sigma_dphi_rad"] > 0:
+            out["estimate"]["measured_over_estimate"] = (
+                er["dphi_rms_rad"] / out["estimate"]["sigma_dphi_rad"])
+        # -- sweep
+        if coll is not None:
+            sw = _sweep(rec, coll, series, model, S, settle, delay, recorded_sweep_law)
+            if sw is not None:
+                out["sweep"] = sweep_dict(sw)
+                arrays["sweep"] = sw
+    out["_arrays"] = arrays
+    return out
+
+
+def _sweep(rec, coll, series, model, S, settle, delay, recorded_sweep_law):
+    law, source = coll.law(sweep_from_config(rec.config) if recorded_sweep_law else None)
+    if law is None or series.theta_rad is None:
+        return None
+    ai = stream_info(rec, "accel")
+    t0_a = ai["t0_ns"] * 1e-9
+    t_out = series.t_s - t0_a  # on the acceleration's time axis
+    f_drive = series.drive_frequency_hz
+    if f_drive is None:
+        f_drive = analysis.actuation_frequency_hz(model)
+    flow = series.flow_true_kg_s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = (2 * series.y_cor / series.y_act - 1j * S * flow
+             if series.y_act is not None else None)
+    axis = law.axis
+
+    def model_of_f(f):
+        return np.abs(analysis.transmissibility(model, np.asarray(f, float), axis, True,
+                                                f_drive_hz=f_drive))
+
+    return coll.estimate(law, source, t_out_s=t_out, y=series.dphi_rad - S * flow,
+                         theta=series.theta_rad, n_out=t_out.size,
+                         fs_out_hz=series.rate_hz, f_centre_hz=f_drive, delay_s=delay,
+                         t0_s=t0_a, z=z, model_of_f=model_of_f, settle_s=settle - t0_a)
+
+
+def sweep_dict(sw) -> dict:
+    """The JSON form of a sweep estimate, with its deviations from the model over 83–93 Hz."""
+    out = sw.as_dict()
+    out["f_drive_hz"] = sw.f_centre_hz
+    out["max_deviation_db_83_93_hz"] = {
+        "lockin": sw.max_abs_error_db(FIT_BAND_HZ, "lockin"),
+        "h1": sw.max_abs_error_db(FIT_BAND_HZ, "h1"),
+        "rms": sw.max_abs_error_db(FIT_BAND_HZ, "rms"),
+        "rms_beyond_1hz_of_f_drive": sw.max_abs_error_db(FIT_BAND_HZ, "rms", exclude_hz=1.0)}
+    return out
+
+
+def table_rows(results: list[dict]) -> tuple[list[list], list[str]]:
+    """Table 1 of several analysed recordings: disturbance RMS, measured Δφ RMS and the Eq 16
+    estimate (mrad), as (rows, headers)."""
+    from pathlib import Path
+
+    headers = ["recording", "axis", "disturbance RMS [m/s2]", "VC class", "measured RMS [mrad]",
+               "Eq 16 [mrad]", "measured/Eq16"]
+    rows = []
+    for r in results:
+        acc, er, est = r.get("accel") or {}, r.get("error") or {}, r.get("estimate") or {}
+        ratio = est.get("measured_over_estimate")
+        rows.append([
+            Path(r["path"]).name, acc.get("dominant_axis") or "-",
+            _g(acc.get("psd_rms_m_s2"), 4), acc.get("vc_class") or "-",
+            _g(None if not er else er["dphi_rms_rad"] * 1e3, 4),
+            _g(None if not est else est["sigma_dphi_rad"] * 1e3, 4),
+            _g(ratio, 3),
+        ])
+    return rows, headers
+
+
+def _g(x, digits: int) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}g}"
+
+
+def to_json(result: dict) -> dict:
+    """``result`` without the figure arrays, NaN/inf as None."""
+    def clean(v):
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items() if k != "_arrays"}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        if isinstance(v, (np.floating, float)):
+            return float(v) if math.isfinite(v) else None
+        if isinstance(v, (np.integer,)):
+            return int(v)
+        if isinstance(v, np.bool_):
+            return bool(v)
+        return v
+    return clean(result)
+
+
+def analyze_many(paths, client, **kw) -> list[dict]:
+    """:func:`analyze` of each path as one task on a Dask ``client`` (results in order)."""
+    futures = [client.submit(analyze, str(p), pure=False, **kw) for p in paths]
+    return client.gather(futures)
