@@ -15,8 +15,14 @@ from vmeter.experiments.disturbances import (
     table1_disturbances,
     tone_spacing_hz,
 )
-from vmeter.experiments.paper import TABLE1
-from vmeter.experiments.sweep import SweepConfig, analyse_sweep, default_amplitude_m_s2, run_sweep
+from vmeter.experiments.paper import FIT_BAND_HZ, TABLE1
+from vmeter.experiments.sweep import (
+    SweepConfig,
+    analyse_sweep,
+    default_amplitude_m_s2,
+    run_sweep,
+    sweep_summary,
+)
 from vmeter.experiments.table1 import run_one
 from vmeter.model.design import load_design
 from vmeter.model.modal import build_model
@@ -109,13 +115,15 @@ def test_sweep_matches_model_83_93_hz_and_shows_42_hz_peak(air):
     run = run_sweep(d, SweepConfig(f1_hz=35.0, f2_hz=100.0, duration_s=60.0), model=m)
     assert run.saturated_samples < 1000  # only the drive's start-up, before the sweep
     a = analyse_sweep(run, m)
-    f, e = a.error_db()
+    f, e = a.error_db(FIT_BAND_HZ)
     assert f.size > 20 and np.max(np.abs(e)) < 2.0, e
-    fh, eh = a.h1_error_db()
+    fh, eh = a.h1_error_db(FIT_BAND_HZ)
     assert fh.size > 50 and np.max(np.abs(eh)) < 2.0, eh
-    peak_hz, prominence = a.coriolis_peak()
+    # the paper's RMS ratio (1 s windows) away from f_drive, where it is not biased
+    assert a.max_abs_error_db(FIT_BAND_HZ, "rms", exclude_hz=1.0) < 2.0
+    peak_hz, prominence = a.peak(36.0, 48.0)
     assert 41.0 < peak_hz < 43.5 and prominence > 5
-    s = a.summary()
+    s = sweep_summary(a)
     assert s["coriolis_peak_above_floor"]
     # the model's peak is where the estimate's is (independent check of the model curve)
     fm = np.linspace(36, 48, 4001)

@@ -39,7 +39,13 @@ from vmeter.offline.loading import (
     recorded_design_or,
     stream_info,
 )
-from vmeter.offline.sweep import SweepCollector, lowpass_delay_s, sweep_from_config
+from vmeter.offline.sweep import (
+    MeasuredSweep,
+    SweepCollector,
+    WindowPeaks,
+    lowpass_delay_s,
+    sweep_from_config,
+)
 
 __all__ = ["analyze", "demodulate_sensors", "OutputSeries", "error_stats", "table_rows",
            "to_json", "FIT_BAND_HZ"]
@@ -242,9 +248,9 @@ def error_stats(t_s, dphi, reading, flow, S, settle_s) -> tuple[dict, np.ndarray
     return er, sel
 
 
-def _accel_pass(rec, settle_s, out, arrays, collector_args, window_s):
-    """Casing acceleration: RMS, streaming Welch PSD of the settled span, and (when there is
-    a meter output) the sweep collector, in one pass."""
+def _accel_pass(rec, settle_s, out, arrays, window_s):
+    """Casing acceleration in one pass: RMS, streaming Welch PSD of the settled span, and the
+    per-window peaks of the translations (chirp detection)."""
     info = stream_info(rec, "accel")
     fs = info["rate_hz"] if info else None
     n = int(info["samples"]) if info else 0
@@ -260,7 +266,8 @@ def _accel_pass(rec, settle_s, out, arrays, collector_args, window_s):
     n_used = n - k0
     welch = StreamingWelch(fs, _psd_nperseg(fs, n_used), n_channels=6)
     moments = RunningMoments(6)
-    coll = SweepCollector(fs, window_s=window_s, **collector_args) if collector_args else None
+    peaks = WindowPeaks(fs, window_s, 3)
+    sq = np.zeros(3)
     k = 0
     for b in iter_stream(rec, "accel"):
         a0 = np.asarray(b["a0"], dtype=float)
@@ -270,8 +277,8 @@ def _accel_pass(rec, settle_s, out, arrays, collector_args, window_s):
         if lo < a0.shape[0]:
             welch.update(a0[lo:].T)
             moments.update(a0[lo:])
-        if coll is not None:
-            coll.add_accel(a0)
+        peaks.update(a0[:, :3].T)
+        sq += np.sum(a0[:, :3] ** 2, axis=0)
         k += a0.shape[0]
     rms = np.asarray(moments.rms, dtype=float)
     nonzero = [ax for ax, r in zip(AXES, rms) if r > 0]
@@ -280,8 +287,14 @@ def _accel_pass(rec, settle_s, out, arrays, collector_args, window_s):
            "fs_hz": fs}
     out["fs_hz"] = fs
     out["accel"] = acc
+    detected = None
+    if np.any(sq > 0):
+        i = int(np.argmax(sq))
+        found = peaks.detect(i)
+        if found is not None:
+            detected = MeasuredSweep(found[0], found[1], _TRANSLATIONS[i])
     if not nonzero:
-        return coll, None
+        return detected, None
     f, p = welch.psd()
     arrays["psd_f_hz"], arrays["psd"] = f, p
     trans = rms[:3]
@@ -297,7 +310,7 @@ def _accel_pass(rec, settle_s, out, arrays, collector_args, window_s):
             acc["vc_margin"] = None if not math.isfinite(margin) else margin
         except VmeterError as exc:
             out["notes"].append(str(exc))
-    return coll, (f, p, nonzero)
+    return detected, (f, p, nonzero)
 
 
 def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: float | None = None,
@@ -372,25 +385,12 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
             if np.any(sel):
                 series.drive_frequency_hz = float(np.median(series.drive_freq_hz[sel]))
         out["drive_frequency_hz"] = series.drive_frequency_hz
-    # -- the acceleration (one streaming pass; the sweep's inputs gathered on the way)
+    # -- the acceleration (one streaming pass)
     delay = lowpass_delay_s(design)
-    collector_args = None
     has_accel = has_stream(rec, "accel")
-    if has_accel and series is not None and series.t_ns.size >= 16:
-        ai = stream_info(rec, "accel")
-        if ai and ai["rate_hz"] and ai["t0_ns"] is not None:
-            fs_a = ai["rate_hz"]
-            t_rel0 = (series.t_ns[0] - ai["t0_ns"]) * 1e-9 - delay
-            law = sweep_from_config(rec.config) if recorded_sweep_law else None
-            collector_args = dict(
-                first_out_index=int(round(t_rel0 * fs_a)),
-                step=max(1, int(round(fs_a / (series.rate_hz or fs_a)))),
-                f_min_hz=0.5 * law.f_lo_hz if law is not None else 4.0,
-                axes=(law.axis,) if law is not None else _TRANSLATIONS,
-                t_start_y_s=t_rel0)
-    coll = None
+    detected = None
     if has_accel:
-        coll, psd = _accel_pass(rec, settle, out, arrays, collector_args, window_s)
+        detected, psd = _accel_pass(rec, settle, out, arrays, window_s)
         if psd is not None:
             f, p, nonzero = psd
             # -- Eq 16 from the recorded PSD, per excited axis; axes taken as uncorrelated
@@ -426,9 +426,12 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
         if out["estimate"] is not None and out["estimate"]["sigma_dphi_rad"] > 0:
             out["estimate"]["measured_over_estimate"] = (
                 er["dphi_rms_rad"] / out["estimate"]["sigma_dphi_rad"])
-        # -- sweep
-        if coll is not None:
-            sw = _sweep(rec, coll, series, model, S, settle, delay, recorded_sweep_law)
+        # -- sweep: a second pass over the acceleration, on the sweep's axis only
+        law = sweep_from_config(rec.config) if recorded_sweep_law else None
+        source = "config" if law is not None else "measured"
+        law = law or detected
+        if has_accel and law is not None and series.t_ns.size >= 16:
+            sw = _sweep(rec, law, source, series, model, S, settle, delay, window_s)
             if sw is not None:
                 out["sweep"] = sweep_dict(sw)
                 arrays["sweep"] = sw
@@ -436,9 +439,10 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
     return out
 
 
-def _sweep(rec, coll, series, model, S, settle, delay, recorded_sweep_law):
-    law, source = coll.law(sweep_from_config(rec.config) if recorded_sweep_law else None)
-    if law is None or series.theta_rad is None:
+def _sweep(rec, law, source, series, model, S, settle, delay, window_s):
+    """The Fig 8 estimate: the sweep axis's acceleration streamed through a
+    :class:`SweepCollector` against the output-rate series."""
+    if series.theta_rad is None:
         return None
     ai = stream_info(rec, "accel")
     t0_a = ai["t0_ns"] * 1e-9
@@ -451,6 +455,14 @@ def _sweep(rec, coll, series, model, S, settle, delay, recorded_sweep_law):
         z = (2 * series.y_cor / series.y_act - 1j * S * flow
              if series.y_act is not None else None)
     axis = law.axis
+    fs_a = ai["rate_hz"]
+    t_rel0 = t_out[0] - delay
+    coll = SweepCollector(fs_a, int(round(t_rel0 * fs_a)),
+                          max(1, int(round(fs_a / (series.rate_hz or fs_a)))),
+                          window_s=window_s, f_min_hz=0.5 * law.f_lo_hz, axes=(axis,),
+                          t_start_y_s=t_rel0)
+    for b in iter_stream(rec, "accel"):
+        coll.add_accel(b["a0"])
 
     def model_of_f(f):
         return np.abs(analysis.transmissibility(model, np.asarray(f, float), axis, True,
