@@ -116,24 +116,29 @@ class FlowAtInstants:
         self._done = False
 
     def at(self, t_ns: np.ndarray) -> np.ndarray:
-        """Values at ``t_ns`` (increasing, and after every earlier call's instants)."""
+        """Values at ``t_ns`` (increasing, and after every earlier call's instants); before
+        the first sample, the first value; NaN when the stream is empty."""
         t_ns = np.asarray(t_ns, dtype=np.int64)
-        out = np.empty(t_ns.size)
-        if t_ns.size == 0:
-            return out
-        while not self._done and (self._t.size == 0 or self._t[-1] < t_ns[-1]):
+        n = t_ns.size
+        out = np.empty(n)
+        j = 0
+        while j < n:
+            if self._t.size and (self._done or self._t[-1] >= t_ns[j]):
+                hi = n if self._done else int(np.searchsorted(t_ns, self._t[-1], side="right"))
+                i = np.clip(np.searchsorted(self._t, t_ns[j:hi], side="right") - 1, 0,
+                            self._t.size - 1)
+                out[j:hi] = self._v[i]
+                j = hi
+                continue
             try:
                 b = next(self._it)
             except StopIteration:
                 self._done = True
-                break
-            self._t = np.concatenate([self._t, b["t_ns"]])
-            self._v = np.concatenate([self._v, b["flow_true_kg_s"]])
-        if self._t.size == 0:
-            return np.full(t_ns.size, np.nan)
-        i = np.clip(np.searchsorted(self._t, t_ns, side="right") - 1, 0, self._t.size - 1)
-        out[:] = self._v[i]
-        # keep only what later (larger) instants can need
-        keep = max(0, int(i[-1]))
-        self._t, self._v = self._t[keep:], self._v[keep:]
+                if not self._t.size:
+                    out[j:] = np.nan
+                    break
+                continue
+            # the previous block's last sample holds until this block's first
+            self._t = np.concatenate([self._t[-1:], np.asarray(b["t_ns"], np.int64)])
+            self._v = np.concatenate([self._v[-1:], np.asarray(b["flow_true_kg_s"], float)])
         return out
