@@ -7,7 +7,6 @@ parses arguments and calls these).
 
 from __future__ import annotations
 
-import contextlib
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,29 +117,30 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     written: dict[str, Path] = {}
     from vmeter.io.runs import record_run
 
-    with contextlib.ExitStack() as stack:
-        sinks = []
-        if req.view and any(req.view.get(k) for k in ("live", "connect", "spawn", "save")):
-            from vmeter.view import open_view
+    def open_sinks(stack):
+        if not (req.view and any(req.view.get(k) for k in ("live", "connect", "spawn", "save"))):
+            return []
+        from vmeter.view import open_view
 
-            sink = open_view(**req.view)
-            stack.callback(sink.close)
-            try:
-                geometry = meter.model.geometry()
-            except Exception:  # a design without a 3D view still gets its plots
-                geometry = None
-            sink.log_model(geometry, **model_curves(meter.model, req.psd, req.axis))
-            sinks.append(_ViewAdapter(sink))
-            if req.view.get("save"):
-                written["rrd"] = Path(req.view["save"])
-        result, mcap = record_run(
-            meter, req.duration_s, run=req.run_params(), record=req.record, kind=req.kind,
-            command=req.command, force=req.force, sinks=tuple(sinks),
-            flow_kg_s=req.flow_kg_s, casing=casing, chunk_s=req.chunk_s,
-            realtime=req.realtime, progress=req.progress, fluid_changes=req.fluid_changes,
-        )
-        if mcap is not None:
-            written = {"mcap": mcap, **written}
+        sink = open_view(**req.view)
+        stack.callback(sink.close)
+        try:
+            geometry = meter.model.geometry()
+        except Exception:  # a design without a 3D view still gets its plots
+            geometry = None
+        sink.log_model(geometry, **model_curves(meter.model, req.psd, req.axis))
+        if req.view.get("save"):
+            written["rrd"] = Path(req.view["save"])
+        return [_ViewAdapter(sink)]
+
+    result, mcap = record_run(
+        meter, req.duration_s, run=req.run_params(), record=req.record, kind=req.kind,
+        command=req.command, force=req.force, open_sinks=open_sinks,
+        flow_kg_s=req.flow_kg_s, casing=casing, chunk_s=req.chunk_s,
+        realtime=req.realtime, progress=req.progress, fluid_changes=req.fluid_changes,
+    )
+    if mcap is not None:
+        written = {"mcap": mcap, **written}
     return result, meter, written
 
 

@@ -57,7 +57,7 @@ def run_config(design, meter, run: dict, *, base: dict | None = None, extra: dic
 def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = "run",
                command: str = "", force: bool = False, base: dict | None = None,
                extra: dict | None = None, sinks: tuple = (), refuse: Path | None = None,
-               **run_meter_kw):
+               open_sinks=None, **run_meter_kw):
     """Run ``meter`` for ``duration_s`` (:func:`vmeter.instrument.run.run_meter`) and record it.
 
     Parameters
@@ -69,6 +69,9 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
         The recorded configuration (:func:`run_config`).
     sinks : tuple
         Further sinks (views) beside the recorder.
+    open_sinks : callable, optional
+        ``open_sinks(stack) -> list`` of further sinks, called once the recording exists (its
+        folder too), with the ``contextlib.ExitStack`` that closes them after the run.
     refuse : Path, optional
         A file the recording must not be (the recording being replayed).
     **run_meter_kw
@@ -100,5 +103,7 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
             stack.callback(rec.close)
             all_sinks.insert(0, rec)
             written = path
+        if open_sinks is not None:
+            all_sinks += list(open_sinks(stack))
         result = run_meter(meter, duration_s, sinks=tuple(all_sinks), **run_meter_kw)
     return result, written
