@@ -13,8 +13,8 @@ import json
 
 import numpy as np
 import pytest
-
 from _strip import strip_recording
+
 from dsp.generators import ExpSweep
 from vmeter import analysis, offline
 from vmeter.app import RunRequest, execute_run
