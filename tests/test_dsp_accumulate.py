@@ -118,3 +118,17 @@ def test_window_moments_ratio_equals_sweep_transmissibility():
     np.testing.assert_allclose(got.t_s, ref.t_s, rtol=1e-12)
     np.testing.assert_allclose(got.rms_in, ref.rms_in, rtol=1e-9)
     np.testing.assert_allclose(got.magnitude, ref.magnitude, rtol=1e-9)
+
+
+@pytest.mark.parametrize("up,down", [(5, 1), (1, 5), (3, 2), (160, 147)])
+def test_streaming_resampler_equals_resample_poly(up, down):
+    from dsp.resample import StreamingResampler
+
+    rng = np.random.default_rng(up * 1000 + down)
+    x = rng.standard_normal((7001, 2))
+    r = StreamingResampler(up, down, n_channels=2)
+    parts = [r.update(x[idx]) for idx in _splits(x.shape[0], rng, 25)]
+    y = np.concatenate(parts + [r.finish()])
+    ref = ss.resample_poly(x, up, down, axis=0)
+    assert y.shape == ref.shape
+    np.testing.assert_allclose(y, ref, rtol=0, atol=1e-12)

@@ -13,6 +13,7 @@ import json
 
 import numpy as np
 import pytest
+import scipy.signal as ss
 from _strip import strip_recording
 
 from dsp.generators import ExpSweep
@@ -21,7 +22,7 @@ from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
 from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
 from vmeter.instrument.run import run_meter
-from vmeter.io import Recorder
+from vmeter.io import Recorder, open_recording
 from vmeter.model.design import default_design
 
 LOG_TOPICS = ["/meter/sensors", "/casing/accel"]
@@ -113,6 +114,11 @@ def test_replay_of_a_floor_log_through_design_b(shaken, tmp_path, capsys):
                          record=tmp_path / "b.mcap")
     assert res.original == {} and res.resampled and res.fs_hz == 10000.0
     assert res.duration_s == pytest.approx(20.0)
+    # the acceleration went in streamed and resampled: what scipy's resample_poly gives at once
+    a_src = open_recording(shaken["floor"]).acceleration()[1]
+    a_new = open_recording(tmp_path / "b.mcap").acceleration()[1]
+    np.testing.assert_allclose(a_new, ss.resample_poly(a_src, 5, 1, axis=0), rtol=0,
+                               atol=1e-12 * np.max(np.abs(a_src)))
     assert res.replay["dphi_rms_rad"] == pytest.approx(
         shaken["result"].summary.dphi_rms_rad, rel=0.1)
     # through its own (recorded) design, streamed: the meter's reading again, bit for bit

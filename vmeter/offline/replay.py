@@ -1,9 +1,9 @@
 """Replay: a recording's casing acceleration through a new virtual meter (the recorded design
 or another one: "how would design B do on this floor?").
 
-The acceleration streams from the recording into the meter block by block when the rates
-match; when they differ it is resampled by a rational factor (``scipy.signal.resample_poly``
-over the whole record, which then sits in memory).  The true flow comes from the recording
+The acceleration streams from the recording into the meter block by block, resampled on the
+way by a rational factor when the rates differ (:class:`dsp.resample.StreamingResampler`, the
+same filter and alignment as ``scipy.signal.resample_poly`` on the whole record).  The true flow comes from the recording
 (``/flow/true``, the configuration, else zero), the run goes through the one run-and-record
 path (:func:`vmeter.io.runs.record_run`), and only output-rate series are kept.  A recording
 holding only the casing acceleration (an imported floor log) replays like any other.
@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import scipy.signal as ss
 
+from dsp.resample import StreamingResampler
 from vmeter import analysis
 from vmeter.errors import InputDataError, RecordingError
 from vmeter.offline.analysis import error_stats, recorded_output, sweep_dict, to_json
@@ -86,18 +87,25 @@ def resample_accel(a0: np.ndarray, fs_from_hz: float, fs_to_hz: float) -> np.nda
     """Resample casing acceleration (n, 6) by a rational factor (scipy.signal.resample_poly)."""
     if abs(fs_from_hz - fs_to_hz) <= 1e-9 * fs_to_hz:
         return a0
+    ratio = _ratio(fs_from_hz, fs_to_hz)
+    return ss.resample_poly(a0, ratio.numerator, ratio.denominator, axis=0)
+
+
+def _ratio(fs_from_hz: float, fs_to_hz: float) -> Fraction:
     ratio = Fraction(fs_to_hz / fs_from_hz).limit_denominator(10_000)
     if abs(float(ratio) - fs_to_hz / fs_from_hz) > 1e-9 * fs_to_hz / fs_from_hz:
         raise InputDataError(f"cannot resample {fs_from_hz:g} Hz to {fs_to_hz:g} Hz by a "
                              "rational factor with a denominator ≤ 10000")
-    return ss.resample_poly(a0, ratio.numerator, ratio.denominator, axis=0)
+    return ratio
 
 
 class _StreamedCasing:
-    """A casing source reading the recording's acceleration blocks as the meter asks."""
+    """A casing source reading the recording's acceleration blocks as the meter asks
+    (through ``resampler`` when given)."""
 
-    def __init__(self, rec):
+    def __init__(self, rec, resampler=None):
         self._it = iter_stream(rec, "accel")
+        self._rs = resampler
         self._buf = np.zeros((0, 6))
 
     def next(self, n: int) -> np.ndarray:
@@ -105,7 +113,15 @@ class _StreamedCasing:
         while have < n:
             try:
                 b = np.asarray(next(self._it)["a0"], dtype=float)
+                if self._rs is not None:
+                    b = self._rs.update(b)
             except StopIteration:
+                if self._rs is not None:
+                    b = self._rs.finish()
+                    self._rs = None
+                    parts.append(b)
+                    have += b.shape[0]
+                    continue
                 parts.append(np.zeros((n - have, 6)))
                 have = n
                 break
@@ -188,7 +204,6 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
         The recording holds no casing acceleration (or no usable design when none is given).
     """
     from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
-    from vmeter.instrument.run import SignalCasing
     from vmeter.io.runs import record_run
 
     rec = open_source(source)
@@ -219,11 +234,10 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
     fs = meter.fs_hz
     resampled = abs(fs_src - fs) > 1e-9 * fs
     if resampled:
-        a0 = np.concatenate([np.asarray(b["a0"], float) for b in iter_stream(rec, "accel")])
-        a_in = resample_accel(a0, fs_src, fs)
-        del a0
-        n_in = a_in.shape[0]
-        casing = SignalCasing(a_in, axis=None)
+        ratio = _ratio(fs_src, fs)
+        rs = StreamingResampler(ratio.numerator, ratio.denominator, n_channels=6)
+        n_in = rs.n_out(n_src)
+        casing = _StreamedCasing(rec, rs)
     else:
         n_in = n_src
         casing = _StreamedCasing(rec)

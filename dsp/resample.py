@@ -1,0 +1,96 @@
+"""Streaming rational resampling: :func:`scipy.signal.resample_poly` fed block by block.
+
+:class:`StreamingResampler` uses the same filter (``firwin(2·10·max(up, down) + 1, 1/max,
+window=("kaiser", 5))·up``), the same zero padding at both ends and the same output alignment
+as ``resample_poly(x, up, down)`` on the whole signal, so the outputs agree to rounding; memory
+is one filter length of input.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.signal as ss
+
+__all__ = ["StreamingResampler"]
+
+
+class StreamingResampler:
+    """Resample by ``up / down`` (reduced by their gcd) along the first axis, block by block.
+
+    Parameters
+    ----------
+    up, down : int
+    n_channels : int
+        Columns of the input (``update`` takes ``(n, n_channels)``, or ``(n,)`` for one).
+    """
+
+    def __init__(self, up: int, down: int, n_channels: int = 1, window=("kaiser", 5.0)):
+        up, down = int(up), int(down)
+        if up < 1 or down < 1:
+            raise ValueError("up and down must be positive integers")
+        g = math.gcd(up, down)
+        self.up, self.down = up // g, down // g
+        max_rate = max(self.up, self.down)
+        half_len = 10 * max_rate
+        h = ss.firwin(2 * half_len + 1, 1.0 / max_rate, window=window) * self.up
+        n_pre_pad = self.down - half_len % self.down
+        self.h = np.concatenate([np.zeros(n_pre_pad), h])
+        self._pre = (half_len + n_pre_pad) // self.down
+        self.n_channels = int(n_channels)
+        self._buf = np.zeros((0, self.n_channels))
+        self._buf0 = 0  # input index of _buf[0]
+        self._n_in = 0
+        self._m = 0  # next output index
+        self._squeeze = None
+
+    def _k_hi(self, m):
+        return ((m + self._pre) * self.down) // self.up
+
+    def _compute(self, m_end: int, n_known: int) -> np.ndarray:
+        m = np.arange(self._m, m_end)
+        out = np.zeros((m.size, self.n_channels))
+        if m.size:
+            big_m = (m + self._pre) * self.down
+            k_hi = big_m // self.up
+            L = self.h.size
+            for t in range(L // self.up + 2):
+                k = k_hi - t
+                j = big_m - k * self.up
+                ok = (j >= 0) & (j < L) & (k >= 0) & (k < n_known)
+                if not np.any(ok):
+                    continue
+                out[ok] += self.h[j[ok], None] * self._buf[k[ok] - self._buf0]
+        self._m = m_end
+        # keep the input the next output can need
+        k_lo = max(0, ((self._m + self._pre) * self.down - self.h.size + 1) // self.up)
+        if k_lo > self._buf0:
+            cut = min(k_lo - self._buf0, self._buf.shape[0])
+            self._buf = self._buf[cut:]
+            self._buf0 += cut
+        return out[:, 0] if self._squeeze else out
+
+    def update(self, x) -> np.ndarray:
+        """Feed the next block; returns the output samples that became ready."""
+        x = np.asarray(x, dtype=float)
+        if self._squeeze is None:
+            self._squeeze = x.ndim == 1
+        x2 = x[:, None] if x.ndim == 1 else x
+        self._buf = np.concatenate([self._buf, x2])
+        self._n_in += x2.shape[0]
+        # output m is ready once its last input, k_hi(m), has come
+        m_end = max(self._m, (self._n_in * self.up - 1) // self.down - self._pre + 1)
+        m_end = max(self._m, min(m_end, self.n_out(self._n_in)))
+        while m_end > self._m and self._k_hi(m_end - 1) >= self._n_in:
+            m_end -= 1
+        return self._compute(m_end, self._n_in)
+
+    def n_out(self, n_in: int) -> int:
+        """Output length of ``resample_poly`` for ``n_in`` input samples."""
+        n = n_in * self.up
+        return n // self.down + bool(n % self.down)
+
+    def finish(self) -> np.ndarray:
+        """The remaining outputs (the input taken as zero after its end)."""
+        return self._compute(self.n_out(self._n_in), self._n_in)
