@@ -48,23 +48,31 @@ class StreamingResampler:
     def _k_hi(self, m):
         return ((m + self._pre) * self.down) // self.up
 
+    def _k_lo(self, m: int) -> int:
+        """First input index output ``m`` needs, floored to a multiple of ``down`` (then the
+        output grid of ``upfirdn`` over the input from there lines up with ours)."""
+        k = max(0, -(-((m + self._pre) * self.down - self.h.size + 1) // self.up))
+        return (k // self.down) * self.down
+
     def _compute(self, m_end: int, n_known: int) -> np.ndarray:
-        m = np.arange(self._m, m_end)
-        out = np.zeros((m.size, self.n_channels))
-        if m.size:
-            big_m = (m + self._pre) * self.down
-            k_hi = big_m // self.up
-            L = self.h.size
-            for t in range(L // self.up + 2):
-                k = k_hi - t
-                j = big_m - k * self.up
-                ok = (j >= 0) & (j < L) & (k >= 0) & (k < n_known)
-                if not np.any(ok):
-                    continue
-                out[ok] += self.h[j[ok], None] * self._buf[k[ok] - self._buf0]
+        n = m_end - self._m
+        if n > 0:
+            k0 = max(self._k_lo(self._m), self._buf0)
+            seg = self._buf[k0 - self._buf0:n_known - self._buf0]
+            # upfirdn over the input from k0: its output i is ours i + k0·up/down − pre
+            i0 = self._m + self._pre - k0 * self.up // self.down
+            if seg.shape[0]:
+                y = ss.upfirdn(self.h, seg, self.up, self.down, axis=0)
+            else:
+                y = np.zeros((0, self.n_channels))
+            out = np.zeros((n, self.n_channels))
+            got = y[i0:i0 + n]
+            out[:got.shape[0]] = got
+        else:
+            out = np.zeros((0, self.n_channels))
         self._m = m_end
         # keep the input the next output can need
-        k_lo = max(0, ((self._m + self._pre) * self.down - self.h.size + 1) // self.up)
+        k_lo = self._k_lo(self._m)
         if k_lo > self._buf0:
             cut = min(k_lo - self._buf0, self._buf.shape[0])
             self._buf = self._buf[cut:]
