@@ -101,7 +101,8 @@ def _flow_true(rec, t_ns, design, notes) -> np.ndarray:
         v = FlowAtInstants(rec).at(t_ns)
         if v.size and np.all(np.isfinite(v)):
             return v
-    run = rec.config.get("run", {}) if isinstance(rec.config.get("run"), dict) else {}
+    cfg = rec.config if isinstance(rec.config, dict) else {}
+    run = cfg.get("run") if isinstance(cfg.get("run"), dict) else {}
     try:
         flow = float(run.get("flow_kg_s", design.flow.mass_flow_kg_s) or 0.0)
     except (TypeError, ValueError):
@@ -184,6 +185,8 @@ def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
     for b in iter_stream(rec, "sensors"):
         if t0_ns is None and b["t_ns"].size:
             t0_ns = int(b["t_ns"][0])
+        if not (np.all(np.isfinite(b["s1_m"])) and np.all(np.isfinite(b["s2_m"]))):
+            raise RecordingError(f"{rec.path}: sensor signals hold NaN or Inf")
         welch.update(0.5 * (b["s1_m"] - b["s2_m"]))
     if t0_ns is None or welch.n_samples < 4 * dec:
         raise RecordingError(f"{rec.path}: too few sensor samples to demodulate")
@@ -430,7 +433,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
         law = sweep_from_config(rec.config) if recorded_sweep_law else None
         source = "config" if law is not None else "measured"
         law = law or detected
-        if has_accel and law is not None and series.t_ns.size >= 16:
+        if out["accel"] is not None and law is not None and series.t_ns.size >= 16:
             sw = _sweep(rec, law, source, series, model, S, settle, delay, window_s)
             if sw is not None:
                 out["sweep"] = sweep_dict(sw)

@@ -73,14 +73,16 @@ def recorded_design(rec):
     from vmeter.errors import DesignError
     from vmeter.model.design import dumps_toml, loads_design
 
+    cfg = rec.config if isinstance(rec.config, dict) else {}
     try:
         if rec.design_toml:
             return loads_design(rec.design_toml, source=f"{rec.path} (design.toml attachment)")
-        if isinstance(rec.config.get("design"), dict):
-            return loads_design(dumps_toml(rec.config["design"]),
-                                source=f"{rec.path} (config design)")
+        if isinstance(cfg.get("design"), dict):
+            return loads_design(dumps_toml(cfg["design"]), source=f"{rec.path} (config design)")
     except DesignError as exc:
         raise RecordingError(str(exc)) from None
+    except (TypeError, ValueError) as exc:
+        raise RecordingError(f"{rec.path}: the recorded design does not load ({exc})") from None
     raise RecordingError(f"{rec.path}: holds no design (no design.toml attachment, no design "
                          "in its configuration); give one with --design")
 
