@@ -40,6 +40,10 @@ def strip_recording(src, dst, topics, *, config: dict | None = None,
             for name, m in meta.items():
                 if name == "vmeter":
                     m = {**m, "config_json": json.dumps(cfg)}
+                    if "crc32" in m:  # a reader that checks the metadata's CRC (io split)
+                        from vmeter.io.writer import metadata_crc
+
+                        m["crc32"] = metadata_crc(m)
                 w.add_metadata(name, m)
             for a in atts:
                 w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
