@@ -374,6 +374,9 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
     series = None
     if has_stream(rec, "sensors") and not has_stream(rec, "demod"):
         series = demodulate_sensors(rec, design, S, settle)
+        if has_stream(rec, "reading"):
+            notes.append("the recorded reading (/meter/reading) is not used: Δφ is demodulated "
+                         "here from s1, s2")
     elif has_stream(rec, "reading"):
         series = recorded_output(rec, design, S)
     else:
