@@ -193,3 +193,44 @@ def test_many_recordings_on_a_local_dask_cluster(shaken, capsys):
     assert "--workers" in capsys.readouterr().err
     assert cli_main(["analyze", paths[0], "/nonexistent.mcap"]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_a_meter_driven_below_the_design_amplitude(shaken, tmp_path):
+    """The same log with s1, s2 scaled by 0.3 (a meter driven at 21 µm where the design says
+    70 µm): Δφ is a ratio and does not change; the start-up floor must not take over."""
+    import mcap.reader
+    from mcap.writer import Writer
+
+    from vmeter.io import schema
+
+    src = shaken["log"]
+    dst = tmp_path / "small.mcap"
+    spec = schema.STREAMS["sensors"]
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        r = mcap.reader.make_reader(f)
+        summ = r.get_summary()
+        w = Writer(out)
+        w.start()
+        ids = {}
+        for ch in summ.channels.values():
+            sch = summ.schemas[ch.schema_id]
+            ids[ch.id] = w.register_channel(ch.topic, ch.message_encoding,
+                                            w.register_schema(sch.name, sch.encoding, sch.data))
+        for m in r.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        for a in r.iter_attachments():
+            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        for _s, ch, msg in r.iter_messages():
+            data = msg.data
+            if ch.topic == spec.topic:
+                d = schema.decode(spec, data)
+                d["s1_m"], d["s2_m"] = 0.3 * d["s1_m"], 0.3 * d["s2_m"]
+                data = b"".join(schema.encode(spec, d))
+            w.add_message(ids[ch.id], msg.log_time, data, msg.publish_time, msg.sequence)
+        w.finish()
+    a = offline.analyze(src)
+    b = offline.analyze(dst)
+    assert b["demodulation"]["y_act_amplitude_m"] == pytest.approx(
+        0.3 * a["demodulation"]["y_act_amplitude_m"], rel=1e-9)
+    assert b["error"]["dphi_rms_rad"] == pytest.approx(a["error"]["dphi_rms_rad"], rel=1e-6)
+    assert b["drive_frequency_hz"] == pytest.approx(a["drive_frequency_hz"], abs=1e-9)

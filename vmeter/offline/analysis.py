@@ -169,6 +169,9 @@ def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
 
     Δφ = 2·Im(Y_cor/Y_act) is a ratio of two channels mixed with the same reference, so the
     reference phase cancels: only a reference frequency well inside the low-pass band matters.
+    The start-up guard of the meter (Δφ over a floor while |Y_act| is small) uses half the
+    smaller of the design's actuation amplitude and the log's own (√2 × RMS of the settled
+    y_act), so a meter driven below its design amplitude is not read through the floor.
     """
     info = stream_info(rec, "sensors")
     fs = info["rate_hz"] if info else None
@@ -181,19 +184,28 @@ def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
                              f"design's {e.lpf_cutoff_hz:g} Hz low-pass")
     nper = 4 * int(2 ** math.ceil(math.log2(fs)))
     welch = StreamingWelch(fs, nper)
+    amp = RunningMoments()
     t0_ns = None
+    k = 0
+    k_settle = int(settle_s * fs)
     for b in iter_stream(rec, "sensors"):
         if t0_ns is None and b["t_ns"].size:
             t0_ns = int(b["t_ns"][0])
         if not (np.all(np.isfinite(b["s1_m"])) and np.all(np.isfinite(b["s2_m"]))):
             raise RecordingError(f"{rec.path}: sensor signals hold NaN or Inf")
-        welch.update(0.5 * (b["s1_m"] - b["s2_m"]))
+        ya = 0.5 * (b["s1_m"] - b["s2_m"])
+        welch.update(ya)
+        amp.update(ya[max(0, k_settle - k):])
+        k += ya.size
     if t0_ns is None or welch.n_samples < 4 * dec:
         raise RecordingError(f"{rec.path}: too few sensor samples to demodulate")
     f, p = welch.psd()
     f_ref = _parabolic_peak(f, p, 2.0, 0.45 * fs)
-    demod = PhaseDemodulator(fs, e.lpf_cutoff_hz, e.lpf_order, dec,
-                             amp_floor=0.5 * design.actuator.amplitude_m)
+    # the meter's start-up guard (Δφ divides by a floor while |Y_act| is below half the set
+    # point); a real meter may drive less than the design says: not above half its own
+    a_meas = math.sqrt(2.0) * amp.rms if amp.n else design.actuator.amplitude_m
+    floor = 0.5 * min(design.actuator.amplitude_m, a_meas)
+    demod = PhaseDemodulator(fs, e.lpf_cutoff_hz, e.lpf_order, dec, amp_floor=floor)
     a_parts, b_parts, d_parts = [], [], []
     k = 0
     cyc = f_ref / fs
@@ -230,7 +242,8 @@ def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
                      "interpolation), continuous phase 2*pi*f_ref*t; drive frequency = f_ref "
                      "+ slope of unwrap(arg Y_act) over the settled span",
         "f_ref_hz": f_ref, "fs_hz": fs, "output_rate_hz": fo,
-        "lpf_cutoff_hz": e.lpf_cutoff_hz, "lpf_order": e.lpf_order, "decimation": dec}
+        "lpf_cutoff_hz": e.lpf_cutoff_hz, "lpf_order": e.lpf_order, "decimation": dec,
+        "y_act_amplitude_m": a_meas, "amplitude_floor_m": floor}
     return out
 
 
