@@ -7,7 +7,6 @@ parses arguments and calls these).
 
 from __future__ import annotations
 
-import contextlib
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +18,7 @@ from vmeter.analysis import flat_psd
 from vmeter.errors import VmeterError
 from vmeter.experiments.paper import TABLE1
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import PsdCasing, RunResult, run_meter
+from vmeter.instrument.run import PsdCasing, RunResult
 from vmeter.model.design import Design
 
 
@@ -44,23 +43,20 @@ class RunRequest:
     fluid_changes: tuple[tuple[float, str], ...] = ()
     kind: str = "run"
 
+    def run_params(self) -> dict:
+        """The ``run`` part of the recorded configuration."""
+        return {
+            "duration_s": self.duration_s, "flow_kg_s": self.flow_kg_s, "axis": self.axis,
+            "seed": self.seed, "realtime": self.realtime,
+            "psd_rms_m_s2": (None if self.psd is None else _psd_rms(*self.psd)),
+            "fluid_changes": [list(c) for c in self.fluid_changes],
+        }
+
     def config(self, meter: VirtualMeter) -> dict:
         """The full resolved configuration that goes into the recording."""
-        return {
-            "design": self.design.to_dict(),
-            "run": {
-                "duration_s": self.duration_s, "flow_kg_s": self.flow_kg_s, "axis": self.axis,
-                "seed": self.seed, "realtime": self.realtime,
-                "psd_rms_m_s2": (None if self.psd is None else _psd_rms(*self.psd)),
-                "fluid_changes": [list(c) for c in self.fluid_changes],
-            },
-            "meter": {
-                "sensitivity_rad_s_kg": meter.sensitivity_rad_s_kg,
-                "drive_frequency_hz": meter.f_drive0_hz,
-                "drive": meter.config.drive.__dict__,
-            },
-            "version": __version__,
-        }
+        from vmeter.io.runs import run_config
+
+        return run_config(self.design, meter, self.run_params())
 
 
 def _psd_rms(f, p) -> float:
@@ -179,35 +175,32 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     if req.psd is not None:
         casing = PsdCasing(req.psd[0], req.psd[1], meter.fs_hz, axis=req.axis, seed=req.seed)
     written: dict[str, Path] = {}
-    with contextlib.ExitStack() as stack:
-        sinks = []
-        if req.record is not False:
-            from vmeter.io import Recorder, default_recording_path  # noqa: PLC0415
+    from vmeter.io.runs import record_run
 
-            path = default_recording_path(req.kind) if req.record in (None, True) else Path(req.record)
-            rec = Recorder(path, config=req.config(meter), design_toml=req.design.to_toml(),
-                           seed=req.seed, command=req.command, force=req.force)
-            stack.callback(rec.close)
-            sinks.append(rec)
-            written["mcap"] = path
-        if req.view and any(req.view.get(k) for k in ("live", "connect", "spawn", "save")):
-            from vmeter.view import open_view  # noqa: PLC0415
+    def open_sinks(stack):
+        if not (req.view and any(req.view.get(k) for k in ("live", "connect", "spawn", "save"))):
+            return []
+        from vmeter.view import open_view
 
-            sink = open_view(**req.view)
-            stack.callback(sink.close)
-            try:
-                geometry = meter.model.geometry()
-            except Exception:  # a design without a 3D view still gets its plots
-                geometry = None
-            sink.log_model(geometry, **model_curves(meter.model, req.psd, req.axis))
-            sinks.append(_ViewAdapter(sink))
-            if req.view.get("save"):
-                written["rrd"] = Path(req.view["save"])
-        result = run_meter(
-            meter, req.duration_s, flow_kg_s=req.flow_kg_s, casing=casing, sinks=tuple(sinks),
-            chunk_s=req.chunk_s, realtime=req.realtime, progress=req.progress,
-            fluid_changes=req.fluid_changes,
-        )
+        sink = open_view(**req.view)
+        stack.callback(sink.close)
+        try:
+            geometry = meter.model.geometry()
+        except Exception:  # a design without a 3D view still gets its plots
+            geometry = None
+        sink.log_model(geometry, **model_curves(meter.model, req.psd, req.axis))
+        if req.view.get("save"):
+            written["rrd"] = Path(req.view["save"])
+        return [_ViewAdapter(sink)]
+
+    result, mcap = record_run(
+        meter, req.duration_s, run=req.run_params(), record=req.record, kind=req.kind,
+        command=req.command, force=req.force, open_sinks=open_sinks,
+        flow_kg_s=req.flow_kg_s, casing=casing, chunk_s=req.chunk_s,
+        realtime=req.realtime, progress=req.progress, fluid_changes=req.fluid_changes,
+    )
+    if mcap is not None:
+        written = {"mcap": mcap, **written}
     return result, meter, written
 
 
