@@ -435,8 +435,8 @@ class Recording:
         idx = self._s.streams
         # per segment: (stream, index number, position) of the kept messages
         by_seg: dict[int, list] = {}
-        # the compensation streams join the blocks when the file has them
-        used = [s for s in SAMPLED if s in REQUIRED or s.stream in idx]
+        # the compensation streams join the blocks when the file has messages on them
+        used = [s for s in SAMPLED if s in REQUIRED or (s.stream in idx and idx[s.stream].n)]
         for spec in used:
             ix = idx[spec.stream]
             for k, (seg, pos) in enumerate(zip(ix.seg, ix.pos)):

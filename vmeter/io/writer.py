@@ -173,8 +173,7 @@ class Recorder:
         self._flush_data_ns = int(flush_data_s * 1e9)
         config_json = json.dumps(config, default=_json_default)  # fail before touching a file
         # the optional streams (compensation) get their topic with their first message
-        up_front = ([s for s in STREAMS if s not in _schema.OPTIONAL] if streams is None
-                    else list(streams))
+        up_front = list(STREAMS) if streams is None else list(streams)
         for name in up_front:
             if name not in STREAMS:
                 raise ValueError(f"unknown stream {name!r}; streams: {', '.join(STREAMS)}")
