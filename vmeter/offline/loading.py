@@ -18,10 +18,6 @@ from vmeter.errors import RecordingError
 __all__ = ["open_source", "has_stream", "iter_stream", "stream_info", "recorded_design",
            "recorded_design_or", "meter_model", "FlowAtInstants"]
 
-#: Samples per block when the recording's own blocks are not used (fallback reader).
-_FALLBACK_BLOCK = 1 << 16
-
-
 def open_source(rec):
     """``rec`` if it is an open recording, else :func:`vmeter.io.open_recording` of it."""
     if hasattr(rec, "topics"):
@@ -31,30 +27,16 @@ def open_source(rec):
     return open_recording(rec)
 
 
-# -- the adapter to the streaming reader ------------------------------------------------------
-# ``Recording.iter_stream`` / ``Recording.has_stream`` come with the streaming reader (the
-# "io" work); until then these fall back to slicing ``Recording.stream`` (which loads the
-# stream).  Delete the fallbacks once the reader has them.
+# -- thin access to the streaming reader -------------------------------------------------------
 
 def has_stream(rec, name: str) -> bool:
     """Whether the recording holds stream ``name`` (``"accel"``, ``"sensors"``, …)."""
-    if hasattr(rec, "has_stream"):
-        return bool(rec.has_stream(name))
-    return name in {t["stream"] for t in rec.topics().values()}
+    return bool(rec.has_stream(name))
 
 
 def iter_stream(rec, name: str, block_samples: int | None = None) -> Iterator[dict]:
-    """Blocks of stream ``name`` in time order: dicts of ``t_ns`` and arrays named like the
-    attributes of :class:`~vmeter.instrument.block.MeterBlock` (as ``Recording.stream``)."""
-    if hasattr(rec, "iter_stream"):
-        yield from rec.iter_stream(name, block_samples=block_samples)
-        return
-    d = rec.stream(name)  # fallback: the whole stream, sliced
-    n = d["t_ns"].size
-    step = int(block_samples or _FALLBACK_BLOCK)
-    for a in range(0, n, step):
-        yield {k: (v[a:a + step] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
-               for k, v in d.items()}
+    """Blocks of stream ``name`` in time order (:meth:`vmeter.io.Recording.iter_stream`)."""
+    return rec.iter_stream(name, block_samples=block_samples)
 
 
 def stream_info(rec, name: str) -> dict | None:
