@@ -293,11 +293,12 @@ class Recorder:
             self._w.add_attachment(DESIGN_ATTACHMENT, "application/toml",
                                    design_toml.encode("utf-8"))
         data = _schema.schema_bytes()
-        self._cid = {}
-        for spec in STREAMS.values():
-            sid = self._w.add_schema(spec.schema_name, "protobuf", data)
-            self._cid[spec.stream] = self._w.add_channel(spec.topic, "protobuf", sid)
-        self._full = {self._cid[s.stream] for s in _SAMPLED if s.rate == "full"}
+        self._sid = {spec.stream: self._w.add_schema(spec.schema_name, "protobuf", data)
+                     for spec in STREAMS.values()}
+        # Channels are written (unchunked, before the chunk holding their first message) when a
+        # stream is first used: by write() all of them, by write_stream() only that stream's,
+        # so a recording made with write_stream holds only the topics it was given.
+        self._cid: dict[str, int] = {}
         self._file.flush()
         self._n_blocks = 0
         self._chunk_t0_ns = None  # data time of the open chunk's first block
@@ -337,6 +338,10 @@ class Recorder:
         _check_block(block)
         with self._cv:
             self._check_usable()
+            if not self._cid and not self._queue and not self._busy:
+                for spec in STREAMS.values():  # writer thread idle: list every topic now
+                    self._channel(spec.stream)
+                self._file.flush()
             self._queue.append(block)
             self._n_blocks += 1
             if self._chunk_t0_ns is None:
@@ -348,6 +353,50 @@ class Recorder:
             self._cv.notify_all()
             while len(self._queue) > _MAX_QUEUED and self._error is None:
                 self._cv.wait()  # back-pressure: the writer thread is behind
+            self._check_usable()
+
+    def write_stream(self, stream: str, *, seq: int, t0_ns: int, dt_ns: int, **fields) -> None:
+        """Append one message of one sampled stream (e.g. an imported signal).
+
+        ``stream`` is a sampled stream of :data:`vmeter.io.schema.STREAMS` (``"sensors"``,
+        ``"accel"``, ...); ``fields`` are its array fields by name (``s1_m=...``), all of
+        one length, or for ``"modal"`` also ``n_modes``.  Sample ``k`` is at
+        ``t0_ns + k * dt_ns``.  A recording written only this way holds only the topics it was
+        given.  The arrays are copied.
+        """
+        spec = STREAMS.get(stream)
+        if spec is None or spec.rate == "event":
+            sampled = ", ".join(s.stream for s in _SAMPLED)
+            raise ValueError(f"unknown sampled stream {stream!r} (one of {sampled})")
+        arrays = [name for name, kind in spec.fields if kind.endswith("[]")]
+        extra = set(fields) - {name for name, _ in spec.fields}
+        if extra:
+            raise ValueError(f"stream {stream}: unknown fields {sorted(extra)}")
+        sizes = {np.size(fields[a]) for a in arrays if a in fields}
+        if len(sizes) > 1 and stream != "modal":
+            raise ValueError(f"stream {stream}: arrays of different lengths {sorted(sizes)}")
+        missing = [a for a in arrays if a not in fields]
+        if missing and stream != "modal":
+            raise ValueError(f"stream {stream}: missing fields {missing}")
+        if int(t0_ns) < 0 or int(dt_ns) <= 0:
+            raise ValueError("times must be >= 0 ns and dt_ns > 0 (MCAP log times are unsigned)")
+        values = {"seq": int(seq), "t0_ns": int(t0_ns), "dt_ns": int(dt_ns)}
+        for k, v in fields.items():
+            values[k] = (np.array(v, dtype=bool) if dict(spec.fields)[k] == "bool[]"
+                         else np.array(v, dtype="<f8") if dict(spec.fields)[k] == "double[]"
+                         else v)
+        n = sizes.pop() if sizes else 0
+        with self._cv:
+            self._check_usable()
+            self._queue.append((_STREAM, stream, values))
+            if self._chunk_t0_ns is None:
+                self._chunk_t0_ns = int(t0_ns)
+                self._pending_since = time.monotonic()
+            if int(t0_ns) + n * int(dt_ns) - self._chunk_t0_ns >= self._flush_data_ns:
+                self._take_locked()
+            self._cv.notify_all()
+            while len(self._queue) > _MAX_QUEUED and self._error is None:
+                self._cv.wait()
             self._check_usable()
 
     def flush(self) -> None:
@@ -371,6 +420,9 @@ class Recorder:
         self._thread.join()
         try:
             if self._error is None:
+                if not self._cid:  # nothing written: the file still lists every topic
+                    for spec in STREAMS.values():
+                        self._channel(spec.stream)
                 self._w.finish()
         except OSError as exc:
             self._error = exc
@@ -395,13 +447,30 @@ class Recorder:
         self._chunk_t0_ns = None
         self._pending_since = None
 
+    def _channel(self, stream: str) -> int:
+        """The channel id of a stream, its Channel record written on first use (writer
+        thread, or close() after it ended)."""
+        cid = self._cid.get(stream)
+        if cid is None:
+            cid = self._cid[stream] = self._w.add_channel(STREAMS[stream].topic, "protobuf",
+                                                          self._sid[stream])
+        return cid
+
+    def _add_stream(self, stream: str, values: dict) -> None:
+        """Encode one write_stream message into the open chunk (writer thread)."""
+        self._w.add_message(self._channel(stream), values["t0_ns"],
+                            _schema.encode(STREAMS[stream], values), values["seq"])
+
     def _add_block(self, block: MeterBlock) -> None:
         """Encode one block into the open chunk (writer thread)."""
         w = self._w
+        if len(self._cid) < len(STREAMS):
+            for spec in STREAMS.values():
+                self._channel(spec.stream)
         t_out = block.out_t0_ns if block.n_out else block.t0_ns
         for stream, parts in _encode_block(block):
-            cid = self._cid[stream]
-            w.add_message(cid, block.t0_ns if cid in self._full else t_out, parts, block.seq)
+            full = STREAMS[stream].rate == "full"
+            w.add_message(self._cid[stream], block.t0_ns if full else t_out, parts, block.seq)
         ev_spec = STREAMS["events"]
         ev_cid = self._cid["events"]
         for e in block.events:
@@ -429,6 +498,8 @@ class Recorder:
                     pc = self._w.take_chunk()
                     if pc is not None:
                         self._w.write_chunk(pc)
+                elif isinstance(item, tuple) and item[0] is _STREAM:
+                    self._add_stream(item[1], item[2])
                 else:
                     self._add_block(item)
             except BaseException as exc:  # noqa: BLE001 - reported by the next write/close
@@ -445,6 +516,8 @@ class Recorder:
 
 #: Marks the end of a chunk in the writer thread's queue.
 _TAKE = object()
+#: Tags a write_stream message in the writer thread's queue.
+_STREAM = object()
 #: Queued blocks and chunk ends before :meth:`Recorder.write` blocks (a few seconds of data).
 _MAX_QUEUED = 16
 
