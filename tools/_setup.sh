@@ -12,7 +12,7 @@ fi
 stamp=.venv/.vmeter-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "[setup] installing vmeter and its dependencies into .venv" >&2
-  .venv/bin/python -m pip install -q -e '.[test]' >&2
+  .venv/bin/python -m pip install -q -e '.[test,formats]' >&2
   touch "$stamp"
 fi
 export PATH="$ROOT/.venv/bin:$PATH"

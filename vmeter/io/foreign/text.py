@@ -1,0 +1,191 @@
+"""CSV and TSV files: one column per channel, a header row of names, and a time column or a rate.
+
+* Separator: tab, semicolon or comma, whichever the header holds (in that order).
+* A decimal comma (``0,125``) is accepted when the separator is not a comma.
+* Header cells may carry a unit: ``ay [g]``, ``ay (m/s2)``; a header-less file names its
+  columns ``1``, ``2``, ... .  Lines starting with ``#`` before the header are skipped.
+* The time column is the one given with ``--time``, else the first named ``time``, ``t``,
+  ``time_s``, ``t_s``, ``timestamp`` or ``seconds`` (any case; a unit ``s``/``ms``/``us``/``ns``
+  in its header cell or name suffix is honoured).  Without one the rate comes from ``--fs``.
+
+Rows are parsed in blocks with :func:`numpy.loadtxt` (C parser), so a file of any length streams.
+"""
+
+from __future__ import annotations
+
+import io
+import itertools
+import re
+
+import numpy as np
+
+from vmeter.io.foreign import ChannelInfo, Source
+
+TIME_NAMES = ("time", "t", "time_s", "t_s", "timestamp", "seconds", "zeit", "time_ms", "t_ms",
+              "time_us", "time_ns")
+_TIME_UNITS = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
+_UNIT_RE = re.compile(r"^(.*?)\s*[\[(]\s*([^\])]*)\s*[\])]\s*$")
+_ROWS = 65536
+
+
+def open(path, *, time_column=None):  # noqa: A001 - the reader protocol's name
+    return TextSource(path, time_column=time_column)
+
+
+def _cell(s: str) -> tuple[str, str]:
+    s = s.strip().strip('"').strip("'").strip()
+    m = _UNIT_RE.match(s)
+    if m:
+        return m.group(1).strip(), m.group(2).strip()
+    return s, ""
+
+
+class TextSource(Source):
+    format = "csv"
+
+    def __init__(self, path, *, time_column=None):
+        super().__init__(path, time_column=time_column)
+        try:
+            self._f = io.open(self.path, "r", encoding="utf-8-sig", newline="")  # noqa: SIM115
+        except OSError as exc:
+            raise self.error(f"cannot read: {exc.strerror}") from None
+        try:
+            self._parse_header()
+        except UnicodeDecodeError:
+            self._f.close()
+            raise self.error("not a text (UTF-8) CSV file") from None
+        except Exception:
+            self._f.close()
+            raise
+
+    def close(self):
+        self._f.close()
+
+    def _parse_header(self):
+        self._skip = 0  # lines before the data
+        line = ""
+        for line in self._f:
+            self._skip += 1
+            if line.strip() and not line.lstrip().startswith("#"):
+                break
+        else:
+            raise self.error("no header or data lines")
+        if "\x00" in line:
+            raise self.error("not a text CSV file (NUL bytes)")
+        head = line.rstrip("\r\n")
+        self.delimiter = "\t" if "\t" in head else (";" if ";" in head else ",")
+        cells = head.split(self.delimiter)
+        numeric = all(_is_number(c.strip().replace(",", ".")) for c in cells)
+        if numeric:  # no header: columns are numbered; this line is data
+            self._skip -= 1
+            names, units = [str(i + 1) for i in range(len(cells))], [""] * len(cells)
+            first_data = head
+        else:
+            parsed = [_cell(c) for c in cells]
+            names = [n for n, _ in parsed]
+            units = [u for _, u in parsed]
+            if any(not n for n in names):
+                raise self.error(f"header has an empty column name: {head[:80]!r}")
+            dup = {n for n in names if names.count(n) > 1}
+            if dup:
+                raise self.error(f"header names column {sorted(dup)[0]!r} twice")
+            first_data = ""
+            for ln in self._f:
+                if ln.strip():
+                    first_data = ln.rstrip("\r\n")
+                    break
+        if not first_data:
+            raise self.error("header but no data rows")
+        self.decimal_comma = self.delimiter != "," and "," in first_data
+        self.names, self.units = names, units
+        # time column
+        self.time_index = None
+        self.time_factor = 1.0
+        if self.time_column is not None:
+            if self.time_column not in names:
+                raise self.error(f"--time {self.time_column}: no such column; the file has: "
+                                 f"{', '.join(names)}")
+            self.time_index = names.index(self.time_column)
+        else:
+            low = [n.lower() for n in names]
+            for cand in TIME_NAMES:
+                if cand in low:
+                    self.time_index = low.index(cand)
+                    break
+        if self.time_index is not None:
+            n, u = names[self.time_index].lower(), units[self.time_index].lower()
+            suffix = n.rsplit("_", 1)[1] if "_" in n else ""
+            unit = u or (suffix if suffix in _TIME_UNITS else "s")
+            if unit not in _TIME_UNITS:
+                raise self.error(f"time column {names[self.time_index]!r}: unknown time unit "
+                                 f"{unit!r} (s, ms, us, ns)")
+            self.time_factor = _TIME_UNITS[unit]
+        self._f.seek(0)
+
+    def channels(self):
+        rate_note = ("timed by column " + repr(self.names[self.time_index])
+                     if self.time_index is not None else "no time column: needs --fs")
+        return [ChannelInfo(n, None, None, u, rate_note)
+                for i, (n, u) in enumerate(zip(self.names, self.units)) if i != self.time_index]
+
+    def _rows(self):
+        """Blocks of raw text lines (comments and blank lines dropped), with the first line
+        number of each."""
+        self._f.seek(0)
+        lines = iter(self._f)
+        lineno = self._skip + 1
+        for _ in range(self._skip):
+            next(lines, None)
+        while True:
+            try:
+                chunk = list(itertools.islice(lines, _ROWS))
+            except UnicodeDecodeError:
+                raise self.error(f"not UTF-8 text after line {lineno}") from None
+            if not chunk:
+                return
+            yield lineno, chunk
+            lineno += len(chunk)
+
+    def blocks(self, names, block_samples):
+        for n in names:
+            if n not in self.names or self.names.index(n) == self.time_index:
+                raise self.unknown_channel(n)
+        cols = [self.names.index(n) for n in names]
+        use = cols + ([self.time_index] if self.time_index is not None else [])
+        ncol = len(self.names)
+        for lineno, chunk in self._rows():
+            text = "".join(ln for ln in chunk if ln.strip() and not ln.lstrip().startswith("#"))
+            if not text:
+                continue
+            if "\x00" in text:
+                raise self.error(f"NUL bytes near line {lineno}: not a text CSV file")
+            if self.decimal_comma:
+                text = text.replace(",", ".")
+            try:
+                arr = np.loadtxt(io.StringIO(text), delimiter=self.delimiter, usecols=use,
+                                 ndmin=2, dtype=np.float64, comments=None)
+            except ValueError as exc:
+                raise self.error(f"lines {lineno}-{lineno + len(chunk) - 1}: "
+                                 f"{_loadtxt_problem(exc, ncol)}") from None
+            block = []
+            for j, n in enumerate(names):
+                d = {"name": n, "data": arr[:, j], "unit_str": self.units[cols[j]]}
+                if self.time_index is not None:
+                    d["time"] = arr[:, -1] * self.time_factor
+                else:
+                    d["fs"] = None
+                block.append(d)
+            yield block
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def _loadtxt_problem(exc: ValueError, ncol: int) -> str:
+    msg = str(exc).splitlines()[0] if str(exc) else "not a table of numbers"
+    return f"not a table of {ncol} numeric columns ({msg})"
