@@ -479,10 +479,17 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
                   "meter": {"sensitivity_rad_s_kg": S}}
         tmp = out.with_name(f".{out.name}.part-{secrets.token_hex(4)}")
         rec = None
-        try:
+
+        def start(grid_facts: dict):
+            """The recorder, made once the grid is known (its facts go into the metadata)."""
+            nonlocal rec
+            source_cfg.update(grid_facts)
             rec = Recorder(tmp, config=config, design_toml=design.to_toml(), seed=None,
                            command=command)
-            res = _convert(source, chans, by_channel, rec, block_s, S, note)
+            return rec
+
+        try:
+            res = _convert(source, chans, by_channel, start, block_s, S, note)
             rec.close()
             rec = None
             if (out.exists() or out.is_symlink()) and not force:
@@ -500,14 +507,16 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
     return ImportResult(out=out, source=source_cfg, notes=notes, **res)
 
 
-def _convert(source, chans, by_channel, rec, block_s, S, note) -> dict:
-    """Stream the mapped channels through their buffers onto one grid and into ``rec``."""
+def _convert(source, chans, by_channel, start, block_s, S, note) -> dict:
+    """Stream the mapped channels through their buffers onto one grid and into the recorder
+    that ``start(facts about the grid)`` makes once the grid is known."""
     names = list(by_channel)
     grid = None  # (fs_out, t0_out, offsets)
     emitted = 0
     seq = 0
     block = None
     t_ns0 = 0
+    rec = None
 
     def write(k0: int, k1: int):
         nonlocal seq
@@ -571,6 +580,12 @@ def _convert(source, chans, by_channel, rec, block_s, S, note) -> dict:
             for n, c in chans.items():  # drop samples before the common start
                 if offs[n] is not None and offs[n] > 0:
                     c.x, c.base = c.x[offs[n]:], offs[n]
+            resampled = {n: offs[n] is None for n in chans}
+            rec = start({
+                "fs_hz": fs_out, "t0_s": t0_out, "channel_fs_hz": {n: c.fs for n, c in chans.items()},
+                "resampled": resampled,
+                "resampling": ("linear interpolation (numpy.interp) onto the uniform grid"
+                               if any(resampled.values()) else None)})
         avail = ready()
         while avail - emitted >= block:
             write(emitted, emitted + block)
@@ -596,11 +611,7 @@ def _convert(source, chans, by_channel, rec, block_s, S, note) -> dict:
                                    ("flow_true", ("flow_true",)), ("reading", ("reading",)))
                if any(n in chans for n in names_)]
     return {"fs_hz": fs_out, "samples": emitted, "duration_s": emitted / fs_out,
-            "streams": streams,
-            "source": {"t0_s": t0_out, "fs_hz": {n: c.fs for n, c in chans.items()},
-                       "resampled": {n: offs[n] is None for n in chans},
-                       "resampling": "linear interpolation (numpy.interp)"
-                       if any(offs[n] is None for n in chans) else None,
-                       "samples_in": {n: c.n_in for n, c in chans.items()}}}
+            "streams": streams, "source": {"samples_in": {n: c.n_in for n, c in chans.items()},
+                                           "trimmed": long}}
 
 
