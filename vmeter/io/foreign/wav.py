@@ -47,6 +47,11 @@ class WavSource(Source):
     def __init__(self, path, **_):
         super().__init__(path)
         sf = require("soundfile", "WAV files")
+        with self.path.open("rb") as f:
+            magic = f.read(4)
+        if magic not in (b"RIFF", b"RIFX", b"RF64", b"BW64"):
+            # checked here: libsndfile would try every codec on it and print to the terminal
+            raise self.error("not a WAV file (no RIFF header)")
         problem = _check_riff(self.path, self.path.stat().st_size)
         if problem:
             raise self.error(f"truncated or damaged WAV file ({problem})")
