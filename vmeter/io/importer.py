@@ -27,8 +27,8 @@ file records that is not one of these needs ``--unit`` or ``--scale`` (e.g. volt
 Time grid.  Channels timed by a rate (``fs``) are used sample for sample.  Channels timed per
 sample (a CSV time column, MCAP log times) whose intervals stay within 1 % of their mean are
 taken as uniform at that mean rate, sample for sample; otherwise they are resampled by linear
-interpolation (:func:`numpy.interp`) onto a uniform grid at the median rate of their first
-block (or ``--fs``).  Channels at different rates are all brought to the highest rate by linear
+interpolation (:func:`numpy.interp`) onto a uniform grid at the mean rate of their first
+block rounded to 3 significant digits (or ``--fs``).  Channels at different rates are all brought to the highest rate by linear
 interpolation (an upsampled channel has nothing above its own Nyquist frequency, and linear
 interpolation attenuates it near there).  The recording starts at 0 s at the latest first sample
 of the mapped channels and ends at the earliest last sample; a channel longer or starting
@@ -237,12 +237,13 @@ class _Chan:
                 self.nominal_dt = 1.0 / self.fs
             else:
                 self.mode = "resampled"
-                med = float(np.median(np.diff(t)))
-                self.nominal_dt = med
-                self.fs = self.fs_option or _snap(1.0 / round(med, 9))
-                self.resampled_why = (f"intervals vary by up to {dev / dt:.3g} sample "
-                                      f"intervals" if dev > UNIFORM_TOL * dt else
-                                      f"--fs {self.fs_option:g}")
+                self.nominal_dt = float(np.median(np.diff(t)))
+                # the mean rate of the first block to 3 significant digits (a logger's nominal
+                # rate under jitter: 200.4 Hz -> 200 Hz), or --fs
+                self.fs = self.fs_option or _snap(float(f"{1.0 / dt:.3g}"))
+                self.resampled_why = (f"its times stray from a uniform grid by up to "
+                                      f"{dev / dt:.3g} intervals" if dev > UNIFORM_TOL * dt
+                                      else f"--fs {self.fs_option:g}")
                 self.t0 = float(t[0])
         dt = 1.0 / self.fs
         if d.size:
