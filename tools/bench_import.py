@@ -1,0 +1,122 @@
+"""`vmeter import` throughput and memory (a module of tools/bench; also runs alone).
+
+    .venv/bin/python tools/bench_import.py [--seconds 60] [--repeats 3] [--hour] [--json]
+
+* ``import_samples_per_s_<fmt>``: median import throughput of a four-channel 10 kHz log of
+  ``--seconds`` in each format (TDMS, HDF5, CSV, WAV), channel-samples per second, imports of
+  all formats interleaved ``--repeats`` times (min-max beside the median);
+* with ``--hour``: a one-hour four-channel 10 kHz TDMS file (made by tools/make_long_log.py, not
+  shipped) imported in a fresh process: its peak RSS (``import_hour_peak_rss_mb``, target
+  < 500 MB) and throughput (``import_hour_samples_per_s``).
+
+Nothing here asserts a time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+
+CHANNELS = 4
+_MAPS = {
+    "tdms": ["s1=meter/s1", "s2=meter/s2", "ay=casing/ay", "az=casing/az"],
+    "h5": ["s1=/meter/s1", "s2=/meter/s2", "ay=/casing/ay", "az=/casing/az"],
+    "csv": ["s1=s1", "s2=s2", "ay=ay", "az=az"],
+    "wav": ["s1=1", "s2=2", "ay=3", "az=4"],
+}
+
+
+def _mapping(ext: str) -> dict:
+    return dict(m.split("=", 1) for m in _MAPS[ext])
+
+
+def bench_import(seconds: float = 60.0, repeats: int = 3, fs_hz: float = 10000.0) -> dict:
+    """Import throughput per format, interleaved (in-process, the file cache warm)."""
+    from make_long_log import write
+
+    from vmeter.io.importer import import_file
+
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as d:
+        srcs = {ext: write(Path(d) / f"log.{ext}", seconds, fs_hz) for ext in _MAPS}
+        times: dict[str, list] = {ext: [] for ext in srcs}
+        for r in range(repeats + 1):  # the first round warms caches and imports
+            for ext, src in srcs.items():
+                t = time.perf_counter()
+                import_file(src, Path(d) / f"out-{ext}.mcap", mapping=_mapping(ext), force=True,
+                            units={"ay": "m/s2"} if ext == "wav" else None)
+                if r:
+                    times[ext].append(time.perf_counter() - t)
+        n = seconds * fs_hz * CHANNELS
+        for ext, ts in times.items():
+            fmt = {"h5": "hdf5"}.get(ext, ext)
+            out[f"import_samples_per_s_{fmt}"] = n / statistics.median(ts)
+            out[f"import_samples_per_s_{fmt}_range"] = [n / max(ts), n / min(ts)]
+    out["import_bench_seconds"] = seconds
+    return out
+
+
+def bench_import_hour(fs_hz: float = 10000.0, keep: Path | None = None) -> dict:
+    """Peak RSS and throughput of importing a one-hour four-channel TDMS log (fresh process)."""
+    from make_long_log import write
+
+    with tempfile.TemporaryDirectory() as d:
+        src = keep if keep is not None and keep.exists() else write(
+            (keep or Path(d) / "hour.tdms"), 3600.0, fs_hz)
+        rec = Path(d) / "hour.mcap"
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        args = ["import", str(src), "--record", str(rec), "--json"] + [
+            f"--map={m}" for m in _MAPS["tdms"]]
+        # The child reports its own VmHWM (peak RSS since exec): ru_maxrss of a child on Linux
+        # also counts the pages of this (bigger) parent it was forked from.
+        code = ("import sys; from vmeter.cli import main; rc = main(sys.argv[1:]); "
+                "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0]; "
+                "print(int(hwm.split()[1]), file=sys.stderr); sys.exit(rc)")
+        t = time.perf_counter()
+        p = subprocess.run([sys.executable, "-c", code, *args], check=True, env=env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        wall = time.perf_counter() - t
+        peak_kb = int(p.stderr.strip().splitlines()[-1])
+        return {"import_hour_peak_rss_mb": peak_kb / 1024,
+                "import_hour_samples_per_s": 3600.0 * fs_hz * CHANNELS / wall,
+                "import_hour_wall_s": wall,
+                "import_hour_file_mb": src.stat().st_size / 1e6,
+                "import_hour_recording_mb": rec.stat().st_size / 1e6}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--hour", action="store_true", help="also the one-hour TDMS import")
+    ap.add_argument("--keep", type=Path, help="make/keep the hour file here (reused if present)")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    res = bench_import(a.seconds, a.repeats)
+    if a.hour:
+        res.update(bench_import_hour(keep=a.keep))
+    if a.json:
+        print(json.dumps(res, indent=2))
+    else:
+        for k, v in res.items():
+            if isinstance(v, list):
+                continue
+            rng = res.get(f"{k}_range")
+            extra = f"  (min-max {rng[0]:.3g}-{rng[1]:.3g})" if rng else ""
+            print(f"{k:40s} {v:.4g}{extra}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
