@@ -386,3 +386,30 @@ def test_reference_analysis_matches_the_virtual_meter(native, reference):
     assert got["error"]["dphi_rms_rad"] == pytest.approx(nat["error"]["dphi_rms_rad"], rel=0.01)
     f_nat = float(np.median(open_recording(native["path"]).stream("drive_status")["drive_freq_hz"]))
     assert abs(_drive_frequency(got) - f_nat) < 0.01
+
+
+@XFAIL
+def test_real_meter_log_in_volts(native, tmp_path):
+    """A real-meter log: s1, s2 in volts (a 10 V/mm sensor gain, --scale) and a_y in g, no
+    reading, no drive.  Analysed, Δφ RMS is within 1 % of the virtual meter's own and the drive
+    frequency within 0.01 Hz (issue 12)."""
+    from vmeter import offline
+
+    gain_v_per_m = 1e4
+    src = tmp_path / "lab.csv"
+    with open(src, "w", newline="") as f:
+        w = csv.writer(f, delimiter=";")
+        w.writerow(["t [s]", "sensor A [V]", "sensor B [V]", "acc Y [g]"])
+        for row in zip(native["t_ns"] * 1e-9, native["s1"] * gain_v_per_m,
+                       native["s2"] * gain_v_per_m, native["ay"] / 9.80665):
+            w.writerow([repr(float(v)).replace(".", ",") for v in row])
+    out = tmp_path / "lab.mcap"
+    rc = cli_main(["import", str(src), "--record", str(out), "--time", "t",
+                   "--map", "s1=sensor A", "--map", "s2=sensor B", "--map", "ay=acc Y",
+                   "--scale", f"s1={1 / gain_v_per_m!r}", "--scale", f"s2={1 / gain_v_per_m!r}"])
+    assert rc == 0
+    _check(open_recording(out), native, ["s1", "s2", "ay"], 1e-9)  # holds in this branch
+    got, nat = offline.analyze(out), offline.analyze(native["path"])
+    assert got["error"]["dphi_rms_rad"] == pytest.approx(nat["error"]["dphi_rms_rad"], rel=0.01)
+    f_nat = float(np.median(open_recording(native["path"]).stream("drive_status")["drive_freq_hz"]))
+    assert abs(_drive_frequency(got) - f_nat) < 0.01

@@ -199,3 +199,24 @@ def test_missing_library_names_the_extra(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.count("\n") == 0
     assert "npTDMS" in err and "vmeter[formats]" in err
+
+
+@pytest.mark.slow
+def test_replay_on_an_imported_floor_log(floor, tmp_path):
+    """`vmeter replay` of an imported floor log (in g) runs a virtual meter on it; its Δφ RMS
+    agrees with the Eq 16 prediction `vmeter site` gives for the same floor."""
+    fs, a = floor
+    src = _floor_csv(tmp_path / "floor.csv", fs, a, G, "time_s,ax [g],ay [g],az [g]")
+    rec = tmp_path / "floor.mcap"
+    rc, _, err = _run("import", src, "--record", rec)
+    assert rc == 0, err
+    assert "ay: unit 'g' from the file" in err
+    rc, out, err = _run("replay", rec, "--no-record", "--json")
+    assert rc == 0, err
+    rep = json.loads(out)
+    assert rep["fs_source_hz"] == fs and rep["duration_s"] == pytest.approx(30.0)
+    rc, out, err = _run("site", rec, "--json")
+    assert rc == 0, err
+    predicted = json.loads(out)["designs"][0]["sigma_dphi_rad"]
+    # ~27 s of a random floor: the time-domain RMS scatters by several % around Eq 16
+    assert rep["replay"]["dphi_rms_rad"] == pytest.approx(predicted, rel=0.15)

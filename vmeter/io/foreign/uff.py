@@ -74,7 +74,10 @@ class UffSource(Source):
 
     def _read(self, name):
         i = self._names[name]
-        n, fs, x0, unit, _ = self._meta(i)
+        n, fs, x0, unit, ft = self._meta(i)
+        if ft not in (0, 1):  # 1: time response, 0: general/unknown
+            raise self.error(f"record {i + 1} ({name}) is function type {ft}, not a time "
+                             "response (58 function type 1)")
         try:
             s = self._u.read_sets(i)
         except Exception as exc:  # noqa: BLE001
