@@ -336,8 +336,11 @@ XFAIL = pytest.mark.xfail(reason="needs offline analysis of s1/s2 (offline strea
 
 
 @XFAIL
-@pytest.mark.parametrize("fmt,rel", [("csv", 1e-9), ("wav", 2**-23 * 1.05 * 10), ("tdms", 1e-9),
-                                     ("hdf5", 1e-9)])
+# 24-bit WAV: the quantisation error (q = full scale·2^-23, ~1e-11 m here, white) passes the
+# 5 Hz low-pass of a 10 kHz demodulator by ~sqrt(10/10^4): it moves Δφ by ~2·q·0.03/70 µm
+# ~ 1e-8 rad against a Δφ RMS of ~2e-4 rad, so 1e-5 relative is a safe bound on Δφ RMS.
+@pytest.mark.parametrize("fmt,rel", [("csv", 1e-9), ("wav", 1e-5), ("tdms", 1e-9),
+                                     ("hdf5", 1e-9)], ids=["csv", "wav24", "tdms", "hdf5"])
 def test_import_analyses_like_native(native, reference, tmp_path, fmt, rel):
     from vmeter import offline
 
