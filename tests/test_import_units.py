@@ -220,3 +220,33 @@ def test_replay_on_an_imported_floor_log(floor, tmp_path):
     predicted = json.loads(out)["designs"][0]["sigma_dphi_rad"]
     # ~27 s of a random floor: the time-domain RMS scatters by several % around Eq 16
     assert rep["replay"]["dphi_rms_rad"] == pytest.approx(predicted, rel=0.15)
+
+
+def test_view_shows_an_imported_log(tmp_path):
+    """`vmeter view --save` of a recording holding only sensors and casing acceleration (an
+    imported HDF5 log): the .rrd has the imported samples at their times, nothing made up."""
+    h5py = pytest.importorskip("h5py")
+    from test_view_rrd import read_rrd, scal
+
+    from vmeter.view import layout as L
+
+    fs, n = 1000.0, 2500
+    t = np.arange(n) / fs
+    s1 = 70e-6 * np.sin(2 * np.pi * 88 * t)
+    ay = 0.01 * np.cos(2 * np.pi * 5 * t)
+    src = tmp_path / "v.h5"
+    with h5py.File(src, "w") as f:
+        f.attrs["fs"] = fs
+        f["s1"], f["s2"], f["ay"] = s1, -s1, ay
+    rec = tmp_path / "v.mcap"
+    assert _run("import", src, "--record", rec, "--map=s1=s1", "--map=s2=s2", "--map=ay=ay")[0] == 0
+    rc, _, err = _run("view", rec, "--save", tmp_path / "v.rrd")
+    assert rc == 0, err
+    data, _ = read_rrd(tmp_path / "v.rrd")
+    tr, raw = scal(data, L.RAW_S1)
+    k = np.rint(tr * 1e-9 * fs).astype(int)
+    assert k.size > 100 and np.allclose(raw[:, 0], s1[k] * 1e6, rtol=1e-12, atol=0)
+    tc, acc = scal(data, L.CASING)
+    kc = np.rint(tc * 1e-9 * fs).astype(int)
+    assert np.allclose(acc[:, 1], ay[kc], rtol=1e-12, atol=0) and not acc[:, 0].any()
+    assert ("/" + L.DPHI, "Scalars:scalars") not in data  # no reading recorded, none shown

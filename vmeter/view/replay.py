@@ -128,7 +128,49 @@ def _show_mcap(p: Path, sink: ViewSink, model_curves=None) -> int:
             _warn(f"no model spectra ({_first_line(exc)})")
     sink.log_model(geometry, **curves)
     n = 0
-    for block in rec.blocks():
+    present = {t["stream"] for t in rec.topics().values()}
+    blocks = rec.blocks() if present >= _SAMPLED else _partial_blocks(rec, present)
+    for block in blocks:
         sink.log_block(block)
         n += 1
     return n
+
+
+_SAMPLED = {"sensors", "drive", "drive_status", "accel", "demod", "reading", "flow_true",
+            "modal"}
+
+
+def _partial_blocks(rec, present: set):
+    """Blocks of 1 s from a recording that holds only some streams (an imported log): what it
+    lacks is NaN (nothing is drawn), the output-rate part only when it has a reading."""
+    from vmeter.instrument.block import MeterBlock
+
+    full = [s for s in ("sensors", "accel", "drive", "flow_true", "reading") if s in present]
+    if not full:
+        return
+    data = {s: rec.stream(s) for s in full}
+    t = data[full[0]]["t_ns"]
+    for s in full[1:]:
+        if not np.array_equal(data[s]["t_ns"], t):
+            _warn(f"{s} is not on the time grid of {full[0]}: not shown")
+            del data[s]
+    if t.size == 0:
+        return
+    dt = int(t[1] - t[0]) if t.size > 1 else 1
+    step = max(1, round(1e9 / dt))
+    for seq, k in enumerate(range(0, t.size, step)):
+        sl = slice(k, k + step)
+        n = t[sl].size
+        nan = np.full(n, np.nan)
+        get = lambda s, f, shape=None: (data[s][f][sl] if s in data  # noqa: E731
+                                        else np.full(shape or n, np.nan))
+        m = n if "reading" in data else 0
+        yield MeterBlock(
+            seq=seq, t0_ns=int(t[k]), dt_ns=dt, s1_m=get("sensors", "s1_m"),
+            s2_m=get("sensors", "s2_m"), m_act_nm=get("drive", "m_act_nm"),
+            a0=get("accel", "a0", (n, 6)), flow_true_kg_s=get("flow_true", "flow_true_kg_s"),
+            out_t0_ns=int(t[k]), out_dt_ns=dt, drive_freq_hz=nan[:m], drive_gain_nm=nan[:m],
+            locked=np.zeros(m, bool), y_act=nan[:m].astype(complex), y_cor=nan[:m].astype(complex),
+            dphi_rad=get("reading", "dphi_rad")[:m],
+            flow_reading_kg_s=get("reading", "flow_reading_kg_s")[:m],
+            z_modal=np.empty((m, 0)), events=())
