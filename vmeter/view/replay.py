@@ -162,8 +162,10 @@ def _partial_blocks(rec, present: set):
         sl = slice(k, k + step)
         n = t[sl].size
         nan = np.full(n, np.nan)
-        get = lambda s, f, shape=None: (data[s][f][sl] if s in data  # noqa: E731
-                                        else np.full(shape or n, np.nan))
+
+        def get(s, f, shape=None, sl=sl, n=n):
+            return data[s][f][sl] if s in data else np.full(shape or n, np.nan)
+
         m = n if "reading" in data else 0
         yield MeterBlock(
             seq=seq, t0_ns=int(t[k]), dt_ns=dt, s1_m=get("sensors", "s1_m"),
