@@ -171,11 +171,16 @@ class _Chan:
 
     # -- input -------------------------------------------------------------------------------
     def add(self, blk: dict, err) -> None:
-        x = np.asarray(blk["data"], dtype=np.float64)
+        try:
+            x = np.asarray(blk["data"], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise err(f"channel {self.channel!r}: not numeric data") from None
         if x.ndim != 1:
             raise err(f"channel {self.channel!r}: data of shape {x.shape}, expected 1-D")
         if not x.size:
             return
+        with np.errstate(over="ignore"):
+            x = x * self.factor  # SI; a value that overflows here is refused as infinite
         if "time" in blk and blk["time"] is not None:
             t = np.asarray(blk["time"], dtype=np.float64)
             if t.shape != x.shape:
@@ -203,7 +208,7 @@ class _Chan:
                 raise err(f"channel {self.channel!r}: sample rate changes within the file")
             t_at = lambda i: self.t0 + (self.n_in + i) / fs  # noqa: E731
             self._check_finite(x, None, err, t_at)
-            self.x = np.concatenate((self.x, x * self.factor)) if self.x.size else x * self.factor
+            self.x = np.concatenate((self.x, x)) if self.x.size else x
             self.n_in += x.size
             self.t_last = t_at(-1)
 
@@ -262,12 +267,10 @@ class _Chan:
                 raise err(f"channel {self.channel!r}: its time drifts from the uniform rate "
                           f"{self.fs:g} Hz by {dev[i]:.3g} s at t = {t[i]:.9g} s; give --fs to "
                           "resample it")
-            self.x = (np.concatenate((self.x, x * self.factor)) if self.x.size
-                      else x * self.factor)
+            self.x = np.concatenate((self.x, x)) if self.x.size else x
         else:
             self.t = np.concatenate((self.t, t)) if self.t.size else t.copy()
-            self.x = (np.concatenate((self.x, x * self.factor)) if self.x.size
-                      else x * self.factor)
+            self.x = np.concatenate((self.x, x)) if self.x.size else x
         self.n_in += t.size
         self.t_last = float(t[-1])
 
