@@ -221,3 +221,42 @@ def test_missing_and_empty_source(tmp_path, capsys):
     _refused(capsys, tmp_path, tmp_path / "none.csv", match="no such file")
     (tmp_path / "empty.csv").write_bytes(b"")
     _refused(capsys, tmp_path, tmp_path / "empty.csv", match="empty file")
+
+
+@pytest.mark.parametrize("fmt", list(WRITERS))
+def test_mutated_files_never_crash(fmt, tmp_path, capsys):
+    """Seeded truncations, byte flips and cut-out slices of a real file of each format: every
+    import either succeeds or fails with one line and exit 2, with no file left behind and no
+    warning escaping."""
+    import warnings
+
+    write, ext, m = WRITERS[fmt]
+    good = write(tmp_path / f"good{ext}").read_bytes()
+    (tmp_path / f"good{ext}").unlink()
+    rng = np.random.default_rng(12)
+    src, out = tmp_path / f"m{ext}", tmp_path / "o.mcap"
+    codes = []
+    for i in range(30):
+        b = bytearray(good)
+        if i % 3 == 0:
+            b = b[: int(rng.integers(1, len(b)))]
+        elif i % 3 == 1:
+            for j in rng.integers(0, len(b), int(rng.integers(1, 20))):
+                b[j] = int(rng.integers(0, 256))
+        else:
+            a = int(rng.integers(0, len(b)))
+            b = b[:a] + b[a + int(rng.integers(1, 200)):]
+        src.write_bytes(bytes(b))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            rc = cli_main(["import", str(src), "--record", str(out), "--map", m])
+        err = capsys.readouterr().err
+        codes.append(rc)
+        assert rc in (0, 2) and "Traceback" not in err
+        if rc == 2:
+            assert not out.exists() and len([ln for ln in err.splitlines()
+                                             if "error" in ln]) == 1, err
+        else:
+            out.unlink()
+        assert sorted(os.listdir(tmp_path)) == [src.name]
+    assert 2 in codes  # the damage is seen

@@ -45,10 +45,13 @@ class TdmsSource(Source):
     def __init__(self, path, **_):
         super().__init__(path)
         nptdms = require("nptdms", "TDMS files")
+        self._raw = self.path.open("rb")  # ours, so it is closed whatever npTDMS raises
+        self._f = None
         with _captured_warnings() as warned:
             try:
-                self._f = nptdms.TdmsFile.open(str(self.path))
+                self._f = nptdms.TdmsFile.open(self._raw)
             except Exception as exc:  # noqa: BLE001 - garbage raises many kinds
+                self.close()
                 raise self.error(f"not a readable TDMS file ({_first_line(exc)})") from None
         self._check(warned)
         self._ch = {}
@@ -74,6 +77,10 @@ class TdmsSource(Source):
         if f is not None:
             f.close()
             self._f = None
+        raw = getattr(self, "_raw", None)
+        if raw is not None:
+            raw.close()
+            self._raw = None
 
     def _props(self, c):
         p = c.properties
