@@ -250,3 +250,36 @@ def test_view_shows_an_imported_log(tmp_path):
     kc = np.rint(tc * 1e-9 * fs).astype(int)
     assert np.allclose(acc[:, 1], ay[kc], rtol=1e-12, atol=0) and not acc[:, 0].any()
     assert ("/" + L.DPHI, "Scalars:scalars") not in data  # no reading recorded, none shown
+
+
+def _peak_rss_kb_of_import(src, out, maps) -> int:
+    """Peak RSS (VmHWM) of a fresh process that imports ``src``."""
+    import os
+    import subprocess
+    from pathlib import Path
+
+    code = ("import sys; from vmeter.cli import main; rc = main(sys.argv[1:]); "
+            "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1],"
+            " file=sys.stderr); sys.exit(rc)")
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, "-c", code, "import", str(src), "--record", str(out),
+                        *maps], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(root)})
+    assert p.returncode == 0, p.stderr
+    return int(p.stderr.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_memory_does_not_grow_with_length(tmp_path):
+    """Importing 6x more data (4 channels, 10 kHz TDMS) costs no more memory: it streams."""
+    pytest.importorskip("nptdms")
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1] / "tools"))
+    from make_long_log import write
+
+    maps = ["--map=s1=meter/s1", "--map=s2=meter/s2", "--map=ay=casing/ay", "--map=az=casing/az"]
+    short = _peak_rss_kb_of_import(write(tmp_path / "a.tdms", 30.0, 1e4), tmp_path / "a.mcap",
+                                   maps)
+    long = _peak_rss_kb_of_import(write(tmp_path / "b.tdms", 180.0, 1e4), tmp_path / "b.mcap",
+                                  maps)
+    # 180 s of 4 float64 channels is 58 MB of samples: a loaded file would add all of it
+    assert long - short < 20_000, (short, long)
