@@ -128,9 +128,11 @@ def _show_mcap(p: Path, sink: ViewSink, model_curves=None) -> int:
             _warn(f"no model spectra ({_first_line(exc)})")
     sink.log_model(geometry, **curves)
     n = 0
-    # streams with samples (not topics: a writer may list a topic it never wrote to)
+    listed = {t["stream"] for t in rec.topics().values()}
+    # streams with samples (a writer may list a topic it never wrote to)
     present = {t["stream"] for t in rec.topics().values() if t["samples"]}
-    blocks = rec.blocks() if present >= _SAMPLED else _partial_blocks(rec, present)
+    whole = listed >= _SAMPLED and present >= {"sensors", "drive", "accel", "flow_true"}
+    blocks = rec.blocks() if whole else _partial_blocks(rec, present)
     for block in blocks:
         sink.log_block(block)
         n += 1
