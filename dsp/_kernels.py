@@ -5,7 +5,7 @@ classes in :mod:`dsp.filters`, :mod:`dsp.demod` and :mod:`dsp.blocks`, and is pa
 updated in place (or returned, for the scalar step functions).
 
 The scalar step functions (:func:`nco_step`, :func:`pi_step`, :func:`onepole_step`,
-:func:`sos_step`) are meant to be called per sample from other numba kernels (e.g. a fused
+:func:`sincos`, :func:`normal_pair`) are meant to be called per sample from other numba kernels (e.g. a fused
 plant + drive-loop kernel), so they take and return plain floats / small arrays.  Those used
 from the meter's kernel are ``inline="always"``: a caller compiled with ``fastmath`` then gets
 its own inlined copy, instead of compiling (and leaving in the dispatcher) a fastmath overload
@@ -72,28 +72,6 @@ def onepole_step(y, x, alpha):
     return y + alpha * (x - y)
 
 
-@njit(cache=True)
-def sos_step(sos, z, x):
-    """Filter one sample through second-order sections (DF-II transposed).
-
-    Parameters
-    ----------
-    sos : (n_sections, 6) float64
-    z : (n_sections, 2) float64, updated in place
-    x : float
-
-    Returns
-    -------
-    y : float
-    """
-    for s in range(sos.shape[0]):
-        y = sos[s, 0] * x + z[s, 0]
-        z[s, 0] = sos[s, 1] * x - sos[s, 4] * y + z[s, 1]
-        z[s, 1] = sos[s, 2] * x - sos[s, 5] * y
-        x = y
-    return x
-
-
 # --------------------------------------------------------------------------- block kernels
 
 
@@ -141,13 +119,14 @@ _C6 = -1.13596475577881948265e-11
 def sincos_array(theta, sin_out, cos_out):
     """``sin_out[k], cos_out[k] = sin(θ_k), cos(θ_k)`` (vectorised; see the note above)."""
     for k in range(theta.shape[0]):
-        s, c = _sincos(theta[k])
+        s, c = sincos(theta[k])
         sin_out[k] = s
         cos_out[k] = c
 
 
 @njit(cache=True, inline="always")
-def _sincos(x):
+def sincos(x):
+    """``(sin x, cos x)``: fdlibm's kernels after a Cody–Waite reduction (see the note above)."""
     q = math.floor(x * _INVPIO2 + 0.5)
     r = ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3
     z = r * r
@@ -166,7 +145,7 @@ def _sincos(x):
 def _mix_block(a, b, theta, k0, m, buf):
     # X = 2·x·e^{-iθ}: rows Re A, Im A, Re B, Im B (channel-major so the loop vectorises)
     for i in range(m):
-        s, c = _sincos(theta[k0 + i])
+        s, c = sincos(theta[k0 + i])
         xa = 2.0 * a[k0 + i]
         xb = 2.0 * b[k0 + i]
         buf[0, i] = xa * c
@@ -335,14 +314,6 @@ def pi_chunk(state, err, kp, ki, dt, lo, hi, out):
     return st
 
 
-def _warmup():  # pragma: no cover - used by benchmarks
-    sos = np.array([[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
-    zi = np.zeros((4, 1, 2))
-    x = np.zeros(4)
-    o = np.zeros(4, np.complex128)
-    demod_chunk(x, x, x, sos, zi, np.zeros(1, np.int64), 2, o, o.copy(), np.zeros(4))
-
-
 # --------------------------------------------------------------------------- Gaussian noise
 # xoshiro256++ (Blackman & Vigna) for uniforms and a ziggurat (Doornik's ZIGNOR) for normals: explicit
 # state (4 × uint64) that a kernel carries, so noise drawn sample by sample inside another
@@ -428,3 +399,12 @@ def normal_fill(s, out):
         out[i + 1] = b
     if n % 2:
         out[n - 1] = normal_pair(s)[0]
+
+
+@njit(cache=True, nogil=True)
+def random_spectrum(s, amp, idx, spec):
+    """``spec[idx[j]] = amp[j]·(z₁ + i·z₂)`` with fresh standard normals from the state ``s``
+    (the bins of a circular Gaussian process; the other bins of ``spec`` are left as they are)."""
+    for j in range(idx.shape[0]):
+        a, b = normal_pair(s)
+        spec[idx[j]] = complex(amp[j] * a, amp[j] * b)

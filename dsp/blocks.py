@@ -1,8 +1,12 @@
 """Small streaming blocks: numerically controlled oscillator, PI controller, one-pole low-pass.
 
-Each class owns its state and wraps a scalar step function of :mod:`dsp._kernels`
-(:func:`~dsp._kernels.nco_step`, :func:`~dsp._kernels.pi_step`,
-:func:`~dsp._kernels.onepole_step`) that other numba kernels may call per sample.
+Each class owns its state and wraps a scalar step function (:func:`nco_step`, :func:`pi_step`,
+:func:`onepole_step`) that other numba kernels may call per sample.  Two more scalar kernels
+are public for the same use: :func:`sincos` (the mixer's vectorisable sin/cos, ~1 ulp) and
+:func:`normal_pair` (two standard normals from a :func:`gaussian_state`).
+
+Every block has the same shape: ``process(x)`` runs one chunk with the state carried (any split
+of the input gives the same output) and ``reset()`` goes back to the initial state.
 """
 
 from __future__ import annotations
@@ -12,10 +16,10 @@ import math
 import numpy as np
 
 from dsp import _kernels
-from dsp._kernels import nco_step, onepole_step, pi_step
+from dsp._kernels import nco_step, normal_pair, onepole_step, pi_step, sincos
 
 __all__ = ["Nco", "PIController", "OnePole", "nco_step", "pi_step", "onepole_step",
-           "onepole_alpha"]
+           "onepole_alpha", "sincos", "normal_pair", "gaussian_state"]
 
 
 def _positive(name, v):
@@ -36,7 +40,7 @@ class Nco:
 
     Notes
     -----
-    ``phases = nco.advance(freq_hz)`` returns the phase *used at* each sample (the first one is
+    ``phases = nco.process(freq_hz)`` returns the phase *used at* each sample (the first one is
     the current phase), then advances by ``2π·f·dt`` per sample.
     """
 
@@ -58,7 +62,7 @@ class Nco:
         self.phase_rad = nco_step(p, float(freq_hz), self.dt)
         return p
 
-    def advance(self, freq_hz, n: int | None = None) -> np.ndarray:
+    def process(self, freq_hz, n: int | None = None) -> np.ndarray:
         """Phases for the next samples.
 
         Parameters
@@ -77,6 +81,9 @@ class Nco:
         out = np.empty(f.shape[0])
         self.phase_rad = _kernels.nco_chunk(self.phase_rad, np.ascontiguousarray(f), self.dt, out)
         return out
+
+    #: The same as :meth:`process` (the name used before the blocks shared one shape).
+    advance = process
 
 
 class PIController:

@@ -4,10 +4,21 @@ multisine, exponential sweep (Eq 15).
 Every generator yields the same samples for any split of the request: ``g.generate(n1)`` then
 ``g.generate(n2)`` equals ``g.generate(n1 + n2)`` bit for bit, and ``reset()`` starts over.
 
-Noise is white Gaussian (numpy ``Generator``, ``PCG64`` from the seed) drawn in fixed blocks and
-shaped by a long linear-phase FIR (designed with :func:`scipy.signal.firwin2` from the square
-root of the PSD) applied by overlap-save with carried history; the history is pre-filled with
-noise so that the output is stationary from the first sample.
+PSD-shaped noise is made one of two ways (:class:`PsdNoise` ``method``):
+
+- ``"spectral"`` (default): each block is a circular Gaussian process drawn directly in the
+  frequency domain — independent complex normals (xoshiro256++ + ziggurat, in numba) scaled by
+  sqrt(PSD) on the FFT bins, one inverse real FFT — and consecutive blocks are cross-faded with
+  power-complementary sine/cosine ramps (w₁² + w₂² = 1), so the variance is the same at every
+  sample.  One inverse FFT and normals only for the bins with power: about a third of the cost of
+  filtering white noise.  Frequency resolution fs/N (N the block length, ≥ 32·fs/f_min); inside
+  a cross-fade of L samples the correlation at lag τ is scaled by cos(πτ/2L), a smoothing of the
+  spectrum by ≈ fs/(4L) (0.6 Hz at 10 kHz) for 1/8 of the time.
+- ``"fir"``: white Gaussian noise (numpy ``Generator``, ``PCG64`` from the seed) drawn in fixed
+  blocks and shaped by a long linear-phase FIR (designed with :func:`scipy.signal.firwin2` from
+  the square root of the PSD) applied by overlap-save with carried history; the history is
+  pre-filled with noise so that the output is strictly stationary from the first sample.
+  Resolution ≈ 4·fs/numtaps.
 """
 
 from __future__ import annotations
@@ -18,6 +29,8 @@ import numpy as np
 import scipy.fft as sfft
 import scipy.signal as ss
 
+from dsp import _kernels
+from dsp.blocks import gaussian_state
 from dsp.spectra import interpolate_psd
 
 __all__ = ["PsdNoise", "BandlimitedWhiteNoise", "Multisine", "ExpSweep", "crest_factor"]
@@ -60,7 +73,7 @@ class _FirNoise:
         self._hist = seg[seg.shape[0] - nt1:] if nt1 else np.empty(0)
         return y[nt1:nt1 + self.block]
 
-    def generate(self, n):
+    def generate(self, n, out=None):
         n = int(n)
         if n < 0:
             raise ValueError(f"n must be >= 0, got {n}")
@@ -72,7 +85,70 @@ class _FirNoise:
             have += blk.shape[0]
         allv = np.concatenate(parts) if len(parts) > 1 else self._buf
         self._buf = allv[n:].copy()
-        return allv[:n].copy()
+        if out is None:
+            return allv[:n].copy()
+        out[:] = allv[:n]
+        return out
+
+
+class _SpectralNoise:
+    """Blocks of circular Gaussian noise drawn in the frequency domain, cross-faded.
+
+    ``amp`` (N/2 + 1,) is the standard deviation of Re and Im of each bin; block ``b`` is
+    ``irfft(amp·(z₁ + i·z₂))``, windowed by ``w`` (sine ramp up over the first ``L`` samples,
+    cosine ramp down over the last ``L``), and overlap-added with hop ``N − L``.
+    """
+
+    def __init__(self, amp, nfft, overlap, seed):
+        self.nfft = int(nfft)
+        self.overlap = int(overlap)
+        self.hop = self.nfft - self.overlap
+        self._idx = np.flatnonzero(amp > 0)
+        self._amp = np.ascontiguousarray(amp[self._idx])
+        t = (np.arange(self.overlap) + 0.5) / self.overlap
+        self._up = np.sin(0.5 * np.pi * t)
+        self._down = self._up[::-1].copy()  # = cos ramp: up² + down² = 1 sample by sample
+        self.seed = seed
+        self.reset()
+
+    def reset(self):
+        self._rng = gaussian_state(self.seed)
+        self._spec = np.zeros(self.nfft // 2 + 1, np.complex128)
+        self._tail = self._block()[self.hop:]  # an earlier block's fade-out: stationary at once
+        self._buf = np.empty(0)
+        self._pos = 0
+
+    def _block(self):
+        _kernels.random_spectrum(self._rng, self._amp, self._idx, self._spec)
+        g = sfft.irfft(self._spec, self.nfft)
+        L = self.overlap
+        g[:L] *= self._up
+        g[self.hop:] *= self._down
+        return g
+
+    def _next(self):
+        g = self._block()
+        L = self.overlap
+        g[:L] += self._tail
+        self._tail = g[self.hop:]
+        return g[:self.hop]
+
+    def generate(self, n, out=None):
+        n = int(n)
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
+        if out is None:
+            out = np.empty(n)
+        k = 0
+        while k < n:
+            if self._pos >= self._buf.shape[0]:
+                self._buf = self._next()
+                self._pos = 0
+            m = min(n - k, self._buf.shape[0] - self._pos)
+            out[k:k + m] = self._buf[self._pos:self._pos + m]
+            self._pos += m
+            k += m
+        return out
 
 
 def _default_numtaps(fs_hz, f_feature_hz):
@@ -96,16 +172,24 @@ class PsdNoise:
         FIR length (odd).  Default ≈ 8·fs / f_min (f_min the lowest frequency with non-zero
         PSD), clipped to [255, 65537].
     normalize : bool
-        Scale the FIR so that the output variance equals ∫ psd df exactly (compensates the
-        smoothing of the window at sharp edges).
+        Scale so that the output variance equals ∫ psd df exactly (for the FIR: compensates
+        the smoothing of the window at sharp edges).
+    method : {"spectral", "fir"}
+        How the noise is made (see the module notes): cross-faded frequency-domain blocks
+        (default, fast) or white noise through an FIR by overlap-save (strictly stationary).
+    nfft : int, optional
+        Block length of the spectral method (a power of two; default the smallest ≥ 32·fs/f_min,
+        at least 4096); the cross-fades are nfft/8 long.
 
     Notes
     -----
-    Unit-variance white noise at fs has PSD 2/fs; the FIR magnitude is sqrt(psd·fs/2).
+    FIR: unit-variance white noise at fs has PSD 2/fs; the FIR magnitude is sqrt(psd·fs/2).
+    Spectral: a bin k of an N-sample block carries variance psd(f_k)·fs/N; with ``irfft``'s
+    scaling each of Re, Im of its coefficient then has standard deviation (N/2)·sqrt(psd·fs/N).
     """
 
     def __init__(self, freq_hz, psd, fs_hz: float, seed=0, numtaps: int | None = None,
-                 normalize: bool = True):
+                 normalize: bool = True, method: str = "spectral", nfft: int | None = None):
         self.fs_hz = _check_fs(fs_hz)
         f = np.asarray(freq_hz, dtype=float)
         p = np.asarray(psd, dtype=float)
@@ -120,6 +204,41 @@ class PsdNoise:
         if pos.size == 0 or pos[0] >= nyq:
             raise ValueError("psd is zero everywhere below fs/2")
         f_min = max(pos[0], f[1] - f[0] if f[0] <= 0 else pos[0], self.fs_hz / 2**16)
+        if method not in ("spectral", "fir"):
+            raise ValueError(f"method must be 'spectral' or 'fir', got {method!r}")
+        self.method = method
+        self.freq_hz = f
+        self.psd = p
+        if method == "spectral":
+            self._init_spectral(f, p, f_min, seed, normalize, nfft)
+        else:
+            self._init_fir(f, p, f_min, seed, normalize, numtaps)
+
+    def _init_spectral(self, f, p, f_min, seed, normalize, nfft):
+        if nfft is None:
+            nfft = max(4096, 1 << int(np.ceil(np.log2(32.0 * self.fs_hz / f_min))))
+            nfft = min(nfft, 1 << 20)
+        nfft = int(nfft)
+        if nfft < 64 or nfft & (nfft - 1):
+            raise ValueError(f"nfft must be a power of two >= 64, got {nfft}")
+        self.nfft = nfft
+        grid = np.arange(nfft // 2 + 1) * (self.fs_hz / nfft)
+        target = self._on_grid(f, p, grid)
+        target[0] = target[-1] = 0.0  # no DC, no Nyquist bin
+        if not np.any(target > 0):
+            raise ValueError("psd is zero on every FFT bin; give a larger nfft")
+        self.target_variance = float(np.trapezoid(self._on_grid(f, p, grid), grid))
+        var_bins = target * (self.fs_hz / nfft)  # variance each bin carries
+        if normalize:
+            var_bins *= self.target_variance / float(var_bins.sum())
+        self._variance = float(var_bins.sum())
+        # Re, Im of bin k each with std σ_k: the irfft term (2/N)·Re(X_k e^{iω_k t}) has
+        # variance 4σ_k²/N², so σ_k = (N/2)·sqrt(var_k)
+        amp = 0.5 * nfft * np.sqrt(var_bins)
+        self._gen = _SpectralNoise(amp, nfft, nfft // 8, seed)
+
+    def _init_fir(self, f, p, f_min, seed, normalize, numtaps):
+        nyq = self.fs_hz / 2
         self.numtaps = int(numtaps) if numtaps is not None else _default_numtaps(self.fs_hz, f_min)
         if self.numtaps < 3 or self.numtaps % 2 == 0:
             raise ValueError(f"numtaps must be odd and >= 3, got {self.numtaps}")
@@ -132,9 +251,8 @@ class PsdNoise:
         if normalize:
             h *= math.sqrt(self.target_variance / float(np.sum(h * h)))
         self.h = h
-        self.freq_hz = f
-        self.psd = p
-        self._fir = _FirNoise(h, seed)
+        self._variance = float(np.sum(h * h))
+        self._gen = _FirNoise(h, seed)
 
     @staticmethod
     def _on_grid(f, p, grid):
@@ -143,14 +261,17 @@ class PsdNoise:
     @property
     def rms(self) -> float:
         """RMS of the output (expected value)."""
-        return float(np.sqrt(np.sum(self.h**2)))
+        return math.sqrt(self._variance)
 
-    def generate(self, n: int) -> np.ndarray:
-        """The next ``n`` samples."""
-        return self._fir.generate(n)
+    def generate(self, n: int, out: np.ndarray | None = None) -> np.ndarray:
+        """The next ``n`` samples (written into ``out``, shape (n,), when given)."""
+        return self._gen.generate(n, out)
+
+    process = generate  # the blocks' shape: process(n) → next chunk, reset() → start over
 
     def reset(self) -> None:
-        self._fir.reset()
+        """Start over: the same seed gives the same samples again."""
+        self._gen.reset()
 
 
 class BandlimitedWhiteNoise(PsdNoise):
@@ -160,7 +281,7 @@ class BandlimitedWhiteNoise(PsdNoise):
     """
 
     def __init__(self, f_lo_hz: float, f_hi_hz: float, rms: float, fs_hz: float, seed=0,
-                 numtaps: int | None = None):
+                 numtaps: int | None = None, method: str = "spectral"):
         fs_hz = _check_fs(fs_hz)
         if not (0 <= f_lo_hz < f_hi_hz <= fs_hz / 2):
             raise ValueError(f"need 0 <= f_lo_hz < f_hi_hz <= fs_hz/2, got {f_lo_hz}, {f_hi_hz}")
@@ -173,7 +294,7 @@ class BandlimitedWhiteNoise(PsdNoise):
             numtaps = _default_numtaps(fs_hz, min(f_feature, f_hi_hz - f_lo_hz))
         self._band = (float(f_lo_hz), float(f_hi_hz), level)
         super().__init__(np.array([f_lo_hz, f_hi_hz]), np.array([level, level]), fs_hz, seed,
-                         numtaps=numtaps)
+                         numtaps=numtaps, method=method)
 
     def _on_grid(self, f, p, grid):
         lo, hi, level = self._band

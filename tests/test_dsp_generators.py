@@ -27,8 +27,9 @@ def _smoothed_db(x, fs, target_fn, nperseg=1024, group=4):
     return fg, 10 * np.log10(pg / tg)
 
 
-def test_bandlimited_white_noise_psd_rms_and_splits():
-    g = BandlimitedWhiteNoise(20.0, 400.0, 0.149, FS, seed=7)
+@pytest.mark.parametrize("method", ["spectral", "fir"])
+def test_bandlimited_white_noise_psd_rms_and_splits(method):
+    g = BandlimitedWhiteNoise(20.0, 400.0, 0.149, FS, seed=7, method=method)
     same, x = _split_equal(g, 100_003)
     assert same
     level = 0.149**2 / 380.0
@@ -40,17 +41,18 @@ def test_bandlimited_white_noise_psd_rms_and_splits():
     outband = (fg < 10) | (fg > 420)
     assert np.max(db[outband]) < -20.0
     # same seed → same noise; other seed → other noise
-    g2 = BandlimitedWhiteNoise(20.0, 400.0, 0.149, FS, seed=7)
-    g3 = BandlimitedWhiteNoise(20.0, 400.0, 0.149, FS, seed=8)
+    g2 = BandlimitedWhiteNoise(20.0, 400.0, 0.149, FS, seed=7, method=method)
+    g3 = BandlimitedWhiteNoise(20.0, 400.0, 0.149, FS, seed=8, method=method)
     assert np.array_equal(g2.generate(1000), x[:1000])
     assert not np.allclose(g3.generate(1000), x[:1000])
 
 
-def test_psd_noise_follows_a_sloped_psd():
+@pytest.mark.parametrize("method", ["spectral", "fir"])
+def test_psd_noise_follows_a_sloped_psd(method):
     # VC-like spectrum: flat 5–50 Hz, then −20 dB/decade to 500 Hz, given on a sparse log grid
     f_pts = np.array([5.0, 50.0, 500.0])
     p_pts = np.array([1e-4, 1e-4, 1e-6])
-    g = PsdNoise(f_pts, p_pts, FS, seed=3)
+    g = PsdNoise(f_pts, p_pts, FS, seed=3, method=method)
     same, x = _split_equal(g, 50_000, seed=1)
     assert same
     x = np.concatenate([x, g.generate(650_000)])
@@ -66,6 +68,18 @@ def test_psd_noise_follows_a_sloped_psd():
     expected_rms = np.sqrt(1e-4 * 45 + 1e-4 * 50 * (1 - 50 / 500))
     assert abs(np.std(x) / expected_rms - 1) < 0.03
     assert abs(g.rms / expected_rms - 1) < 0.01
+
+
+def test_spectral_noise_is_gaussian_with_the_right_variance_in_the_crossfades():
+    """Every sample has the target variance (also inside the cross-fades) and is Gaussian:
+    checked over many independent blocks at fixed positions of the block cycle."""
+    g = PsdNoise(np.array([20.0, 400.0]), np.full(2, 1e-3), FS, seed=11, nfft=1024)
+    hop = g.nfft - g.nfft // 8
+    x = g.generate(hop * 4000).reshape(4000, hop)
+    var = np.var(x, axis=0)  # per position in the block cycle, 4000 realisations each
+    assert np.max(np.abs(var / g.rms**2 - 1)) < 5 * np.sqrt(2 / 4000) + 0.02
+    z = x[:, :64].ravel() / g.rms  # the cross-fade region
+    assert abs(np.mean(z**4) - 3) < 0.1  # Gaussian kurtosis
 
 
 def test_psd_noise_rejects_bad_input():

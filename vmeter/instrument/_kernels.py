@@ -3,61 +3,121 @@
 The discrete plant is kept in complex-diagonal modal form: with ``A = W Λ W⁻¹`` the exact
 zero-order-hold step is ``ξ[k+1] = e^{ΛT} ξ[k] + Λ⁻¹(e^{ΛT} − 1) W⁻¹B u[k]``.  A real system's
 eigenvalues come in conjugate pairs, so only the half with Im λ > 0 is stored and outputs are
-``y = 2·Re(C W_h ξ_h)``.  State lives in arrays owned by :mod:`vmeter.instrument.plant` and
-:mod:`vmeter.instrument.meter`; these functions update them in place.
+``y = 2·Re(C W_h ξ_h)``.
+
+Layout for speed: the complex state and every coefficient vector are split into real and
+imaginary arrays (structure of arrays) padded with zeros to :data:`LANES` modes, so the mode
+loops vectorise across modes.  A padded mode has zero coefficients and stays exactly zero.
+
+State is named: the drive loop's state and tuning are numpy structured records
+(:data:`DRIVE_STATE`, :data:`DRIVE_PARAMS`), the sensors' parameters another
+(:data:`SENSOR_PARAMS`); the plant's coefficient arrays travel as a :class:`MeterPlant` named
+tuple and the chunk's output arrays as a :class:`MeterOutputs`.  The arrays are owned by
+:mod:`vmeter.instrument.plant` and :mod:`vmeter.instrument.meter`; these functions update them
+in place.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from dsp._kernels import _sincos, normal_pair, onepole_step, pi_step
+from dsp.blocks import normal_pair, onepole_step, pi_step, sincos
 
 TWO_PI = 2.0 * math.pi
 
-# Drive-loop state vector layout (float64 array, owned by the meter).
-D_THETA = 0  # NCO phase, rad, in [0, 2π)
-D_FREQ = 1  # NCO frequency, Hz
-D_GAIN = 2  # actuator moment amplitude, N·m
-D_PRE = 3  # phase detector, real part
-D_PIM = 4  # phase detector, imaginary part
-D_IPH = 5  # phase PI integrator (Hz)
-D_IAMP = 6  # amplitude PI integrator (normalised gain)
-D_PRE2 = 11  # second detector stage, real part
-D_PIM2 = 12  # second detector stage, imaginary part
-D_LOCKED = 7  # 1.0 when locked
-D_LOCKCNT = 8  # control ticks the lock condition has held / failed
-D_CTRL = 9  # samples since the last control tick
-D_DEC = 10  # samples since the last output (decimation phase)
-D_COS = 13  # NCO phasor cos θ (rotated sample by sample, re-anchored each tick)
-D_SIN = 14  # NCO phasor sin θ
-D_RCOS = 15  # per-sample rotation cos(2πf·T)
-D_RSIN = 16  # per-sample rotation sin(2πf·T)
-D_AREF = 17  # amplitude set point after its prefilter (soft start)
-D_SIZE = 18
+#: Modes are padded to a multiple of this (8 float64 = one AVX-512 register, two AVX2 ones).
+LANES = 8
 
-# Drive-loop parameter vector layout.
-P_F0 = 0  # centre frequency, Hz
-P_FSPAN = 1  # allowed frequency excursion, Hz
-P_AMP = 2  # |y_act| set point, m
-P_GREF = 3  # gain that gives the set point at resonance, N·m
-P_GMAX = 4  # largest gain (normalised units)
-P_KPF = 5  # phase → frequency proportional gain, Hz/rad
-P_KIF = 6  # phase → frequency integral gain, Hz/(rad·s)
-P_KPA = 7  # amplitude proportional gain (normalised)
-P_KIA = 8  # amplitude integral gain (normalised / s)
-P_ALPHA = 9  # detector one-pole coefficient
-P_CTRL = 10  # control decimation (samples per tick)
-P_LOCK_PH = 11  # lock: |phase error| below this, rad
-P_LOCK_AMP = 12  # lock: |amplitude error| below this, relative
-P_LOCK_TICKS = 13  # ticks the condition must hold to lock / fail to unlock
-P_PHCOMP = 14  # phase compensation of the ZOH half-sample delay, rad per Hz
-P_AREF = 15  # set-point prefilter coefficient per control tick (cancels the PI zero)
-P_LOCK_LOOSE = 16  # lock is lost beyond this multiple of the lock tolerances
-P_SIZE = 17
+#: Drive-loop state (one record, owned by the meter).
+DRIVE_STATE = np.dtype([
+    ("theta_rad", np.float64),  # NCO phase, in [0, 2π)
+    ("freq_hz", np.float64),  # NCO frequency
+    ("gain_nm", np.float64),  # actuator moment amplitude
+    ("det1_re", np.float64), ("det1_im", np.float64),  # phase detector, first one-pole stage
+    ("det_re", np.float64), ("det_im", np.float64),  # phase detector, second stage (output)
+    ("integ_phase_hz", np.float64),  # phase PI integrator
+    ("integ_amp", np.float64),  # amplitude PI integrator (normalised gain)
+    ("amp_ref_m", np.float64),  # amplitude set point after its prefilter (soft start)
+    ("cos_theta", np.float64), ("sin_theta", np.float64),  # NCO phasor, re-anchored each tick
+    ("rot_cos", np.float64), ("rot_sin", np.float64),  # per-sample rotation e^{i·2πf·T}
+    ("lock_count", np.int64),  # ticks the opposite lock condition has held
+    ("ctrl_count", np.int64),  # samples since the last control tick
+    ("dec_count", np.int64),  # samples since the last output (decimation phase)
+    ("locked", np.bool_),
+], align=True)
+
+#: Drive-loop tuning (one record, made by the meter from its DriveConfig).
+DRIVE_PARAMS = np.dtype([
+    ("f0_hz", np.float64),  # centre frequency
+    ("fspan_hz", np.float64),  # allowed frequency excursion
+    ("amp_set_m", np.float64),  # |y_act| set point
+    ("gain_ref_nm", np.float64),  # gain that gives the set point at resonance
+    ("gain_max", np.float64),  # largest gain (normalised units)
+    ("kp_phase", np.float64), ("ki_phase", np.float64),  # phase → frequency PI, Hz/rad, Hz/(rad·s)
+    ("kp_amp", np.float64), ("ki_amp", np.float64),  # amplitude PI (normalised, normalised/s)
+    ("alpha", np.float64),  # detector one-pole coefficient
+    ("phase_comp_rad_per_hz", np.float64),  # ZOH half-sample delay compensation
+    ("amp_ref_coef", np.float64),  # set-point prefilter coefficient per tick (cancels the PI zero)
+    ("lock_phase_rad", np.float64),  # lock: |phase error| below this
+    ("lock_amp_rel", np.float64),  # lock: |amplitude error| below this, relative
+    ("lock_loose", np.float64),  # lock is lost beyond this multiple of the tolerances
+    ("ctrl_samples", np.int64),  # samples per control tick
+    ("lock_ticks", np.int64),  # ticks a condition must hold to lock / unlock
+    ("dt_s", np.float64),  # sample interval
+    ("decimation", np.int64),  # full-rate samples per output sample
+], align=True)
+
+#: Sensor model (one record): white noise, characteristic s = x + k2·x² + k3·x³, range clip.
+SENSOR_PARAMS = np.dtype([
+    ("noise_sigma_m", np.float64),
+    ("range_m", np.float64),
+    ("quadratic_per_m", np.float64),  # k2
+    ("cubic_per_m2", np.float64),  # k3
+], align=True)
+
+EV_SATURATION, EV_LOCK_LOST, EV_LOCK_ACQUIRED = 0, 1, 2
+
+
+class MeterPlant(NamedTuple):
+    """Split, padded coefficients of one discretisation (see :meth:`DiscreteModal.meter_plant`)."""
+
+    lam_re: np.ndarray  # (n,) e^{λT}
+    lam_im: np.ndarray
+    act_re: np.ndarray  # (n,) input vector of M_act
+    act_im: np.ndarray
+    yact_re: np.ndarray  # (n,) output row of y_act (y = 2·Re(c·ξ))
+    yact_im: np.ndarray
+    ycor_re: np.ndarray  # (n,) output row of y_cor
+    ycor_im: np.ndarray
+    cas_re: np.ndarray  # (n_axes, n) input rows of the casing axes that move in this chunk
+    cas_im: np.ndarray
+    z_re: np.ndarray  # (n_modes, n) modal displacements
+    z_im: np.ndarray
+
+
+class MeterOutputs(NamedTuple):
+    """Arrays one chunk of :func:`meter_chunk` writes."""
+
+    s1_m: np.ndarray  # (N,) measured sensor signals
+    s2_m: np.ndarray
+    y_act_m: np.ndarray  # (N,) measured y_act = (s1 − s2)/2
+    y_cor_m: np.ndarray  # (N,) measured y_cor = (s1 + s2)/2
+    m_act_nm: np.ndarray  # (N,) actuator moment
+    theta_rad: np.ndarray  # (N,) drive reference phase
+    freq_hz: np.ndarray  # (M,) output rate: drive frequency
+    gain_nm: np.ndarray  # (M,) drive gain
+    locked: np.ndarray  # (M,) lock state
+    z_modal: np.ndarray  # (M, n_modes)
+    events: np.ndarray  # (n_ev, 2) int64: sample index, kind (EV_*)
+
+
+def padded(n: int) -> int:
+    """``n`` rounded up to a multiple of :data:`LANES`."""
+    return -(-int(n) // LANES) * LANES
 
 
 @njit(cache=True, inline="always")
@@ -77,19 +137,19 @@ def _wrap_pi(x):
 
 @njit(cache=True, fastmath=True, nogil=True)
 def plant_open_loop(lr, li, gr, gi, cr, ci, xr, xi, u, y):
-    """Open-loop run of the discrete modal plant (complex state split into Re/Im arrays).
+    """Open-loop run of the discrete modal plant (split, padded arrays).
 
     Parameters
     ----------
     lr, li : float (n,)   Re, Im of e^{λT}
-    gr, gi : float (n, n_in)   Re, Im of Λ⁻¹(e^{ΛT} − 1) W⁻¹ B (half set)
+    gr, gi : float (n_in, n)   Re, Im of Λ⁻¹(e^{ΛT} − 1) W⁻¹ B (half set), one row per input
     cr, ci : float (n_out, n)   Re, Im of C W (half set)
     xr, xi : float (n,)   state, updated in place
     u : float (N, n_in)   inputs
     y : float (N, n_out)   outputs ``2·Re(C W ξ)``, written
     """
     n = lr.shape[0]
-    n_in = gr.shape[1]
+    n_in = gr.shape[0]
     n_out = cr.shape[0]
     for k in range(u.shape[0]):
         for o in range(n_out):
@@ -100,102 +160,135 @@ def plant_open_loop(lr, li, gr, gi, cr, ci, xr, xi, u, y):
         for i in range(n):
             a = lr[i] * xr[i] - li[i] * xi[i]
             b = lr[i] * xi[i] + li[i] * xr[i]
-            for j in range(n_in):
-                a += gr[i, j] * u[k, j]
-                b += gi[i, j] * u[k, j]
             xr[i] = a
             xi[i] = b
+        for j in range(n_in):
+            uj = u[k, j]
+            for i in range(n):
+                xr[i] += gr[j, i] * uj
+                xi[i] += gi[j, i] * uj
 
 
 @njit(cache=True, fastmath=True, nogil=True)
-def meter_chunk(lr, li, gr, gi, car, cai, ccr, cci, c_z, xr, xi, a0, gar, gai, rng,
-                noise_sigma, range_m, st, prm, dt, decim,
-                s1_out, s2_out, ya_out, yc_out, m_out, theta_out,
-                o_freq, o_gain, o_lock, o_z, events):
+def meter_chunk(p, xr, xi, a0, rng, sensor, st, prm, out):
     """Plant + sensors + gain-controlled drive loop, sample by sample, for one chunk.
 
-    Per sample k: outputs from the state (D = 0, Eq 10: y = 2·Re(C W_h ξ)), sensor noise and
-    range, the drive's phase detector on the measured y_act = (s1 − s2)/2, the actuator moment
-    ``M_act = g·cos θ``, the exact ZOH state update ``ξ ← e^{λT}ξ + γ_act·M_act + Σ_j γ_j·a0[k, j]``
-    over the casing axes that move in this chunk (``a0`` holds just those columns and ``gar``,
-    ``gai`` their rows of the input matrix; projected here, sample by sample: a precomputed
-    (N, n) projection costs more memory traffic than the whole update), and the NCO advance (a unit phasor rotated by
-    e^{i·2πf·T}, re-anchored to θ at each control tick).  Every ``prm[P_CTRL]`` samples the
-    control tick runs the two PI loops: phase of y_act → NCO frequency (lock at −90°, the ω₃ of
-    Eq 12), |y_act| → gain.  The complex state is split into real and imaginary arrays.
+    Per sample k, in one pass over the modes: outputs from the state (D = 0, Eq 10:
+    y = 2·Re(C W_h ξ)) and the exact ZOH update ``ξ ← e^{λT}ξ + γ_act·M_act + Σ_j γ_j·a0[k, j]``
+    with ``M_act = g·cos θ`` (known before the outputs: the drive acts on the phase it has).
+    The casing axes are those that move in this chunk (``a0`` holds just their columns,
+    ``p.cas_*`` their input rows; the first is fused into the mode pass, further ones get
+    their own pass).  Then the sensor model — characteristic ``s = x + k2·x² + k3·x³``
+    (skipped when k2 = k3 = 0), seeded white noise, the finite range — the drive's phase
+    detector on the measured y_act = (s1 − s2)/2, and the NCO (a unit phasor rotated by
+    e^{i·2πf·T}, re-anchored to θ at each control tick).  Every ``prm.ctrl_samples`` samples
+    the control tick runs the two PI loops: phase of y_act → NCO frequency (lock at −90°, the
+    ω₃ of Eq 12), |y_act| → gain.
+
+    Parameters
+    ----------
+    p : MeterPlant
+    xr, xi : float (n,)  complex modal state, updated in place
+    a0 : float (N, n_axes)  casing acceleration of the moving axes (n_axes may be 0)
+    rng : uint64 (4,)  sensor-noise generator state
+    sensor : SENSOR_PARAMS record array (1,)
+    st : DRIVE_STATE record array (1,), updated in place
+    prm : DRIVE_PARAMS record array (1,)
+    out : MeterOutputs
 
     Returns
     -------
     (n_outputs_written, n_events, n_saturated)
     """
-    n = lr.shape[0]
-    N = s1_out.shape[0]
-    n_ax = gar.shape[0]
-    ctrl_n = int(prm[P_CTRL])
+    d = st[0]
+    q = prm[0]
+    sp = sensor[0]
+    n = p.lam_re.shape[0]
+    N = out.s1_m.shape[0]
+    n_ax = a0.shape[1]
+    lr, li, gr, gi = p.lam_re, p.lam_im, p.act_re, p.act_im
+    car, cai, ccr, cci = p.yact_re, p.yact_im, p.ycor_re, p.ycor_im
+    zero = np.zeros(n)
+    g0r = p.cas_re[0] if n_ax > 0 else zero
+    g0i = p.cas_im[0] if n_ax > 0 else zero
+    events = out.events
+    o_s1, o_s2, o_ya, o_yc, o_m, o_th = (out.s1_m, out.s2_m, out.y_act_m, out.y_cor_m,
+                                         out.m_act_nm, out.theta_rad)
+    ctrl_n = q.ctrl_samples
+    dt = q.dt_s
+    decim = q.decimation
     t_ctrl = ctrl_n * dt
-    alpha = prm[P_ALPHA]
-    amp_set = prm[P_AMP]
+    alpha = q.alpha
+    amp_set = q.amp_set_m
+    sigma = sp.noise_sigma_m
+    range_m = sp.range_m
+    k2 = sp.quadratic_per_m
+    k3 = sp.cubic_per_m2
+    nonlinear = k2 != 0.0 or k3 != 0.0
     j = 0
     ne = 0
     nsat = 0
-    theta = st[D_THETA]
-    freq = st[D_FREQ]
-    gain = st[D_GAIN]
-    pre = st[D_PRE]
-    pim = st[D_PIM]
-    pre1 = st[D_PRE2]
-    pim1 = st[D_PIM2]
-    cnt = int(st[D_CTRL])
-    dec = int(st[D_DEC])
-    c = st[D_COS]
-    s = st[D_SIN]
-    rc = st[D_RCOS]
-    rs = st[D_RSIN]
+    theta = d.theta_rad
+    freq = d.freq_hz
+    gain = d.gain_nm
+    pre = d.det_re
+    pim = d.det_im
+    pre1 = d.det1_re
+    pim1 = d.det1_im
+    cnt = d.ctrl_count
+    dec = d.dec_count
+    c = d.cos_theta
+    s = d.sin_theta
+    rc = d.rot_cos
+    rs = d.rot_sin
     for k in range(N):
+        mact = gain * c
+        u0 = a0[k, 0] if n_ax > 0 else 0.0
         ya = 0.0
         yc = 0.0
-        for i in range(n):
-            ya += car[i] * xr[i] - cai[i] * xi[i]
-            yc += ccr[i] * xr[i] - cci[i] * xi[i]
+        for i in range(n):  # one pass: outputs from ξ[k], then ξ[k+1]
+            r = xr[i]
+            m = xi[i]
+            ya += car[i] * r - cai[i] * m
+            yc += ccr[i] * r - cci[i] * m
+            xr[i] = lr[i] * r - li[i] * m + gr[i] * mact + g0r[i] * u0
+            xi[i] = lr[i] * m + li[i] * r + gi[i] * mact + g0i[i] * u0
+        for jj in range(1, n_ax):
+            uj = a0[k, jj]
+            for i in range(n):
+                xr[i] += p.cas_re[jj, i] * uj
+                xi[i] += p.cas_im[jj, i] * uj
         ya *= 2.0
         yc *= 2.0
         s1 = yc + ya
         s2 = yc - ya
-        if noise_sigma > 0.0:  # white sensor noise (seeded, carried state: split-invariant)
+        if nonlinear:  # the sensors' characteristic, on the displacement
+            s1 = s1 + s1 * s1 * (k2 + k3 * s1)
+            s2 = s2 + s2 * s2 * (k2 + k3 * s2)
+        if sigma > 0.0:  # white sensor noise (seeded, carried state: split-invariant)
             z1, z2 = normal_pair(rng)
-            s1 += noise_sigma * z1
-            s2 += noise_sigma * z2
+            s1 += sigma * z1
+            s2 += sigma * z2
         s1, sat1 = _clip(s1, range_m)  # the sensors' finite range
         s2, sat2 = _clip(s2, range_m)
         if sat1 or sat2:
             if nsat == 0 and ne < events.shape[0]:
                 events[ne, 0] = k
-                events[ne, 1] = 0.0  # saturation
+                events[ne, 1] = EV_SATURATION
                 ne += 1
             nsat += 1
-        s1_out[k] = s1
-        s2_out[k] = s2
+        o_s1[k] = s1
+        o_s2[k] = s2
         yam = 0.5 * (s1 - s2)  # measured y_act (Eq 8)
-        ya_out[k] = yam
-        yc_out[k] = 0.5 * (s1 + s2)  # measured y_cor (Eq 9)
-        theta_out[k] = theta
+        o_ya[k] = yam
+        o_yc[k] = 0.5 * (s1 + s2)  # measured y_cor (Eq 9)
+        o_th[k] = theta
+        o_m[k] = mact
         # phase detector: 2·y_act·e^{−iθ} through two one-pole stages
         pre1 = onepole_step(pre1, 2.0 * yam * c, alpha)
         pim1 = onepole_step(pim1, -2.0 * yam * s, alpha)
         pre = onepole_step(pre, pre1, alpha)
         pim = onepole_step(pim, pim1, alpha)
-        mact = gain * c
-        m_out[k] = mact
-        for i in range(n):
-            a = lr[i] * xr[i] - li[i] * xi[i] + gr[i] * mact
-            b = lr[i] * xi[i] + li[i] * xr[i] + gi[i] * mact
-            xr[i] = a
-            xi[i] = b
-        for jj in range(n_ax):
-            acc_ = a0[k, jj]
-            for i in range(n):
-                xr[i] += gar[jj, i] * acc_
-                xi[i] += gai[jj, i] * acc_
         theta += TWO_PI * freq * dt
         if theta >= TWO_PI:
             theta -= TWO_PI
@@ -207,76 +300,76 @@ def meter_chunk(lr, li, gr, gi, car, cai, ccr, cci, c_z, xr, xi, a0, gar, gai, r
             cnt = 0
             amp = math.sqrt(pre * pre + pim * pim)
             # lock point: y_act lags the drive by 90°
-            ph_err = _wrap_pi(math.atan2(pim, pre) + 0.5 * math.pi + prm[P_PHCOMP] * freq)
+            ph_err = _wrap_pi(math.atan2(pim, pre) + 0.5 * math.pi + q.phase_comp_rad_per_hz * freq)
             amp_err = (amp_set - amp) / amp_set
             # the set point reaches the PI through a one-pole prefilter on the PI's zero, so a
             # step of the set point (start-up) gives no overshoot
-            st[D_AREF] += prm[P_AREF] * (amp_set - st[D_AREF])
-            ref_err = (st[D_AREF] - amp) / amp_set
+            d.amp_ref_m += q.amp_ref_coef * (amp_set - d.amp_ref_m)
+            ref_err = (d.amp_ref_m - amp) / amp_set
             if amp > 0.1 * amp_set:
-                df, st[D_IPH] = pi_step(st[D_IPH], ph_err, prm[P_KPF], prm[P_KIF], t_ctrl,
-                                        -prm[P_FSPAN], prm[P_FSPAN])
-                freq = prm[P_F0] + df
-            g, st[D_IAMP] = pi_step(st[D_IAMP], ref_err, prm[P_KPA], prm[P_KIA], t_ctrl,
-                                    0.0, prm[P_GMAX])
-            gain = prm[P_GREF] * g
-            s, c = _sincos(theta)
-            rs, rc = _sincos(TWO_PI * freq * dt)
+                df, d.integ_phase_hz = pi_step(d.integ_phase_hz, ph_err, q.kp_phase, q.ki_phase,
+                                               t_ctrl, -q.fspan_hz, q.fspan_hz)
+                freq = q.f0_hz + df
+            g, d.integ_amp = pi_step(d.integ_amp, ref_err, q.kp_amp, q.ki_amp, t_ctrl,
+                                     0.0, q.gain_max)
+            gain = q.gain_ref_nm * g
+            s, c = sincos(theta)
+            rs, rc = sincos(TWO_PI * freq * dt)
             # hysteresis: lock is acquired within the tolerances and lost only beyond
-            # P_LOCK_LOOSE times them (a shaken casing perturbs the detector)
-            if st[D_LOCKED] > 0.5:
-                loose = prm[P_LOCK_LOOSE]
-                ok = abs(ph_err) < loose * prm[P_LOCK_PH] and abs(amp_err) < loose * prm[P_LOCK_AMP]
+            # lock_loose times them (a shaken casing perturbs the detector)
+            locked = d.locked
+            if locked:
+                loose = q.lock_loose
+                ok = abs(ph_err) < loose * q.lock_phase_rad and abs(amp_err) < loose * q.lock_amp_rel
             else:
-                ok = abs(ph_err) < prm[P_LOCK_PH] and abs(amp_err) < prm[P_LOCK_AMP]
-            # the lock state flips after the opposite condition held for P_LOCK_TICKS ticks
-            locked = st[D_LOCKED] > 0.5
+                ok = abs(ph_err) < q.lock_phase_rad and abs(amp_err) < q.lock_amp_rel
+            # the lock state flips after the opposite condition held for lock_ticks ticks
             if ok == locked:
-                st[D_LOCKCNT] = 0.0
+                d.lock_count = 0
             else:
-                st[D_LOCKCNT] += 1.0
-                if st[D_LOCKCNT] >= prm[P_LOCK_TICKS]:
-                    st[D_LOCKED] = 0.0 if locked else 1.0
-                    st[D_LOCKCNT] = 0.0
+                d.lock_count += 1
+                if d.lock_count >= q.lock_ticks:
+                    d.locked = not locked
+                    d.lock_count = 0
                     if ne < events.shape[0]:
                         events[ne, 0] = k
-                        events[ne, 1] = 1.0 if locked else 2.0  # lock lost / acquired
+                        events[ne, 1] = EV_LOCK_LOST if locked else EV_LOCK_ACQUIRED
                         ne += 1
         dec += 1
         if dec >= decim:
             dec = 0
-            o_freq[j] = freq
-            o_gain[j] = gain
-            o_lock[j] = st[D_LOCKED] > 0.5
-            for m in range(c_z.shape[0]):
+            out.freq_hz[j] = freq
+            out.gain_nm[j] = gain
+            out.locked[j] = d.locked
+            for mm in range(p.z_re.shape[0]):
                 acc = 0.0
                 for i in range(n):
-                    acc += c_z[m, i].real * xr[i] - c_z[m, i].imag * xi[i]
-                o_z[j, m] = 2.0 * acc
+                    acc += p.z_re[mm, i] * xr[i] - p.z_im[mm, i] * xi[i]
+                out.z_modal[j, mm] = 2.0 * acc
             j += 1
-    st[D_THETA] = theta
-    st[D_FREQ] = freq
-    st[D_GAIN] = gain
-    st[D_PRE] = pre
-    st[D_PIM] = pim
-    st[D_PRE2] = pre1
-    st[D_PIM2] = pim1
-    st[D_CTRL] = cnt
-    st[D_DEC] = dec
-    st[D_COS] = c
-    st[D_SIN] = s
-    st[D_RCOS] = rc
-    st[D_RSIN] = rs
+    d.theta_rad = theta
+    d.freq_hz = freq
+    d.gain_nm = gain
+    d.det_re = pre
+    d.det_im = pim
+    d.det1_re = pre1
+    d.det1_im = pim1
+    d.ctrl_count = cnt
+    d.dec_count = dec
+    d.cos_theta = c
+    d.sin_theta = s
+    d.rot_cos = rc
+    d.rot_sin = rs
     return j, ne, nsat
 
 
 def init_drive_state(freq_hz: float, dt: float) -> np.ndarray:
-    """A drive loop at rest: phase 0, the given NCO frequency, zero gain."""
-    st = np.zeros(D_SIZE)
-    st[D_FREQ] = freq_hz
-    st[D_COS] = 1.0
-    st[D_RCOS] = math.cos(TWO_PI * freq_hz * dt)
-    st[D_RSIN] = math.sin(TWO_PI * freq_hz * dt)
+    """A drive loop at rest: phase 0, the given NCO frequency, zero gain (a (1,) record array)."""
+    st = np.zeros(1, dtype=DRIVE_STATE)
+    st["freq_hz"] = freq_hz
+    st["cos_theta"] = 1.0
+    st["rot_cos"] = math.cos(TWO_PI * freq_hz * dt)
+    st["rot_sin"] = math.sin(TWO_PI * freq_hz * dt)
     return st
 
 
@@ -290,21 +383,37 @@ def all_finite(x):
     return True
 
 
+_EXP_MASK = np.uint64(0x7FF0000000000000)
+
+
 @njit(cache=True)
 def scan_casing(x):
-    """One pass over a casing chunk (n, 6): (all finite?, indices of the columns that move)."""
-    n, m = x.shape
-    hit = np.zeros(m, dtype=np.bool_)
-    finite = True
+    """One pass over a C-contiguous casing chunk (n, 6): (all finite?, indices of the columns
+    that move).
+
+    On the bits, so that it vectorises: a float is NaN or ±Inf exactly when its exponent bits
+    are all ones, and non-zero (either sign) when any bit but the sign bit is set.
+    """
+    n = x.shape[0]
+    u = x.reshape(-1).view(np.uint64)
+    e = _EXP_MASK
+    one = np.uint64(1)
+    low = e
+    b0 = b1 = b2 = b3 = b4 = b5 = np.uint64(0)
     for k in range(n):
-        for j in range(m):
-            v = x[k, j]
-            if v != 0.0:
-                hit[j] = True
-                if not math.isfinite(v):
-                    finite = False
-    return finite, np.flatnonzero(hit)
+        i = 6 * k
+        u0, u1, u2, u3, u4, u5 = u[i], u[i + 1], u[i + 2], u[i + 3], u[i + 4], u[i + 5]
+        low = min(low, min(min((u0 & e) ^ e, (u1 & e) ^ e), min((u2 & e) ^ e, (u3 & e) ^ e)))
+        low = min(low, min((u4 & e) ^ e, (u5 & e) ^ e))  # 0 once a NaN / ±Inf was seen
+        b0 |= u0 << one
+        b1 |= u1 << one
+        b2 |= u2 << one
+        b3 |= u3 << one
+        b4 |= u4 << one
+        b5 |= u5 << one
+    hit = np.array([b0 != 0, b1 != 0, b2 != 0, b3 != 0, b4 != 0, b5 != 0])
+    return low != 0, np.flatnonzero(hit)
 
 
 def empty_events(n: int = 64) -> np.ndarray:
-    return np.zeros((n, 2))
+    return np.zeros((n, 2), dtype=np.int64)

@@ -62,36 +62,54 @@ class MeterConfig:
 
 
 def _drive_params(model: ReducedModel, design: Design, fs_hz: float, cfg: DriveConfig,
-                  f0_hz: float, g_ref: float) -> np.ndarray:
-    p = np.zeros(K.P_SIZE)
+                  f0_hz: float, g_ref: float, decimation: int) -> np.ndarray:
+    """The drive loop's tuning as a :data:`~vmeter.instrument._kernels.DRIVE_PARAMS` record."""
+    p = np.zeros(1, dtype=K.DRIVE_PARAMS)
     zeta = float(model.zeta[model.act_mode])
     tau = 1.0 / (zeta * 2 * math.pi * f0_hz)
-    p[K.P_F0] = f0_hz
-    p[K.P_FSPAN] = cfg.freq_span_rel * f0_hz
-    p[K.P_AMP] = design.actuator.amplitude_m
-    p[K.P_GREF] = g_ref
-    p[K.P_GMAX] = cfg.gain_max_rel
+    p["f0_hz"] = f0_hz
+    p["fspan_hz"] = cfg.freq_span_rel * f0_hz
+    p["amp_set_m"] = design.actuator.amplitude_m
+    p["gain_ref_nm"] = g_ref
+    p["gain_max"] = cfg.gain_max_rel
     # Both loops see a first-order envelope of time constant τ; a PI closes each into a
     # second-order loop τs² + (1 + k·kp)s + k·ki with natural frequency ω_n and damping ζ_c
     # (no pole-zero cancellation: a wound-up integrator then decays at ω_n, not at 1/τ).
     wn, zc = cfg.loop_bandwidth_rad_s, cfg.loop_damping
     # phase loop: e ≈ −τ·Δω/(τs+1), Δω = 2π(kp·e + ki∫e)  (k = 2πτ)
-    p[K.P_KPF] = max(0.0, 2 * zc * wn * tau - 1) / (2 * math.pi * tau)
-    p[K.P_KIF] = wn**2 / (2 * math.pi)
+    p["kp_phase"] = max(0.0, 2 * zc * wn * tau - 1) / (2 * math.pi * tau)
+    p["ki_phase"] = wn**2 / (2 * math.pi)
     # amplitude loop: A/g = A_set/(τs+1) in normalised units (k = 1)
-    p[K.P_KPA] = max(0.0, 2 * zc * wn * tau - 1)
-    p[K.P_KIA] = tau * wn**2
-    t_zero = p[K.P_KPA] / p[K.P_KIA]
-    p[K.P_AREF] = 1.0 - math.exp(-1.0 / (cfg.control_rate_hz * t_zero)) if t_zero > 0 else 1.0
-    p[K.P_ALPHA] = 1.0 - math.exp(-2 * math.pi * cfg.detector_cutoff_hz / fs_hz)
-    p[K.P_CTRL] = max(1, int(round(fs_hz / cfg.control_rate_hz)))
-    p[K.P_LOCK_PH] = cfg.lock_phase_rad
-    p[K.P_LOCK_AMP] = cfg.lock_amplitude_rel
-    p[K.P_LOCK_TICKS] = max(1, int(round(cfg.lock_hold_s * cfg.control_rate_hz)))
-    p[K.P_LOCK_LOOSE] = cfg.lock_loss_factor
+    kp_amp = max(0.0, 2 * zc * wn * tau - 1)
+    ki_amp = tau * wn**2
+    p["kp_amp"] = kp_amp
+    p["ki_amp"] = ki_amp
+    t_zero = kp_amp / ki_amp
+    p["amp_ref_coef"] = (1.0 - math.exp(-1.0 / (cfg.control_rate_hz * t_zero))
+                         if t_zero > 0 else 1.0)
+    p["alpha"] = 1.0 - math.exp(-2 * math.pi * cfg.detector_cutoff_hz / fs_hz)
+    p["ctrl_samples"] = max(1, int(round(fs_hz / cfg.control_rate_hz)))
+    p["lock_phase_rad"] = cfg.lock_phase_rad
+    p["lock_amp_rel"] = cfg.lock_amplitude_rel
+    p["lock_ticks"] = max(1, int(round(cfg.lock_hold_s * cfg.control_rate_hz)))
+    p["lock_loose"] = cfg.lock_loss_factor
     # The ZOH holds M_act for one sample: it acts half a sample late, so y_act seen against the
     # sampled drive phase lags by an extra ω·T/2; the lock point is the continuous plant's −90°.
-    p[K.P_PHCOMP] = math.pi / fs_hz
+    p["phase_comp_rad_per_hz"] = math.pi / fs_hz
+    p["dt_s"] = 1.0 / fs_hz
+    p["decimation"] = decimation
+    return p
+
+
+def _sensor_params(design: Design, fs_hz: float, noise: bool) -> np.ndarray:
+    """The sensor model as a :data:`~vmeter.instrument._kernels.SENSOR_PARAMS` record."""
+    s = design.sensors
+    p = np.zeros(1, dtype=K.SENSOR_PARAMS)
+    p["noise_sigma_m"] = s.noise_density_m_rthz * math.sqrt(fs_hz / 2) if noise else 0.0
+    p["range_m"] = s.range_m
+    # the characteristic s = x + k2·x² + k3·x³ (design fields of the physics stream; 0 = linear)
+    p["quadratic_per_m"] = float(getattr(s, "quadratic_per_m", 0.0))
+    p["cubic_per_m2"] = float(getattr(s, "cubic_per_m2", 0.0))
     return p
 
 
@@ -114,9 +132,6 @@ class VirtualMeter:
     def __init__(self, design: Design, config: MeterConfig | None = None,
                  model: ReducedModel | None = None):
         self.config = config or MeterConfig()
-        self.t_index = 0  # full-rate samples processed
-        self.seq = 0
-        self._rng = gaussian_state(np.random.SeedSequence([self.config.seed, 2]))
         self._init_design(design, model)
         # Below half the actuation amplitude (start-up) Δφ uses that floor instead of |Y_act|²:
         # the electronics' guard against dividing by a drive that has not built up yet.
@@ -124,8 +139,20 @@ class VirtualMeter:
             self.fs_hz, design.electronics.lpf_cutoff_hz, design.electronics.lpf_order,
             self.decimation, amp_floor=0.5 * design.actuator.amplitude_m,
         )
-        self.drive_state = K.init_drive_state(self.f_drive0_hz, 1.0 / self.fs_hz)
         self._events_buf = K.empty_events()
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start: tube at rest, drive loop unlocked at the model's ω₃, demodulator
+        and sensor noise restarted (the same seed gives the same run again)."""
+        self.t_index = 0  # full-rate samples processed
+        self.seq = 0
+        self.saturated_samples = 0
+        self._pending_events = []
+        self._rng = gaussian_state(np.random.SeedSequence([self.config.seed, 2]))
+        self.plant.state[...] = 0.0
+        self.drive_state = K.init_drive_state(self.f_drive0_hz, 1.0 / self.fs_hz)
+        self._demod.reset()
 
     # ------------------------------------------------------------------ set-up
     def _init_design(self, design: Design, model: ReducedModel | None) -> None:
@@ -147,11 +174,8 @@ class VirtualMeter:
         h = analysis.frequency_response(self.model, self.f_drive0_hz, 0.0, "y_act", "M_act")[0]
         self.g_ref_nm = design.actuator.amplitude_m / abs(h)
         self._params = _drive_params(self.model, design, self.fs_hz, self.config.drive,
-                                     self.f_drive0_hz, self.g_ref_nm)
-        s = design.sensors
-        self._noise_sigma = (
-            s.noise_density_m_rthz * math.sqrt(self.fs_hz / 2) if self.config.sensor_noise else 0.0
-        )
+                                     self.f_drive0_hz, self.g_ref_nm, self.decimation)
+        self._sensor = _sensor_params(design, self.fs_hz, self.config.sensor_noise)
 
     def set_fluid(self, fluid) -> None:
         """Change the fluid in the tube mid-run (e.g. air → water), keeping the tube's motion.
@@ -207,57 +231,10 @@ class VirtualMeter:
                 f"chunk sample rate {fs_hz:g} Hz differs from the meter's {self.fs_hz:g} Hz"
             )
         a0, flow, n, flow_const = self._check_inputs(a0, flow_kg_s, n)
-        plant = self.plant
-        nm = self.model.n_modes
-        s1 = np.empty(n)
-        s2 = np.empty(n)
-        ya = np.empty(n)
-        yc = np.empty(n)
-        m_act = np.empty(n)
-        theta = np.empty(n)
-        n_out_max = (int(self.drive_state[K.D_DEC]) + n) // self.decimation
-        o_freq = np.empty(n_out_max)
-        o_gain = np.empty(n_out_max)
-        o_lock = np.empty(n_out_max, dtype=np.bool_)
-        o_z = np.empty((n_out_max, nm))
-        events = [(0, kind, detail) for kind, detail in getattr(self, "_pending_events", [])]
-        self._pending_events = []
-        j = 0
-        nsat = 0
-        if flow_const is not None:
-            segments = [(0, n)]
-        else:
-            segments = _flow_segments(flow, plant.flow_kg_s, plant.flow_tol_kg_s)
-        for lo, hi in segments:
-            if flow[lo] != plant.flow_kg_s and abs(flow[lo] - plant.flow_kg_s) > plant.flow_tol_kg_s:
-                plant.set_flow(flow[lo])
-            d = plant.d
-            gar, gai = d.gam_a0_split
-            if a0 is not None:
-                # leaving out still axes changes no bit (x + 0·g = x)
-                axes = self._moving_axes if len(segments) == 1 else K.scan_casing(a0[lo:hi])[1]
-                seg = np.ascontiguousarray(a0[lo:hi, axes])
-                gar, gai = np.ascontiguousarray(gar[axes]), np.ascontiguousarray(gai[axes])
-            else:
-                seg, gar, gai = _NO_CASING, gar[:0], gai[:0]
-            seg_n_out = (int(self.drive_state[K.D_DEC]) + (hi - lo)) // self.decimation
-            jj, ne, ns = K.meter_chunk(
-                *d.split(), d.c_z, plant.state[0], plant.state[1], seg, gar, gai,
-                self._rng, self._noise_sigma, self.design.sensors.range_m,
-                self.drive_state, self._params, 1.0 / self.fs_hz, self.decimation,
-                s1[lo:hi], s2[lo:hi], ya[lo:hi], yc[lo:hi], m_act[lo:hi], theta[lo:hi],
-                o_freq[j:j + seg_n_out], o_gain[j:j + seg_n_out], o_lock[j:j + seg_n_out],
-                o_z[j:j + seg_n_out], self._events_buf,
-            )
-            j += jj
-            nsat += ns
-            for e in range(ne):
-                k, code = self._events_buf[e]
-                kind = ("saturation", "lock_lost", "lock_acquired")[int(code)]
-                detail = ""
-                events.append((lo + int(k), kind, detail))
-        self.saturated_samples = getattr(self, "saturated_samples", 0) + nsat
-        dm = self._demod.process(ya, yc, theta)  # measured y_act, y_cor (Eq 8-9)
+        raw, n_out, nsat, events = self._run_plant(a0, flow, n, flow_const)
+        # -- the seam after the sensors: measured y_act, y_cor (Eq 8-9) and the reference phase
+        #    go to the demodulator (a compensation stage would act on them here)
+        dm = self._demod.process(raw.y_act_m, raw.y_cor_m, raw.theta_rad)
         reading = dm.dphi / self.sensitivity_rad_s_kg
         k0 = self.t_index
         # output j is produced after overall input sample (j+1)·D − 1
@@ -270,16 +247,64 @@ class VirtualMeter:
         )
         block = MeterBlock(
             seq=self.seq, t0_ns=k0 * self.dt_ns, dt_ns=self.dt_ns,
-            s1_m=s1, s2_m=s2, m_act_nm=m_act,
+            s1_m=raw.s1_m, s2_m=raw.s2_m, m_act_nm=raw.m_act_nm,
             a0=(a0 if a0 is not None else np.zeros((n, 6))), flow_true_kg_s=flow,
             out_t0_ns=out_t0_ns, out_dt_ns=self.dt_ns * self.decimation,
-            drive_freq_hz=o_freq[:j], drive_gain_nm=o_gain[:j], locked=o_lock[:j],
+            drive_freq_hz=raw.freq_hz[:n_out], drive_gain_nm=raw.gain_nm[:n_out],
+            locked=raw.locked[:n_out],
             y_act=dm.a, y_cor=dm.b, dphi_rad=dm.dphi, flow_reading_kg_s=reading,
-            z_modal=o_z[:j], events=ev,
+            z_modal=raw.z_modal[:n_out], events=ev,
         )
         self.t_index += n
         self.seq += 1
         return block
+
+    def _run_plant(self, a0, flow, n, flow_const):
+        """Plant + sensors + drive loop over one chunk (the meter kernel, per flow segment).
+
+        Returns the kernel's outputs (:class:`~vmeter.instrument._kernels.MeterOutputs`), the
+        number of output-rate samples, of saturated samples, and the events as
+        ``(sample index in the chunk, kind, detail)``.
+        """
+        plant = self.plant
+        n_out_max = (int(self.drive_state["dec_count"][0]) + n) // self.decimation
+        raw = K.MeterOutputs(
+            np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+            np.empty(n_out_max), np.empty(n_out_max), np.empty(n_out_max, dtype=np.bool_),
+            np.empty((n_out_max, self.model.n_modes)), self._events_buf,
+        )
+        events = [(0, kind, detail) for kind, detail in self._pending_events]
+        self._pending_events = []
+        j = 0
+        nsat = 0
+        if flow_const is not None:
+            segments = [(0, n)]
+        else:
+            segments = _flow_segments(flow, plant.flow_kg_s, plant.flow_tol_kg_s)
+        for lo, hi in segments:
+            if flow[lo] != plant.flow_kg_s and abs(flow[lo] - plant.flow_kg_s) > plant.flow_tol_kg_s:
+                plant.set_flow(flow[lo])
+            if a0 is not None:
+                # leaving out still axes changes no bit (x + 0·g = x)
+                axes = self._moving_axes if len(segments) == 1 else K.scan_casing(a0[lo:hi])[1]
+                seg = np.ascontiguousarray(a0[lo:hi, axes])
+            else:
+                axes, seg = (), _NO_CASING
+            seg_n_out = (int(self.drive_state["dec_count"][0]) + (hi - lo)) // self.decimation
+            part = raw if len(segments) == 1 else K.MeterOutputs(
+                *(x[lo:hi] for x in raw[:6]),
+                *(x[j:j + seg_n_out] for x in raw[6:10]), self._events_buf)
+            jj, ne, ns = K.meter_chunk(plant.d.meter_plant(axes), plant.state[0], plant.state[1],
+                                       seg, self._rng, self._sensor, self.drive_state,
+                                       self._params, part)
+            j += jj
+            nsat += ns
+            for e in range(ne):
+                k, code = self._events_buf[e]
+                kind = ("saturation", "lock_lost", "lock_acquired")[int(code)]
+                events.append((lo + int(k), kind, ""))
+        self.saturated_samples += nsat
+        return raw, j, nsat, events
 
     def _check_inputs(self, a0, flow_kg_s, n):
         if a0 is not None:
@@ -318,7 +343,7 @@ class VirtualMeter:
         return self.t_index / self.fs_hz
 
 
-_NO_CASING = np.zeros((0, 0))
+_NO_CASING = np.zeros((1, 0))
 
 
 def _flow_segments(flow: np.ndarray, current: float, tol: float):

@@ -32,25 +32,40 @@ class DiscreteModal:
     W_inv_h: np.ndarray  # (n, 2n) rows of W⁻¹
 
     @cached_property
-    def gam_a0_split(self) -> tuple[np.ndarray, np.ndarray]:
-        """Casing input matrix (Eq 3, −Vᵀ M12 after ZOH) as (Re, Im), each (6, n)."""
-        g = self.gam[:, 1:].T  # (6, n)
-        return np.ascontiguousarray(g.real), np.ascontiguousarray(g.imag)
+    def _parts(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Real and imaginary parts for the kernels, modes padded with zeros to a multiple of
+        :data:`~vmeter.instrument._kernels.LANES` (made once per discretisation)."""
+        n_pad = _kernels.padded(self.lam_d.shape[0])
 
-    @cached_property
-    def _parts(self) -> dict[str, np.ndarray]:
-        """Contiguous real and imaginary parts for the kernels, made once per discretisation."""
-        def ri(x):
-            return np.ascontiguousarray(x.real), np.ascontiguousarray(x.imag)
+        def ri(x):  # x (..., n) → padded (Re, Im), contiguous
+            x = np.atleast_1d(x)
+            re = np.zeros(x.shape[:-1] + (n_pad,))
+            im = np.zeros_like(re)
+            re[..., :x.shape[-1]] = x.real
+            im[..., :x.shape[-1]] = x.imag
+            return re, im
 
-        return {"lam": ri(self.lam_d), "gam": ri(self.gam), "gam_act": ri(self.gam[:, 0]),
-                "c": ri(self.c), "c_act": ri(self.c[0]), "c_cor": ri(self.c[1])}
+        return {"lam": ri(self.lam_d), "gam": ri(self.gam.T), "c": ri(self.c),
+                "c_z": ri(self.c_z)}
 
-    def split(self):
-        """Real/imaginary parts for the meter kernel: (Re e^{λT}, Im e^{λT}, Re γ_act, Im γ_act,
-        Re c_act, Im c_act, Re c_cor, Im c_cor)."""
+    def meter_plant(self, axes=()) -> _kernels.MeterPlant:
+        """The coefficients the meter kernel needs, with the casing rows of ``axes`` only
+        (indices into [ax, ay, az, rx, ry, rz]; default none)."""
+        key = tuple(int(a) for a in axes)
+        cache = self.__dict__.setdefault("_meter_plants", {})
+        mp = cache.get(key)
+        if mp is None:
+            mp = cache[key] = self._meter_plant(key)
+        return mp
+
+    def _meter_plant(self, axes) -> _kernels.MeterPlant:
         p = self._parts
-        return (*p["lam"], *p["gam_act"], *p["c_act"], *p["c_cor"])
+        g_re, g_im = p["gam"]  # rows: inputs [M_act, a0(6)]
+        c_re, c_im = p["c"]  # rows: outputs [y_act, y_cor, s1, s2]
+        rows = np.asarray(axes, dtype=np.int64) + 1
+        return _kernels.MeterPlant(
+            *p["lam"], g_re[0], g_im[0], c_re[0], c_im[0], c_re[1], c_im[1],
+            np.ascontiguousarray(g_re[rows]), np.ascontiguousarray(g_im[rows]), *p["c_z"])
 
 
 def discretise(model: ReducedModel, fs_hz: float, mass_flow_kg_s: float = 0.0) -> DiscreteModal:
@@ -113,8 +128,9 @@ class DiscretePlant:
         )
         self._cache: dict[float, DiscreteModal] = {}
         self.d = self._get(0.0)
-        #: complex modal state ξ as rows [Re ξ, Im ξ] (contiguous rows for the kernels)
-        self.state = np.zeros((2, self.model.n_modes))
+        #: complex modal state ξ as rows [Re ξ, Im ξ] (contiguous rows for the kernels), padded
+        #: with zeros (modes that never move) to a multiple of the kernels' vector width
+        self.state = np.zeros((2, _kernels.padded(self.model.n_modes)))
 
     def _get(self, flow: float) -> DiscreteModal:
         d = self._cache.get(flow)
@@ -132,7 +148,8 @@ class DiscretePlant:
     @property
     def xi(self) -> np.ndarray:
         """The complex modal state ξ (a copy)."""
-        return self.state[0] + 1j * self.state[1]
+        n = self.model.n_modes
+        return self.state[0, :n] + 1j * self.state[1, :n]
 
     def physical_state(self) -> np.ndarray:
         """x = [z, ż] (real)."""
@@ -140,8 +157,9 @@ class DiscretePlant:
 
     def set_physical_state(self, x: np.ndarray) -> None:
         xi = self.d.W_inv_h @ np.asarray(x, dtype=float)
-        self.state[0] = xi.real
-        self.state[1] = xi.imag
+        n = self.model.n_modes
+        self.state[0, :n] = xi.real
+        self.state[1, :n] = xi.imag
 
     def set_flow(self, mass_flow_kg_s: float) -> None:
         """Switch to the discretisation at another flow, carrying the physical state over."""

@@ -41,10 +41,6 @@ class TimedRunSummary(RunSummary):
     cpu_s: float = float("nan")
 
 
-class Sink(Protocol):
-    def write(self, block: MeterBlock) -> None: ...
-
-
 class AccelSource(Protocol):
     """Gives the next ``n`` samples of casing acceleration, shape (n, 6)."""
 
@@ -72,7 +68,7 @@ class PsdCasing:
 
     def next(self, n: int) -> np.ndarray:
         a0 = np.zeros((n, 6))
-        a0[:, self._col] = self._gen.generate(n)
+        self._gen.generate(n, out=a0[:, self._col])
         return a0
 
 
@@ -97,19 +93,6 @@ class SignalCasing:
         if out.shape[0] < n:
             out = np.vstack([out, np.zeros((n - out.shape[0], 6))])
         return out
-
-
-class GeneratorCasing:
-    """Any object with ``generate(n)`` (a :mod:`dsp.generators` generator) on one axis."""
-
-    def __init__(self, gen, axis: str = "ay"):
-        self._gen = gen
-        self._col = AXES.index(axis)
-
-    def next(self, n: int) -> np.ndarray:
-        a0 = np.zeros((n, 6))
-        a0[:, self._col] = self._gen.generate(n)
-        return a0
 
 
 @dataclass
