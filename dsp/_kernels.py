@@ -142,111 +142,67 @@ def sincos(x):
 
 
 @njit(cache=True)
-def _mix_block(a, b, theta, k0, m, buf):
-    # X = 2·x·e^{-iθ}: rows Re A, Im A, Re B, Im B (channel-major so the loop vectorises)
+def _mix_into(a, b, theta, k0, m, buf, c0):
+    # X = 2·x·e^{-iθ} into buf[:, c0:c0+m], rows Re A, Im A, Re B, Im B.  Plain IEEE
+    # arithmetic: a sample gives the same bits in the vector body and in the remainder.
+    # (Slices first: indices from range() are known non-negative, so the loop vectorises.)
+    av, bv, tv = a[k0:k0 + m], b[k0:k0 + m], theta[k0:k0 + m]
+    r0, r1, r2, r3 = buf[0, c0:c0 + m], buf[1, c0:c0 + m], buf[2, c0:c0 + m], buf[3, c0:c0 + m]
     for i in range(m):
-        s, c = sincos(theta[k0 + i])
-        xa = 2.0 * a[k0 + i]
-        xb = 2.0 * b[k0 + i]
-        buf[0, i] = xa * c
-        buf[1, i] = -(xa * s)
-        buf[2, i] = xb * c
-        buf[3, i] = -(xb * s)
+        s, c = sincos(tv[i])
+        xa = 2.0 * av[i]
+        xb = 2.0 * bv[i]
+        r0[i] = xa * c
+        r1[i] = -(xa * s)
+        r2[i] = xb * c
+        r3[i] = -(xb * s)
 
 
-@njit(cache=True, fastmath={"contract"})
-def _sos_pair4(sos, zi, buf, m, s):
-    # two cascaded sections on 4 channels, state in registers (DF-II transposed)
-    b0 = sos[s, 0]
-    b1 = sos[s, 1]
-    b2 = sos[s, 2]
-    a1 = sos[s, 4]
-    a2 = sos[s, 5]
-    c0 = sos[s + 1, 0]
-    c1 = sos[s + 1, 1]
-    c2 = sos[s + 1, 2]
-    d1 = sos[s + 1, 4]
-    d2 = sos[s + 1, 5]
-    p0, p1, p2, p3 = zi[0, s, 0], zi[1, s, 0], zi[2, s, 0], zi[3, s, 0]
-    q0, q1, q2, q3 = zi[0, s, 1], zi[1, s, 1], zi[2, s, 1], zi[3, s, 1]
-    r0, r1, r2, r3 = zi[0, s + 1, 0], zi[1, s + 1, 0], zi[2, s + 1, 0], zi[3, s + 1, 0]
-    t0, t1, t2, t3 = zi[0, s + 1, 1], zi[1, s + 1, 1], zi[2, s + 1, 1], zi[3, s + 1, 1]
-    for k in range(m):
-        v0 = buf[0, k]
-        v1 = buf[1, k]
-        v2 = buf[2, k]
-        v3 = buf[3, k]
-        w0 = b0 * v0 + p0
-        w1 = b0 * v1 + p1
-        w2 = b0 * v2 + p2
-        w3 = b0 * v3 + p3
-        p0 = (b1 * v0 + q0) - a1 * w0
-        p1 = (b1 * v1 + q1) - a1 * w1
-        p2 = (b1 * v2 + q2) - a1 * w2
-        p3 = (b1 * v3 + q3) - a1 * w3
-        q0 = b2 * v0 - a2 * w0
-        q1 = b2 * v1 - a2 * w1
-        q2 = b2 * v2 - a2 * w2
-        q3 = b2 * v3 - a2 * w3
-        u0 = c0 * w0 + r0
-        u1 = c0 * w1 + r1
-        u2 = c0 * w2 + r2
-        u3 = c0 * w3 + r3
-        r0 = (c1 * w0 + t0) - d1 * u0
-        r1 = (c1 * w1 + t1) - d1 * u1
-        r2 = (c1 * w2 + t2) - d1 * u2
-        r3 = (c1 * w3 + t3) - d1 * u3
-        t0 = c2 * w0 - d2 * u0
-        t1 = c2 * w1 - d2 * u1
-        t2 = c2 * w2 - d2 * u2
-        t3 = c2 * w3 - d2 * u3
-        buf[0, k] = u0
-        buf[1, k] = u1
-        buf[2, k] = u2
-        buf[3, k] = u3
-    zi[0, s, 0], zi[1, s, 0], zi[2, s, 0], zi[3, s, 0] = p0, p1, p2, p3
-    zi[0, s, 1], zi[1, s, 1], zi[2, s, 1], zi[3, s, 1] = q0, q1, q2, q3
-    zi[0, s + 1, 0], zi[1, s + 1, 0], zi[2, s + 1, 0], zi[3, s + 1, 0] = r0, r1, r2, r3
-    zi[0, s + 1, 1], zi[1, s + 1, 1], zi[2, s + 1, 1], zi[3, s + 1, 1] = t0, t1, t2, t3
+@njit(cache=True, fastmath={"reassoc", "contract"}, inline="always")
+def _dot(u, v, n):
+    acc = 0.0
+    for i in range(n):
+        acc += u[i] * v[i]
+    return acc
 
 
-@njit(cache=True, fastmath={"contract"})
-def _sos_single4(sos, zi, buf, m, s):
-    b0 = sos[s, 0]
-    b1 = sos[s, 1]
-    b2 = sos[s, 2]
-    a1 = sos[s, 4]
-    a2 = sos[s, 5]
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def _filter_group(hy, G, CA, AD, x, buf, off, xn, y):
+    # one complete group of D mixed samples buf[:, off:off+D]: the low-pass output at its last
+    # sample and the state after it, as dot products (always over the same D samples in the
+    # same place of the same code, so the order of the sums never depends on chunk cuts)
+    ns = AD.shape[0]
+    D = hy.shape[0]
     for ch in range(4):
-        p = zi[ch, s, 0]
-        q = zi[ch, s, 1]
-        for k in range(m):
-            v = buf[ch, k]
-            w = b0 * v + p
-            p = (b1 * v + q) - a1 * w
-            q = b2 * v - a2 * w
-            buf[ch, k] = w
-        zi[ch, s, 0] = p
-        zi[ch, s, 1] = q
+        v = buf[ch, off:off + D]
+        xc = x[ch]
+        y[ch] = _dot(CA, xc, ns) + _dot(hy, v, D)
+        for r in range(ns):
+            xn[r] = _dot(AD[r], xc, ns) + _dot(G[r], v, D)
+        for r in range(ns):
+            xc[r] = xn[r]
 
 
 _DEMOD_BLOCK = 2048
 
 
 @njit(cache=True, nogil=True)
-def demod_chunk(a, b, theta, sos, zi, count, decim, out_a, out_b, out_dphi, amp_floor2=0.0):
-    """Fused I/Q mix + SOS low-pass (4 real channels) + decimation + Eq 11.
+def demod_chunk(a, b, theta, hy, G, CA, AD, x, pend, count, out_a, out_b, out_dphi,
+                amp_floor2=0.0):
+    """Fused I/Q mix + low-pass (4 real channels) + decimation + Eq 11.
 
     Mixing: ``X = 2·x·e^{-iθ}`` so that ``A·cos(θ + φ)`` becomes ``A·e^{iφ}`` after the low-pass.
-    The four channels (Re A, Im A, Re B, Im B) run through the same sections with their own
-    state ``zi`` (4, n_sections, 2).  ``count[0]`` is the number of input samples since the last
-    output (0 … decim−1); an output is written after every ``decim``-th input sample.
-    ``Δφ = 2·Im(B/A)`` (Eq 11 in phasor form); while |A|² < ``amp_floor2`` (a channel that has
-    not built up yet) the division uses the floor instead of |A|², so Δφ stays bounded.
+    The low-pass is the state space (A, B, C, D) of the SOS cascade (its state is the sections'
+    DF-II-transposed state), evaluated only where an output is due: with the input samples
+    v_0 … v_{D−1} of one output group, ``y = C·A^{D−1}·x + Σ_j h_j·v_j`` (``h_j = C·A^{D−2−j}·B``,
+    ``h_{D−1} = D``) and ``x ← A^D·x + Σ_j A^{D−1−j}·B·v_j`` — exact, and plain dot products
+    instead of a recursion at the full rate.  The mixed samples of an unfinished group wait in
+    ``pend`` (4, D) with their number in ``count[0]``, so any split of the input gives the same
+    bits.  ``Δφ = 2·Im(B/A)`` (Eq 11 in phasor form); while |A|² < ``amp_floor2`` (a channel that
+    has not built up yet) the division uses the floor instead of |A|², so Δφ stays bounded.
 
-    Internally the chunk is cut into fixed sub-blocks (mix, then the sections two at a time with
-    the state in registers); every sample sees the same arithmetic wherever the cuts fall, so any
-    split of the input gives the same bits.
+    Internally the chunk is mixed a block of whole groups at a time (mix, then the groups'
+    dot products), which keeps both loops tight.
 
     Returns
     -------
@@ -254,23 +210,27 @@ def demod_chunk(a, b, theta, sos, zi, count, decim, out_a, out_b, out_dphi, amp_
         Number of outputs written.
     """
     n = a.shape[0]
-    ns = sos.shape[0]
-    buf = np.empty((4, _DEMOD_BLOCK))
+    D = hy.shape[0]
+    groups = max(1, _DEMOD_BLOCK // D)
+    buf = np.empty((4, groups * D + 8))  # +8: rows not 4 KiB apart
+    xn = np.empty(AD.shape[0])
+    y = np.empty(4)
     c = count[0]
+    for ch in range(4):
+        for i in range(c):
+            buf[ch, i] = pend[ch, i]
     j = 0
-    for k0 in range(0, n, _DEMOD_BLOCK):
-        m = min(_DEMOD_BLOCK, n - k0)
-        _mix_block(a, b, theta, k0, m, buf)
-        s = 0
-        while s + 1 < ns:
-            _sos_pair4(sos, zi, buf, m, s)
-            s += 2
-        if s < ns:
-            _sos_single4(sos, zi, buf, m, s)
-        # outputs after the samples that complete a group of `decim` inputs
-        for i in range(decim - 1 - c, m, decim):
-            za = complex(buf[0, i], buf[1, i])
-            zb = complex(buf[2, i], buf[3, i])
+    k = 0
+    while k < n:
+        m = min(groups * D - c, n - k)
+        _mix_into(a, b, theta, k, m, buf, c)
+        k += m
+        c += m
+        g = 0
+        while (g + 1) * D <= c:
+            _filter_group(hy, G, CA, AD, x, buf, g * D, xn, y)
+            za = complex(y[0], y[1])
+            zb = complex(y[2], y[3])
             out_a[j] = za
             out_b[j] = zb
             a2 = za.real * za.real + za.imag * za.imag
@@ -279,7 +239,16 @@ def demod_chunk(a, b, theta, sos, zi, count, decim, out_a, out_b, out_dphi, amp_
             else:  # |A| below the floor (start-up): 2·Im(B·Ā)/floor², continuous at it
                 out_dphi[j] = 2.0 * (zb * za.conjugate()).imag / amp_floor2
             j += 1
-        c = (c + m) % decim
+            g += 1
+        rest = c - g * D  # an unfinished group moves to the front
+        if g > 0:
+            for ch in range(4):
+                for i in range(rest):
+                    buf[ch, i] = buf[ch, g * D + i]
+        c = rest
+    for ch in range(4):
+        for i in range(c):
+            pend[ch, i] = buf[ch, i]
     count[0] = c
     return j
 

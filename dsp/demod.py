@@ -19,7 +19,8 @@ import scipy.signal as ss
 from dsp import _kernels
 from dsp.filters import lowpass_sos
 
-__all__ = ["DemodResult", "PhaseDemodulator", "reference_chain"]
+__all__ = ["DemodResult", "PhaseDemodulator", "reference_chain", "sos_state_space",
+           "decimating_blocks"]
 
 
 @dataclass(frozen=True)
@@ -72,10 +73,11 @@ class PhaseDemodulator:
 
     Notes
     -----
-    State (filter state and the decimation phase) is carried across :meth:`process` calls; any
-    split of the input gives bit-identical output.  The mixer uses its own vectorised sin/cos
-    (within ~1 ulp of libm), the sections are evaluated with fused multiply-adds: the result
-    matches :func:`reference_chain` to ~1e-13 relative, not bit for bit.
+    State (filter state, the mixed samples of the unfinished output group and the decimation
+    phase) is carried across :meth:`process` calls; any split of the input gives bit-identical
+    output.  The mixer uses its own vectorised sin/cos (within ~1 ulp of libm) and the low-pass
+    is evaluated in its state-space form once per output group (exact, dot products): the
+    result matches :func:`reference_chain` to ~1e-12 relative, not bit for bit.
     """
 
     def __init__(self, fs_hz: float, cutoff_hz: float = 5.0, order: int = 4,
@@ -90,7 +92,10 @@ class PhaseDemodulator:
             raise ValueError(f"amp_floor must be >= 0, got {amp_floor}")
         self.amp_floor = float(amp_floor)
         self.sos = lowpass_sos(cutoff_hz, order, fs_hz)
-        self._zi = np.zeros((4, self.sos.shape[0], 2))
+        self._blocks = decimating_blocks(self.sos, self.decimation)
+        n_state = self._blocks[3].shape[0]
+        self._x = np.zeros((4, n_state))
+        self._pend = np.zeros((4, self.decimation))
         self._count = np.zeros(1, dtype=np.int64)
         self.n_in = 0
 
@@ -101,7 +106,8 @@ class PhaseDemodulator:
 
     def reset(self) -> None:
         """Zero the filter state and restart the decimation count."""
-        self._zi[...] = 0.0
+        self._x[...] = 0.0
+        self._pend[...] = 0.0
         self._count[0] = 0
         self.n_in = 0
 
@@ -129,12 +135,68 @@ class PhaseDemodulator:
         out_a = np.empty(m, np.complex128)
         out_b = np.empty(m, np.complex128)
         out_d = np.empty(m)
-        got = _kernels.demod_chunk(a, b, theta, self.sos, self._zi, self._count,
-                                   self.decimation, out_a, out_b, out_d,
-                                   self.amp_floor * self.amp_floor)
+        got = _kernels.demod_chunk(a, b, theta, *self._blocks, self._x, self._pend, self._count,
+                                   out_a, out_b, out_d, self.amp_floor * self.amp_floor)
         assert got == m
         self.n_in += a.shape[0]
         return DemodResult(out_a, out_b, out_d)
+
+
+def sos_state_space(sos) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """State space (A, B, C, D) of an SOS cascade whose state is the sections' DF-II-transposed
+    state ``[z₀, z₁]`` per section, in order.
+
+    A section ``y = b0·v + z₀``, ``z₀ ← b1·v − a1·y + z₁``, ``z₁ ← b2·v − a2·y`` is
+    ``A_s = [[−a1, 1], [−a2, 0]]``, ``B_s = [b1 − a1·b0, b2 − a2·b0]``, ``C_s = [1, 0]``,
+    ``D_s = b0``; a cascade feeds each section's output to the next.
+    """
+    sos = np.asarray(sos, dtype=float)
+    ns = 2 * sos.shape[0]
+    A = np.zeros((ns, ns))
+    B = np.zeros(ns)
+    C = np.zeros(ns)
+    D = 1.0
+    for s, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+        i = 2 * s
+        As = np.array([[-a1, 1.0], [-a2, 0.0]])
+        Bs = np.array([b1 - a1 * b0, b2 - a2 * b0])
+        # this section's input is the cascade's output so far: C·x + D·v
+        A[i:i + 2, :i] = np.outer(Bs, C[:i])
+        A[i:i + 2, i:i + 2] = As
+        B[i:i + 2] = Bs * D
+        C = b0 * C
+        C[i] = 1.0
+        D = b0 * D
+    return A, B, C, D
+
+
+def decimating_blocks(sos, decimation: int):
+    """The matrices of the low-pass evaluated once per ``decimation`` inputs (see
+    :func:`dsp._kernels.demod_chunk`): ``h`` (D,), ``G`` (n_state, D), ``C·A^{D−1}``, ``A^D``."""
+    # powers in extended precision (x87 long double where numpy has it), rounded once
+    A, B, C, Dd = (np.asarray(m, dtype=np.longdouble) for m in sos_state_space(sos))
+    D = int(decimation)
+    ns = A.shape[0]
+    powB = np.empty((D, ns), dtype=np.longdouble)  # A^j·B, j = 0 … D−1
+    v = B.copy()
+    for j in range(D):
+        powB[j] = v
+        v = A @ v
+    G = powB[::-1].T  # column j: A^{D−1−j}·B
+    h = np.empty(D, dtype=np.longdouble)
+    h[:D - 1] = powB[D - 2::-1] @ C if D > 1 else h[:0]
+    h[D - 1] = Dd
+    CA = C.copy()
+    AD = np.eye(ns, dtype=np.longdouble)
+    for _ in range(D - 1):
+        CA = CA @ A
+        AD = AD @ A
+    AD = AD @ A
+
+    def f64(m):
+        return np.ascontiguousarray(m, dtype=np.float64)
+
+    return f64(h), f64(G), f64(CA), f64(AD)
 
 
 def reference_chain(a, b, theta, fs_hz: float, cutoff_hz: float = 5.0, order: int = 4,
