@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal as ss
 
 from dsp import _kernels
 from dsp.filters import lowpass_sos
@@ -205,6 +204,8 @@ def reference_chain(a, b, theta, fs_hz: float, cutoff_hz: float = 5.0, order: in
 
     Same chain as :class:`PhaseDemodulator`; used by tests and as the benchmark baseline.
     """
+    import scipy.signal as ss
+
     a, b, theta = _check_inputs(a, b, theta)
     sos = lowpass_sos(cutoff_hz, order, fs_hz)
     c = np.cos(theta)

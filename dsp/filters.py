@@ -10,7 +10,6 @@ Examples
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal as ss
 
 from dsp import _kernels
 
@@ -43,7 +42,38 @@ def lowpass_sos(cutoff_hz: float, order: int, fs_hz: float) -> np.ndarray:
         scipy's layout, ``a0 == 1`` in every section.
     """
     _check_lowpass(cutoff_hz, order, fs_hz)
-    return ss.butter(int(order), cutoff_hz, btype="low", fs=fs_hz, output="sos")
+    return _butter_lowpass_sos(int(order), float(cutoff_hz), float(fs_hz))
+
+
+def _butter_lowpass_sos(N: int, fc: float, fs: float) -> np.ndarray:
+    """Butterworth low-pass by the bilinear transform with pre-warping, as second-order
+    sections (numpy only, so that a meter run need not import scipy.signal).
+
+    Analog poles ``ω_w·e^{iπ(2k+N+1)/(2N)}`` (ω_w = 2·fs·tan(π·fc/fs)), mapped by
+    ``z = (2fs + s)/(2fs − s)``; all N zeros at z = −1; unity gain at DC.  Sections: a real pole
+    (odd N) first, then the conjugate pairs from the farthest from the unit circle to the
+    nearest, the gain in the first section — the layout of ``scipy.signal.butter(...,
+    output="sos")`` for fc < fs/4 (above, scipy may pair the single zero differently: the same
+    filter).
+    """
+    k = np.arange(N)
+    warped = 2.0 * fs * np.tan(np.pi * fc / fs)
+    p = warped * np.exp(1j * np.pi * (2 * k + N + 1) / (2 * N))  # left half plane
+    fs2 = 2.0 * fs
+    pz = (fs2 + p) / (fs2 - p)
+    gain = float(np.real(warped**N / np.prod(fs2 - p)))
+    pairs = pz[:N // 2]  # upper half plane: one of each conjugate pair
+    pairs = pairs[np.argsort(np.abs(1.0 - np.abs(pairs)))[::-1]]
+    secs = []
+    if N % 2:
+        secs.append([1.0, 2.0, 1.0, 1.0, -pz[N // 2].real, 0.0])
+    for q in pairs:
+        secs.append([1.0, 2.0, 1.0, 1.0, -2.0 * q.real, abs(q) ** 2])
+    sos = np.array(secs)
+    if N % 2:  # N zeros: the last section gets one
+        sos[-1, :3] = [1.0, 1.0, 0.0]
+    sos[0, :3] *= gain
+    return sos
 
 
 def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.ndarray:
@@ -52,6 +82,8 @@ def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.nda
     ``f_hz`` may be negative (the response is Hermitian); for the frequency-domain model of the
     demodulation use ``|lowpass_response(abs(f - f3), ...)|``.
     """
+    import scipy.signal as ss
+
     sos = lowpass_sos(cutoff_hz, order, fs_hz)
     f = np.asarray(f_hz, dtype=float)
     _, h = ss.sosfreqz(sos, worN=np.abs(f).ravel(), fs=fs_hz)
@@ -131,6 +163,8 @@ def step_rise_time_10_90(sos, fs_hz: float) -> float:
     The step response is simulated until it has settled (or 2²² samples), and the two crossings
     are located by linear interpolation between samples.
     """
+    import scipy.signal as ss
+
     sos = check_sos(sos)
     dc = float(np.prod(sos[:, :3].sum(axis=1) / sos[:, 3:].sum(axis=1)))
     if not np.isfinite(dc) or dc == 0:

@@ -26,8 +26,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.fft as sfft
-import scipy.signal as ss
 
 from dsp import _kernels
 from dsp.blocks import gaussian_state
@@ -52,6 +50,9 @@ class _FirNoise:
     """Gaussian white noise (unit variance) through FIR ``h``, streamed by overlap-save."""
 
     def __init__(self, h, seed, block=None):
+        import scipy.fft as sfft
+
+        self._fft = sfft
         self.h = np.asarray(h, dtype=float)
         self.seed = seed
         nt = self.h.shape[0]
@@ -68,7 +69,7 @@ class _FirNoise:
     def _next_block(self):
         w = self._rng.standard_normal(self.block)
         seg = np.concatenate([self._hist, w])
-        y = sfft.irfft(sfft.rfft(seg, self.nfft) * self._H, self.nfft)
+        y = self._fft.irfft(self._fft.rfft(seg, self.nfft) * self._H, self.nfft)
         nt1 = self.h.shape[0] - 1
         self._hist = seg[seg.shape[0] - nt1:] if nt1 else np.empty(0)
         return y[nt1:nt1 + self.block]
@@ -100,6 +101,9 @@ class _SpectralNoise:
     """
 
     def __init__(self, amp, nfft, overlap, seed):
+        import scipy.fft as sfft
+
+        self._irfft = sfft.irfft
         self.nfft = int(nfft)
         self.overlap = int(overlap)
         self.hop = self.nfft - self.overlap
@@ -120,7 +124,7 @@ class _SpectralNoise:
 
     def _block(self):
         _kernels.random_spectrum(self._rng, self._amp, self._idx, self._spec)
-        g = sfft.irfft(self._spec, self.nfft)
+        g = self._irfft(self._spec, self.nfft)
         L = self.overlap
         g[:L] *= self._up
         g[self.hop:] *= self._down
@@ -246,6 +250,8 @@ class PsdNoise:
         grid = np.linspace(0.0, nyq, nfreqs)
         target = self._on_grid(f, p, grid)
         gain = np.sqrt(target * self.fs_hz / 2.0)
+        import scipy.signal as ss
+
         h = ss.firwin2(self.numtaps, grid, gain, nfreqs=nfreqs, fs=self.fs_hz)
         self.target_variance = float(np.trapezoid(target, grid))
         if normalize:
@@ -367,6 +373,8 @@ class Multisine:
         self._pos = 0
 
     def _synth(self, ph):
+        import scipy.fft as sfft
+
         N = self.period_samples
         spec = np.zeros(N // 2 + 1, complex)
         spec[self._k] = self.amplitudes * np.exp(1j * ph) * (N / 2.0)
@@ -377,6 +385,8 @@ class Multisine:
         # clipped signal at the tone bins (amplitudes restored), repeat; keep the best.
         if iters <= 0 or self.amplitudes.size < 2:
             return ph
+        import scipy.fft as sfft
+
         x = self._synth(ph)
         lim = 1.4 * np.sqrt(np.mean(x * x))
         best, best_cf = ph, crest_factor(x)

@@ -1,8 +1,9 @@
 """vmeter benchmarks, measured side by side in one run (``tools/bench [--json] [--quick]``).
 
-The machine is shared and noisy: every comparison times both sides interleaved, several times,
-and reports medians and their ratio.  Nothing here asserts a time; the targets are printed beside
-the numbers.
+The machine is shared and noisy: every comparison times both sides interleaved, ≥ 5 times, and
+reports for each figure the median over the repeats with ``<key>_min`` and ``<key>_max`` beside
+it (a ratio is formed per repeat, from the two sides timed next to each other), plus the machine
+load.  Nothing here asserts a time; the targets are printed beside the numbers.
 """
 
 from __future__ import annotations
@@ -24,16 +25,27 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 
-def _interleaved(fns: dict, repeats: int) -> dict:
-    """Median time of each function, run in turn ``repeats`` times.  A function that returns a
-    float reports its own time (set-up outside its clock)."""
+def _interleaved_all(fns: dict, repeats: int) -> dict:
+    """Times of each function, run in turn ``repeats`` times (lists, in repeat order).  A
+    function that returns a float reports its own time (set-up outside its clock)."""
     times = {k: [] for k in fns}
     for _ in range(repeats):
         for k, fn in fns.items():
             t = time.perf_counter()
             r = fn()
             times[k].append(r if isinstance(r, float) else time.perf_counter() - t)
-    return {k: statistics.median(v) for k, v in times.items()}
+    return times
+
+
+def _interleaved(fns: dict, repeats: int) -> dict:
+    """Median time of each function, run in turn ``repeats`` times."""
+    return {k: statistics.median(v) for k, v in _interleaved_all(fns, repeats).items()}
+
+
+def _spread(key: str, values) -> dict:
+    """``{key: median, key_min: min, key_max: max}`` of per-repeat values."""
+    v = [float(x) for x in values]
+    return {key: statistics.median(v), f"{key}_min": min(v), f"{key}_max": max(v)}
 
 
 def bench_plant(seconds: float = 2.0, repeats: int = 5) -> dict:
@@ -55,14 +67,15 @@ def bench_plant(seconds: float = 2.0, repeats: int = 5) -> dict:
     plant.set_flow(1e-4)
     plant.run_open_loop(u[:100])  # compile / load cache
     n_ref = min(n, int(0.5 * fs))  # dlsim is slow: time a shorter run, compare per sample
-    t = _interleaved({
+    t = _interleaved_all({
         "kernel": lambda: plant.run_open_loop(u),
         "dlsim": lambda: scipy.signal.dlsim((Ad, Bd, Cd, Dd, 1 / fs), u[:n_ref]),
     }, repeats)
-    k_ns = t["kernel"] / n * 1e9
-    r_ns = t["dlsim"] / n_ref * 1e9
-    return {"plant_kernel_ns_per_sample": k_ns, "dlsim_ns_per_sample": r_ns,
-            "plant_speedup_vs_dlsim": r_ns / k_ns}
+    k_ns = [x / n * 1e9 for x in t["kernel"]]
+    r_ns = [x / n_ref * 1e9 for x in t["dlsim"]]
+    return {**_spread("plant_kernel_ns_per_sample", k_ns),
+            **_spread("dlsim_ns_per_sample", r_ns),
+            **_spread("plant_speedup_vs_dlsim", [r / k for r, k in zip(r_ns, k_ns)])}
 
 
 _MODEL = {}
@@ -77,12 +90,10 @@ def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True):
     from vmeter import analysis
     from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
     from vmeter.instrument.run import PsdCasing, SignalCasing
-    from vmeter.model import build_model, default_design
+    from vmeter.model import default_design
 
     d = default_design()
-    if "m" not in _MODEL:
-        _MODEL["m"] = build_model(d)
-    meter = VirtualMeter(d, MeterConfig(seed=1), model=_MODEL["m"])
+    meter = VirtualMeter(d, MeterConfig(seed=1), model=_model())
     casing = None
     if psd_rms:
         f, p = analysis.flat_psd(psd_rms)
@@ -135,7 +146,7 @@ def bench_meter(seconds: float = 60.0, repeats: int = 5) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
         _meter_run(1.0, path)
-        t = _interleaved({
+        t = _interleaved_all({
             "still": lambda: _meter_run(seconds, psd_rms=0.0),
             "shaken": lambda: _meter_run(seconds),
             "shaken_generated": lambda: _meter_run(seconds, pregenerate=False),
@@ -143,11 +154,14 @@ def bench_meter(seconds: float = 60.0, repeats: int = 5) -> dict:
         }, repeats)
         size = path.stat().st_size
     return {
-        "meter_realtime_factor": seconds / t["shaken"],
-        "meter_realtime_factor_still_casing": seconds / t["still"],
-        "meter_realtime_factor_with_psd_generator": seconds / t["shaken_generated"],
-        "meter_realtime_factor_recording": seconds / t["shaken_recorded"],
-        "recording_slowdown": t["shaken_recorded"] / t["shaken"] - 1.0,
+        **_spread("meter_realtime_factor", [seconds / x for x in t["shaken"]]),
+        **_spread("meter_realtime_factor_still_casing", [seconds / x for x in t["still"]]),
+        **_spread("meter_realtime_factor_with_psd_generator",
+                  [seconds / x for x in t["shaken_generated"]]),
+        **_spread("meter_realtime_factor_recording", [seconds / x for x in t["shaken_recorded"]]),
+        # per repeat: the recorded run against the same run unrecorded, timed next to it
+        **_spread("recording_slowdown",
+                  [r / b - 1.0 for r, b in zip(t["shaken_recorded"], t["shaken"])]),
         "recording_mb_per_s_of_data": size / seconds / 1e6,
     }
 
@@ -165,29 +179,81 @@ print(kb / 1024)
 """
 
 
-def bench_rss(durations=(60.0, 600.0)) -> dict:
-    """Peak RSS of whole runs in fresh processes (chunked: must not grow with the duration)."""
+def bench_rss(durations=(60.0, 600.0), repeats: int = 5) -> dict:
+    """Peak RSS of whole runs (PSD casing generated in the loop) in fresh processes, the
+    durations interleaved (chunked: must not grow with the duration)."""
+    vals = {s: [] for s in durations}
+    for _ in range(repeats):
+        for s in durations:
+            code = _RSS_SNIPPET.format(tools=str(ROOT / "tools"), seconds=s)
+            r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                               check=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+            vals[s].append(float(r.stdout.strip().splitlines()[-1]))
     out = {}
-    for s in durations:
-        code = _RSS_SNIPPET.format(tools=str(ROOT / "tools"), seconds=s)
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                           check=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
-        out[f"peak_rss_mb_{int(s)}s"] = float(r.stdout.strip().splitlines()[-1])
+    for s, v in vals.items():
+        out.update(_spread(f"peak_rss_mb_{int(s)}s", v))
     return out
 
 
+def _vmeter_cmd() -> list[str]:
+    return [sys.executable, "-m", "vmeter.cli"]
+
+
+def bench_warm_start(repeats: int = 5) -> dict:
+    """``vmeter run --duration 1 --no-record`` as a whole process (numba cache warm)."""
+    cmd = _vmeter_cmd() + ["run", "--duration", "1", "--no-record"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=ROOT)  # warm the caches
+
+    def once():
+        t = time.perf_counter()
+        subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=ROOT)
+        return time.perf_counter() - t
+
+    return _spread("warm_start_s", [once() for _ in range(repeats)])
+
+
 def bench_cold_start() -> dict:
-    """A fresh process building and running a meter: with the numba cache warm, and cold."""
+    """A fresh process building and running a meter with the numba cache empty."""
     code = ("import time; t=time.perf_counter(); import sys; sys.path.insert(0, %r); "
             "from bench import _meter_run; _meter_run(0.5); print(time.perf_counter()-t)"
             % str(ROOT / "tools"))
-    warm = float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                                check=True).stdout.split()[-1])
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "NUMBA_CACHE_DIR": tmp}
         cold = float(subprocess.run([sys.executable, "-c", code], capture_output=True,
                                     text=True, check=True, env=env).stdout.split()[-1])
-    return {"cold_start_s": cold, "warm_start_s": warm}
+    return {"cold_start_s": cold}
+
+
+def bench_ensemble(seconds: float = 20.0, n_seeds: int = 4, repeats: int = 5) -> dict:
+    """Throughput of an ensemble (``vmeter run --seeds``) on 2 worker threads against 1, the
+    two timed in turn; PSD casing generated in the loop, as users run it."""
+    from vmeter import analysis
+    from vmeter.instrument.run import simulate_ensemble
+    from vmeter.model import default_design
+
+    d = default_design()
+    m = _model()
+    psd = analysis.flat_psd(0.1492)
+
+    def run(workers):
+        return simulate_ensemble(d, seconds, 0.0, psd=psd, seeds=range(n_seeds),
+                                 workers=workers, model=m).wall_s
+
+    run(2)  # warm-up
+    t = _interleaved_all({1: lambda: run(1), 2: lambda: run(2)}, repeats)
+    return {**_spread("ensemble_speedup_2_workers", [a / b for a, b in zip(t[1], t[2])]),
+            **_spread("ensemble_realtime_factor_2_workers",
+                      [n_seeds * seconds / b for b in t[2]]),
+            "ensemble_seeds": n_seeds, "ensemble_seconds_per_seed": seconds}
+
+
+def _model():
+    from vmeter.model import build_model, default_design
+
+    if "m" not in _MODEL:
+        _MODEL["m"] = build_model(default_design())
+    return _MODEL["m"]
 
 
 def main(argv=None) -> int:
@@ -198,12 +264,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     q = args.quick
     rep = 3 if q else 5
-    res: dict = {"machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}}
+    res: dict = {"machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0],
+                             "repeats": rep, "load_avg_1min_per_step": {}}}
 
     def step(name, fn):
         print(f"[bench] {name} ...", file=sys.stderr, flush=True)
         t = time.perf_counter()
         res.update(fn())
+        res["machine"]["load_avg_1min_per_step"][name] = os.getloadavg()[0]
         print(f"[bench] {name} done in {time.perf_counter() - t:.1f} s", file=sys.stderr)
 
     from bench_model import bench_model
@@ -214,10 +282,13 @@ def main(argv=None) -> int:
 
     step("demod", lambda: {f"demod_{k}" if not k.startswith("demod") else k: v
                            for k, v in bench_demod(20.0 if q else 60.0, repeats=rep).items()})
-    res["demod_speedup_vs_sosfilt"] = res.get("demod_speedup")
+    for suffix in ("", "_min", "_max"):
+        res["demod_speedup_vs_sosfilt" + suffix] = res.get("demod_speedup" + suffix)
     step("meter", lambda: bench_meter(10.0 if q else 60.0, rep))
+    step("ensemble", lambda: bench_ensemble(5.0 if q else 20.0, 4, rep))
     step("read", lambda: bench_read(10.0 if q else 60.0, rep))
-    step("rss", lambda: bench_rss((60.0, 120.0) if q else (60.0, 600.0)))
+    step("rss", lambda: bench_rss((60.0, 120.0) if q else (60.0, 600.0), rep))
+    step("warm start", lambda: bench_warm_start(rep))
     step("cold start", bench_cold_start)
     from bench_recording import bench_read_write
 
@@ -238,17 +309,18 @@ def main(argv=None) -> int:
 TARGETS = [
     ("build_model_s", "build default model (FE + reduction)", "s", "< 2 s"),
     ("eq16_10k_s", "Eq 16 on 10^4 frequencies", "s", "< 0.02 s"),
-    ("meter_realtime_factor", "whole meter, shaken casing, 12 modes, 10 kHz", "x real time", ">= 1000"),
+    ("meter_realtime_factor_with_psd_generator", "whole meter + PSD casing generator (as run)", "x real time", ">= 2500"),
+    ("meter_realtime_factor", "whole meter, shaken casing pregenerated", "x real time", ""),
     ("meter_realtime_factor_still_casing", "whole meter, still casing", "x real time", ""),
-    ("meter_realtime_factor_with_psd_generator", "whole meter + PSD casing generator", "x real time", ""),
-    ("plant_speedup_vs_dlsim", "plant kernel vs scipy.signal.dlsim", "x", ">= 50"),
-    ("demod_speedup_vs_sosfilt", "demod kernel vs numpy mix + sosfilt", "x", ">= 5"),
+    ("plant_speedup_vs_dlsim", "plant kernel vs scipy.signal.dlsim", "x", ">= 200"),
+    ("demod_speedup_vs_sosfilt", "demod kernel vs numpy mix + sosfilt", "x", ">= 10"),
+    ("ensemble_speedup_2_workers", "ensemble (--seeds), 2 workers vs 1", "x", ">= 1.8"),
     ("peak_rss_mb_60s", "peak RSS, 60 s run", "MB", ""),
     ("peak_rss_mb_600s", "peak RSS, 600 s run", "MB", "< 300, flat"),
     ("peak_rss_mb_120s", "peak RSS, 120 s run", "MB", ""),
     ("cold_start_s", "fresh process, numba cache empty", "s", ""),
-    ("warm_start_s", "fresh process, numba cache warm", "s", ""),
-    ("recording_slowdown", "full-rate MCAP recording slows a run by", "fraction", "<= 0.25"),
+    ("warm_start_s", "vmeter run --duration 1 --no-record, whole process", "s", "<= 0.7"),
+    ("recording_slowdown", "full-rate MCAP recording slows a run by", "fraction", "<= 0.15"),
     ("write_samples_per_s", "MCAP write", "samples/s", ""),
     ("read_samples_per_s", "MCAP read back, synthetic 1000-sample blocks", "samples/s", ""),
     ("read_samples_per_s_real", "MCAP read back, a real 60 s recording (all topics)", "samples/s", ">= 5e6"),
@@ -257,12 +329,14 @@ TARGETS = [
 
 
 def _print_table(res: dict) -> None:
-    print(f"{'measure':52s} {'value':>12s}  {'unit':12s} target")
+    print(f"{'measure':52s} {'median':>10s} {'min–max':>19s}  {'unit':12s} target")
     for key, label, unit, target in TARGETS:
         if key in res and res[key] is not None:
             v = res[key]
             s = f"{v:.3g}" if isinstance(v, float) else str(v)
-            print(f"{label:52s} {s:>12s}  {unit:12s} {target}")
+            lo, hi = res.get(f"{key}_min"), res.get(f"{key}_max")
+            rng = f"{lo:.3g}–{hi:.3g}" if lo is not None and hi is not None else ""
+            print(f"{label:52s} {s:>10s} {rng:>19s}  {unit:12s} {target}")
     m = res["machine"]
     print(f"\n{m['cpus']} CPUs, load average {m['load_avg_1min']:.2f} at start, "
           f"{m['load_avg_1min_end']:.2f} at end")

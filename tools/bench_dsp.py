@@ -32,7 +32,8 @@ def bench_demod(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int = 5,
     -------
     dict
         ``n_samples``, ``fused_s``, ``reference_s`` (median wall times of one pass),
-        ``fused_ns_per_sample``, ``reference_ns_per_sample``, ``speedup`` (reference / fused),
+        ``fused_ns_per_sample``, ``reference_ns_per_sample``, ``speedup`` (median over the
+        repeats of reference / fused, timed next to each other; ``speedup_min``/``_max``),
         ``realtime_factor_fused`` (signal seconds per wall second) and ``max_abs_dphi_diff``.
     """
     n = int(round(seconds * fs_hz))
@@ -59,13 +60,16 @@ def bench_demod(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int = 5,
         t_f.append(median_time(fused, 1))
         t_r.append(median_time(ref, 1))
     tf, tr = float(np.median(t_f)), float(np.median(t_r))
+    ratios = [r / f for r, f in zip(t_r, t_f)]  # per repeat, the two timed next to each other
     return {
+        "speedup_min": float(np.min(ratios)),
+        "speedup_max": float(np.max(ratios)),
         "n_samples": n,
         "fused_s": tf,
         "reference_s": tr,
         "fused_ns_per_sample": tf / n * 1e9,
         "reference_ns_per_sample": tr / n * 1e9,
-        "speedup": tr / tf,
+        "speedup": float(np.median(ratios)),
         "realtime_factor_fused": seconds / tf,
         "max_abs_dphi_diff": float(np.max(np.abs(out["fused"].dphi - out["ref"].dphi))),
     }

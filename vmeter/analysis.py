@@ -17,8 +17,6 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
-import scipy.signal
 
 from vmeter.instrument.block import AXES
 from vmeter.model.modal import INPUTS, OUTPUTS, ReducedModel
@@ -85,6 +83,8 @@ def actuation_frequency_hz(model: ReducedModel, mass_flow_kg_s: float = 0.0) -> 
 
     lo, hi = f0 * 0.97, f0 * 1.03
     try:
+        import scipy.optimize  # loaded on first use: a meter run need not import it at start
+
         return float(scipy.optimize.brentq(phase_err, lo, hi, xtol=1e-10))
     except ValueError:
         return f0
@@ -111,6 +111,8 @@ def sensitivity(model: ReducedModel, mass_flow_kg_s: float | None = None) -> flo
 
 def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.ndarray:
     """Complex response of the demodulator's Butterworth low-pass at (signed) baseband frequencies."""
+    import scipy.signal
+
     sos = scipy.signal.butter(order, cutoff_hz, fs=fs_hz, output="sos")
     f = np.asarray(f_hz, dtype=float)
     _, h = scipy.signal.sosfreqz(sos, worN=np.abs(f), fs=fs_hz)

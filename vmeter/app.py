@@ -151,6 +151,18 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     return result, meter, written
 
 
+def execute_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None,
+                     axis: str = "ay", first_seed: int = 0, n_seeds: int = 4,
+                     workers: int | None = None):
+    """``vmeter run --seeds N``: the run over seeds first_seed … first_seed + N − 1 on all
+    cores (:func:`vmeter.instrument.run.simulate_ensemble`); returns its EnsembleSummary."""
+    from vmeter.instrument.run import simulate_ensemble
+
+    seeds = range(int(first_seed), int(first_seed) + int(n_seeds))
+    return simulate_ensemble(design, duration_s, flow_kg_s, psd=psd, axis=axis, seeds=seeds,
+                             workers=workers)
+
+
 def save_npz(path: Path, result: RunResult, force: bool = False) -> None:
     """Output-rate series of a run as ``.npz``."""
     path = Path(path)

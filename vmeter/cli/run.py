@@ -21,7 +21,7 @@ def add_model_flags(p) -> None:
 
 
 def load_design_from_args(args):
-    from vmeter.model.design import load_design  # noqa: PLC0415
+    from vmeter.model.design import load_design
 
     d = load_design(args.design)
     if getattr(args, "fluid", None):
@@ -51,7 +51,7 @@ def view_options(args) -> dict:
 
 
 def register(subparsers) -> None:
-    from vmeter.cli.view import add_view_flags  # noqa: PLC0415
+    from vmeter.cli.view import add_view_flags
 
     p = subparsers.add_parser(
         "run", help="run the virtual meter in the time domain",
@@ -67,6 +67,11 @@ def register(subparsers) -> None:
     p.add_argument("--axis", default="ay", choices=["ax", "ay", "az", "rx", "ry", "rz"],
                    help="casing direction of the --psd excitation (default ay)")
     p.add_argument("--seed", type=int, default=0, help="random seed (noise, excitation)")
+    p.add_argument("--seeds", metavar="N", type=int, default=None,
+                   help="run an ensemble of N seeds (--seed, --seed+1, ...) on all cores and print "
+                        "the distribution of the RMS error (nothing is recorded)")
+    p.add_argument("--workers", metavar="N", type=int, default=None,
+                   help="cores for --seeds (default: all this process may use)")
     p.add_argument("--realtime", action="store_true", help="pace the run to the wall clock")
     p.add_argument("--out", metavar="FILE.npz", type=Path,
                    help="write the output-rate series (reading, dphi, drive) to a .npz file")
@@ -77,20 +82,26 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    import math  # noqa: PLC0415
+    import math
 
-    from vmeter.app import RunRequest, execute_run, save_npz  # noqa: PLC0415
+    from vmeter.app import RunRequest, execute_run, save_npz
 
     if not (args.duration > 0 and math.isfinite(args.duration)):
         raise VmeterError(f"--duration {args.duration}: must be a positive number of seconds")
     if args.out is not None and args.out.exists() and not args.force:
         raise VmeterError(f"--out {args.out}: exists; refusing to overwrite it (use --force)")
+    if args.seeds is not None:
+        _check_ensemble_args(args)
+    elif args.workers is not None:
+        raise VmeterError("--workers goes with --seeds")
     design = load_design_from_args(args)
     psd = None
     if args.psd is not None:
-        from vmeter.psdfile import read_psd_csv  # noqa: PLC0415
+        from vmeter.psdfile import read_psd_csv
 
         psd = read_psd_csv(args.psd)
+    if args.seeds is not None:
+        return _run_ensemble(args, design, psd)
     live = bool(args.live or args.connect or args.spawn)
     req = RunRequest(
         design=design, duration_s=args.duration, flow_kg_s=design.flow.mass_flow_kg_s,
@@ -121,4 +132,41 @@ def _run(args) -> int:
     print(f"  speed            {s.realtime_factor:.0f}x real time")
     for k, v in written.items():
         print(f"  wrote {k:5s}      {v}")
+    return 0
+
+
+def _check_ensemble_args(args) -> None:
+    if args.seeds < 1:
+        raise VmeterError(f"--seeds {args.seeds}: must be >= 1")
+    if args.workers is not None and args.workers < 1:
+        raise VmeterError(f"--workers {args.workers}: must be >= 1")
+    clash = [flag for flag, on in (("--record", args.record), ("--out", args.out),
+                                   ("--realtime", args.realtime), ("--live", args.live),
+                                   ("--connect", args.connect), ("--spawn", args.spawn),
+                                   ("--save", args.save)) if on]
+    if clash:
+        raise VmeterError(f"--seeds runs an ensemble without recording or views; drop {clash[0]}")
+
+
+def _run_ensemble(args, design, psd) -> int:
+    from vmeter.app import execute_ensemble
+
+    e = execute_ensemble(design, args.duration, design.flow.mass_flow_kg_s, psd=psd,
+                         axis=args.axis, first_seed=args.seed, n_seeds=args.seeds,
+                         workers=args.workers)
+    st = e.stats("rms_error_kg_s")
+    if args.json:
+        print(dumps_json(e.as_dict()))
+        return 0
+    n = len(e.seeds)
+    print(f"virtual meter ensemble: {design.name}, {design.fluid.name}, {n} seeds "
+          f"({e.seeds[0]}..{e.seeds[-1]}) x {e.duration_s:g} s on {e.workers} "
+          f"{'core' if e.workers == 1 else 'cores'}")
+    print(f"  true flow        {e.flow_true_kg_s:.6g} kg/s  (statistics after {e.settle_s:g} s)")
+    print(f"  RMS error        mean {st['mean']:.4g} kg/s, std {st['std']:.3g} kg/s over seeds "
+          f"({st['mean'] * 3.6e6:.4g} ± {st['std'] * 3.6e6:.3g} g/h)")
+    print(f"                   median {st['median']:.4g}, min {st['min']:.4g}, max {st['max']:.4g} kg/s")
+    dp = e.stats("dphi_rms_rad")
+    print(f"  RMS dphi         mean {dp['mean'] * 1e3:.4g} mrad, std {dp['std'] * 1e3:.3g} mrad")
+    print(f"  speed            {e.realtime_factor:.0f}x real time (all runs, wall clock)")
     return 0

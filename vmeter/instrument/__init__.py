@@ -4,7 +4,8 @@ The heavy parts (numba kernels, scipy) load on first use, so importing the light
 :mod:`vmeter.instrument.block` (the MeterBlock contract) stays cheap for the command line.
 """
 
-__all__ = ["MeterConfig", "RunSummary", "VirtualMeter", "run_meter", "simulate"]
+__all__ = ["EnsembleSummary", "MeterConfig", "RunSummary", "VirtualMeter", "run_meter",
+           "simulate", "simulate_ensemble"]
 
 _WHERE = {
     "MeterConfig": "vmeter.instrument.meter",
@@ -12,12 +13,14 @@ _WHERE = {
     "VirtualMeter": "vmeter.instrument.meter",
     "run_meter": "vmeter.instrument.run",
     "simulate": "vmeter.instrument.run",
+    "simulate_ensemble": "vmeter.instrument.run",
+    "EnsembleSummary": "vmeter.instrument.run",
 }
 
 
 def __getattr__(name):
     if name in _WHERE:
-        import importlib  # noqa: PLC0415
+        import importlib
 
         return getattr(importlib.import_module(_WHERE[name]), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -151,22 +151,33 @@ def plant_open_loop(lr, li, gr, gi, cr, ci, xr, xi, u, y):
     n = lr.shape[0]
     n_in = gr.shape[0]
     n_out = cr.shape[0]
+    pr = np.empty(n)  # this sample's input, projected: Σ_j γ_j·u[k, j]
+    pi = np.empty(n)
     for k in range(u.shape[0]):
+        uk = u[k]
+        yk = y[k]
+        u0 = uk[0]
+        g0r, g0i = gr[0], gi[0]
+        for i in range(n):
+            pr[i] = g0r[i] * u0
+            pi[i] = g0i[i] * u0
+        for j in range(1, n_in):  # rows as 1-D arrays
+            uj = uk[j]
+            gjr, gji = gr[j], gi[j]
+            for i in range(n):
+                pr[i] += gjr[i] * uj
+                pi[i] += gji[i] * uj
         for o in range(n_out):
+            cor, coi = cr[o], ci[o]
             acc = 0.0
             for i in range(n):
-                acc += cr[o, i] * xr[i] - ci[o, i] * xi[i]
-            y[k, o] = 2.0 * acc
+                acc += cor[i] * xr[i] - coi[i] * xi[i]
+            yk[o] = 2.0 * acc
         for i in range(n):
-            a = lr[i] * xr[i] - li[i] * xi[i]
-            b = lr[i] * xi[i] + li[i] * xr[i]
-            xr[i] = a
-            xi[i] = b
-        for j in range(n_in):
-            uj = u[k, j]
-            for i in range(n):
-                xr[i] += gr[j, i] * uj
-                xi[i] += gi[j, i] * uj
+            r = xr[i]
+            m = xi[i]
+            xr[i] = lr[i] * r - li[i] * m + pr[i]
+            xi[i] = lr[i] * m + li[i] * r + pi[i]
 
 
 @njit(cache=True, fastmath=True, nogil=True)
@@ -373,7 +384,7 @@ def init_drive_state(freq_hz: float, dt: float) -> np.ndarray:
     return st
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def all_finite(x):
     """True when no element of the (C-contiguous) array is NaN or ±Inf."""
     v = x.reshape(-1)
@@ -386,7 +397,7 @@ def all_finite(x):
 _EXP_MASK = np.uint64(0x7FF0000000000000)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def scan_casing(x):
     """One pass over a C-contiguous casing chunk (n, 6): (all finite?, indices of the columns
     that move).

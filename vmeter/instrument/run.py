@@ -9,6 +9,7 @@ length beyond 100 Hz × a few floats.  :func:`simulate` is the one-call form.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -16,7 +17,6 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from dsp.generators import PsdNoise
 from vmeter.errors import InputDataError
 from vmeter.instrument.block import AXES, MeterBlock
 from vmeter.instrument.meter import MeterConfig, RunSummary, VirtualMeter, settle_time_s
@@ -60,6 +60,8 @@ class PsdCasing:
     def __init__(self, f_hz, psd, fs_hz: float, axis: str = "ay", seed: int = 0):
         if axis not in AXES:
             raise InputDataError(f"unknown axis {axis!r} (use one of {', '.join(AXES)})")
+        from dsp.generators import PsdNoise  # scipy.fft: only when the casing is shaken
+
         try:
             self._gen = PsdNoise(f_hz, psd, fs_hz, seed=np.random.SeedSequence([seed, 1]))
         except ValueError as exc:
@@ -146,7 +148,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         progress = sys.stderr.isatty() and duration_s >= 20
     bar = None
     if progress:
-        from tqdm import tqdm  # noqa: PLC0415
+        from tqdm import tqdm
 
         bar = tqdm(total=round(duration_s, 3), unit="s", desc="virtual meter", file=sys.stderr,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s sim [{elapsed}<{remaining}]")
@@ -241,3 +243,108 @@ def simulate(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None
     if psd is not None:
         casing = PsdCasing(psd[0], psd[1], meter.fs_hz, axis=axis, seed=seed)
     return run_meter(meter, duration_s, flow_kg_s=flow_kg_s, casing=casing, **kwargs).summary
+
+
+@dataclass(frozen=True)
+class EnsembleSummary:
+    """The distribution of a run's figures over seeds (what ``vmeter run --seeds N`` prints).
+
+    Attributes
+    ----------
+    seeds : tuple of int
+    rms_error_kg_s, dphi_rms_rad, reading_mean_kg_s : tuple of float
+        Per seed, in the order of ``seeds``.
+    workers : int
+        Threads the runs were spread over.
+    wall_s : float
+        Wall time of the whole ensemble.
+    """
+
+    seeds: tuple[int, ...]
+    rms_error_kg_s: tuple[float, ...]
+    dphi_rms_rad: tuple[float, ...]
+    reading_mean_kg_s: tuple[float, ...]
+    flow_true_kg_s: float
+    duration_s: float
+    settle_s: float
+    sensitivity_rad_s_kg: float
+    workers: int
+    wall_s: float
+
+    def stats(self, key: str = "rms_error_kg_s") -> dict:
+        """Mean, sample standard deviation, min, median and max of a per-seed figure."""
+        v = np.asarray(getattr(self, key), dtype=float)
+        return {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if v.size > 1 else 0.0,
+                "min": float(np.min(v)), "median": float(np.median(v)), "max": float(np.max(v))}
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds of all the runs per wall second."""
+        return len(self.seeds) * self.duration_s / self.wall_s if self.wall_s > 0 else math.inf
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["seeds"] = list(self.seeds)
+        for k in ("rms_error_kg_s", "dphi_rms_rad", "reading_mean_kg_s"):
+            d[k] = list(d[k])
+        d["rms_error_stats_kg_s"] = self.stats("rms_error_kg_s")
+        d["dphi_rms_stats_rad"] = self.stats("dphi_rms_rad")
+        d["realtime_factor"] = self.realtime_factor
+        return d
+
+
+def default_workers() -> int:
+    """The cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None,
+                      axis: str = "ay", seeds=(0, 1), workers: int | None = None,
+                      config: MeterConfig | None = None, model=None) -> EnsembleSummary:
+    """The same run over several seeds (sensor noise and casing excitation), on several cores.
+
+    Each seed is an independent :func:`simulate`; the runs share one model and go to a pool of
+    threads (the kernels release the GIL), so ``workers`` cores are busy.  Seed ``s`` gives the
+    same numbers as ``simulate(..., seed=s)`` alone, whatever ``workers`` is.
+    """
+    import concurrent.futures
+    import dataclasses
+
+    seeds = tuple(int(s) for s in seeds)
+    if not seeds:
+        raise InputDataError("an ensemble needs at least one seed")
+    workers = default_workers() if workers is None else int(workers)
+    if workers < 1:
+        raise InputDataError(f"workers must be >= 1, got {workers}")
+    if model is None:
+        from vmeter.model.modal import build_model
+
+        model = build_model(design)
+    base = config or MeterConfig()
+    # build the meters' shared parts once (model caches) before the threads start
+    VirtualMeter(design, base, model=model)
+
+    def one(seed):
+        cfg = dataclasses.replace(base, seed=seed)
+        return simulate(design, duration_s, flow_kg_s, psd=psd, axis=axis, seed=seed,
+                        config=cfg, model=model, progress=False)
+
+    t0 = time.perf_counter()
+    if workers == 1 or len(seeds) == 1:
+        res = [one(s) for s in seeds]
+    else:
+        with concurrent.futures.ThreadPoolExecutor(min(workers, len(seeds))) as ex:
+            res = list(ex.map(one, seeds))
+    wall = time.perf_counter() - t0
+    r0 = res[0]
+    return EnsembleSummary(
+        seeds=seeds, rms_error_kg_s=tuple(r.reading_rms_error_kg_s for r in res),
+        dphi_rms_rad=tuple(r.dphi_rms_rad for r in res),
+        reading_mean_kg_s=tuple(r.reading_mean_kg_s for r in res),
+        flow_true_kg_s=r0.flow_true_kg_s, duration_s=float(duration_s), settle_s=r0.settle_s,
+        sensitivity_rad_s_kg=r0.sensitivity_rad_s_kg, workers=min(workers, len(seeds)),
+        wall_s=wall,
+    )
