@@ -101,3 +101,32 @@ def test_json_output_is_strict():
                        "d": np.arange(2)})
     assert json.loads(text) == {"a": None, "b": [1.0, None], "c": 2.5, "d": [0, 1]}
     assert "NaN" not in text and "Infinity" not in text
+
+
+def test_run_seeds_prints_the_distribution_over_seeds(tmp_path):
+    psd = tmp_path / "psd.csv"
+    f = np.linspace(10, 500, 50)
+    write_psd_csv(psd, f, np.full(50, 0.1**2 / 490))
+    r = subprocess.run(VMETER + ["run", "--duration", "4", "--psd", str(psd), "--seeds", "3",
+                                 "--seed", "10", "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["seeds"] == [10, 11, 12] and len(d["rms_error_kg_s"]) == 3
+    v = np.array(d["rms_error_kg_s"])
+    st = d["rms_error_stats_kg_s"]
+    assert abs(st["mean"] - v.mean()) < 1e-18 and abs(st["std"] - v.std(ddof=1)) < 1e-18
+    assert len(set(d["rms_error_kg_s"])) == 3  # different seeds, different runs
+    assert not list(tmp_path.glob("*.mcap"))  # an ensemble records nothing
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["run", "--seeds", "0"], "--seeds"),
+    (["run", "--seeds", "2", "--record", "x.mcap"], "--record"),
+    (["run", "--seeds", "2", "--workers", "0"], "--workers"),
+    (["run", "--workers", "2", "--no-record"], "--workers"),
+])
+def test_run_seeds_bad_input_is_one_line_exit_2(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err

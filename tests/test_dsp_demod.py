@@ -105,3 +105,23 @@ def test_disturbance_near_carrier_is_attenuated_by_the_lowpass():
     amp = np.sqrt(2) * np.std(r.b[k].real)  # the phasor rotates at 20 Hz
     expected = 1e-3 * abs(lowpass_response(20.0, 5.0, 4, FS))
     assert abs(amp / expected - 1) < 0.02
+
+
+def test_sos_state_space_is_the_cascade():
+    """The state space of the SOS cascade (state = the sections' DF-II-transposed state)
+    reproduces scipy.signal.sosfilt sample by sample, final state included."""
+    from dsp.demod import sos_state_space
+    from dsp.filters import lowpass_sos
+    import scipy.signal as ss
+
+    sos = lowpass_sos(50.0, 5, 1000.0)
+    A, B, C, D = sos_state_space(sos)
+    x = np.random.default_rng(1).standard_normal(500)
+    y_ref, zf = ss.sosfilt(sos, x, zi=np.zeros((sos.shape[0], 2)))
+    s = np.zeros(A.shape[0])
+    y = np.empty_like(x)
+    for k, v in enumerate(x):
+        y[k] = C @ s + D * v
+        s = A @ s + B * v
+    np.testing.assert_allclose(y, y_ref, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(s, zf.ravel(), rtol=1e-10, atol=1e-14)

@@ -101,3 +101,18 @@ def test_step_rise_time_butterworth_scales_with_cutoff():
     _, y = ss.step((b, a), T=t)
     analog = t[np.argmax(y >= 0.9)] - t[np.argmax(y >= 0.1)]
     assert abs(t5 - analog) < 1e-3 * analog + 2e-4
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4, 5, 6, 8])
+@pytest.mark.parametrize("cutoff_hz,fs_hz", [(5.0, 1e4), (40.0, 1000.0), (0.3, 2000.0)])
+def test_lowpass_sos_equals_scipy_butter(order, cutoff_hz, fs_hz):
+    """dsp's own Butterworth design (numpy only) against scipy.signal.butter: the same
+    sections, and the same response."""
+    sos = lowpass_sos(cutoff_hz, order, fs_hz)
+    ref = ss.butter(order, cutoff_hz, fs=fs_hz, output="sos")
+    np.testing.assert_allclose(sos, ref, rtol=1e-12, atol=1e-300)
+    f = np.linspace(0, fs_hz / 2, 257)
+    _, h = ss.sosfreqz(sos, worN=f, fs=fs_hz)
+    _, h_ref = ss.sosfreqz(ref, worN=f, fs=fs_hz)
+    # (a narrow low-pass amplifies coefficient rounding near DC: 1e-13 → ~1e-10)
+    np.testing.assert_allclose(h, h_ref, rtol=1e-8, atol=1e-13)

@@ -170,3 +170,62 @@ def test_inputs_are_checked(air):
     with pytest.raises(InputDataError, match="true flow"):
         meter.process(np.zeros((100, 6)), np.zeros(50))
     assert meter.t_index == 0  # nothing ran
+
+
+def test_sensor_characteristic_is_applied_before_the_range_clip(air):
+    """s = x + k2·x² + k3·x³ on each sensor's displacement, then the range clip.
+
+    Before the first control tick the drive gain is still 0, so the plant sees only the casing
+    and the linear sensor signal x is the same with and without the characteristic: the
+    characteristic's output is then checked against the closed form, sample by sample.
+    """
+    d, m = air
+    n = 9  # samples before the first control tick (10 at 10 kHz, 1 kHz control)
+    a0 = np.zeros((n, 6))
+    a0[:, 1] = 5e2 * np.sin(np.arange(n))  # large: visible displacements within 9 samples
+    cfg = MeterConfig(sensor_noise=False)
+    lin = VirtualMeter(d, cfg, model=m).process(a0, 0.0)
+    k2, k3 = -3e3, 2e7  # x < 0 here: both terms make |s| > |x|
+    meter = VirtualMeter(d, cfg, model=m)
+    meter._sensor["quadratic_per_m"] = k2
+    meter._sensor["cubic_per_m2"] = k3
+    x1, x2 = lin.s1_m, lin.s2_m
+    assert 1e-5 < np.max(np.abs(x1)) < 0.6 * d.sensors.range_m  # visible, and not clipped
+    got = meter.process(a0, 0.0)
+    np.testing.assert_allclose(got.s1_m, x1 + k2 * x1**2 + k3 * x1**3, rtol=1e-13, atol=1e-22)
+    np.testing.assert_allclose(got.s2_m, x2 + k2 * x2**2 + k3 * x2**3, rtol=1e-13, atol=1e-22)
+    # the clip acts on the characteristic's output: a range between |x| and |s| clips
+    r = 0.5 * (np.abs(x1) + np.abs(got.s1_m))
+    k = int(np.argmax(np.abs(got.s1_m) - np.abs(x1)))
+    meter2 = VirtualMeter(d, cfg, model=m)
+    meter2._sensor["quadratic_per_m"] = k2
+    meter2._sensor["cubic_per_m2"] = k3
+    meter2._sensor["range_m"] = r[k]
+    clipped = meter2.process(a0, 0.0)
+    assert abs(clipped.s1_m[k]) == r[k] and abs(x1[k]) < r[k]
+    assert meter2.saturated_samples >= 1
+    # both coefficients 0 is the linear sensor, bit for bit (the kernel branches on it)
+    zero = VirtualMeter(d, cfg, model=m)
+    zero._sensor["quadratic_per_m"] = 0.0
+    zero._sensor["cubic_per_m2"] = 0.0
+    assert np.array_equal(zero.process(a0, 0.0).s1_m, x1)
+
+
+def test_ensemble_is_the_single_runs_in_parallel(air):
+    """simulate_ensemble over seeds gives exactly what simulate gives for each seed, on any
+    number of worker threads."""
+    from vmeter.instrument import simulate_ensemble
+
+    d, m = air
+    f, p = analysis.flat_psd(0.1)
+    seeds = (3, 4, 5)
+    e2 = simulate_ensemble(d, 4.0, 0.0, psd=(f, p), seeds=seeds, workers=2, model=m)
+    e1 = simulate_ensemble(d, 4.0, 0.0, psd=(f, p), seeds=seeds, workers=1, model=m)
+    alone = [simulate(d, 4.0, 0.0, psd=(f, p), seed=s, model=m).reading_rms_error_kg_s
+             for s in seeds]
+    assert list(e2.rms_error_kg_s) == alone == list(e1.rms_error_kg_s)
+    st = e2.stats()
+    assert st["min"] <= st["median"] <= st["max"] and st["std"] > 0
+    assert abs(st["mean"] - np.mean(alone)) < 1e-15
+    assert abs(st["std"] - np.std(alone, ddof=1)) < 1e-15
+    assert e2.workers == 2 and e1.workers == 1
