@@ -110,9 +110,10 @@ def test_disturbance_near_carrier_is_attenuated_by_the_lowpass():
 def test_sos_state_space_is_the_cascade():
     """The state space of the SOS cascade (state = the sections' DF-II-transposed state)
     reproduces scipy.signal.sosfilt sample by sample, final state included."""
+    import scipy.signal as ss
+
     from dsp.demod import sos_state_space
     from dsp.filters import lowpass_sos
-    import scipy.signal as ss
 
     sos = lowpass_sos(50.0, 5, 1000.0)
     A, B, C, D = sos_state_space(sos)

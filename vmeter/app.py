@@ -122,7 +122,7 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     with contextlib.ExitStack() as stack:
         sinks = []
         if req.record is not False:
-            from vmeter.io.recording import Recorder, default_recording_path  # noqa: PLC0415
+            from vmeter.io.recording import Recorder, default_recording_path
 
             path = default_recording_path(req.kind) if req.record in (None, True) else Path(req.record)
             rec = Recorder(path, config=req.config(meter), design_toml=req.design.to_toml(),
@@ -131,7 +131,7 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
             sinks.append(rec)
             written["mcap"] = path
         if req.view and any(req.view.get(k) for k in ("live", "connect", "spawn", "save")):
-            from vmeter.view import open_view  # noqa: PLC0415
+            from vmeter.view import open_view
 
             sink = open_view(**req.view)
             stack.callback(sink.close)
