@@ -283,11 +283,13 @@ class PsdNoise:
 class BandlimitedWhiteNoise(PsdNoise):
     """Gaussian noise with a flat PSD between ``f_lo_hz`` and ``f_hi_hz`` and the given RMS.
 
-    PSD level ``rms² / (f_hi − f_lo)``; see :class:`PsdNoise` for the other parameters.
+    PSD level ``rms² / (f_hi − f_lo)``; see :class:`PsdNoise` for the other parameters.  As a
+    test signal it defaults to the strictly stationary FIR method (band edges ≈ 4·fs/numtaps
+    wide); ``method="spectral"`` gives edges within fs/nfft.
     """
 
     def __init__(self, f_lo_hz: float, f_hi_hz: float, rms: float, fs_hz: float, seed=0,
-                 numtaps: int | None = None, method: str = "spectral"):
+                 numtaps: int | None = None, method: str = "fir"):
         fs_hz = _check_fs(fs_hz)
         if not (0 <= f_lo_hz < f_hi_hz <= fs_hz / 2):
             raise ValueError(f"need 0 <= f_lo_hz < f_hi_hz <= fs_hz/2, got {f_lo_hz}, {f_hi_hz}")
