@@ -324,8 +324,12 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
 
         model = build_model(design)
     base = config or MeterConfig()
-    # build the meters' shared parts once (model caches) before the threads start
-    VirtualMeter(design, base, model=model)
+    # build the meters' shared parts once (model caches) and load the kernels before the
+    # threads start (and before the clock)
+    warm = VirtualMeter(design, base, model=model)
+    warm.process(np.zeros((16, 6)) if psd is not None else None, 0.0, n=16)
+    if psd is not None:
+        PsdCasing(psd[0], psd[1], warm.fs_hz, axis=axis, seed=0).next(16)
 
     def one(seed):
         cfg = dataclasses.replace(base, seed=seed)
