@@ -17,7 +17,6 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 
 from dsp import spectra
 from dsp.filters import lowpass_response
@@ -85,6 +84,8 @@ def actuation_frequency_hz(model: ReducedModel, mass_flow_kg_s: float = 0.0) -> 
 
     lo, hi = f0 * 0.97, f0 * 1.03
     try:
+        import scipy.optimize  # loaded on first use: a meter run need not import it at start
+
         return float(scipy.optimize.brentq(phase_err, lo, hi, xtol=1e-10))
     except ValueError:
         return f0
