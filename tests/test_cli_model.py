@@ -31,7 +31,9 @@ def test_modes_json():
     assert {"modes", "sensitivity_rad_s_kg", "actuation_frequency_hz"} <= set(out)
     modes = out["modes"]
     assert len(modes) == 12
-    assert set(modes[0]) == {"index", "frequency_hz", "plane", "symmetry", "role"}
+    assert set(modes[0]) == {"index", "frequency_hz", "frequency_zero_flow_hz", "damping_ratio",
+                             "plane", "symmetry", "role"}
+    assert modes[0]["frequency_hz"] != modes[0]["frequency_zero_flow_hz"]  # at 1e-4 kg/s
     assert [m["role"] for m in modes[:4]] == ["coriolis", "other", "actuation", "coriolis"]
     assert modes[2]["frequency_hz"] == pytest.approx(88.0 * 0.9407, rel=0.02)  # water-filled
     assert out["sensitivity_rad_s_kg"] > 0 and out["fluid"] == "water"

@@ -221,3 +221,145 @@ def flat_psd(rms: float, f_lo_hz: float = 10.0, f_hi_hz: float = 500.0, n: int =
     """A flat acceleration PSD of the given RMS over [f_lo, f_hi] (the paper's multisine band)."""
     f = np.linspace(f_lo_hz, f_hi_hz, n)
     return f, np.full(n, rms**2 / (f_hi_hz - f_lo_hz))
+
+
+# ---------------------------------------------------------------------------------------------
+# Modes at flow: eigenvalues of the state space of Eq 10 at Φ
+
+
+@dataclass(frozen=True)
+class ModesAtFlow:
+    """Natural frequencies and damping ratios of the reduced model at one mass flow.
+
+    Mode ``i`` is the continuation from zero flow of the model's mode ``i`` (its eigenvalue
+    followed in small flow steps), so the order is that of ``model.modes``.  With
+    ``λ`` the mode's eigenvalue in the upper half plane: ``frequency_hz = |λ|/2π`` (the
+    undamped natural frequency; at Φ = 0 exactly ``model.frequencies_hz``) and
+    ``damping_ratio = −Re λ / |λ|`` (python-control's ``damp`` convention; < 0 is a growing mode).
+
+    Attributes
+    ----------
+    mass_flow_kg_s : float
+    eigenvalues : ndarray of complex, shape (n_modes,)
+    frequency_hz, damping_ratio : ndarray, shape (n_modes,)
+    frequency_zero_flow_hz : ndarray, shape (n_modes,)
+    onset : StabilityOnset or None
+        Where the tube first loses stability between zero flow and ``mass_flow_kg_s``
+        (None when it is stable at every flow up to it).
+    """
+
+    mass_flow_kg_s: float
+    eigenvalues: np.ndarray
+    frequency_hz: np.ndarray
+    damping_ratio: np.ndarray
+    frequency_zero_flow_hz: np.ndarray
+    onset: "StabilityOnset | None"
+
+
+@dataclass(frozen=True)
+class StabilityOnset:
+    """The lowest flow at which an eigenvalue of Eq 10 crosses into Re λ > 0.
+
+    ``kind`` is 'divergence' (a real eigenvalue: the static buckling of a straight pipe) or
+    'flutter' (a complex pair: an oscillation that grows); ``mode`` is the 1-based index of the
+    zero-flow mode that goes unstable; ``velocity_u`` is Païdoussis' dimensionless flow velocity
+    ``u = v·L·sqrt(m_f/EI)`` with L the tube's length (2π for a clamped–clamped pipe's divergence).
+    """
+
+    kind: str
+    mass_flow_kg_s: float
+    mode: int
+    velocity_u: float
+    frequency_hz: float
+
+
+def flow_velocity_u(model: ReducedModel, mass_flow_kg_s: float) -> float:
+    """Païdoussis' dimensionless flow velocity u = v·L·sqrt(m_f/EI) = Φ·L/sqrt(m_f·EI)."""
+    d = model.design
+    m_f = model.fe.fluid_mass_per_m
+    if m_f <= 0:
+        return 0.0
+    ro, ri = d.tube.outer_diameter_m / 2, d.tube.inner_diameter_m / 2
+    ei = d.material.youngs_modulus_pa * np.pi / 4 * (ro**4 - ri**4)
+    length = float(np.sum(np.linalg.norm(np.diff(model.fe.mesh.nodes_m, axis=0), axis=1)))
+    return float(mass_flow_kg_s) * length / np.sqrt(m_f * ei)
+
+
+def _eig_upper(model: ReducedModel, phi: float):
+    """Eigenvalues of A(Φ) (all 2n) and the candidates a mode can own: the upper half plane
+    and the real axis (a diverged pair), with the z-part of their eigenvectors, normalised."""
+    a = model.state_space(phi).A
+    lam, w = np.linalg.eig(a)
+    keep = lam.imag >= -1e-9 * np.max(np.abs(lam))
+    z = w[: model.n_modes, keep]
+    z = z / np.linalg.norm(z, axis=0)
+    return lam, lam[keep], z
+
+
+def _unstable_growth(lam: np.ndarray) -> float:
+    """max Re λ less a round-off allowance (> 0: a growing mode)."""
+    return float(np.max(lam.real) - 1e-9 * np.max(np.abs(lam)))
+
+
+def modes_at_flow(model: ReducedModel, mass_flow_kg_s: float, steps: int = 64) -> ModesAtFlow:
+    """Frequencies and damping ratios of every mode at a mass flow (eigenvalues of Eq 10).
+
+    Each of the 2n eigenvalues is followed from zero flow in ``steps`` equal flow steps, matched
+    from step to step by the eigenvectors' overlap and the eigenvalues' distance (an assignment,
+    so two modes that cross keep their identity).  When an eigenvalue reaches Re λ > 0 on the way,
+    the onset is bracketed on the step grid and found by bisection (:class:`StabilityOnset`).
+    """
+    import scipy.optimize as so  # noqa: PLC0415
+
+    phi_end = model.check_flow(mass_flow_kg_s)
+    lam_all0, lam0, z0 = _eig_upper(model, 0.0)
+    # zero-flow pairing: mode i owns the eigenvalue nearest +i·ω_i(1−ζ²)^½ − ζω (upper half)
+    w0 = model.omega_rad_s
+    target = -model.zeta * w0 + 1j * w0 * np.sqrt(1 - model.zeta**2)
+    n = model.n_modes
+    cost = np.abs(lam0[None, :] - target[:, None])
+    rows, cols = so.linear_sum_assignment(cost)
+    order = cols[np.argsort(rows)]
+    lam, z = lam0[order], z0[:, order]
+    onset = None
+    prev_phi, prev_growth = 0.0, _unstable_growth(lam_all0)
+    scale = max(float(np.max(np.abs(lam0))), 1e-300)
+    for k in range(1, steps + 1) if phi_end != 0 else ():
+        phi = phi_end * k / steps
+        lam_all, cand, z_c = _eig_upper(model, phi)
+        mac = np.abs(z.conj().T @ z_c) ** 2  # overlap with the previous step's shapes
+        dist = np.abs(lam[:, None] - cand[None, :]) / scale
+        rows, cols = so.linear_sum_assignment((1.0 - mac) + dist)
+        idx = cols[np.argsort(rows)]
+        lam, z = cand[idx], z_c[:, idx]
+        growth = _unstable_growth(lam_all)
+        if onset is None and prev_growth <= 0 < growth:
+            onset = _find_onset(model, prev_phi, phi)
+        prev_phi, prev_growth = phi, growth
+    mag = np.abs(lam)
+    return ModesAtFlow(
+        mass_flow_kg_s=phi_end, eigenvalues=lam, frequency_hz=mag / (2 * np.pi),
+        damping_ratio=-lam.real / np.maximum(mag, 1e-300),
+        frequency_zero_flow_hz=model.frequencies_hz.copy(), onset=onset,
+    )
+
+
+def _find_onset(model: ReducedModel, lo: float, hi: float) -> StabilityOnset:
+    """Bisect on max Re λ between a stable ``lo`` and an unstable ``hi`` flow."""
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if _unstable_growth(_eig_upper(model, mid)[0]) > 0:
+            hi = mid
+        else:
+            lo = mid
+        if abs(hi - lo) <= 1e-12 * abs(hi):
+            break
+    _, lam_hi, z_hi = _eig_upper(model, hi)
+    i = int(np.argmax(lam_hi.real))
+    # which zero-flow mode: the largest modal participation in the growing eigenvector
+    mode = int(np.argmax(np.abs(z_hi[:, i]))) + 1
+    kind = "divergence" if abs(lam_hi[i].imag) <= 1e-6 * np.max(np.abs(lam_hi)) else "flutter"
+    phi = 0.5 * (lo + hi)
+    return StabilityOnset(kind=kind, mass_flow_kg_s=phi, mode=mode,
+                          velocity_u=abs(flow_velocity_u(model, phi)),
+                          frequency_hz=float(abs(lam_hi[i].imag) / (2 * np.pi)))

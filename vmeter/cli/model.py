@@ -134,22 +134,42 @@ def _check_output(path: str | None, flag: str, inputs) -> Path | None:
 def cmd_modes(args) -> int:
     from vmeter import analysis  # noqa: PLC0415
     model, flow = _model(args)
-    s = _sensitivity(model, flow)
-    f_act = analysis.actuation_frequency_hz(model, flow)
+    at = analysis.modes_at_flow(model, flow)  # eigenvalues of Eq 10 at Φ, followed from Φ = 0
+    onset = at.onset
+    s = None if onset is not None else _sensitivity(model, flow)
+    f_act = None if onset is not None else analysis.actuation_frequency_hz(model, flow)
+    modes = []
+    for m, f, f0, z in zip(model.modes, at.frequency_hz, at.frequency_zero_flow_hz, at.damping_ratio):
+        modes.append(m.as_dict() | {"frequency_hz": float(f), "frequency_zero_flow_hz": float(f0),
+                                    "damping_ratio": float(z)})
+    stability = None
+    if onset is not None:
+        stability = {"kind": onset.kind, "onset_mass_flow_kg_s": abs(onset.mass_flow_kg_s),
+                     "mode": onset.mode, "onset_velocity_u": onset.velocity_u}
     out = _header(model, flow) | {
-        "modes": [m.as_dict() for m in model.modes],
+        "modes": modes,
         "actuation_mode": model.act_mode + 1,
         "actuation_frequency_hz": f_act,
         "sensitivity_rad_s_kg": s,
+        "stability": stability,
     }
     if args.json:
         _print_json(out)
         return 0
     print(f"design: {out['design']}   fluid: {out['fluid']} ({out['fluid_density_kg_m3']:g} kg/m3)   "
           f"flow: {flow:g} kg/s")
-    print(f"{'mode':>4}  {'f [Hz]':>9}  {'plane':<13} {'symmetry':<14} role")
-    for m in model.modes:
-        print(f"{m.index:>4}  {m.frequency_hz:9.2f}  {m.plane:<13} {m.symmetry:<14} {m.role}")
+    print(f"{'mode':>4}  {'f [Hz]':>10}  {'f(0) [Hz]':>10}  {'shift':>9}  {'zeta':>9}  "
+          f"{'plane':<13} {'symmetry':<14} role")
+    for m in modes:
+        shift = m["frequency_hz"] / m["frequency_zero_flow_hz"] - 1
+        print(f"{m['index']:>4}  {m['frequency_hz']:10.4f}  {m['frequency_zero_flow_hz']:10.4f}  "
+              f"{shift:9.2e}  {m['damping_ratio']:9.2e}  {m['plane']:<13} {m['symmetry']:<14} {m['role']}")
+    if onset is not None:
+        verb = "diverges (static buckling)" if onset.kind == "divergence" else "flutters"
+        print(f"unstable: the tube {verb} at {abs(onset.mass_flow_kg_s):.6g} kg/s "
+              f"(u = v·L·sqrt(m_f/EI) = {onset.velocity_u:.4f}, mode {onset.mode}), below the "
+              f"{abs(flow):g} kg/s asked for; no drive frequency or sensitivity there")
+        return 0
     print(f"actuation frequency: {f_act:.3f} Hz")
     print("sensitivity S (Eq 12): " + ("n/a (no fluid)" if s is None else f"{s:.4g} rad·s/kg"))
     return 0
