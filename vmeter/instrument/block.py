@@ -18,7 +18,8 @@ import numpy as np
 AXES = ("ax", "ay", "az", "rx", "ry", "rz")
 
 #: Event kinds a meter can emit.
-EVENT_KINDS = ("saturation", "lock_lost", "lock_acquired", "flow_step", "fluid_change")
+EVENT_KINDS = ("saturation", "lock_lost", "lock_acquired", "flow_step", "fluid_change",
+               "drive_gain_alarm", "drive_gain_normal")
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,9 @@ class MeterBlock:
     z_modal : ndarray, shape (m, n_modes)
         Modal displacements at the output instants (for views of the moving tube).
     events : tuple of MeterEvent
+    density_kg_m3 : ndarray, shape (m,), or None
+        Fluid density read from the drive frequency (two-point calibration; None when the
+        block's source has none, e.g. an imported or older recording).
     """
 
     seq: int
@@ -85,6 +89,7 @@ class MeterBlock:
     flow_reading_kg_s: np.ndarray
     z_modal: np.ndarray
     events: tuple[MeterEvent, ...] = field(default_factory=tuple)
+    density_kg_m3: np.ndarray | None = None
 
     @property
     def n_samples(self) -> int:

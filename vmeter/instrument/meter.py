@@ -59,6 +59,8 @@ class MeterConfig:
     seed: int = 0
     #: Sensor noise on/off (the design gives its density).
     sensor_noise: bool = True
+    #: Drive-gain alarm: raised when the gain is this far (relative) from its calibration value.
+    drive_gain_band_rel: float = 0.3
 
 
 def _drive_params(model: ReducedModel, design: Design, fs_hz: float, cfg: DriveConfig,
@@ -112,7 +114,7 @@ class VirtualMeter:
     """
 
     def __init__(self, design: Design, config: MeterConfig | None = None,
-                 model: ReducedModel | None = None):
+                 model: ReducedModel | None = None, density_calibration=None):
         self.config = config or MeterConfig()
         self.t_index = 0  # full-rate samples processed
         self.seq = 0
@@ -126,6 +128,7 @@ class VirtualMeter:
         )
         self.drive_state = K.init_drive_state(self.f_drive0_hz, 1.0 / self.fs_hz)
         self._events_buf = K.empty_events()
+        self._init_density(density_calibration)
 
     # ------------------------------------------------------------------ set-up
     def _init_design(self, design: Design, model: ReducedModel | None) -> None:
@@ -152,6 +155,24 @@ class VirtualMeter:
         self._noise_sigma = (
             s.noise_density_m_rthz * math.sqrt(self.fs_hz / 2) if self.config.sensor_noise else 0.0
         )
+
+    def _init_density(self, calibration) -> None:
+        """Density from the drive frequency (two-point calibration) and the drive-gain alarm;
+        the calibration is the design's own on air and water unless one is given."""
+        from vmeter.instrument import density  # noqa: PLC0415
+
+        self.density_calibration = (density.calibrate_density(self.design)
+                                    if calibration is None else calibration)
+        hold = int(round(0.5 * self.design.electronics.output_rate_hz))  # 0.5 s
+        self._gain_alarm = density.DriveGainAlarm(
+            self.density_calibration, band_rel=self.config.drive_gain_band_rel, hold_samples=hold)
+
+    def _density_outputs(self, freq, gain, locked, out_k):
+        """Density at the output rate and the alarm's events (full-rate index, kind, detail)."""
+        rho = self.density_calibration.density_kg_m3(freq)
+        ev = [(int(out_k[j]), kind, detail)
+              for j, kind, detail in self._gain_alarm.update(gain, locked, rho)]
+        return rho, ev
 
     def set_fluid(self, fluid) -> None:
         """Change the fluid in the tube mid-run (e.g. air → water), keeping the tube's motion.
@@ -263,6 +284,10 @@ class VirtualMeter:
         # output j is produced after overall input sample (j+1)·D − 1
         n_before = k0 // self.decimation
         out_t0_ns = ((n_before + 1) * self.decimation - 1) * self.dt_ns
+        out_k = (n_before + 1 + np.arange(j)) * self.decimation - 1 - k0
+        density, dev = self._density_outputs(o_freq[:j], o_gain[:j], o_lock[:j], out_k)
+        if dev:
+            events = sorted(events + dev, key=lambda e: e[0])
         ev = tuple(
             MeterEvent(t_ns=(k0 + k) * self.dt_ns, kind=kind,
                        detail=(f"{nsat} samples in this chunk" if kind == "saturation" else detail))
@@ -275,7 +300,7 @@ class VirtualMeter:
             out_t0_ns=out_t0_ns, out_dt_ns=self.dt_ns * self.decimation,
             drive_freq_hz=o_freq[:j], drive_gain_nm=o_gain[:j], locked=o_lock[:j],
             y_act=dm.a, y_cor=dm.b, dphi_rad=dm.dphi, flow_reading_kg_s=reading,
-            z_modal=o_z[:j], events=ev,
+            z_modal=o_z[:j], events=ev, density_kg_m3=density,
         )
         self.t_index += n
         self.seq += 1
@@ -358,6 +383,8 @@ class RunSummary:
     duration_s: float
     settle_s: float
     sensitivity_rad_s_kg: float
+    #: Mean density read from the drive frequency after settling, kg/m³.
+    density_reading_kg_m3: float = float("nan")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

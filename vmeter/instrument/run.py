@@ -125,6 +125,7 @@ class RunResult:
     y_act_abs_m: np.ndarray
     summary: RunSummary
     events: list
+    density_kg_m3: np.ndarray | None = None
 
 
 def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Callable = 0.0,
@@ -167,7 +168,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
 
         bar = tqdm(total=round(duration_s, 3), unit="s", desc="virtual meter", file=sys.stderr,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s sim [{elapsed}<{remaining}]")
-    parts = {k: [] for k in ("t", "r", "d", "f", "l", "fr", "a")}
+    parts = {k: [] for k in ("t", "r", "d", "f", "l", "fr", "a", "rho")}
     events = []
     lock_time = None
     wall0 = time.perf_counter()
@@ -200,6 +201,8 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         parts["l"].append(block.locked)
         parts["fr"].append(block.drive_freq_hz)
         parts["a"].append(np.abs(block.y_act))
+        parts["rho"].append(block.density_kg_m3 if block.density_kg_m3 is not None
+                            else np.full(block.n_out, np.nan))
         for e in block.events:
             events.append(e)
             if e.kind == "lock_acquired" and lock_time is None:
@@ -237,12 +240,13 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         duration_s=float(duration_s),
         settle_s=float(settle),
         sensitivity_rad_s_kg=float(meter.sensitivity_rad_s_kg),
+        density_reading_kg_m3=float(np.mean(cat["rho"][sel])) if r.size else float("nan"),
         realtime_lag_s=float(lag_s),
         cpu_s=float(cpu_s),
     )
     return RunResult(t_s=t, reading_kg_s=cat["r"], dphi_rad=cat["d"], flow_true_kg_s=flow_true,
                      locked=cat["l"], drive_freq_hz=cat["fr"], y_act_abs_m=cat["a"],
-                     summary=summary, events=events)
+                     summary=summary, events=events, density_kg_m3=cat["rho"])
 
 
 def simulate(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None,
