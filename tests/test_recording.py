@@ -48,6 +48,7 @@ def _blocks():
         out_t0_ns=t0 + 1234, drive_freq_hz=np.empty(0), drive_gain_nm=np.empty(0),
         locked=np.empty(0, bool), y_act=np.empty(0, complex), y_cor=np.empty(0, complex),
         dphi_rad=np.empty(0), flow_reading_kg_s=np.empty(0), z_modal=np.empty((0, 12)),
+        density_kg_m3=np.empty(0),
         events=(MeterEvent(t0, "lock_lost", "phase error > 0.5 rad"),
                 MeterEvent(t0 + 100, "lock_acquired"), MeterEvent(t0 + 200, "fluid_change", "ü")))
     # a block with a locked=False sample and -0.0 in the phasors

@@ -138,6 +138,7 @@ def synthetic_blocks(n_blocks: int = 5, n: int = 1000, fs_hz: float = 10_000.0,
             dphi_rad=np.full(m_per, 2 * 0.1 / 70) + 1e-6 * rng.standard_normal(m_per),
             flow_reading_kg_s=np.full(m_per, 1e-4) + 1e-8 * rng.standard_normal(m_per),
             z_modal=1e-6 * rng.standard_normal((m_per, n_modes)),
+            density_kg_m3=998.0 + 0.1 * rng.standard_normal(m_per),
             events=(MeterEvent(b * n * dt_ns, "saturation", "synthetic"),) if b == 2 else (),
         ))
     return blocks

@@ -122,7 +122,13 @@ def _block_fields(b: MeterBlock) -> dict[str, dict]:
         "reading": {**out, "dphi_rad": b.dphi_rad, "flow_reading_kg_s": b.flow_reading_kg_s},
         "flow_true": {**full, "flow_true_kg_s": b.flow_true_kg_s},
         "modal": {**out, "n_modes": z.shape[1] if z.ndim == 2 else 0, "z_modal": z.ravel()},
+        "density": {**out, "density_kg_m3": _density(b)},
     }
+
+
+def _density(b: MeterBlock) -> np.ndarray:
+    """The block's density, NaN when its source has none (an imported log)."""
+    return np.full(b.n_out, np.nan) if b.density_kg_m3 is None else b.density_kg_m3
 
 
 _AXES_FIELDS = ("ax_m_s2", "ay_m_s2", "az_m_s2", "rx_rad_s2", "ry_rad_s2", "rz_rad_s2")
@@ -160,6 +166,7 @@ def _encode_block(b: MeterBlock) -> list[tuple[str, list]]:
             ("dphi_rad", _f8(b.dphi_rad)), ("flow_reading_kg_s", _f8(b.flow_reading_kg_s))))),
         ("flow_true", enc(_SPEC_TRUE, full, (("flow_true_kg_s", _f8(b.flow_true_kg_s)),))),
         ("modal", enc(_SPEC_MODAL, modal_head, (("z_modal", z.tobytes()),))),
+        ("density", enc(STREAMS["density"], out, (("density_kg_m3", _f8(_density(b))),))),
     ]
 
 
@@ -198,6 +205,8 @@ def _stream_arrays(stream: str, d: dict) -> dict[str, np.ndarray]:
         k = int(d["n_modes"])
         z = d["z_modal"]
         return {"z_modal": z.reshape(-1, k) if k else z.reshape(0, 0)}
+    if stream == "density":
+        return {"density_kg_m3": d["density_kg_m3"]}
     raise KeyError(stream)
 
 
@@ -214,6 +223,9 @@ def _check_block(b: MeterBlock) -> None:
         if np.shape(getattr(b, name)) != (m,):
             raise ValueError(f"block {b.seq}: {name} has shape {np.shape(getattr(b, name))}, "
                              f"expected ({m},)")
+    if b.density_kg_m3 is not None and np.shape(b.density_kg_m3) != (m,):
+        raise ValueError(f"block {b.seq}: density_kg_m3 has shape {np.shape(b.density_kg_m3)}, "
+                         f"expected ({m},)")
     if np.ndim(b.z_modal) != 2 or np.shape(b.z_modal)[0] != m:
         raise ValueError(f"block {b.seq}: z_modal has shape {np.shape(b.z_modal)}, "
                          f"expected ({m}, n_modes)")
@@ -754,9 +766,11 @@ class Recording:
 
     def blocks(self) -> Iterator[MeterBlock]:
         """Rebuild the meter blocks in order (blocks missing a topic's message are skipped)."""
-        for spec in _SAMPLED:
+        optional = {"density"}  # recordings made before it was a topic have none
+        sampled = [s for s in _SAMPLED if s.stream not in optional or s.stream in self._by_stream]
+        for spec in sampled:
             self._spec(spec.stream)
-        per = {spec.stream: {m["seq"]: m for m in self._messages(spec)} for spec in _SAMPLED}
+        per = {spec.stream: {m["seq"]: m for m in self._messages(spec)} for spec in sampled}
         events: dict[int, list[MeterEvent]] = {}
         if "events" in self._by_stream:
             for m in self._messages(STREAMS["events"]):
@@ -781,6 +795,7 @@ class Recording:
                 dphi_rad=o["dphi_rad"].copy(), flow_reading_kg_s=o["flow_reading_kg_s"].copy(),
                 z_modal=f["modal"]["z_modal"].copy(),
                 events=tuple(events.get(seq, ())),
+                density_kg_m3=f["density"]["density_kg_m3"].copy() if "density" in f else None,
             )
 
     # -- description -------------------------------------------------------------------------

@@ -19,6 +19,7 @@ topic                message                rate        fields (besides seq, t0_
 /meter/reading       vmeter.ReadingBlock    output      dphi_rad (Eq 11), flow_reading_kg_s
 /flow/true           vmeter.TrueFlowBlock   full        flow_true_kg_s
 /meter/modal         vmeter.ModalBlock      output      n_modes, z_modal (row-major, shape (m, n_modes))
+/meter/density       vmeter.DensityBlock    output      density_kg_m3 (from the drive frequency)
 /meter/events        vmeter.MeterEvent      event       seq, t_ns, kind, detail
 ==================== ====================== =========== ==============================================
 
@@ -99,6 +100,7 @@ STREAMS: dict[str, TopicSpec] = {
         _block("flow_true", "/flow/true", "TrueFlowBlock", "full", "flow_true_kg_s"),
         _block("modal", "/meter/modal", "ModalBlock", "output", "z_modal",
                extra=(("n_modes", "uint32"),)),
+        _block("density", "/meter/density", "DensityBlock", "output", "density_kg_m3"),
         TopicSpec("events", "/meter/events", "MeterEvent", "event",
                   (("seq", "uint64"), ("t_ns", "int64"), ("kind", "string"),
                    ("detail", "string"))),
@@ -116,6 +118,7 @@ _COMMENTS = {
     "ReadingBlock": "Phase difference (Eq 11) and the meter reading Phi = dphi / S.",
     "TrueFlowBlock": "True mass flow through the tube, kg/s.",
     "ModalBlock": "Modal displacements, row-major float64 of shape (samples, n_modes).",
+    "DensityBlock": "Fluid density read from the drive frequency (two-point calibration), kg/m^3.",
     "MeterEvent": "Something that happened at one instant: saturation, lock lost/acquired, ...",
 }
 
