@@ -58,3 +58,33 @@ def test_density_topic_round_trip_and_optional(tmp_path):
     old_blocks = list(open_recording(old).blocks())
     assert len(old_blocks) == len(back) and all(b.density_kg_m3 is None for b in old_blocks)
     np.testing.assert_array_equal(old_blocks[-1].flow_reading_kg_s, back[-1].flow_reading_kg_s)
+
+
+def test_density_panel_in_rrd(tmp_path):
+    """The viewer logs the density series at the output instants, read back with RrdReader."""
+    from rerun.chunk import RrdReader
+
+    from vmeter.instrument.block import synthetic_blocks
+    from vmeter.view import layout as L
+    from vmeter.view import open_view
+    from vmeter.view.meter_view import merge_blocks
+
+    blocks = synthetic_blocks(n_blocks=4, n=1000)
+    path = tmp_path / "run.rrd"
+    sink = open_view(save=path)
+    sink.log_block(merge_blocks(blocks[:2]))  # the live view's merged blocks keep the density
+    for b in blocks[2:]:
+        sink.log_block(b)
+    sink.close()
+    t, v = [], []
+    for ch in RrdReader(path).stream():
+        if ch.entity_path != "/" + L.DENSITY or ch.is_static:
+            continue
+        rb = ch.to_record_batch()
+        t.append(rb.column(L.TIMELINE).cast("int64").to_numpy())
+        v.extend(x[0] for x in rb.column("Scalars:scalars").to_pylist())
+    t = np.concatenate(t)
+    order = np.argsort(t, kind="stable")
+    np.testing.assert_array_equal(t[order], np.concatenate([b.out_t_ns() for b in blocks]))
+    np.testing.assert_array_equal(np.asarray(v)[order],
+                                  np.concatenate([b.density_kg_m3 for b in blocks]))

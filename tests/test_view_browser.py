@@ -85,7 +85,8 @@ def panel_boxes(width: int = WIDTH, height: int = HEIGHT) -> dict[str, tuple[int
     r = _split(top, bottom, L.SIGNAL_ROW_SHARES)
     put("raw", cols[0], r[0])
     put("demod", cols[0], r[1])
-    for name, x in zip(("drive_freq", "drive_gain", "lock"), _split(*cols[0], (1, 1, 1))):
+    for name, x in zip(("drive_freq", "drive_gain", "lock", "density"),
+                       _split(*cols[0], L.DRIVE_ROW_SHARES)):
         put(name, x, r[2])
     r = _split(top, bottom, L.READING_ROW_SHARES)
     for name, y in zip(("dphi", "flow", "casing"), r[:3]):

@@ -23,6 +23,7 @@ Y_COR = "demod/y_cor"            # re, im, µm
 DRIVE_FREQ = "drive/freq"        # Hz
 DRIVE_GAIN = "drive/gain"        # µN·m
 DRIVE_LOCK = "drive/locked"      # 0 / 1
+DENSITY = "density/reading"      # kg/m³, from the drive frequency
 DPHI = "reading/dphi"            # mrad
 FLOW_READING = "flow/reading"    # g/h
 FLOW_TRUE = "flow/true"          # g/h, at the output instants
@@ -51,6 +52,8 @@ RAW_RANGE_FACTOR = 1.3
 #: Column and row shares of the layout (tests locate the panels on a screenshot with them).
 COLUMN_SHARES = (1.0, 1.0, 1.0)
 SIGNAL_ROW_SHARES = (1.0, 1.0, 1.0)
+#: The drive row of the signal column: frequency, gain, lock, density.
+DRIVE_ROW_SHARES = (1.0, 1.0, 1.0, 1.0)
 READING_ROW_SHARES = (3.0, 3.0, 3.0, 1.0)
 MODEL_ROW_SHARES = (1.0, 1.0, 1.0)
 #: Box the 2D spectral plots are drawn into (plot units).
@@ -101,6 +104,8 @@ def default_blueprint(raw_amplitude_m: float | None = None) -> rrb.Blueprint:
             ts(DRIVE_FREQ, "Drive frequency [Hz]"),
             ts(DRIVE_GAIN, "Drive gain [µN·m]"),
             ts(DRIVE_LOCK, "Lock"),
+            ts("density", "Density [kg/m³]"),
+            column_shares=list(DRIVE_ROW_SHARES),
         ),
         row_shares=list(SIGNAL_ROW_SHARES),
     )

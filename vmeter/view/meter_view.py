@@ -70,6 +70,8 @@ def merge_blocks(blocks) -> MeterBlock:
         flow_reading_kg_s=cat("flow_reading_kg_s"),
         z_modal=np.concatenate(z) if z else np.asarray(first.z_modal),
         events=tuple(e for b in blocks for e in b.events),
+        density_kg_m3=(None if any(b.density_kg_m3 is None for b in blocks)
+                       else cat("density_kg_m3")),
     )
 
 
@@ -133,6 +135,7 @@ class MeterView:
         rec.log(L.DRIVE_FREQ, rr.SeriesLines(names="f_drive"), static=True)
         rec.log(L.DRIVE_GAIN, rr.SeriesLines(names="gain"), static=True)
         rec.log(L.DRIVE_LOCK, rr.SeriesLines(names="locked"), static=True)
+        rec.log(L.DENSITY, rr.SeriesLines(names="density", colors=_COLORS["reading"]), static=True)
         rec.log(L.DPHI, rr.SeriesLines(names="Δφ"), static=True)
         rec.log(L.FLOW_READING, rr.SeriesLines(names="reading", colors=_COLORS["reading"]),
                 static=True)
@@ -239,6 +242,8 @@ class MeterView:
             _scalars(rec, L.DRIVE_FREQ, t, np.asarray(b.drive_freq_hz)[keep])
             _scalars(rec, L.DRIVE_GAIN, t, np.asarray(b.drive_gain_nm)[keep] * L.UNM_PER_NM)
             _scalars(rec, L.DRIVE_LOCK, t, np.asarray(b.locked)[keep].astype(np.float64))
+            if b.density_kg_m3 is not None:
+                _scalars(rec, L.DENSITY, t, np.asarray(b.density_kg_m3)[keep])
             _scalars(rec, L.DPHI, t, np.asarray(b.dphi_rad)[keep] * L.MRAD_PER_RAD)
             _scalars(rec, L.FLOW_READING, t, np.asarray(b.flow_reading_kg_s)[keep] * L.G_H_PER_KG_S)
             true = _true_flow_at(b, t)
