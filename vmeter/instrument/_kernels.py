@@ -109,7 +109,7 @@ def plant_open_loop(lr, li, gr, gi, cr, ci, xr, xi, u, y):
 
 @njit(cache=True, fastmath=True, nogil=True)
 def meter_chunk(lr, li, gr, gi, car, cai, ccr, cci, c_z, xr, xi, a0, gar, gai, rng,
-                noise_sigma, range_m, st, prm, dt, decim,
+                noise_sigma, range_m, k2, k3, st, prm, dt, decim,
                 s1_out, s2_out, ya_out, yc_out, m_out, theta_out,
                 o_freq, o_gain, o_lock, o_z, events):
     """Plant + sensors + gain-controlled drive loop, sample by sample, for one chunk.
@@ -165,6 +165,9 @@ def meter_chunk(lr, li, gr, gi, car, cai, ccr, cci, c_z, xr, xi, a0, gar, gai, r
             z1, z2 = normal_pair(rng)
             s1 += noise_sigma * z1
             s2 += noise_sigma * z2
+        if k2 != 0.0 or k3 != 0.0:  # the sensors' characteristic s + k2·s² + k3·s³
+            s1 = s1 + (k2 + k3 * s1) * s1 * s1
+            s2 = s2 + (k2 + k3 * s2) * s2 * s2
         s1, sat1 = _clip(s1, range_m)  # the sensors' finite range
         s2, sat2 = _clip(s2, range_m)
         if sat1 or sat2:

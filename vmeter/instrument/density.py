@@ -33,7 +33,7 @@ import numpy as np
 
 from vmeter import analysis
 from vmeter.errors import InputDataError
-from vmeter.model.design import FLUIDS, Design
+from vmeter.model.design import FLUIDS, Design, parse_fluid
 from vmeter.model.modal import build_model
 
 #: Calibration fluids (name, density kg/m³).
@@ -145,8 +145,10 @@ def calibrate_density(design: Design, method: str = "model", duration_s: float =
 
 
 def _as_fluid(design: Design, fluid) -> Design:
-    return dataclasses.replace(design.with_fluid(fluid), flow=dataclasses.replace(
-        design.flow, mass_flow_kg_s=0.0))
+    """The design filled with a calibration fluid, at rest (not re-validated: the meter being
+    calibrated may be a variant, e.g. Table 1's run without a sensor range)."""
+    return dataclasses.replace(design, fluid=parse_fluid(fluid),
+                               flow=dataclasses.replace(design.flow, mass_flow_kg_s=0.0))
 
 
 @functools.lru_cache(maxsize=32)

@@ -265,6 +265,8 @@ class VirtualMeter:
             jj, ne, ns = K.meter_chunk(
                 *d.split(), d.c_z, plant.state[0], plant.state[1], seg, gar, gai,
                 self._rng, self._noise_sigma, self.design.sensors.range_m,
+                float(getattr(self.design.sensors, "quadratic_per_m", 0.0)),
+                float(getattr(self.design.sensors, "cubic_per_m2", 0.0)),
                 self.drive_state, self._params, 1.0 / self.fs_hz, self.decimation,
                 s1[lo:hi], s2[lo:hi], ya[lo:hi], yc[lo:hi], m_act[lo:hi], theta[lo:hi],
                 o_freq[j:j + seg_n_out], o_gain[j:j + seg_n_out], o_lock[j:j + seg_n_out],

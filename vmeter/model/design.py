@@ -114,6 +114,14 @@ class Sensors:
     noise_density_m_rthz: float = 5.4e-10
     #: Measuring range: readings saturate at ±range_m.
     range_m: float = 85e-6
+    #: Characteristic s = x + k2·x² + k3·x³ of each sensor (x its true displacement), applied
+    #: before the range clip: k2 in 1/m, k3 in 1/m².  Both 0: a linear sensor.
+    quadratic_per_m: float = 0.0
+    cubic_per_m2: float = 0.0
+
+    def characteristic_deviation(self, x_m: float) -> float:
+        """Relative deviation from linear, (s − x)/x = k2·x + k3·x², at a displacement."""
+        return self.quadratic_per_m * x_m + self.cubic_per_m2 * x_m**2
 
 
 @dataclass(frozen=True)
@@ -423,6 +431,7 @@ def validate(d: Design) -> None:
         raise DesignError("sensors.noise_density_m_rthz: must be >= 0")
     if d.actuator.amplitude_m >= d.sensors.range_m:
         raise DesignError("actuator.amplitude_m: must be below sensors.range_m")
+    _check_characteristic(d.sensors)
     e = d.electronics
     positive("electronics.fs_hz", e.fs_hz)
     positive("electronics.output_rate_hz", e.output_rate_hz)
@@ -438,6 +447,19 @@ def validate(d: Design) -> None:
         raise DesignError(f"electronics.lpf_order: must be 1..12, got {e.lpf_order}")
     if not 1 <= d.model.n_modes <= 60:
         raise DesignError(f"model.n_modes: must be 1..60, got {d.model.n_modes}")
+
+
+def _check_characteristic(s) -> None:
+    """The characteristic must rise over the whole range: ds/dx = 1 + 2·k2·x + 3·k3·x² > 0."""
+    k2, k3, r = s.quadratic_per_m, s.cubic_per_m2, s.range_m
+    x = np.linspace(-r, r, 201)
+    if k3 != 0:
+        x = np.append(x, np.clip(-k2 / (3 * k3), -r, r))  # the slope's extremum
+    if np.min(1 + 2 * k2 * x + 3 * k3 * x**2) <= 0:
+        raise DesignError(
+            f"sensors.quadratic_per_m, sensors.cubic_per_m2: the characteristic "
+            f"s = x + {k2:g}·x² + {k3:g}·x³ is not monotonic within ±range_m ({r:g} m)"
+        )
 
 
 def distance_to_path(path: np.ndarray, p: np.ndarray) -> float:
