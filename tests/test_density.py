@@ -106,3 +106,14 @@ def test_gain_alarm_hold_and_hysteresis():
     # unlocked samples never count
     alarm = DriveGainAlarm(cal, band_rel=0.3, hold_samples=3)
     assert alarm.update(np.full(5, 2.0), np.array([1, 1, 0, 1, 1], bool), rho[:5]) == []
+
+
+def test_run_json_reports_density(capsys, tmp_path):
+    import json
+
+    from vmeter.cli import main
+
+    assert main(["run", "--duration", "5", "--fluid", "1110", "--no-record", "--json",
+                 "--seed", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["density_reading_kg_m3"] == pytest.approx(1110.0, rel=1e-3)

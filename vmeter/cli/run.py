@@ -115,6 +115,8 @@ def _run(args) -> int:
     print(f"  mean reading     {s.reading_mean_kg_s:.6g} kg/s  (after {s.settle_s:g} s settling)")
     print(f"  RMS error        {s.reading_rms_error_kg_s:.3g} kg/s  ({s.reading_rms_error_kg_s * 3.6e6:.3g} g/h)")
     print(f"  RMS dphi         {s.dphi_rms_rad * 1e3:.4g} mrad   (S = {S:.4g} rad s/kg)")
+    print(f"  density          {s.density_reading_kg_m3:.6g} kg/m3  (drive frequency, air/water "
+          f"calibration; true {design.fluid.density_kg_m3:g})")
     lock = "never" if s.lock_time_s is None else f"{s.lock_time_s:.2f} s"
     print(f"  drive locked at  {lock}")
     print(f"  saturated        {s.saturated_samples} samples")
