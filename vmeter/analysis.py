@@ -337,9 +337,12 @@ def modes_at_flow(model: ReducedModel, mass_flow_kg_s: float, steps: int = 64) -
             onset = _find_onset(model, prev_phi, phi)
         prev_phi, prev_growth = phi, growth
     mag = np.abs(lam)
+    freq, zeta = mag / (2 * np.pi), -lam.real / np.maximum(mag, 1e-300)
+    if phi_end == 0:  # exactly the model's (|λ| = ω to round-off)
+        freq, zeta = model.frequencies_hz.copy(), model.zeta.copy()
     return ModesAtFlow(
-        mass_flow_kg_s=phi_end, eigenvalues=lam, frequency_hz=mag / (2 * np.pi),
-        damping_ratio=-lam.real / np.maximum(mag, 1e-300),
+        mass_flow_kg_s=phi_end, eigenvalues=lam, frequency_hz=freq,
+        damping_ratio=zeta,
         frequency_zero_flow_hz=model.frequencies_hz.copy(), onset=onset,
     )
 
