@@ -57,6 +57,8 @@ class RunRequest:
                 "sensitivity_rad_s_kg": meter.sensitivity_rad_s_kg,
                 "drive_frequency_hz": meter.f_drive0_hz,
                 "drive": meter.config.drive.__dict__,
+                "density_calibration": meter.density_calibration.as_dict(),
+                "drive_gain_band_rel": meter.config.drive_gain_band_rel,
             },
             "version": __version__,
         }

@@ -45,6 +45,8 @@ def run_config(design: Design, meter: VirtualMeter, run: dict) -> dict:
             "sensitivity_rad_s_kg": meter.sensitivity_rad_s_kg,
             "drive_frequency_hz": meter.f_drive0_hz,
             "drive": dataclasses.asdict(meter.config.drive),
+            "density_calibration": meter.density_calibration.as_dict(),
+            "drive_gain_band_rel": meter.config.drive_gain_band_rel,
         },
         "version": __version__,
     }

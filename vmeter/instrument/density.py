@@ -87,7 +87,7 @@ def _point_model(design: Design) -> tuple[float, float]:
     model = build_model(design)
     f = analysis.actuation_frequency_hz(model)
     h = analysis.frequency_response(model, f, 0.0, "y_act", "M_act")[0]
-    return f, design.actuator.amplitude_m / abs(h)
+    return float(f), float(design.actuator.amplitude_m / abs(h))
 
 
 def _point_meter(design: Design, duration_s: float) -> tuple[float, float]:
