@@ -4,7 +4,10 @@ the topic still reads (density None)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -88,3 +91,37 @@ def test_density_panel_in_rrd(tmp_path):
     np.testing.assert_array_equal(t[order], np.concatenate([b.out_t_ns() for b in blocks]))
     np.testing.assert_array_equal(np.asarray(v)[order],
                                   np.concatenate([b.density_kg_m3 for b in blocks]))
+
+
+def test_replay_of_an_old_recording_derives_density(tmp_path):
+    """A recording without the density topic (the shipped ones predate it): the view derives
+    the density from its drive frequency, with the design's own calibration."""
+    from vmeter.instrument.density import calibrate_density
+    from vmeter.io.recording import open_recording
+    from vmeter.model.design import loads_design
+    from vmeter.view.replay import _show_mcap
+
+    shipped = sorted(Path(__file__).resolve().parents[1].joinpath("recordings").glob("*.mcap"),
+                     key=lambda p: p.stat().st_size)
+    old = [p for p in shipped if "/meter/density" not in open_recording(p).topics()]
+    if not old:
+        pytest.skip("every shipped recording has the density topic")
+    rec = open_recording(old[0])
+
+    class Sink:
+        blocks = []
+
+        def log_model(self, *a, **k):
+            pass
+
+        def log_block(self, b):
+            self.blocks.append(b)
+
+    _show_mcap(old[0], Sink())
+    cal = calibrate_density(loads_design(rec.design_toml))
+    got = np.concatenate([b.density_kg_m3 for b in Sink.blocks])
+    freq = np.concatenate([b.drive_freq_hz for b in rec.blocks()])
+    np.testing.assert_array_equal(got, cal.density_kg_m3(freq))
+    locked = np.concatenate([b.locked for b in rec.blocks()])
+    rho = loads_design(rec.design_toml).fluid.density_kg_m3
+    assert abs(np.median(got[locked]) - rho) < 0.01 * max(rho, 100.0)

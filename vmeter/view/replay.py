@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import warnings
 from pathlib import Path
@@ -127,8 +128,31 @@ def _show_mcap(p: Path, sink: ViewSink, model_curves=None) -> int:
         except Exception as exc:  # the time series are still worth showing
             _warn(f"no model spectra ({_first_line(exc)})")
     sink.log_model(geometry, **curves)
+    cal = None
     n = 0
     for block in rec.blocks():
+        if block.density_kg_m3 is None and model is not None:
+            # a recording from before the density topic: the density is a function of the
+            # recorded drive frequency, with the recorded calibration or the design's own
+            if cal is None:
+                cal = _calibration(rec, model.design)
+                _warn("the recording has no density topic; density derived from its drive "
+                      f"frequency ({cal.method} calibration on air and water)")
+            block = dataclasses.replace(block, density_kg_m3=cal.density_kg_m3(block.drive_freq_hz))
         sink.log_block(block)
         n += 1
     return n
+
+
+def _calibration(rec, design):
+    from vmeter.instrument.density import DensityCalibration, calibrate_density
+
+    meter = rec.config.get("meter", {}) if isinstance(rec.config, dict) else {}
+    got = meter.get("density_calibration") if isinstance(meter, dict) else None
+    if isinstance(got, dict):  # untrusted: numbers, finite, two distinct positive frequencies
+        keys = ("rho_lo_kg_m3", "rho_hi_kg_m3", "f_lo_hz", "f_hi_hz", "gain_lo_nm", "gain_hi_nm")
+        vals = [got.get(k) for k in keys]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+               for v in vals) and vals[2] > 0 and vals[3] > 0 and vals[2] != vals[3]:
+            return DensityCalibration(*map(float, vals), method=str(got.get("method", "recorded")))
+    return calibrate_density(design)
