@@ -12,12 +12,12 @@ import re
 import numpy as np
 import pytest
 
+from vmeter import analysis
 from vmeter.instrument.density import DensityCalibration, DriveGainAlarm, calibrate_density
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import run_meter
 from vmeter.model import build_model, default_design
 from vmeter.model.design import Damping
-from vmeter import analysis
 
 
 @pytest.fixture(scope="module")

@@ -36,7 +36,7 @@ def test_density_topic_round_trip_and_optional(tmp_path):
 
     got = []
     with open(path, "rb") as f:
-        for sch, ch, msg in make_reader(f).iter_messages(topics=["/meter/density"]):
+        for sch, _ch, msg in make_reader(f).iter_messages(topics=["/meter/density"]):
             assert sch.name == "vmeter.DensityBlock"
             got.extend(_classes(sch.data)(sch.name).FromString(msg.data).density_kg_m3)
     np.testing.assert_array_equal(np.asarray(got), want)

@@ -15,8 +15,8 @@ import json
 import numpy as np
 import pytest
 import scipy.sparse.linalg
-
 from test_model_fe import L_M, _first_root, _flow_for_u, section, straight_design
+
 from vmeter import analysis
 from vmeter.cli import main
 from vmeter.model import build_model, default_design

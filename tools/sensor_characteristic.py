@@ -17,7 +17,12 @@ import sys
 from pathlib import Path
 
 from vmeter.experiments.characteristic import (
-    CHOSEN, Characteristic, plot_ycor_spectra, table1_with_characteristic, ycor_spectra)
+    CHOSEN,
+    Characteristic,
+    plot_ycor_spectra,
+    table1_with_characteristic,
+    ycor_spectra,
+)
 from vmeter.model import build_model, default_design
 
 A_M = 70e-6

@@ -316,7 +316,6 @@ def modes_at_flow(model: ReducedModel, mass_flow_kg_s: float, steps: int = 64) -
     # zero-flow pairing: mode i owns the eigenvalue nearest +i·ω_i(1−ζ²)^½ − ζω (upper half)
     w0 = model.omega_rad_s
     target = -model.zeta * w0 + 1j * w0 * np.sqrt(1 - model.zeta**2)
-    n = model.n_modes
     cost = np.abs(lam0[None, :] - target[:, None])
     rows, cols = so.linear_sum_assignment(cost)
     order = cols[np.argsort(rows)]
