@@ -59,6 +59,8 @@ class MeterConfig:
     seed: int = 0
     #: Sensor noise on/off (the design gives its density).
     sensor_noise: bool = True
+    #: Drive-gain alarm: raised when the gain is this far (relative) from its calibration value.
+    drive_gain_band_rel: float = 0.3
 
 
 def _drive_params(model: ReducedModel, design: Design, fs_hz: float, cfg: DriveConfig,
@@ -108,8 +110,8 @@ def _sensor_params(design: Design, fs_hz: float, noise: bool) -> np.ndarray:
     p["noise_sigma_m"] = s.noise_density_m_rthz * math.sqrt(fs_hz / 2) if noise else 0.0
     p["range_m"] = s.range_m
     # the characteristic s = x + k2·x² + k3·x³ (design fields of the physics stream; 0 = linear)
-    p["quadratic_per_m"] = float(getattr(s, "quadratic_per_m", 0.0))
-    p["cubic_per_m2"] = float(getattr(s, "cubic_per_m2", 0.0))
+    p["quadratic_per_m"] = float(s.quadratic_per_m)
+    p["cubic_per_m2"] = float(s.cubic_per_m2)
     return p
 
 
@@ -130,7 +132,7 @@ class VirtualMeter:
     """
 
     def __init__(self, design: Design, config: MeterConfig | None = None,
-                 model: ReducedModel | None = None):
+                 model: ReducedModel | None = None, density_calibration=None):
         self.config = config or MeterConfig()
         self._init_design(design, model)
         # Below half the actuation amplitude (start-up) Δφ uses that floor instead of |Y_act|²:
@@ -140,6 +142,7 @@ class VirtualMeter:
             self.decimation, amp_floor=0.5 * design.actuator.amplitude_m,
         )
         self._events_buf = K.empty_events()
+        self._init_density(density_calibration)
         self.reset()
 
     def reset(self) -> None:
@@ -153,6 +156,7 @@ class VirtualMeter:
         self.plant.state[...] = 0.0
         self.drive_state = K.init_drive_state(self.f_drive0_hz, 1.0 / self.fs_hz)
         self._demod.reset()
+        self._gain_alarm.reset()
 
     # ------------------------------------------------------------------ set-up
     def _init_design(self, design: Design, model: ReducedModel | None) -> None:
@@ -176,6 +180,24 @@ class VirtualMeter:
         self._params = _drive_params(self.model, design, self.fs_hz, self.config.drive,
                                      self.f_drive0_hz, self.g_ref_nm, self.decimation)
         self._sensor = _sensor_params(design, self.fs_hz, self.config.sensor_noise)
+
+    def _init_density(self, calibration) -> None:
+        """Density from the drive frequency (two-point calibration) and the drive-gain alarm;
+        the calibration is the design's own on air and water unless one is given."""
+        from vmeter.instrument import density
+
+        self.density_calibration = (density.calibrate_density(self.design)
+                                    if calibration is None else calibration)
+        hold = int(round(0.5 * self.design.electronics.output_rate_hz))  # 0.5 s
+        self._gain_alarm = density.DriveGainAlarm(
+            self.density_calibration, band_rel=self.config.drive_gain_band_rel, hold_samples=hold)
+
+    def _density_outputs(self, freq, gain, locked, out_k):
+        """Density at the output rate and the alarm's events (full-rate index, kind, detail)."""
+        rho = self.density_calibration.density_kg_m3(freq)
+        ev = [(int(out_k[j]), kind, detail)
+              for j, kind, detail in self._gain_alarm.update(gain, locked, rho)]
+        return rho, ev
 
     def set_fluid(self, fluid) -> None:
         """Change the fluid in the tube mid-run (e.g. air → water), keeping the tube's motion.
@@ -240,6 +262,11 @@ class VirtualMeter:
         # output j is produced after overall input sample (j+1)·D − 1
         n_before = k0 // self.decimation
         out_t0_ns = ((n_before + 1) * self.decimation - 1) * self.dt_ns
+        out_k = (n_before + 1 + np.arange(n_out)) * self.decimation - 1 - k0
+        density, dev = self._density_outputs(raw.freq_hz[:n_out], raw.gain_nm[:n_out],
+                                             raw.locked[:n_out], out_k)
+        if dev:
+            events = sorted(events + dev, key=lambda e: e[0])
         ev = tuple(
             MeterEvent(t_ns=(k0 + k) * self.dt_ns, kind=kind,
                        detail=(f"{nsat} samples in this chunk" if kind == "saturation" else detail))
@@ -253,7 +280,7 @@ class VirtualMeter:
             drive_freq_hz=raw.freq_hz[:n_out], drive_gain_nm=raw.gain_nm[:n_out],
             locked=raw.locked[:n_out],
             y_act=dm.a, y_cor=dm.b, dphi_rad=dm.dphi, flow_reading_kg_s=reading,
-            z_modal=raw.z_modal[:n_out], events=ev,
+            z_modal=raw.z_modal[:n_out], events=ev, density_kg_m3=density,
         )
         self.t_index += n
         self.seq += 1
@@ -383,6 +410,8 @@ class RunSummary:
     duration_s: float
     settle_s: float
     sensitivity_rad_s_kg: float
+    #: Mean density read from the drive frequency after settling, kg/m³.
+    density_reading_kg_m3: float = float("nan")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

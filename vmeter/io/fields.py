@@ -32,6 +32,10 @@ SHAPES: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
     "modal": (("matrix", "z_modal", ("z_modal", "n_modes")),),
 }
 
+#: Streams whose block attribute may be None (written as NaN then): recordings made before the
+#: stream existed lack its topic, and their blocks read back with the attribute None.
+OPTIONAL: frozenset[str] = frozenset({"density"})
+
 #: Sampled (non-event) streams, in writing order.
 SAMPLED: tuple[TopicSpec, ...] = tuple(s for s in STREAMS.values() if s.rate != "event")
 
@@ -69,6 +73,8 @@ def block_messages(b) -> Iterator[tuple[TopicSpec, int, int, dict]]:
         fields: dict = {}
         for kind, attr, names in _PLANS[spec.stream]:
             v = getattr(b, attr)
+            if v is None and spec.stream in OPTIONAL:
+                v = np.full(b.n_samples if spec.rate == "full" else b.n_out, np.nan)
             if kind == "plain":
                 fields[names[0]] = v
             elif kind == "columns":

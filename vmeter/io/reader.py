@@ -33,7 +33,7 @@ from vmeter.instrument.block import MeterBlock, MeterEvent
 from vmeter.io import _mcap
 from vmeter.io import schema as _schema
 from vmeter.io._scan import _check_channel, _one_line, _read, _Scan, _scan
-from vmeter.io.fields import SAMPLED, block_arrays
+from vmeter.io.fields import OPTIONAL, SAMPLED, block_arrays
 from vmeter.io.schema import BY_TOPIC, STREAMS, TopicSpec
 from vmeter.io.writer import DESIGN_ATTACHMENT, METADATA_NAME, metadata_crc
 
@@ -428,14 +428,16 @@ class Recording:
             The file lacks one of the sampled topics.
         """
         for spec in SAMPLED:
-            self._spec(spec.stream)
+            if spec.stream not in OPTIONAL:
+                self._spec(spec.stream)
         return self._blocks()
 
     def _blocks(self) -> Iterator[MeterBlock]:
         idx = self._s.streams
         # per segment: (stream, index number, position) of the kept messages
         by_seg: dict[int, list] = {}
-        for spec in SAMPLED:
+        sampled = [spec for spec in SAMPLED if spec.stream in idx]
+        for spec in sampled:
             ix = idx[spec.stream]
             for k, (seg, pos) in enumerate(zip(ix.seg, ix.pos)):
                 by_seg.setdefault(seg, []).append((spec, k, pos))
@@ -446,7 +448,7 @@ class Recording:
                 events.setdefault(seq, []).append(MeterEvent(t, kind, detail))
         pending: dict[int, dict] = {}
         order: list[int] = []
-        n_streams = len(SAMPLED)
+        n_streams = len(sampled)
         for seg, msgs in self._segments(by_seg):
             for spec, k, pos in by_seg[seg]:
                 ixs = idx[spec.stream]
@@ -586,6 +588,7 @@ def _make_block(seq: int, got: dict, events) -> MeterBlock:
         dphi_rad=o["dphi_rad"].copy(), flow_reading_kg_s=o["flow_reading_kg_s"].copy(),
         z_modal=f("modal")["z_modal"].copy(),
         events=tuple(events),
+        density_kg_m3=f("density")["density_kg_m3"].copy() if "density" in got else None,
     )
 
 

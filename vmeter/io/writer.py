@@ -116,6 +116,9 @@ def _check_block(b: MeterBlock) -> None:
         if np.shape(getattr(b, name)) != (m,):
             raise ValueError(f"block {b.seq}: {name} has shape {np.shape(getattr(b, name))}, "
                              f"expected ({m},)")
+    if b.density_kg_m3 is not None and np.shape(b.density_kg_m3) != (m,):
+        raise ValueError(f"block {b.seq}: density_kg_m3 has shape {np.shape(b.density_kg_m3)}, "
+                         f"expected ({m},)")
     if np.ndim(b.z_modal) != 2 or np.shape(b.z_modal)[0] != m:
         raise ValueError(f"block {b.seq}: z_modal has shape {np.shape(b.z_modal)}, "
                          f"expected ({m}, n_modes)")
