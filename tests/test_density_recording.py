@@ -4,10 +4,8 @@ the topic still reads (density None)."""
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
-import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 from mcap.writer import Writer
