@@ -48,6 +48,7 @@ def _blocks():
         out_t0_ns=t0 + 1234, drive_freq_hz=np.empty(0), drive_gain_nm=np.empty(0),
         locked=np.empty(0, bool), y_act=np.empty(0, complex), y_cor=np.empty(0, complex),
         dphi_rad=np.empty(0), flow_reading_kg_s=np.empty(0), z_modal=np.empty((0, 12)),
+        density_kg_m3=np.empty(0),
         events=(MeterEvent(t0, "lock_lost", "phase error > 0.5 rad"),
                 MeterEvent(t0 + 100, "lock_acquired"), MeterEvent(t0 + 200, "fluid_change", "ü")))
     # a block with a locked=False sample and -0.0 in the phasors
@@ -230,7 +231,7 @@ def test_rerun_opens_the_file(rec_path, blocks, tmp_path):
                    capture_output=True, timeout=120)
     paths = {c.entity_path for c in rc.RrdReader(rrd).stream()}
     # the optional compensation topics have no messages in a run without compensation
-    assert {s.topic for s in schema.STREAMS.values() if s.stream not in schema.OPTIONAL} <= paths
+    assert {s.topic for s in schema.STREAMS.values() if s.stream not in schema.COMPENSATION} <= paths
 
 
 # --- truncated files ----------------------------------------------------------------------------
@@ -482,6 +483,7 @@ def test_write_stream_gives_the_messages_of_write(tmp_path, blocks):
                              flow_reading_kg_s=b.flow_reading_kg_s)
             rec.write_stream("flow_true", **full, flow_true_kg_s=b.flow_true_kg_s)
             rec.write_stream("modal", **out, z_modal=b.z_modal)
+            rec.write_stream("density", **out, density_kg_m3=b.density_kg_m3)
     ma, mb = _by_topic(a), _by_topic(tmp_path / "b.mcap")
     assert set(ma) - set(mb) == {"/meter/events"} and set(mb) < set(ma)
     for topic, msgs in mb.items():

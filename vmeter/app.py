@@ -223,6 +223,18 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     return result, meter, written
 
 
+def execute_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None,
+                     axis: str = "ay", first_seed: int = 0, n_seeds: int = 4,
+                     workers: int | None = None):
+    """``vmeter run --seeds N``: the run over seeds first_seed … first_seed + N − 1 on all
+    cores (:func:`vmeter.instrument.run.simulate_ensemble`); returns its EnsembleSummary."""
+    from vmeter.instrument.run import simulate_ensemble
+
+    seeds = range(int(first_seed), int(first_seed) + int(n_seeds))
+    return simulate_ensemble(design, duration_s, flow_kg_s, psd=psd, axis=axis, seeds=seeds,
+                             workers=workers)
+
+
 def save_npz(path: Path, result: RunResult, force: bool = False) -> None:
     """Output-rate series of a run as ``.npz``."""
     path = Path(path)
@@ -235,6 +247,7 @@ def save_npz(path: Path, result: RunResult, force: bool = False) -> None:
         path, t_s=result.t_s, reading_kg_s=result.reading_kg_s, dphi_rad=result.dphi_rad,
         flow_true_kg_s=result.flow_true_kg_s, locked=result.locked,
         drive_freq_hz=result.drive_freq_hz, y_act_abs_m=result.y_act_abs_m,
+        density_kg_m3=result.density_kg_m3,
     )
 
 

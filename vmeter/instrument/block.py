@@ -18,7 +18,8 @@ import numpy as np
 AXES = ("ax", "ay", "az", "rx", "ry", "rz")
 
 #: Event kinds a meter can emit.
-EVENT_KINDS = ("saturation", "lock_lost", "lock_acquired", "flow_step", "fluid_change")
+EVENT_KINDS = ("saturation", "lock_lost", "lock_acquired", "flow_step", "fluid_change",
+               "drive_gain_alarm", "drive_gain_normal")
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,9 @@ class MeterBlock:
     z_modal : ndarray, shape (m, n_modes)
         Modal displacements at the output instants (for views of the moving tube).
     events : tuple of MeterEvent
+    density_kg_m3 : ndarray, shape (m,), or None
+        Fluid density read from the drive frequency (two-point calibration; None when the
+        block's source has none, e.g. an imported or older recording).
     comp : CompensationBlock or None
     """
 
@@ -86,6 +90,7 @@ class MeterBlock:
     flow_reading_kg_s: np.ndarray
     z_modal: np.ndarray
     events: tuple[MeterEvent, ...] = field(default_factory=tuple)
+    density_kg_m3: np.ndarray | None = None
     #: The vibration compensation's streams (None when it is off).
     comp: "CompensationBlock | None" = None
 
@@ -136,6 +141,7 @@ def synthetic_blocks(n_blocks: int = 5, n: int = 1000, fs_hz: float = 10_000.0,
             dphi_rad=np.full(m_per, 2 * 0.1 / 70) + 1e-6 * rng.standard_normal(m_per),
             flow_reading_kg_s=np.full(m_per, 1e-4) + 1e-8 * rng.standard_normal(m_per),
             z_modal=1e-6 * rng.standard_normal((m_per, n_modes)),
+            density_kg_m3=998.0 + 0.1 * rng.standard_normal(m_per),
             events=(MeterEvent(b * n * dt_ns, "saturation", "synthetic"),) if b == 2 else (),
         ))
     return blocks

@@ -28,7 +28,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from vmeter.errors import InputDataError
 from vmeter.instrument import _comp_kernels as K
@@ -120,6 +119,8 @@ def accelerometer_lowpass_sos(acc: Accelerometer, fs_hz: float) -> np.ndarray | 
     """The accelerometer's digital Butterworth low-pass (None: full bandwidth)."""
     if acc.bandwidth_hz is None:
         return None
+    import scipy.signal  # noqa: PLC0415  (loaded when a filter is designed, not on import)
+
     return scipy.signal.butter(acc.bandwidth_order, acc.bandwidth_hz, fs=fs_hz, output="sos")
 
 
@@ -229,6 +230,8 @@ class CompensationFilter:
         lo, hi = f_drive_hz - config.band_hz, f_drive_hz + config.band_hz
         if not 0 < lo < hi < fs_hz / 2:
             raise InputDataError(f"compensation band {lo:g}-{hi:g} Hz is outside (0, fs/2)")
+        import scipy.signal  # noqa: PLC0415
+
         self._bp = np.ascontiguousarray(scipy.signal.butter(
             config.band_order, [lo, hi], btype="bandpass", fs=fs_hz, output="sos"))
         self.reset()

@@ -21,7 +21,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from vmeter.io.schema import OPTIONAL, STREAMS, TopicSpec
+from vmeter.io.schema import COMPENSATION, STREAMS, TopicSpec
 
 #: Per stream: (kind, block attribute, field names) for the fields not mapped one to one.
 SHAPES: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
@@ -33,11 +33,16 @@ SHAPES: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
     "comp_filter": (("matrix", "weights", ("weights", "n_weights")),),
 }
 
+#: Streams whose block attribute may be None (written as NaN then): recordings made before the
+#: stream existed lack its topic, and their blocks read back with the attribute None.
+OPTIONAL: frozenset[str] = frozenset({"density"})
+#: Streams a recording may lack: those, and the compensation ones (``MeterBlock.comp``).
+MAY_LACK: frozenset[str] = OPTIONAL | frozenset(COMPENSATION)
+
 #: Sampled (non-event) streams, in writing order.
 SAMPLED: tuple[TopicSpec, ...] = tuple(s for s in STREAMS.values() if s.rate != "event")
-#: The sampled streams every block has (not the optional compensation ones, whose fields are
-#: the attributes of ``MeterBlock.comp``).
-REQUIRED: tuple[TopicSpec, ...] = tuple(s for s in SAMPLED if s.stream not in OPTIONAL)
+#: The sampled streams every recording of a meter has.
+REQUIRED: tuple[TopicSpec, ...] = tuple(s for s in SAMPLED if s.stream not in MAY_LACK)
 
 
 def array_fields(spec: TopicSpec) -> tuple[str, ...]:
@@ -71,13 +76,15 @@ def block_messages(b) -> Iterator[tuple[TopicSpec, int, int, dict]]:
     """
     for spec in SAMPLED:
         src = b
-        if spec.stream in OPTIONAL:
+        if spec.stream in COMPENSATION:
             src = b.comp
             if src is None:  # compensation off: no messages on its topics
                 continue
         fields: dict = {}
         for kind, attr, names in _PLANS[spec.stream]:
             v = getattr(src, attr)
+            if v is None and spec.stream in OPTIONAL:
+                v = np.full(b.n_samples if spec.rate == "full" else b.n_out, np.nan)
             if kind == "plain":
                 fields[names[0]] = v
             elif kind == "columns":

@@ -435,8 +435,10 @@ class Recording:
         idx = self._s.streams
         # per segment: (stream, index number, position) of the kept messages
         by_seg: dict[int, list] = {}
-        # the compensation streams join the blocks when the file has messages on them
-        used = [s for s in SAMPLED if s in REQUIRED or (s.stream in idx and idx[s.stream].n)]
+        # the density stream joins when the file has it, the compensation ones when they
+        # have messages
+        used = [s for s in SAMPLED if s.stream in idx
+                and (s.stream not in _schema.COMPENSATION or idx[s.stream].n)]
         for spec in used:
             ix = idx[spec.stream]
             for k, (seg, pos) in enumerate(zip(ix.seg, ix.pos)):
@@ -590,12 +592,13 @@ def _make_block(seq: int, got: dict, events, comp_kind: str = "") -> MeterBlock:
         dphi_rad=o["dphi_rad"].copy(), flow_reading_kg_s=o["flow_reading_kg_s"].copy(),
         z_modal=f("modal")["z_modal"].copy(),
         events=tuple(events), comp=_make_comp(got, comp_kind),
+        density_kg_m3=f("density")["density_kg_m3"].copy() if "density" in got else None,
     )
 
 
 def _make_comp(got: dict, kind: str) -> CompensationBlock | None:
     """The compensation streams of one block (None when the file has none)."""
-    if not all(s in got for s in _schema.OPTIONAL):
+    if not all(s in got for s in _schema.COMPENSATION):
         return None
     r, w = got["comp_residual"][2], got["comp_filter"][2]
     return CompensationBlock(kind=kind, s1_pred_m=r["s1_pred_m"].copy(),

@@ -19,13 +19,14 @@ topic                message                rate        fields (besides seq, t0_
 /meter/reading       vmeter.ReadingBlock    output      dphi_rad (Eq 11), flow_reading_kg_s
 /flow/true           vmeter.TrueFlowBlock   full        flow_true_kg_s
 /meter/modal         vmeter.ModalBlock      output      n_modes, z_modal (row-major, shape (m, n_modes))
+/meter/density       vmeter.DensityBlock    output      density_kg_m3 (from the drive frequency)
 /meter/events        vmeter.MeterEvent      event       seq, t_ns, kind, detail
 /meter/comp/residual vmeter.CompResidual    full        s1_pred_m, s2_pred_m, y_cor_residual_m
 /meter/comp/filter   vmeter.CompFilter      output      n_weights, weights (row-major (m, n_weights))
 ==================== ====================== =========== ==============================================
 
 The two ``/meter/comp/*`` topics (vibration compensation, ``vmeter run --compensate``) are
-optional: a recording without compensation has no topics for them (:data:`OPTIONAL`).
+optional: a recording without compensation has no messages on them (:data:`COMPENSATION`).
 
 Sample ``k`` of a message is at ``t0_ns + k * dt_ns``; ``seq`` is the meter block number, so the
 messages of one block on all topics share it.
@@ -104,6 +105,7 @@ STREAMS: dict[str, TopicSpec] = {
         _block("flow_true", "/flow/true", "TrueFlowBlock", "full", "flow_true_kg_s"),
         _block("modal", "/meter/modal", "ModalBlock", "output", "z_modal",
                extra=(("n_modes", "uint32"),)),
+        _block("density", "/meter/density", "DensityBlock", "output", "density_kg_m3"),
         TopicSpec("events", "/meter/events", "MeterEvent", "event",
                   (("seq", "uint64"), ("t_ns", "int64"), ("kind", "string"),
                    ("detail", "string"))),
@@ -113,8 +115,9 @@ STREAMS: dict[str, TopicSpec] = {
                extra=(("n_weights", "uint32"),)),
     )
 }
-#: Streams a block may lack (written only when the meter has them: compensation on).
-OPTIONAL = ("comp_residual", "comp_filter")
+#: The compensation streams: their fields are attributes of ``MeterBlock.comp``, and a block
+#: without compensation has no messages on them.
+COMPENSATION = ("comp_residual", "comp_filter")
 #: Streams by topic name.
 BY_TOPIC: dict[str, TopicSpec] = {s.topic: s for s in STREAMS.values()}
 
@@ -127,6 +130,7 @@ _COMMENTS = {
     "ReadingBlock": "Phase difference (Eq 11) and the meter reading Phi = dphi / S.",
     "TrueFlowBlock": "True mass flow through the tube, kg/s.",
     "ModalBlock": "Modal displacements, row-major float64 of shape (samples, n_modes).",
+    "DensityBlock": "Fluid density read from the drive frequency (two-point calibration), kg/m^3.",
     "MeterEvent": "Something that happened at one instant: saturation, lock lost/acquired, ...",
     "CompResidual": "Vibration compensation: predicted vibration part of s1, s2 and the "
                     "compensated y_cor, metres, full rate.",

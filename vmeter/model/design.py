@@ -122,6 +122,14 @@ class Sensors:
     noise_density_m_rthz: float = 5.4e-10
     #: Measuring range: readings saturate at ±range_m.
     range_m: float = 85e-6
+    #: Characteristic s = x + k2·x² + k3·x³ of each sensor (x its true displacement), applied
+    #: before the range clip: k2 in 1/m, k3 in 1/m².  Both 0: a linear sensor.
+    quadratic_per_m: float = 0.0
+    cubic_per_m2: float = 0.0
+
+    def characteristic_deviation(self, x_m: float) -> float:
+        """Relative deviation from linear, (s − x)/x = k2·x + k3·x², at a displacement."""
+        return self.quadratic_per_m * x_m + self.cubic_per_m2 * x_m**2
 
 
 #: Casing axes an accelerometer may measure (the columns of a0; ``vmeter.instrument.block.AXES``).
@@ -494,6 +502,7 @@ def validate(d: Design) -> None:
     within("sensors.noise_density_m_rthz", d.sensors.noise_density_m_rthz, 0.0, 1.0, "m/sqrt(Hz)")
     if d.actuator.amplitude_m >= d.sensors.range_m:
         raise DesignError("actuator.amplitude_m: must be below sensors.range_m")
+    _check_characteristic(d.sensors)
     e = d.electronics
     within("electronics.fs_hz", e.fs_hz, 1.0, MAX_FS_HZ, "Hz")
     positive("electronics.output_rate_hz", e.output_rate_hz)
@@ -530,6 +539,19 @@ def _validate_accelerometer(a: Accelerometer, fs_hz: float) -> None:
         raise DesignError(f"accelerometer.bandwidth_order: must be 1..8, got {a.bandwidth_order}")
     if not -0.5 < a.gain_error < 0.5:
         raise DesignError(f"accelerometer.gain_error: must be in (-0.5, 0.5), got {a.gain_error:g}")
+
+
+def _check_characteristic(s) -> None:
+    """The characteristic must rise over the whole range: ds/dx = 1 + 2·k2·x + 3·k3·x² > 0."""
+    k2, k3, r = s.quadratic_per_m, s.cubic_per_m2, s.range_m
+    x = np.linspace(-r, r, 201)
+    if k3 != 0:
+        x = np.append(x, np.clip(-k2 / (3 * k3), -r, r))  # the slope's extremum
+    if np.min(1 + 2 * k2 * x + 3 * k3 * x**2) <= 0:
+        raise DesignError(
+            f"sensors.quadratic_per_m, sensors.cubic_per_m2: the characteristic "
+            f"s = x + {k2:g}·x² + {k3:g}·x³ is not monotonic within ±range_m ({r:g} m)"
+        )
 
 
 def distance_to_path(path: np.ndarray, p: np.ndarray) -> float:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import itertools
 import sys
 import warnings
 from pathlib import Path
+
+import numpy as np
 
 from vmeter.errors import RecordingError
 from vmeter.view.sink import ViewSink
@@ -81,7 +84,65 @@ def _show_mcap(p: Path, sink: ViewSink, model_view=None) -> int:
     comp = isinstance(run, dict) and run.get("compensate", "off") not in ("off", None)
     sink.log_model(geometry, **curves, compensation=comp)  # the residual panel when recorded
     n = 0
-    for block in rec.blocks():
+    listed = {t["stream"] for t in rec.topics().values()}
+    # streams with samples (a writer may list a topic it never wrote to)
+    present = {t["stream"] for t in rec.topics().values() if t["samples"]}
+    whole = listed >= _SAMPLED and present >= {"sensors", "drive", "accel", "flow_true"}
+    blocks = rec.blocks() if whole else _partial_blocks(rec, present)
+    for block in blocks:
         sink.log_block(block)
         n += 1
     return n
+
+
+_SAMPLED = {"sensors", "drive", "drive_status", "accel", "demod", "reading", "flow_true",
+            "modal"}
+
+
+def _partial_blocks(rec, present: set):
+    """Blocks of 1 s from a recording that holds only some streams (an imported log): what it
+    lacks is NaN (nothing is drawn), the output-rate part only when it has a reading."""
+    from vmeter.instrument.block import MeterBlock
+
+    full = [s for s in ("sensors", "accel", "drive", "flow_true", "reading") if s in present]
+    if not full:
+        return
+    first = next(rec.iter_stream(full[0], block_samples=2), None)
+    if first is None or first["t_ns"].size == 0:
+        return
+    t01 = first["t_ns"]
+    dt = int(t01[1] - t01[0]) if t01.size > 1 else 1
+    step = max(1, round(1e9 / dt))
+    iters = {s: rec.iter_stream(s, block_samples=step) for s in full}
+    for seq in itertools.count():
+        data = {}
+        for s, it in list(iters.items()):
+            d = next(it, None)
+            if d is None:
+                del iters[s]
+            else:
+                data[s] = d
+        if full[0] not in data:
+            return
+        t = data[full[0]]["t_ns"]
+        for s in list(data):
+            if s != full[0] and not np.array_equal(data[s]["t_ns"], t):
+                _warn(f"{s} is not on the time grid of {full[0]}: not shown")
+                del data[s]
+                iters.pop(s, None)
+        n = t.size
+        nan = np.full(n, np.nan)
+
+        def get(s, f, shape=None, n=n, data=data):
+            return data[s][f] if s in data else np.full(shape or n, np.nan)
+
+        m = n if "reading" in data else 0
+        yield MeterBlock(
+            seq=seq, t0_ns=int(t[0]), dt_ns=dt, s1_m=get("sensors", "s1_m"),
+            s2_m=get("sensors", "s2_m"), m_act_nm=get("drive", "m_act_nm"),
+            a0=get("accel", "a0", (n, 6)), flow_true_kg_s=get("flow_true", "flow_true_kg_s"),
+            out_t0_ns=int(t[0]), out_dt_ns=dt, drive_freq_hz=nan[:m], drive_gain_nm=nan[:m],
+            locked=np.zeros(m, bool), y_act=nan[:m].astype(complex), y_cor=nan[:m].astype(complex),
+            dphi_rad=get("reading", "dphi_rad")[:m],
+            flow_reading_kg_s=get("reading", "flow_reading_kg_s")[:m],
+            z_modal=np.empty((m, 0)), events=())
