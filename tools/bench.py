@@ -286,6 +286,9 @@ def main(argv=None) -> int:
         res["demod_speedup_vs_sosfilt" + suffix] = res.get("demod_speedup" + suffix)
     step("meter", lambda: bench_meter(10.0 if q else 60.0, rep))
     step("ensemble", lambda: bench_ensemble(5.0 if q else 20.0, 4, rep))
+    from bench_compensation import bench_compensation
+
+    step("compensation", lambda: bench_compensation(5.0 if q else 20.0, rep))
     step("read", lambda: bench_read(10.0 if q else 60.0, rep))
     step("rss", lambda: bench_rss((60.0, 120.0) if q else (60.0, 600.0), rep))
     step("warm start", lambda: bench_warm_start(rep))
@@ -312,6 +315,11 @@ TARGETS = [
     ("meter_realtime_factor_with_psd_generator", "whole meter + PSD casing generator (as run)", "x real time", ">= 2500"),
     ("meter_realtime_factor", "whole meter, shaken casing pregenerated", "x real time", ""),
     ("meter_realtime_factor_still_casing", "whole meter, still casing", "x real time", ""),
+    ("compensation_off_realtime_factor", "whole meter, shaken, --compensate off", "x real time", ""),
+    ("compensation_model_realtime_factor", "whole meter, shaken, --compensate model", "x real time", ""),
+    ("compensation_adaptive_realtime_factor", "whole meter, shaken, --compensate adaptive", "x real time", ""),
+    ("compensation_model_slowdown", "--compensate model: time / time off (interleaved)", "x", ""),
+    ("compensation_adaptive_slowdown", "--compensate adaptive: time / time off (interleaved)", "x", ""),
     ("plant_speedup_vs_dlsim", "plant kernel vs scipy.signal.dlsim", "x", ">= 200"),
     ("demod_speedup_vs_sosfilt", "demod kernel vs numpy mix + sosfilt", "x", ">= 10"),
     ("ensemble_speedup_2_workers", "ensemble (--seeds), 2 workers vs 1", "x", ">= 1.8"),

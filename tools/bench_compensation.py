@@ -50,8 +50,8 @@ def bench_compensation(seconds: float = 20.0, repeats: int = 5) -> dict:
     for k in KINDS:
         med = statistics.median(times[k])
         out[f"compensation_{k}_realtime_factor"] = seconds / med
-        out[f"compensation_{k}_realtime_factor_min_max"] = [seconds / max(times[k]),
-                                                            seconds / min(times[k])]
+        out[f"compensation_{k}_realtime_factor_min"] = seconds / max(times[k])
+        out[f"compensation_{k}_realtime_factor_max"] = seconds / min(times[k])
     for k in ("model", "adaptive"):
         out[f"compensation_{k}_slowdown"] = (statistics.median(times[k])
                                              / statistics.median(times["off"]))
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
         return 0
     print(f"meter with compensation, {seconds:g} s shaken runs, {repeats} interleaved repeats")
     for k in KINDS:
-        lo, hi = res[f"compensation_{k}_realtime_factor_min_max"]
+        lo, hi = (res[f"compensation_{k}_realtime_factor_{m}"] for m in ("min", "max"))
         extra = "" if k == "off" else f"   ({res[f'compensation_{k}_slowdown']:.2f}x the time of off)"
         print(f"  {k:9s} {res[f'compensation_{k}_realtime_factor']:7.0f}x real time  "
               f"(min-max {lo:.0f}-{hi:.0f}){extra}")
