@@ -175,7 +175,6 @@ class Recorder:
         self._flush_interval_s = float(flush_interval_s)
         self._flush_data_ns = int(flush_data_s * 1e9)
         config_json = json.dumps(config, default=_json_default)  # fail before touching a file
-        # the optional streams (compensation) get their topic with their first message
         up_front = list(STREAMS) if streams is None else list(streams)
         for name in up_front:
             if name not in STREAMS:
