@@ -42,6 +42,22 @@ class RunRequest:
     progress: bool | None = None
     fluid_changes: tuple[tuple[float, str], ...] = ()
     kind: str = "run"
+    #: Vibration compensation: "off", "model" or "adaptive" (vmeter.instrument.compensation).
+    compensate: str = "off"
+    #: The compensation filter's model has Young's modulus off by this (a stated mismatch).
+    compensate_youngs_error: float = 0.0
+
+    def meter_config(self) -> MeterConfig:
+        """The meter's configuration: seed and vibration compensation of this request."""
+        from vmeter.instrument.compensation import (  # noqa: PLC0415
+            CompensationConfig,
+            mismatched_design,
+        )
+
+        e = self.compensate_youngs_error
+        md = mismatched_design(self.design, e) if e else None
+        return MeterConfig(seed=self.seed,
+                           compensation=CompensationConfig(kind=self.compensate, model_design=md))
 
     def run_params(self) -> dict:
         """The ``run`` part of the recorded configuration."""
@@ -50,6 +66,8 @@ class RunRequest:
             "seed": self.seed, "realtime": self.realtime,
             "psd_rms_m_s2": (None if self.psd is None else _psd_rms(*self.psd)),
             "fluid_changes": [list(c) for c in self.fluid_changes],
+            "compensate": self.compensate,
+            "compensate_youngs_error": self.compensate_youngs_error,
         }
 
     def config(self, meter: VirtualMeter) -> dict:
@@ -170,7 +188,7 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
 
     Returns the run's result, the meter, and the paths written (``mcap``, ``rrd``).
     """
-    meter = VirtualMeter(req.design, MeterConfig(seed=req.seed))
+    meter = VirtualMeter(req.design, req.meter_config())
     casing = None
     if req.psd is not None:
         casing = PsdCasing(req.psd[0], req.psd[1], meter.fs_hz, axis=req.axis, seed=req.seed)
@@ -188,7 +206,8 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
             geometry = meter.model.geometry()
         except Exception:  # a design without a 3D view still gets its plots
             geometry = None
-        sink.log_model(geometry, **model_curves(meter.model, req.psd, req.axis))
+        sink.log_model(geometry, **model_curves(meter.model, req.psd, req.axis),
+                       compensation=req.compensate != "off")
         if req.view.get("save"):
             written["rrd"] = Path(req.view["save"])
         return [_ViewAdapter(sink)]

@@ -82,6 +82,12 @@ def register(subparsers) -> None:
     p.add_argument("--out", metavar="FILE.npz", type=Path,
                    help="write the output-rate series (reading, dphi, drive) to a .npz file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--compensate", choices=["off", "model", "adaptive"], default="off",
+                   help="vibration compensation with the design's casing accelerometer: a fixed "
+                        "filter from the model, or an adaptive one (default off)")
+    p.add_argument("--youngs-error", type=float, default=0.0, metavar="REL",
+                   help="with --compensate: build the filter's model with Young's modulus off by "
+                        "REL (e.g. 0.01), as a real meter's model would be (default 0: exact)")
     add_record_flags(p)
     add_view_flags(p)
     p.set_defaults(func=_run)
@@ -101,6 +107,10 @@ def _run(args) -> int:
     elif args.workers is not None:
         raise VmeterError("--workers goes with --seeds")
     design = load_design_from_args(args)
+    if not (math.isfinite(args.youngs_error) and -0.5 < args.youngs_error < 0.5):
+        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {args.youngs_error}")
+    if args.youngs_error and args.compensate == "off":
+        raise VmeterError("--youngs-error: needs --compensate model or adaptive")
     psd = None
     if args.psd is not None:
         from vmeter.psdfile import read_psd_csv
@@ -114,6 +124,7 @@ def _run(args) -> int:
         psd=psd, axis=args.axis, seed=args.seed, realtime=args.realtime or live,
         record=record_target(args), force=args.force, view=view_options(args),
         command=shlex.join(["vmeter", *sys.argv[1:]]), chunk_s=0.05 if live else 1.0,
+        compensate=args.compensate, compensate_youngs_error=args.youngs_error,
     )
     result, meter, written = execute_run(req)
     try:
@@ -134,6 +145,7 @@ def _report(args, design, result, meter, written) -> None:
     s = result.summary
     if args.json:
         d = s.as_dict()
+        d["compensate"] = args.compensate
         d["files"] = {k: str(v) for k, v in written.items()}
         print(dumps_json(d), flush=True)
         return
@@ -149,6 +161,9 @@ def _report(args, design, result, meter, written) -> None:
     lock = "never" if s.lock_time_s is None else f"{s.lock_time_s:.2f} s"
     print(f"  drive locked at  {lock}")
     print(f"  saturated        {s.saturated_samples} samples")
+    if args.compensate != "off":
+        print(f"  compensation     {args.compensate} (casing accelerometer on "
+              f"{', '.join(design.accelerometer.axes)})")
     print(f"  speed            {s.realtime_factor:.0f}x real time")
     for k, v in written.items():
         print(f"  wrote {k:5s}      {v}")

@@ -23,6 +23,7 @@ from vmeter import analysis
 from vmeter.errors import InputDataError
 from vmeter.instrument import _kernels as K
 from vmeter.instrument.block import MeterBlock, MeterEvent
+from vmeter.instrument.compensation import CompensationConfig, build_compensator
 from vmeter.instrument.plant import DiscretePlant
 from vmeter.model.design import Design
 from vmeter.model.modal import ReducedModel, build_model
@@ -61,6 +62,8 @@ class MeterConfig:
     sensor_noise: bool = True
     #: Drive-gain alarm: raised when the gain is this far (relative) from its calibration value.
     drive_gain_band_rel: float = 0.3
+    #: Vibration compensation with the casing accelerometer (off by default).
+    compensation: CompensationConfig = field(default_factory=CompensationConfig)
 
 
 def _drive_params(model: ReducedModel, design: Design, fs_hz: float, cfg: DriveConfig,
@@ -142,6 +145,10 @@ class VirtualMeter:
             self.decimation, amp_floor=0.5 * design.actuator.amplitude_m,
         )
         self._events_buf = K.empty_events()
+        # vibration compensation (vmeter.instrument.compensation): built from the model here,
+        # run in process() between the sensors and the demodulator
+        self._comp = build_compensator(self.config.compensation, design, self.model, self.fs_hz,
+                                       self.f_drive0_hz, self.decimation, self.config.seed)
         self._init_density(density_calibration)
         self.reset()
 
@@ -157,6 +164,8 @@ class VirtualMeter:
         self.drive_state = K.init_drive_state(self.f_drive0_hz, 1.0 / self.fs_hz)
         self._demod.reset()
         self._gain_alarm.reset()
+        if self._comp is not None:
+            self._comp.reset()
 
     # ------------------------------------------------------------------ set-up
     def _init_design(self, design: Design, model: ReducedModel | None) -> None:
@@ -226,6 +235,8 @@ class VirtualMeter:
         self.drive_state = drive_state
         self._params = params
         self._pending_events = [("fluid_change", self.design.fluid.name)]
+        if self._comp is not None:  # the compensation filter follows the fluid, as S does
+            self._comp.follow_design(self.design, self.model, self.f_drive0_hz, self.decimation)
 
     # ------------------------------------------------------------------ streaming
     def process(self, a0=None, flow_kg_s=0.0, n: int | None = None,
@@ -255,8 +266,12 @@ class VirtualMeter:
         a0, flow, n, flow_const = self._check_inputs(a0, flow_kg_s, n)
         raw, n_out, nsat, events = self._run_plant(a0, flow, n, flow_const)
         # -- the seam after the sensors: measured y_act, y_cor (Eq 8-9) and the reference phase
-        #    go to the demodulator (a compensation stage would act on them here)
-        dm = self._demod.process(raw.y_act_m, raw.y_cor_m, raw.theta_rad)
+        #    go to the demodulator
+        ya, yc, comp = raw.y_act_m, raw.y_cor_m, None
+        if self._comp is not None:  # vibration compensation: the predicted vibration part of
+            # s1, s2 (from the casing accelerometer) subtracted; y_act, y_cor recomputed
+            ya, yc, comp = self._comp.process(a0, raw.s1_m, raw.s2_m, raw.theta_rad)
+        dm = self._demod.process(ya, yc, raw.theta_rad)
         reading = dm.dphi / self.sensitivity_rad_s_kg
         k0 = self.t_index
         # output j is produced after overall input sample (j+1)·D − 1
@@ -280,7 +295,7 @@ class VirtualMeter:
             drive_freq_hz=raw.freq_hz[:n_out], drive_gain_nm=raw.gain_nm[:n_out],
             locked=raw.locked[:n_out],
             y_act=dm.a, y_cor=dm.b, dphi_rad=dm.dphi, flow_reading_kg_s=reading,
-            z_modal=raw.z_modal[:n_out], events=ev, density_kg_m3=density,
+            z_modal=raw.z_modal[:n_out], events=ev, density_kg_m3=density, comp=comp,
         )
         self.t_index += n
         self.seq += 1

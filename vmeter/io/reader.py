@@ -29,11 +29,11 @@ from pathlib import Path
 import numpy as np
 
 from vmeter.errors import RecordingError
-from vmeter.instrument.block import MeterBlock, MeterEvent
+from vmeter.instrument.block import CompensationBlock, MeterBlock, MeterEvent
 from vmeter.io import _mcap
 from vmeter.io import schema as _schema
 from vmeter.io._scan import _check_channel, _one_line, _read, _Scan, _scan
-from vmeter.io.fields import OPTIONAL, SAMPLED, block_arrays
+from vmeter.io.fields import REQUIRED, SAMPLED, block_arrays
 from vmeter.io.schema import BY_TOPIC, STREAMS, TopicSpec
 from vmeter.io.writer import DESIGN_ATTACHMENT, METADATA_NAME, metadata_crc
 
@@ -427,17 +427,19 @@ class Recording:
         RecordingError
             The file lacks one of the sampled topics.
         """
-        for spec in SAMPLED:
-            if spec.stream not in OPTIONAL:
-                self._spec(spec.stream)
+        for spec in REQUIRED:
+            self._spec(spec.stream)
         return self._blocks()
 
     def _blocks(self) -> Iterator[MeterBlock]:
         idx = self._s.streams
         # per segment: (stream, index number, position) of the kept messages
         by_seg: dict[int, list] = {}
-        sampled = [spec for spec in SAMPLED if spec.stream in idx]
-        for spec in sampled:
+        # the density stream joins when the file has it, the compensation ones when they
+        # have messages
+        used = [s for s in SAMPLED if s.stream in idx
+                and (s.stream not in _schema.COMPENSATION or idx[s.stream].n)]
+        for spec in used:
             ix = idx[spec.stream]
             for k, (seg, pos) in enumerate(zip(ix.seg, ix.pos)):
                 by_seg.setdefault(seg, []).append((spec, k, pos))
@@ -448,7 +450,9 @@ class Recording:
                 events.setdefault(seq, []).append(MeterEvent(t, kind, detail))
         pending: dict[int, dict] = {}
         order: list[int] = []
-        n_streams = len(sampled)
+        n_streams = len(used)
+        run = self.config.get("run") if isinstance(self.config, dict) else None
+        comp_kind = str(run.get("compensate", "")) if isinstance(run, dict) else ""
         for seg, msgs in self._segments(by_seg):
             for spec, k, pos in by_seg[seg]:
                 ixs = idx[spec.stream]
@@ -468,7 +472,7 @@ class Recording:
                 for s in order[:last + 1]:
                     got = pending.pop(s)
                     if len(got) == n_streams:
-                        yield _make_block(s, got, events.get(s, ()))
+                        yield _make_block(s, got, events.get(s, ()), comp_kind)
                 del order[:last + 1]
 
     # -- description -------------------------------------------------------------------------
@@ -569,7 +573,7 @@ def _rebuffer(parts: Iterator[dict], block_samples: int | None) -> Iterator[dict
         yield {k: np.concatenate([h[k] for h in held]) for k in held[0]}
 
 
-def _make_block(seq: int, got: dict, events) -> MeterBlock:
+def _make_block(seq: int, got: dict, events, comp_kind: str = "") -> MeterBlock:
     def f(stream):
         return got[stream][2]
 
@@ -587,9 +591,20 @@ def _make_block(seq: int, got: dict, events) -> MeterBlock:
         y_act=f("demod")["y_act"], y_cor=f("demod")["y_cor"],
         dphi_rad=o["dphi_rad"].copy(), flow_reading_kg_s=o["flow_reading_kg_s"].copy(),
         z_modal=f("modal")["z_modal"].copy(),
-        events=tuple(events),
+        events=tuple(events), comp=_make_comp(got, comp_kind),
         density_kg_m3=f("density")["density_kg_m3"].copy() if "density" in got else None,
     )
+
+
+def _make_comp(got: dict, kind: str) -> CompensationBlock | None:
+    """The compensation streams of one block (None when the file has none)."""
+    if not all(s in got for s in _schema.COMPENSATION):
+        return None
+    r, w = got["comp_residual"][2], got["comp_filter"][2]
+    return CompensationBlock(kind=kind, s1_pred_m=r["s1_pred_m"].copy(),
+                             s2_pred_m=r["s2_pred_m"].copy(),
+                             y_cor_residual_m=r["y_cor_residual_m"].copy(),
+                             weights=w["weights"].copy())
 
 
 def info(path) -> dict:
@@ -620,7 +635,7 @@ def info(path) -> dict:
         "chunks": rec.n_chunks,
         "has_design_toml": rec.design_toml is not None,
         "streams": present,
-        "missing_streams": [s.stream for s in SAMPLED if s.stream not in present],
+        "missing_streams": [s.stream for s in REQUIRED if s.stream not in present],
         "topics": topics,
         "config": rec.config,
     }

@@ -229,7 +229,14 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
         seed = 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # modes above Nyquist: said by the meter's own model
-        meter = VirtualMeter(design, MeterConfig(drive=_drive_config(cfg), seed=seed),
+        # the recorded run's vibration compensation (vmeter run --compensate), when the
+        # replaying design has the accelerometer it needs
+        from vmeter.instrument.compensation import KINDS, CompensationConfig  # noqa: PLC0415
+
+        comp = run_cfg.get("compensate", "off")
+        comp = comp if comp in KINDS and design.accelerometer is not None else "off"
+        meter = VirtualMeter(design, MeterConfig(drive=_drive_config(cfg), seed=seed,
+                                                 compensation=CompensationConfig(comp)),
                              model=meter_model(design))
     fs = meter.fs_hz
     resampled = abs(fs_src - fs) > 1e-9 * fs
@@ -281,7 +288,8 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
         collected["ft"].append(b.flow_true_kg_s[idx])
         coll.add_accel(b.a0)
 
-    run = {**run_cfg, "duration_s": duration, "seed": seed, "realtime": realtime}
+    run = {**run_cfg, "duration_s": duration, "seed": seed, "realtime": realtime,
+           "compensate": comp}
     extra = {"replay": {"source": str(rec.path), "source_complete": rec.complete,
                         "source_fs_hz": fs_src, "fs_hz": fs, "resampled": resampled,
                         "design": design_source, "source_t0_s": t0_s}}

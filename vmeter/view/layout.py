@@ -36,6 +36,9 @@ SPECTRA = "spectra"
 TRANSMISSIBILITY = "spectra/transmissibility"
 PSD = "spectra/psd"
 CUM_RMS = "spectra/cum_rms"
+COMPENSATION = "compensation"
+COMP_Y_COR = "compensation/y_cor"        # measured (s1 + s2)/2, µm, full rate
+COMP_RESIDUAL = "compensation/residual"  # y_cor after compensation, µm, full rate
 
 # --- display units ------------------------------------------------------------------------
 UM_PER_M = 1e6
@@ -56,6 +59,8 @@ SIGNAL_ROW_SHARES = (1.0, 1.0, 1.0)
 #: The drive row of the signal column: frequency, gain, lock, density.
 DRIVE_ROW_SHARES = (1.0, 1.0, 1.0, 1.0)
 READING_ROW_SHARES = (3.0, 3.0, 3.0, 1.0)
+#: The same with the compensation panel (``--compensate``) below the casing acceleration.
+READING_ROW_SHARES_COMP = (3.0, 3.0, 3.0, 3.0, 1.0)
 MODEL_ROW_SHARES = (1.0, 1.0, 1.0)
 #: Box the 2D spectral plots are drawn into (plot units).
 PLOT_W = 100.0
@@ -110,7 +115,8 @@ def tube_eye(nodes_m, aspect: float = 1.6) -> rrb.EyeControls3D:
                              look_target=tuple(float(c) for c in centre), eye_up=(0.0, 0.0, 1.0))
 
 
-def default_blueprint(raw_amplitude_m: float | None = None, tube_nodes_m=None) -> rrb.Blueprint:
+def default_blueprint(raw_amplitude_m: float | None = None, tube_nodes_m=None,
+                      compensation: bool = False) -> rrb.Blueprint:
     """The vmeter layout: time series left and middle, tube and spectra right.
 
     Parameters
@@ -119,6 +125,8 @@ def default_blueprint(raw_amplitude_m: float | None = None, tube_nodes_m=None) -
         The drive amplitude |y_act| that sets the raw panel's y range (see :func:`raw_range_um`).
     tube_nodes_m : array_like, shape (N, 3), optional
         The tube at rest: frames the 3D view on it, from the front (:func:`tube_eye`).
+    compensation : bool
+        Add the vibration-compensation panel (y_cor before and after, recent samples).
     """
     recent = rrb.VisibleTimeRange(
         TIMELINE,
@@ -144,12 +152,15 @@ def default_blueprint(raw_amplitude_m: float | None = None, tube_nodes_m=None) -
         ),
         row_shares=list(SIGNAL_ROW_SHARES),
     )
+    reading = [ts(DPHI, "Δφ [mrad]"), ts("flow", "Flow reading vs true [g/h]"),
+               ts(CASING, "Casing acceleration a0 [m/s², rad/s²]")]
+    if compensation:
+        reading.append(ts(COMPENSATION, "Compensation: y_cor measured | residual [µm] (recent)",
+                          time_ranges=recent))
     col_reading = rrb.Vertical(
-        ts(DPHI, "Δφ [mrad]"),
-        ts("flow", "Flow reading vs true [g/h]"),
-        ts(CASING, "Casing acceleration a0 [m/s², rad/s²]"),
+        *reading,
         rrb.TextLogView(origin=EVENTS, name="Events"),
-        row_shares=list(READING_ROW_SHARES),
+        row_shares=list(READING_ROW_SHARES_COMP if compensation else READING_ROW_SHARES),
     )
     col_model = rrb.Vertical(
         rrb.Spatial3DView(origin=TUBE, name="Tube (exaggerated): total | without drive mode",

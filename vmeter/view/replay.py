@@ -80,7 +80,9 @@ def _show_mcap(p: Path, sink: ViewSink, model_view=None) -> int:
         geometry, curves, notes = model_view(rec)
         for note in notes:
             _warn(note)
-    sink.log_model(geometry, **curves)
+    run = rec.config.get("run", {}) if isinstance(rec.config, dict) else {}
+    comp = isinstance(run, dict) and run.get("compensate", "off") not in ("off", None)
+    sink.log_model(geometry, **curves, compensation=comp)  # the residual panel when recorded
     n = 0
     listed = {t["stream"] for t in rec.topics().values()}
     # streams with samples (a writer may list a topic it never wrote to)

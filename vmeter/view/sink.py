@@ -244,19 +244,21 @@ class ViewSink:
 
     def log_model(self, geometry: TubeGeometry | None, freq_hz=None, t_abs=None, t_demod_abs=None,
                   psd_freq_hz=None, psd=None, cum_rms=None, *, axis: str = "ay",
-                  raw_amplitude_m: float | None = None) -> None:
+                  raw_amplitude_m: float | None = None, compensation: bool = False) -> None:
         """Static model data to every destination; see :meth:`MeterView.log_model`.
 
         With ``raw_amplitude_m`` (the drive amplitude |y_act|) or a ``geometry`` the blueprint
         is sent again with the raw panel's y range set from it
         (:func:`vmeter.view.layout.raw_range_um`) and the 3D view framed on the tube, seen from
-        the front (:func:`vmeter.view.layout.tube_eye`).
+        the front (:func:`vmeter.view.layout.tube_eye`). With ``compensation``
+        it has the compensation panel.
         """
         nodes = None if geometry is None else geometry.node_xyz_m
 
         def one(t: _Target) -> None:
-            if raw_amplitude_m is not None or nodes is not None:
-                t.rec.send_blueprint(default_blueprint(raw_amplitude_m, nodes), make_active=True,
+            if raw_amplitude_m is not None or nodes is not None or compensation:
+                t.rec.send_blueprint(default_blueprint(raw_amplitude_m, nodes, compensation),
+                                     make_active=True,
                                      make_default=True)
             t.view.log_model(geometry, freq_hz, t_abs, t_demod_abs, psd_freq_hz, psd, cum_rms,
                              axis=axis)
