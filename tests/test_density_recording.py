@@ -4,7 +4,6 @@ the topic still reads (density None)."""
 
 from __future__ import annotations
 
-
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
