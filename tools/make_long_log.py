@@ -3,7 +3,8 @@
     .venv/bin/python tools/make_long_log.py OUT.tdms [--duration 3600] [--fs 10000]
 
 Channels (as a lab's acquisition system would hold them): ``meter/s1`` and ``meter/s2``, two
-displacement sensors in mm (an 88 Hz drive, 70 µm, with a small phase difference between them),
+displacement sensors in mm (an 88 Hz drive, 70 µm, in opposition as the twist mode moves them, with
+a 3 mrad phase difference, as a flow would give),
 ``casing/ay`` and ``casing/az``, casing acceleration in g (noise).  The format follows the
 extension: ``.tdms`` (npTDMS, one segment per 10 s), ``.h5`` (h5py, chunked datasets with an
 ``fs`` attribute), ``.csv`` (time column, written row block by row block) or ``.wav``
@@ -34,7 +35,8 @@ def blocks(duration_s: float, fs_hz: float, block_s: float = 10.0, seed: int = 0
         t = k / fs_hz
         x = np.empty((k.size, 4))
         x[:, 0] = 0.070 * np.sin(w * t + 1.5e-3) + 1e-5 * rng.standard_normal(k.size)
-        x[:, 1] = 0.070 * np.sin(w * t - 1.5e-3) + 1e-5 * rng.standard_normal(k.size)
+        # the twist (actuation) mode moves the two sensors in opposition: y_act = (s1 - s2)/2
+        x[:, 1] = -0.070 * np.sin(w * t - 1.5e-3) + 1e-5 * rng.standard_normal(k.size)
         x[:, 2] = 0.002 * rng.standard_normal(k.size)
         x[:, 3] = 0.001 * rng.standard_normal(k.size)
         yield t, x
