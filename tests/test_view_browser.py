@@ -395,7 +395,7 @@ def test_live_run_renders_every_panel_in_chromium(live_run, tmp_path):
     # may lag: the raw window and at most one more panel may still be empty); after the run
     # every panel must be filled, also in a viewer opened after the run had ended
     assert len(set(empty_panels(shots["during"])) - {"raw"}) <= 1, panel_counts(shots["during"])
-    _check_and_keep(shots["reopened"], "reopened.png", tmp_path)
+    _check_and_keep(shots["reopened"], "live_after_end.png", tmp_path)
     _check_and_keep(shots["after"], LIVE_SHOT, tmp_path)
 
 
