@@ -71,6 +71,7 @@ class StreamingWelch:
 
     @property
     def step(self) -> int:
+        """Hop between segment starts, samples (``nperseg − noverlap``)."""
         return self.nperseg - self.noverlap
 
     @property
@@ -208,6 +209,7 @@ class RunningMoments:
 
     @property
     def mean(self):
+        """Mean per channel (NaN before any sample)."""
         return self._out(self._mean if self.n else np.full_like(self._mean, np.nan))
 
     @property

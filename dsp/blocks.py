@@ -114,6 +114,7 @@ class PIController:
         self.integral = self._integral0
 
     def reset(self, integral: float | None = None) -> None:
+        """Clear the state: the integral back to its initial value, or to ``integral`` if given."""
         if integral is not None:
             self._integral0 = float(integral)
         self.integral = self._integral0
@@ -158,15 +159,29 @@ class OnePole:
         self.y = self._y0
 
     def reset(self, y0: float | None = None) -> None:
+        """Clear the state: the output back to its initial value, or to ``y0`` if given."""
         if y0 is not None:
             self._y0 = float(y0)
         self.y = self._y0
 
     def step(self, x: float) -> float:
+        """One sample; returns the new output ``y[k]``."""
         self.y = onepole_step(self.y, float(x), self.alpha)
         return self.y
 
     def process(self, x) -> np.ndarray:
+        """Filter a block of samples, carrying the state over from the previous call.
+
+        Parameters
+        ----------
+        x : array_like
+            Input samples (flattened to 1-D).
+
+        Returns
+        -------
+        numpy.ndarray
+            The filtered samples, float64, same length as ``x``.
+        """
         x = np.ascontiguousarray(x, dtype=np.float64).ravel()
         out = np.empty_like(x)
         self.y = _kernels.onepole_chunk(self.y, x, self.alpha, out)

@@ -406,6 +406,7 @@ class Multisine:
         return self._period.copy()
 
     def generate(self, n: int) -> np.ndarray:
+        """The next ``n`` samples, continuing the period where the last call stopped."""
         n = int(n)
         if n < 0:
             raise ValueError(f"n must be >= 0, got {n}")
@@ -414,6 +415,7 @@ class Multisine:
         return self._period[idx]
 
     def reset(self) -> None:
+        """Restart at the first sample of the period."""
         self._pos = 0
 
 
@@ -472,6 +474,10 @@ class ExpSweep:
         return self.duration_s * np.log(np.asarray(f_hz, dtype=float) / self.f1_hz) / self._L
 
     def generate(self, n: int) -> np.ndarray:
+        """The next ``n`` samples of the sweep (Eq 15), continuing where the last call stopped.
+
+        After ``duration_s`` the output is zero (``hold="zero"``) or keeps sweeping by the same law.
+        """
         n = int(n)
         if n < 0:
             raise ValueError(f"n must be >= 0, got {n}")
@@ -484,4 +490,5 @@ class ExpSweep:
         return x
 
     def reset(self) -> None:
+        """Restart the sweep at t = 0."""
         self._k = 0

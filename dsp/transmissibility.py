@@ -204,6 +204,7 @@ class WindowMoments:
         self.s2 = np.zeros(0)
 
     def update(self, x) -> None:
+        """Feed the next block of the full-rate input (1-D); windows grow as samples arrive."""
         x = np.asarray(x, dtype=float)
         k = self._k + np.arange(x.size)
         self._k += x.size
@@ -223,6 +224,18 @@ class WindowMoments:
         self.s2 += np.bincount(i, weights=v * v, minlength=self.n.size)
 
     def rms(self, detrend: bool = True) -> np.ndarray:
+        """RMS of the input in each window.
+
+        Parameters
+        ----------
+        detrend : bool
+            Remove each window's mean first (the RMS of the fluctuation).
+
+        Returns
+        -------
+        numpy.ndarray
+            One RMS per window, in the input's unit (NaN for an empty window).
+        """
         with np.errstate(divide="ignore", invalid="ignore"):
             ms = self.s2 / self.n
             if detrend:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
+    """Add the ``analyze`` subcommand and its options to ``subparsers``."""
     p = subparsers.add_parser(
         "analyze", help="analyse recordings offline: PSD and VC class, reading error, Eq 16, "
                         "sweep transmissibility",

@@ -10,6 +10,7 @@ from vmeter.files import dumps_json
 
 
 def register(sub) -> None:
+    """Add the ``import`` subcommand and its options to ``sub``."""
     p = sub.add_parser(
         "import", help="turn a foreign file (CSV, WAV, TDMS, UFF, HDF5, MCAP) into a recording",
         description="Convert a measurement file of another tool into a vmeter recording with the "

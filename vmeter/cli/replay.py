@@ -10,6 +10,7 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
+    """Add the ``replay`` subcommand and its options to ``subparsers``."""
     from vmeter.cli.run import add_record_flags
 
     p = subparsers.add_parser(

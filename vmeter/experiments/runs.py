@@ -26,6 +26,7 @@ class DelayedSource:
         self._col = AXES.index(axis)
 
     def next(self, n: int) -> np.ndarray:
+        """The next ``n`` samples of casing acceleration, shape (n, 6), m/s²."""
         a0 = np.zeros((n, 6))
         z = min(n, self._left)
         self._left -= z

@@ -83,6 +83,7 @@ class SweepConfig:
     n_points: int = 400
 
     def validate(self) -> None:
+        """Raise :class:`~vmeter.errors.VmeterError` (one line) if a setting is out of range."""
         if not (self.f1_hz > 0 and self.f2_hz > self.f1_hz and math.isfinite(self.f2_hz)):
             raise VmeterError(f"sweep: need 0 < f1 < f2, got {self.f1_hz:g}, {self.f2_hz:g} Hz")
         if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
@@ -142,11 +143,13 @@ class SweepRun:
 
     @property
     def sweep(self) -> ExpSweep:
+        """The excitation: the exponential sweep of Eq 15 at the meter's full rate."""
         c = self.config
         return ExpSweep(c.f1_hz, c.f2_hz, c.duration_s, self.amplitude_m_s2, self.fs_hz)
 
     @property
     def fs_out_hz(self) -> float:
+        """Output rate of the meter, Hz."""
         return float(self.design.electronics.output_rate_hz)
 
 

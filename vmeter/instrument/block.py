@@ -96,10 +96,12 @@ class MeterBlock:
 
     @property
     def n_samples(self) -> int:
+        """Full-rate samples in the block."""
         return int(self.s1_m.shape[0])
 
     @property
     def n_out(self) -> int:
+        """Output-rate samples in the block."""
         return int(self.dphi_rad.shape[0])
 
     def t_ns(self) -> np.ndarray:

@@ -79,6 +79,7 @@ class DensityCalibration:
         return self.gain_lo_nm + (self.gain_hi_nm - self.gain_lo_nm) * x
 
     def as_dict(self) -> dict:
+        """Plain-data form of the calibration."""
         return dataclasses.asdict(self)
 
 

@@ -382,6 +382,7 @@ class VirtualMeter:
 
     @property
     def t_s(self) -> float:
+        """Simulated time so far, s (full-rate samples processed / fs)."""
         return self.t_index / self.fs_hz
 
 
@@ -429,6 +430,7 @@ class RunSummary:
     density_reading_kg_m3: float = float("nan")
 
     def as_dict(self) -> dict:
+        """Plain-data form (what ``vmeter run --json`` prints)."""
         return dataclasses.asdict(self)
 
 

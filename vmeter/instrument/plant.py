@@ -143,6 +143,7 @@ class DiscretePlant:
 
     @property
     def flow_kg_s(self) -> float:
+        """Mass flow of the discretisation in use, kg/s."""
         return self.d.mass_flow_kg_s
 
     @property
@@ -156,6 +157,7 @@ class DiscretePlant:
         return 2.0 * np.real(self.d.W_h @ self.xi)
 
     def set_physical_state(self, x: np.ndarray) -> None:
+        """Set the modal state from a physical state x = [z, ż] (real), at the current flow."""
         xi = self.d.W_inv_h @ np.asarray(x, dtype=float)
         n = self.model.n_modes
         self.state[0, :n] = xi.real

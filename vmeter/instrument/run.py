@@ -44,13 +44,15 @@ class TimedRunSummary(RunSummary):
 class AccelSource(Protocol):
     """Gives the next ``n`` samples of casing acceleration, shape (n, 6)."""
 
-    def next(self, n: int) -> np.ndarray | None: ...
+    def next(self, n: int) -> np.ndarray | None:
+        """The next ``n`` samples, shape (n, 6), or None for a still casing."""
 
 
 class StillCasing:
     """No casing motion."""
 
     def next(self, n: int):
+        """None: no motion."""
         return None
 
 
@@ -69,6 +71,7 @@ class PsdCasing:
         self._col = AXES.index(axis)
 
     def next(self, n: int) -> np.ndarray:
+        """The next ``n`` samples, shape (n, 6), m/s², nonzero on the chosen axis only."""
         a0 = np.zeros((n, 6))
         self._gen.generate(n, out=a0[:, self._col])
         return a0
@@ -90,6 +93,7 @@ class SignalCasing:
         return self._a0.shape[0]
 
     def next(self, n: int) -> np.ndarray:
+        """The next ``n`` samples, shape (n, 6); zeros once the signal has run out."""
         out = self._a0[self._k:self._k + n]
         self._k += n
         if out.shape[0] < n:
@@ -287,6 +291,7 @@ class EnsembleSummary:
         return len(self.seeds) * self.duration_s / self.wall_s if self.wall_s > 0 else math.inf
 
     def as_dict(self) -> dict:
+        """Plain-data form with per-figure statistics and the realtime factor, JSON-ready."""
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
         d["seeds"] = list(self.seeds)
         for k in ("rms_error_kg_s", "dphi_rms_rad", "reading_mean_kg_s"):

@@ -327,6 +327,7 @@ class ImportResult:
     notes: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict:
+        """Plain-data form, as ``vmeter import --json`` prints it."""
         return {"out": str(self.out), "fs_hz": self.fs_hz, "samples": self.samples,
                 "duration_s": self.duration_s, "streams": self.streams, "source": self.source,
                 "notes": self.notes}

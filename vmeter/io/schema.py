@@ -76,9 +76,11 @@ class TopicSpec:
 
     @property
     def schema_name(self) -> str:
+        """Full protobuf message name, ``<package>.<message>``."""
         return f"{PACKAGE}.{self.message}"
 
     def numbers(self) -> dict[str, int]:
+        """Field name -> protobuf field number (1, 2, … in order)."""
         return {name: i + 1 for i, (name, _) in enumerate(self.fields)}
 
 

@@ -230,6 +230,7 @@ class Recorder:
 
     @property
     def closed(self) -> bool:
+        """Whether :meth:`close` has run."""
         return self._w is None
 
     @property

@@ -56,6 +56,8 @@ class Window:
 
 @dataclass(frozen=True)
 class Tube:
+    """The tube: a thin-walled circular pipe along ``path_m`` or the window, metres."""
+
     outer_diameter_m: float = 0.70e-3
     wall_m: float = 0.10e-3
     path_m: tuple[tuple[float, float, float], ...] | None = None
@@ -65,28 +67,36 @@ class Tube:
 
     @property
     def inner_diameter_m(self) -> float:
+        """Inner diameter, m: outer diameter less two walls."""
         return self.outer_diameter_m - 2.0 * self.wall_m
 
 
 @dataclass(frozen=True)
 class Material:
+    """Isotropic, linear-elastic tube material (stainless steel by default), SI units."""
+
     youngs_modulus_pa: float = 193e9
     poisson_ratio: float = 0.29
     density_kg_m3: float = 8000.0
 
     @property
     def shear_modulus_pa(self) -> float:
+        """Shear modulus G = E / (2(1 + ν)), Pa."""
         return self.youngs_modulus_pa / (2.0 * (1.0 + self.poisson_ratio))
 
 
 @dataclass(frozen=True)
 class Fluid:
+    """The fluid in the tube: a name and its density, kg/m³."""
+
     name: str = "air"
     density_kg_m3: float = FLUIDS["air"]
 
 
 @dataclass(frozen=True)
 class Flow:
+    """The mass flow through the tube, kg/s (Φ̇ of the paper)."""
+
     mass_flow_kg_s: float = 0.0
     #: Full scale of the meter; readings are specified above 1 % of it.
     nominal_max_kg_s: float = 1.0e-3
@@ -94,10 +104,13 @@ class Flow:
 
 @dataclass(frozen=True)
 class Damping:
+    """Modal (proportional) damping of the reduced model (Eq 6)."""
+
     #: Modal damping ratio, one for all modes, or one per mode (the last repeats).
     ratio: tuple[float, ...] = (0.005,)
 
     def for_modes(self, n: int) -> np.ndarray:
+        """Damping ratio of each of the first ``n`` modes (the last given ratio repeats)."""
         r = list(self.ratio) + [self.ratio[-1]] * max(0, n - len(self.ratio))
         return np.asarray(r[:n], dtype=float)
 
@@ -159,6 +172,8 @@ class Accelerometer:
 
 @dataclass(frozen=True)
 class Electronics:
+    """Sampling and demodulation: full rate, output rate and the demodulation low-pass, Hz."""
+
     fs_hz: float = 10_000.0
     output_rate_hz: float = 100.0
     lpf_cutoff_hz: float = 5.0
@@ -167,6 +182,8 @@ class Electronics:
 
 @dataclass(frozen=True)
 class Model:
+    """The reduced model: how many modes (Eq 5–6) and where casing rotations are taken about."""
+
     n_modes: int = 12
     #: Point about which the casing rotations of a0 are taken.
     reference_point_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -174,6 +191,8 @@ class Model:
 
 @dataclass(frozen=True)
 class Design:
+    """A whole meter design, one section per part; loaded from TOML (:func:`load_design`)."""
+
     name: str = "default"
     tube: Tube = field(default_factory=lambda: Tube(window=Window()))
     material: Material = field(default_factory=Material)
@@ -194,12 +213,13 @@ class Design:
         return window_path(self.tube.window or Window())
 
     def with_fluid(self, fluid: str | float) -> "Design":
-        """This design with another fluid, by name or by density in kg/m³."""
+        """A copy with another fluid, by name or by density in kg/m³, validated."""
         d = dataclasses.replace(self, fluid=parse_fluid(fluid))
         validate(d)
         return d
 
     def with_flow(self, mass_flow_kg_s: float) -> "Design":
+        """A copy with another mass flow, kg/s, validated."""
         d = dataclasses.replace(
             self, flow=dataclasses.replace(self.flow, mass_flow_kg_s=float(mass_flow_kg_s))
         )
@@ -297,6 +317,7 @@ def load_design(path: str | Path | None) -> Design:
 
 
 def loads_design(text: str, source: str = "<design>") -> Design:
+    """Parse and validate design TOML text; ``source`` names it in error messages."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

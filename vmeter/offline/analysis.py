@@ -83,10 +83,12 @@ class OutputSeries:
 
     @property
     def t_s(self) -> np.ndarray:
+        """Output sample times, s."""
         return self.t_ns * 1e-9
 
     @property
     def rate_hz(self) -> float | None:
+        """Output rate from the median sample interval, Hz (None with fewer than two samples)."""
         if self.t_ns.size < 2:
             return None
         return float(1e9 / np.median(np.diff(self.t_ns)))

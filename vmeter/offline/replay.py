@@ -61,6 +61,7 @@ class ReplayResult:
     realtime_factor: float
 
     def as_dict(self) -> dict:
+        """Plain-data form, JSON-ready (what ``vmeter replay --json`` prints)."""
         out = {k: getattr(self, k) for k in (
             "source", "design_name", "design_source", "fs_source_hz", "fs_hz", "resampled",
             "duration_s", "settle_s", "original", "replay", "difference", "realtime_factor")}

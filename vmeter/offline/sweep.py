@@ -62,13 +62,16 @@ class SweepLaw:
 
     @property
     def f_lo_hz(self) -> float:
+        """Lower end of the swept band, Hz."""
         return min(self.f1_hz, self.f2_hz)
 
     @property
     def f_hi_hz(self) -> float:
+        """Upper end of the swept band, Hz."""
         return max(self.f1_hz, self.f2_hz)
 
     def as_dict(self) -> dict:
+        """Plain-data form."""
         return dataclasses.asdict(self)
 
 
@@ -81,29 +84,36 @@ class MeasuredSweep:
     axis: str = "ay"
 
     def frequency_hz(self, t_s) -> np.ndarray:
+        """Sweep frequency at ``t_s`` (linear between the measured points), NaN outside them."""
         return np.interp(t_s, self.t_s, self.f_hz, left=np.nan, right=np.nan)
 
     def time_s(self, f_hz) -> np.ndarray:
+        """The time the sweep passes ``f_hz`` (inverse of :meth:`frequency_hz`), s."""
         order = np.argsort(self.f_hz)
         return np.interp(f_hz, self.f_hz[order], self.t_s[order])
 
     @property
     def start_s(self) -> float:
+        """Time of the first measured point, s."""
         return float(self.t_s[0])
 
     @property
     def duration_s(self) -> float:
+        """Time from the first to the last measured point, s."""
         return float(self.t_s[-1] - self.t_s[0])
 
     @property
     def f_lo_hz(self) -> float:
+        """Lowest measured frequency, Hz."""
         return float(np.min(self.f_hz))
 
     @property
     def f_hi_hz(self) -> float:
+        """Highest measured frequency, Hz."""
         return float(np.max(self.f_hz))
 
     def as_dict(self) -> dict:
+        """Plain-data form, marked ``measured``."""
         return {"measured": True, "t_s": self.t_s.tolist(), "f_hz": self.f_hz.tolist(),
                 "axis": self.axis}
 
@@ -282,6 +292,7 @@ class SweepCollector:
         self._sq += np.sum(x * x, axis=1)
 
     def dominant_axis(self) -> str | None:
+        """The collected axis with the most energy (the sweep axis), or None if all were still."""
         if not np.any(self._sq > 0):
             return None
         return self.axes[int(np.argmax(self._sq))]

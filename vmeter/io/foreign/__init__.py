@@ -67,6 +67,7 @@ class ChannelInfo:
     note: str = ""
 
     def as_dict(self) -> dict:
+        """Plain-data form, as ``vmeter import --list --json`` prints it."""
         return {"name": self.name, "samples": self.samples, "fs_hz": self.fs_hz,
                 "unit": self.unit_str, "note": self.note}
 
@@ -90,9 +91,17 @@ class Source:
         """Release the file."""
 
     def channels(self) -> list[ChannelInfo]:
+        """What the file holds, one :class:`ChannelInfo` per channel."""
         raise NotImplementedError
 
     def blocks(self, names: list[str], block_samples: int) -> Iterator[list[dict]]:
+        """Stream the channels ``names`` in blocks of about ``block_samples`` samples.
+
+        Yields
+        ------
+        list of dict
+            Channel blocks in the SEP005 shape described in the module docstring.
+        """
         raise NotImplementedError
 
     def canonical(self, name: str) -> str:
@@ -101,9 +110,11 @@ class Source:
 
     # -- helpers -----------------------------------------------------------------------------
     def error(self, what: str) -> InputDataError:
+        """An :class:`~vmeter.errors.InputDataError` whose line names this file and ``what``."""
         return InputDataError(f"{self.path}: {what}")
 
     def unknown_channel(self, name: str) -> InputDataError:
+        """The error for an unknown channel ``name``, listing the channels the file has."""
         names = [c.name for c in self.channels()]
         shown = ", ".join(names[:40]) + (f", ... ({len(names)} in all)" if len(names) > 40
                                          else "")

@@ -19,6 +19,7 @@ _UNIT = ("unit", "units", "unit_str", "unit_string")
 
 
 def open(path, *, time_column=None):  # noqa: A001
+    """Open an HDF5 file (``time_column`` is not used: rates come from attributes)."""
     return Hdf5Source(path)
 
 
@@ -42,6 +43,8 @@ def _attr_float(v) -> float | None:
 
 
 class Hdf5Source(Source):
+    """HDF5 file: every 1-D numeric dataset is a channel; rate and unit from its attributes."""
+
     format = "hdf5"
 
     def __init__(self, path, **_):
@@ -68,6 +71,7 @@ class Hdf5Source(Source):
             self._ds["/" + name] = obj
 
     def close(self):
+        """Close the HDF5 file."""
         f = getattr(self, "_f", None)
         if f is not None:
             f.close()
@@ -96,9 +100,11 @@ class Hdf5Source(Source):
         return fs, unit
 
     def canonical(self, name):
+        """A dataset path with its leading ``/``."""
         return name if name.startswith("/") else "/" + name
 
     def channels(self):
+        """The 1-D numeric datasets, with rate (if an attribute gives it) and unit."""
         out = []
         for name, ds in self._ds.items():
             fs, unit = self._meta(ds)
@@ -107,6 +113,7 @@ class Hdf5Source(Source):
         return out
 
     def blocks(self, names, block_samples):
+        """Stream the datasets ``names`` in blocks (see :meth:`Source.blocks`)."""
         chans = []
         for n in names:
             key = n if n.startswith("/") else "/" + n

@@ -24,6 +24,7 @@ _MAX_LIST = 16  # numeric lists up to this long are listed element by element
 
 
 def open(path, *, time_column=None):  # noqa: A001
+    """Open another tool's MCAP file (``time_column`` is not used: messages carry their time)."""
     return McapSource(path)
 
 
@@ -79,6 +80,8 @@ def _getter(path: str):
 
 
 class McapSource(Source):
+    """Another tool's MCAP file: each numeric field of a topic is a channel, ``topic:field``."""
+
     format = "mcap"
 
     def __init__(self, path, **_):
@@ -106,6 +109,7 @@ class McapSource(Source):
         self._listing: list[ChannelInfo] | None = None
 
     def close(self):
+        """Close the MCAP file."""
         f = getattr(self, "_file", None)
         if f is not None:
             f.close()
@@ -147,6 +151,7 @@ class McapSource(Source):
             raise self.error(f"damaged MCAP file or message ({_first_line(exc)})") from None
 
     def channels(self):
+        """The numeric fields of each topic with messages, from the summary and a first message."""
         if self._listing is None:
             counts = self._summary.statistics.channel_message_counts
             out = []
@@ -168,6 +173,7 @@ class McapSource(Source):
         return self._listing
 
     def blocks(self, names, block_samples):
+        """Stream the fields ``names`` as timed blocks (see :meth:`Source.blocks`)."""
         by_topic: dict[str, list] = {}
         topics = {c.topic for c in self._summary.channels.values()}
         for n in names:

@@ -18,6 +18,7 @@ from vmeter.io.foreign import ChannelInfo, Source, require
 
 
 def open(path, *, time_column=None):  # noqa: A001
+    """Open an NI TDMS file (``time_column`` is not used: rates come from properties)."""
     return TdmsSource(path)
 
 
@@ -40,6 +41,8 @@ def _captured_warnings():
 
 
 class TdmsSource(Source):
+    """NI TDMS file (npTDMS): channels ``group/channel``, rate from ``wf_increment``."""
+
     format = "tdms"
 
     def __init__(self, path, **_):
@@ -73,6 +76,7 @@ class TdmsSource(Source):
             raise self.error(f"truncated TDMS file ({bad[0]})")
 
     def close(self):
+        """Close the TDMS file and the raw file under it."""
         f = getattr(self, "_f", None)
         if f is not None:
             f.close()
@@ -97,6 +101,7 @@ class TdmsSource(Source):
         return fs, start, unit if isinstance(unit, str) else ""
 
     def channels(self):
+        """Every channel, with rate, unit and a note for a non-numeric one."""
         out = []
         for name, c in self._ch.items():
             fs, _, unit = self._props(c)
@@ -106,6 +111,7 @@ class TdmsSource(Source):
         return out
 
     def blocks(self, names, block_samples):
+        """Stream the channels ``names`` in blocks (see :meth:`Source.blocks`)."""
         chans = []
         for n in names:
             c = self._ch.get(n)

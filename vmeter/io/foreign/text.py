@@ -29,6 +29,7 @@ _ROWS = 65536
 
 
 def open(path, *, time_column=None):  # noqa: A001 - the reader protocol's name
+    """Open a CSV/TSV file, timed by ``time_column`` if given (else a time column is looked for)."""
     return TextSource(path, time_column=time_column)
 
 
@@ -41,6 +42,8 @@ def _cell(s: str) -> tuple[str, str]:
 
 
 class TextSource(Source):
+    """CSV/TSV file: a header row of names (units in brackets or parentheses), then numbers."""
+
     format = "csv"
 
     def __init__(self, path, *, time_column=None):
@@ -59,6 +62,7 @@ class TextSource(Source):
             raise
 
     def close(self):
+        """Close the text file."""
         self._f.close()
 
     def _parse_header(self):
@@ -123,6 +127,7 @@ class TextSource(Source):
         self._f.seek(0)
 
     def channels(self):
+        """The columns other than the time column (length unknown until read)."""
         rate_note = ("timed by column " + repr(self.names[self.time_index])
                      if self.time_index is not None else "no time column: needs --fs")
         return [ChannelInfo(n, None, None, u, rate_note)
@@ -147,6 +152,7 @@ class TextSource(Source):
             lineno += len(chunk)
 
     def blocks(self, names, block_samples):
+        """Stream the columns ``names`` in blocks of rows (see :meth:`Source.blocks`)."""
         for n in names:
             if n not in self.names or self.names.index(n) == self.time_index:
                 raise self.unknown_channel(n)

@@ -17,10 +17,13 @@ from vmeter.io.foreign import ChannelInfo, Source, require
 
 
 def open(path, *, time_column=None):  # noqa: A001
+    """Open a UFF 58/58b file (``time_column`` is not used: records carry their abscissa)."""
     return UffSource(path)
 
 
 class UffSource(Source):
+    """UFF 58/58b file (pyuff): each function record is a channel."""
+
     format = "uff"
 
     def __init__(self, path, **_):
@@ -65,6 +68,7 @@ class UffSource(Source):
             h.get("func_type", 0))
 
     def channels(self):
+        """Every function record, with rate (even abscissa only), unit and function type."""
         out = []
         for name, i in self._names.items():
             n, fs, _, unit, ft = self._meta(i)
@@ -94,6 +98,7 @@ class UffSource(Source):
         return d
 
     def blocks(self, names, block_samples):
+        """The records ``names``, one whole record per block (UFF 58 has no partial read)."""
         for n in names:
             if n not in self._names:
                 raise self.unknown_channel(n)

@@ -17,6 +17,7 @@ from vmeter.io.foreign import ChannelInfo, Source, require
 
 
 def open(path, *, time_column=None):  # noqa: A001
+    """Open a WAV file (``time_column`` is not used: the header gives the rate)."""
     return WavSource(path)
 
 
@@ -42,6 +43,8 @@ def _check_riff(path, size: int) -> str | None:
 
 
 class WavSource(Source):
+    """WAV file (soundfile): channels ``1`` … ``n``, full scale 1."""
+
     format = "wav"
 
     def __init__(self, path, **_):
@@ -66,17 +69,20 @@ class WavSource(Source):
             raise self.error(f"sample rate {self.fs_hz} Hz")
 
     def close(self):
+        """Close the sound file."""
         f = getattr(self, "_f", None)
         if f is not None:
             f.close()
 
     def channels(self):
+        """The channels ``1`` … ``n`` with the header's rate and sample format."""
         note = (f"{self.subtype}: full scale 1, use --scale" if self.subtype.startswith("PCM")
                 else self.subtype)
         return [ChannelInfo(str(i + 1), self.n, self.fs_hz, "", note)
                 for i in range(self._f.channels)]
 
     def blocks(self, names, block_samples):
+        """Stream the channels ``names`` in blocks of frames (see :meth:`Source.blocks`)."""
         have = [c.name for c in self.channels()]
         for n in names:
             if n not in have:
