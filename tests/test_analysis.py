@@ -9,7 +9,7 @@ import scipy.signal
 
 from dsp.filters import lowpass_response
 from vmeter import analysis as an
-from vmeter.experiments.paper import TABLE1 as PAPER_TABLE1
+from vmeter.paper import TABLE1 as PAPER_TABLE1
 
 #: Table 1 of the paper: disturbance RMS (m/s²) and the model's σ_Δφ (mrad) of the flat
 #: experiments 3–5 (1–2 were not flat; see vmeter.experiments.disturbances).

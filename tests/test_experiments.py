@@ -15,7 +15,6 @@ from vmeter.experiments.disturbances import (
     table1_disturbances,
     tone_spacing_hz,
 )
-from vmeter.experiments.paper import FIT_BAND_HZ, TABLE1
 from vmeter.experiments.sweep import (
     SweepConfig,
     analyse_sweep,
@@ -26,6 +25,7 @@ from vmeter.experiments.sweep import (
 from vmeter.experiments.table1 import run_one
 from vmeter.model.design import load_design
 from vmeter.model.modal import build_model
+from vmeter.paper import FIT_BAND_HZ, TABLE1
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@
 * :func:`frequency_response` — every output × input of Eq 10 at any frequencies.
 * :func:`transmissibility` — T_Δφ,a0 (Eq 14) for one casing axis, with or without the phase
   demodulation and its low-pass (Fig 6).
-* :func:`sigma_dphi`, :func:`cumulative_rms` — Eq 16 and its running value over frequency.
+* :func:`sigma_dphi`, :func:`cumulative_sigma_dphi` — Eq 16 and its running value over frequency.
 
 Responses are evaluated from one eigendecomposition of A, so 10⁴ frequencies cost a few
 hundred microseconds.
@@ -202,10 +202,6 @@ def cumulative_sigma_dphi(model: ReducedModel, f_hz, psd, axis: str = "ay", demo
     cum = spectra.cumulative_rms(grid, t2 * np.interp(grid, f, p))
     return cum[np.searchsorted(grid, f)]
 
-
-#: Old name of :func:`cumulative_sigma_dphi`; only vmeter/offline.py still calls it (offline
-#: stream): remove when it does not.
-cumulative_rms = cumulative_sigma_dphi
 
 
 def sigma_dphi(model: ReducedModel, f_hz, psd, axis: str = "ay", demod: bool = True,

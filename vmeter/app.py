@@ -16,10 +16,10 @@ import numpy as np
 from vmeter import __version__, analysis
 from vmeter.analysis import flat_psd
 from vmeter.errors import VmeterError
-from vmeter.experiments.paper import TABLE1
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import PsdCasing, RunResult
 from vmeter.model.design import Design
+from vmeter.paper import TABLE1
 
 
 @dataclass(frozen=True)

@@ -129,7 +129,7 @@ def compensated_cumulative_rms(model: ReducedModel, f_hz, psd, axis: str = "ay",
                                youngs_error_rel: float = 0.0,
                                mass_flow_kg_s: float = 0.0) -> tuple[np.ndarray, float]:
     """With model compensation: the running σ_Δφ(f) of the disturbance through T_res at the
-    PSD's frequencies (as :func:`vmeter.analysis.cumulative_rms`), and the accelerometer
+    PSD's frequencies (as :func:`vmeter.analysis.cumulative_sigma_dphi`), and the accelerometer
     noise's σ_Δφ (white: not a function of the disturbance's frequency), rad."""
     comp_model, acc = compensation_models(model, youngs_error_rel)
     f = np.asarray(f_hz, dtype=float)

@@ -67,7 +67,6 @@ def _check(args) -> None:
 def _run(args) -> int:
     _check(args)
     from vmeter.cli.run import load_design_from_args
-    from vmeter.experiments.paper import SWEEP_DURATION_S
     from vmeter.experiments.report import (
         ALL_SWEEP_S,
         Options,
@@ -76,6 +75,7 @@ def _run(args) -> int:
     )
     from vmeter.experiments.sweep import SweepConfig
     from vmeter.experiments.table1 import DEFAULT_PERIODS, FULL_PERIODS
+    from vmeter.paper import SWEEP_DURATION_S
 
     design = load_design_from_args(args)
     if args.f2 >= 0.5 * design.electronics.fs_hz:

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from vmeter.errors import InputDataError, VmeterError
-from vmeter.experiments.paper import TABLE1
-from vmeter.experiments.paper import TABLE1_BAND_HZ as FLAT_BAND_HZ
 from vmeter.model.modal import AXES
+from vmeter.paper import TABLE1
+from vmeter.paper import TABLE1_BAND_HZ as FLAT_BAND_HZ
 
 
 def register(subparsers) -> None:

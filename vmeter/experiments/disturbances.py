@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsp.generators import Multisine
-from vmeter.experiments.paper import (
+from vmeter.paper import (
     PLATFORM_MODE_HZ,
     TABLE1,
     TABLE1_BAND_HZ,

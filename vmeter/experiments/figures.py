@@ -9,8 +9,8 @@ import numpy as np
 from dsp.spectra import welch_psd
 from vmeter import analysis, floor
 from vmeter.experiments.disturbances import Disturbance, measurement_period_s
-from vmeter.experiments.paper import FIT_BAND_HZ
 from vmeter.experiments.runs import save_figure, write_csv
+from vmeter.paper import FIT_BAND_HZ
 
 VC_CURVES = ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E")
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd")

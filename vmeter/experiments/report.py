@@ -14,7 +14,6 @@ import numpy as np
 from vmeter import analysis
 from vmeter.experiments import figures
 from vmeter.experiments.disturbances import table1_disturbances
-from vmeter.experiments.paper import FIT_BAND_HZ, SWEEP_DURATION_S, TABLE1
 from vmeter.experiments.runs import check_writable, write_csv, write_text_atomic
 from vmeter.experiments.sweep import SweepConfig, analyse_sweep, run_sweep, sweep_summary
 from vmeter.experiments.table1 import (
@@ -24,6 +23,7 @@ from vmeter.experiments.table1 import (
     table1_recording_name,
 )
 from vmeter.model.design import Design
+from vmeter.paper import FIT_BAND_HZ, SWEEP_DURATION_S, TABLE1
 
 #: Sweep duration of ``all`` without ``--full`` (s).
 ALL_SWEEP_S = 120.0

@@ -47,16 +47,16 @@ from dsp.transmissibility import (
 )
 from vmeter import analysis
 from vmeter.errors import VmeterError
-from vmeter.experiments.paper import (
+from vmeter.experiments.runs import DelayedSource, run_experiment
+from vmeter.instrument.block import AXES
+from vmeter.instrument.meter import settle_time_s
+from vmeter.model.design import Design
+from vmeter.paper import (
     FIT_BAND_HZ,
     SWEEP_DURATION_S,
     SWEEP_F1_HZ,
     SWEEP_F2_HZ,
 )
-from vmeter.experiments.runs import DelayedSource, run_experiment
-from vmeter.instrument.block import AXES
-from vmeter.instrument.meter import settle_time_s
-from vmeter.model.design import Design
 
 #: Duration of the still run that measures the reading's noise (s, after settling).
 NOISE_RUN_S = 30.0

@@ -19,10 +19,10 @@ import numpy as np
 from vmeter import analysis
 from vmeter.errors import VmeterError
 from vmeter.experiments.disturbances import Disturbance, measurement_period_s, table1_disturbances
-from vmeter.experiments.paper import TABLE1
 from vmeter.experiments.runs import DelayedSource, run_experiment
 from vmeter.instrument.meter import settle_time_s
 from vmeter.model.design import Design
+from vmeter.paper import TABLE1
 
 #: Default and --full number of measurement periods per experiment.
 DEFAULT_PERIODS = 1

@@ -46,13 +46,12 @@ from vmeter.offline.sweep import (
     lowpass_delay_s,
     sweep_from_config,
 )
+from vmeter.paper import FIT_BAND_HZ  # the band of Fig 8 where the sweep meets the model
 
 __all__ = ["analyze", "demodulate_sensors", "OutputSeries", "error_stats", "table_rows",
            "to_json", "FIT_BAND_HZ"]
 
 _TRANSLATIONS = AXES[:3]
-#: The band of Fig 8 where the sweep is compared with the model.
-FIT_BAND_HZ = (83.0, 93.0)
 
 
 def _settle_s(design) -> float:
@@ -417,7 +416,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
             # -- Eq 16 from the recorded PSD, per excited axis; axes taken as uncorrelated
             per, cum = {}, {}
             for ax in nonzero:
-                c = analysis.cumulative_rms(model, f, p[AXES.index(ax)], ax, demod=True)
+                c = analysis.cumulative_sigma_dphi(model, f, p[AXES.index(ax)], ax, demod=True)
                 per[ax] = float(c[-1])
                 cum[ax] = c
             arrays["eq16_cum"] = cum
