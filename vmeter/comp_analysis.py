@@ -109,10 +109,10 @@ def compensated_sigma_dphi(model: ReducedModel, comp_model: ReducedModel, acc: A
 def compensation_models(model: ReducedModel, youngs_error_rel: float = 0.0):
     """(filter model, accelerometer) of a design's model compensation: its own model, or one
     built from the design with Young's modulus off by ``youngs_error_rel`` (a stated mismatch)."""
-    import dataclasses  # noqa: PLC0415
+    import dataclasses
 
-    from vmeter.errors import DesignError  # noqa: PLC0415
-    from vmeter.model.modal import build_model  # noqa: PLC0415
+    from vmeter.errors import DesignError
+    from vmeter.model.modal import build_model
 
     d = model.design
     if d.accelerometer is None:

@@ -277,7 +277,7 @@ def cmd_estimate(args) -> int:
         try:
             sig = analysis.sigma_dphi(model, f_hz, psd, args.axis, True, flow)
             if comp is not None:
-                from vmeter.comp_analysis import compensated_sigma_dphi  # noqa: PLC0415
+                from vmeter.comp_analysis import compensated_sigma_dphi
 
                 c = compensated_sigma_dphi(model, comp[0], comp[1], f_hz, psd, args.axis, flow)
                 comp_rows.append(c)
@@ -357,9 +357,9 @@ def cmd_estimate(args) -> int:
 
 def _compensation(args, model):
     """(filter model, accelerometer) of ``estimate --compensate model``."""
-    import dataclasses  # noqa: PLC0415
+    import dataclasses
 
-    from vmeter.model import build_model  # noqa: PLC0415
+    from vmeter.model import build_model
 
     design = model.design
     if design.accelerometer is None:

@@ -96,7 +96,7 @@ def _study(args) -> int:
     spec = load_spec(args.spec)
     comp, err = _compensation(args, spec.base)
     if comp is not None or err is not None:
-        import dataclasses  # noqa: PLC0415
+        import dataclasses
 
         spec = dataclasses.replace(
             spec, compensate=comp if comp is not None else spec.compensate,

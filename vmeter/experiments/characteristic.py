@@ -66,7 +66,7 @@ def table1_with_characteristic(design: Design, ch: Characteristic, experiments=(
     """
     d = ch.apply(design)
     if model is None:
-        from vmeter.model.modal import build_model  # noqa: PLC0415
+        from vmeter.model.modal import build_model
 
         model = build_model(d)
     return [run_one(d, dist, model=model, periods=periods, no_range=False, progress=False)
@@ -128,7 +128,7 @@ def ycor_spectra(design: Design, ch: Characteristic, experiment: int = 5,
                  seconds: float | None = None, model=None) -> YcorSpectra:
     """Spectra of y_cor before demodulation, for the linear sensors of ``design`` and with ``ch``
     (same range), under one Table 1 disturbance."""
-    from vmeter.model.modal import build_model  # noqa: PLC0415
+    from vmeter.model.modal import build_model
 
     model = build_model(design) if model is None else model
     dist = next(d for d in table1_disturbances() if d.experiment == experiment)
@@ -161,7 +161,7 @@ def plot_ycor_spectra(path, s: YcorSpectra, ch: Characteristic, title: str = "")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vmeter.files import save_figure  # noqa: PLC0415
+    from vmeter.files import save_figure
 
     fig, ax = plt.subplots(figsize=(9, 5), dpi=110)
     sel = (s.f_hz >= 20) & (s.f_hz <= 200)

@@ -150,7 +150,7 @@ def compensation_table(design: Design, *, model=None, periods: int = 1, cases=CA
     """The cases of :data:`CASES`, each with the model filter and the adaptive one (started
     from the model's weights and from zero), beside the uncompensated run of ``design``."""
     if model_of is None:
-        from vmeter.model.modal import build_model as model_of  # noqa: PLC0415
+        from vmeter.model.modal import build_model as model_of
     model = model if model is not None else model_of(design)
     base = run_exp4(design, None, model=model, periods=periods)
     off = base.rms_rad

@@ -230,7 +230,7 @@ class CompensationFilter:
         lo, hi = f_drive_hz - config.band_hz, f_drive_hz + config.band_hz
         if not 0 < lo < hi < fs_hz / 2:
             raise InputDataError(f"compensation band {lo:g}-{hi:g} Hz is outside (0, fs/2)")
-        import scipy.signal  # noqa: PLC0415
+        import scipy.signal
 
         self._bp = np.ascontiguousarray(scipy.signal.butter(
             config.band_order, [lo, hi], btype="bandpass", fs=fs_hz, output="sos"))
@@ -365,7 +365,7 @@ def _filter_for(config, design, model, fs_hz, f_drive_hz, decimation, model_of):
         fmodel = model
     else:
         if model_of is None:
-            from vmeter.model.modal import build_model as model_of  # noqa: PLC0415
+            from vmeter.model.modal import build_model as model_of
         # the filter's model holds the meter's fluid (its mismatch is the stated one only)
         fmodel = model_of(dataclasses.replace(config.model_design, fluid=design.fluid))
     return CompensationFilter(fmodel, fs_hz, acc.axes, f_drive_hz, decimation, config,

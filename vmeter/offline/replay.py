@@ -232,7 +232,7 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
         warnings.simplefilter("ignore")  # modes above Nyquist: said by the meter's own model
         # the recorded run's vibration compensation (vmeter run --compensate), when the
         # replaying design has the accelerometer it needs
-        from vmeter.instrument.compensation import KINDS, CompensationConfig  # noqa: PLC0415
+        from vmeter.instrument.compensation import KINDS, CompensationConfig
 
         comp = run_cfg.get("compensate", "off")
         comp = comp if comp in KINDS and design.accelerometer is not None else "off"

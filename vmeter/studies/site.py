@@ -84,7 +84,7 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
             cum = cumulative_sigma_dphi(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
             sig = float(cum[-1])
         else:
-            from vmeter.comp_analysis import compensated_cumulative_rms  # noqa: PLC0415
+            from vmeter.comp_analysis import compensated_cumulative_rms
 
             cum, noise = compensated_cumulative_rms(model, spectrum.f_hz, spectrum.psd, axis,
                                                     youngs_error_rel)
