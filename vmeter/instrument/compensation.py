@@ -119,7 +119,7 @@ def accelerometer_lowpass_sos(acc: Accelerometer, fs_hz: float) -> np.ndarray | 
     """The accelerometer's digital Butterworth low-pass (None: full bandwidth)."""
     if acc.bandwidth_hz is None:
         return None
-    import scipy.signal  # noqa: PLC0415  (loaded when a filter is designed, not on import)
+    import scipy.signal  # loaded when a filter is designed, not on import
 
     return scipy.signal.butter(acc.bandwidth_order, acc.bandwidth_hz, fs=fs_hz, output="sos")
 
