@@ -10,7 +10,6 @@ PSD as piecewise linear between its points (trapezoid rule); a repeated frequenc
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal as ss
 
 __all__ = [
     "welch_psd", "band_integral", "rms_from_psd", "cumulative_rms", "interpolate_psd",
@@ -40,6 +39,8 @@ def welch_psd(x, fs_hz: float, nperseg: int | None = None, window: str = "hann",
     if nperseg is None:
         nperseg = min(n, int(2 ** np.ceil(np.log2(max(fs_hz, 2.0)))))
     nperseg = int(min(nperseg, n))
+    import scipy.signal as ss  # ~0.5 s to import: loaded on first use, not by every command
+
     return ss.welch(x, fs=fs_hz, window=window, nperseg=nperseg, detrend=detrend,
                     scaling="density", return_onesided=True, axis=axis)
 

@@ -82,13 +82,34 @@ def actuation_frequency_hz(model: ReducedModel, mass_flow_kg_s: float = 0.0) -> 
         h = frequency_response(model, f, mass_flow_kg_s, "y_act", "M_act")[0]
         return np.angle(h * 1j)  # zero when h = −j·|h|
 
-    lo, hi = f0 * 0.97, f0 * 1.03
-    try:
-        import scipy.optimize  # loaded on first use: a meter run need not import it at start
+    return _bisect(phase_err, f0 * 0.97, f0 * 1.03, xtol_hz=1e-10, default=f0)
 
-        return float(scipy.optimize.brentq(phase_err, lo, hi, xtol=1e-10))
-    except ValueError:
-        return f0
+
+def _bisect(fun, lo: float, hi: float, xtol_hz: float, default: float) -> float:
+    """A root of ``fun`` in [lo, hi] by bisection (``default`` when the ends have the same sign).
+
+    About 40 evaluations of a 12-mode response (< 1 ms); scipy.optimize would cost its ~0.2 s
+    import at every meter start.
+    """
+    f_lo, f_hi = fun(lo), fun(hi)
+    if f_lo == 0:
+        return float(lo)
+    if f_hi == 0:
+        return float(hi)
+    if not (np.sign(f_lo) * np.sign(f_hi) < 0):
+        return float(default)
+    while hi - lo > xtol_hz:
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        f_mid = fun(mid)
+        if f_mid == 0:
+            return float(mid)
+        if np.sign(f_mid) == np.sign(f_lo):
+            lo, f_lo = mid, f_mid
+        else:
+            hi = mid
+    return float(0.5 * (lo + hi))
 
 
 def dphi_at(model: ReducedModel, f_hz: float, mass_flow_kg_s: float) -> float:

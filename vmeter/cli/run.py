@@ -119,9 +119,11 @@ def _run(args) -> int:
     try:
         _report(args, design, result, meter, written)
     finally:
-        from vmeter.view import serve_held
-
-        serve_held()  # with --live: the finished run stays in the viewer until Ctrl-C
+        # with --live: the finished run stays in the viewer until Ctrl-C (a run that opened no
+        # view never imported vmeter.view, and rerun's import costs ~0.3 s)
+        view = sys.modules.get("vmeter.view")
+        if view is not None:
+            view.serve_held()
     return 0
 
 

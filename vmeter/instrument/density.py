@@ -34,6 +34,7 @@ import numpy as np
 from vmeter import analysis
 from vmeter.errors import InputDataError
 from vmeter.model.design import FLUIDS, Design, parse_fluid
+from vmeter.model import cache
 from vmeter.model.modal import build_model
 
 #: Calibration fluids (name, density kg/m³).
@@ -153,7 +154,15 @@ def _as_fluid(design: Design, fluid) -> Design:
 
 @functools.lru_cache(maxsize=32)
 def _cached_model_point(design: Design) -> tuple[float, float]:
-    return _point_model(design)
+    """:func:`_point_model`, kept in memory and in the on-disk model cache (two floats, exactly:
+    a warm meter start does not build the calibration's two models)."""
+    a = cache.load_arrays("density_point", design)
+    if a is not None and set(a) == {"point"} and a["point"].shape == (2,) \
+            and a["point"].dtype == np.float64 and np.all(np.isfinite(a["point"])):
+        return float(a["point"][0]), float(a["point"][1])
+    f, g = _point_model(design)
+    cache.store_arrays("density_point", design, {"point": np.array([f, g], dtype=np.float64)})
+    return f, g
 
 
 #: Stand-in for "no calibration" (a meter that reads NaN density, used while calibrating).

@@ -25,7 +25,8 @@ from vmeter.instrument import _kernels as K
 from vmeter.instrument.block import MeterBlock, MeterEvent
 from vmeter.instrument.plant import DiscretePlant
 from vmeter.model.design import Design
-from vmeter.model.modal import ReducedModel, build_model
+from vmeter.model.cache import cached_model
+from vmeter.model.modal import ReducedModel
 
 
 @dataclass(frozen=True)
@@ -170,7 +171,7 @@ class VirtualMeter:
         self.fs_hz = float(e.fs_hz)
         self.dt_ns = int(round(1e9 / self.fs_hz))
         self.decimation = int(round(e.fs_hz / e.output_rate_hz))
-        self.model = build_model(design) if model is None else model
+        self.model = cached_model(design) if model is None else model
         self.plant = DiscretePlant(self.model, self.fs_hz)
         self.model = self.plant.model  # modes above Nyquist dropped
         self.sensitivity_rad_s_kg = analysis.sensitivity(self.model)

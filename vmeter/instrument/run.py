@@ -324,9 +324,9 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     if workers < 1:
         raise InputDataError(f"workers must be >= 1, got {workers}")
     if model is None:
-        from vmeter.model.modal import build_model
+        from vmeter.model.cache import cached_model
 
-        model = build_model(design)
+        model = cached_model(design)
     base = config or MeterConfig()
     # build the meters' shared parts once (model caches) and load the kernels before the
     # threads start (and before the clock)

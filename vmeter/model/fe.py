@@ -23,8 +23,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-
 from vmeter.errors import DesignError
 from vmeter.model.design import Design
 
@@ -284,6 +282,8 @@ def build_fe(design: Design, mesh: Mesh | None = None) -> FEModel:
         for j in range(1, n_nodes - 1):
             F[6 * j : 6 * j + 3] = (tangents[j - 1] - tangents[j]) / m_f
         u = np.zeros(ndof)
+        import scipy.linalg  # on first build (a cached model needs no scipy.linalg)
+
         with warnings.catch_warnings():
             # axial (EA/L) and bending (EI/L³) stiffness differ by ~1e8: K is ill-conditioned
             # by construction, yet the solve is accurate (checked against the loop's Φ²/m_f)

@@ -12,8 +12,6 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-from threadpoolctl import threadpool_limits
 
 from vmeter.model.design import Design
 from vmeter.model.fe import FEModel, build_fe
@@ -178,7 +176,13 @@ class ReducedModel:
 
 
 def build_model(design: Design) -> ReducedModel:
-    """FE model → modal reduction → reduced model with classified modes."""
+    """FE model → modal reduction → reduced model with classified modes.
+
+    See :func:`vmeter.model.cache.cached_model` for the same model from the on-disk cache.
+    """
+    import scipy.linalg  # ~0.2 s to import: only when a model is built
+    from threadpoolctl import threadpool_limits
+
     with threadpool_limits(limits=1):
         fe = build_fe(design)
         n = min(design.model.n_modes, fe.M.shape[0])
