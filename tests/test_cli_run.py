@@ -130,3 +130,23 @@ def test_run_seeds_bad_input_is_one_line_exit_2(argv, needle, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
+
+
+def test_command_table_matches_the_modules():
+    """vmeter.cli.COMMANDS (the lazy parser's table) names each command's own module."""
+    import argparse
+    import importlib
+
+    import vmeter.cli as cli
+
+    full = cli.build_parser()
+    sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) == set(cli.COMMANDS)
+    for command, module in cli.COMMANDS.items():
+        p = argparse.ArgumentParser()
+        s = p.add_subparsers()
+        importlib.import_module(f"vmeter.cli.{module}").register(s)
+        assert command in s.choices, (command, module)
+        lazy = cli.build_parser(command)
+        lsub = next(a for a in lazy._actions if isinstance(a, argparse._SubParsersAction))
+        assert command in lsub.choices

@@ -21,8 +21,20 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``vmeter`` argument parser with every command registered."""
+#: The module of each command (``vmeter <command>``): a command line that names one imports and
+#: registers only its module (the others' imports cost a start-up ~30 ms); help, a bad command
+#: and ``--version`` get the full parser.  tests/test_cli_run.py checks it against the modules.
+COMMANDS = {
+    "analyze": "analyze", "demo": "demo", "experiment": "experiment", "import": "import_",
+    "info": "info", "modes": "model", "response": "model", "estimate": "model",
+    "replay": "replay", "run": "run", "study": "study", "site": "study", "optimize": "study",
+    "view": "view",
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``vmeter`` argument parser with every command registered (only ``command``'s module
+    when one of :data:`COMMANDS` is given)."""
     parser = _Parser(
         prog="vmeter",
         description=(
@@ -32,10 +44,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"vmeter {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
+    if command in COMMANDS:
+        names = [COMMANDS[command]]
+    else:
+        names = sorted(m.name for m in pkgutil.iter_modules(__path__))
+    for name in names:
+        if name.startswith("_"):
             continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
+        module = importlib.import_module(f"{__name__}.{name}")
         register = getattr(module, "register", None)
         if register is not None:
             register(sub)
@@ -44,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Run one ``vmeter`` command; bad input is one line on stderr and exit code 2."""
-    parser = build_parser()
+    words = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(words[0] if words and words[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()

@@ -11,8 +11,29 @@
 """
 
 from vmeter.errors import RecordingError
-from vmeter.io.reader import Recording, RecoveredRecordingWarning, info, open_recording
-from vmeter.io.writer import Recorder, default_recording_path
 
 __all__ = ["Recorder", "Recording", "RecordingError", "RecoveredRecordingWarning",
            "default_recording_path", "info", "open_recording"]
+
+# loaded on first use: ``vmeter.io.runs`` (the run path, also for ``run --no-record``) need not
+# import the reader, the writer and the MCAP/protobuf parts
+_WHERE = {
+    "Recording": "vmeter.io.reader",
+    "RecoveredRecordingWarning": "vmeter.io.reader",
+    "info": "vmeter.io.reader",
+    "open_recording": "vmeter.io.reader",
+    "Recorder": "vmeter.io.writer",
+    "default_recording_path": "vmeter.io.writer",
+}
+
+
+def __getattr__(name):
+    if name in _WHERE:
+        import importlib
+
+        return getattr(importlib.import_module(_WHERE[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))

@@ -87,7 +87,6 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
     """
     from vmeter.errors import RecordingError
     from vmeter.instrument.run import run_meter
-    from vmeter.io import Recorder, default_recording_path
 
     seed = int(run.get("seed", 0) or 0)
     cfg = run_config(meter.design, meter, run, base=base, extra=extra)
@@ -96,6 +95,8 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
     with contextlib.ExitStack() as stack:
         all_sinks = list(sinks)
         if record is not False:
+            from vmeter.io import Recorder, default_recording_path  # not for --no-record
+
             path = default_recording_path(kind) if record in (None, True) else Path(record)
             if refuse is not None and path.resolve() == Path(refuse).resolve():
                 raise RecordingError(f"{path}: is the recording being replayed; refusing to "
