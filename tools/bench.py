@@ -48,8 +48,14 @@ def _spread(key: str, values) -> dict:
     return {key: statistics.median(v), f"{key}_min": min(v), f"{key}_max": max(v)}
 
 
-def bench_plant(seconds: float = 2.0, repeats: int = 5) -> dict:
-    """Plant kernel vs scipy.signal.dlsim on the same open-loop input (12 modes, 10 kHz)."""
+def bench_plant(seconds: float = 10.0, repeats: int = 5) -> dict:
+    """Plant kernel vs scipy.signal.dlsim on the same open-loop input (12 modes, 10 kHz, the
+    same 7 inputs and 4 outputs).
+
+    Each side is timed at its steady state: dlsim over 0.5 s of input (a Python loop, 5000
+    samples), the kernel over ``seconds`` of input three times in a row (the median of the three:
+    its first call after dlsim's Python runs ~30 % slower while the caches and the vector units
+    warm up, which a meter run, calling it for every chunk, does not see)."""
     import scipy.signal
 
     from vmeter.instrument.plant import DiscretePlant
@@ -67,8 +73,16 @@ def bench_plant(seconds: float = 2.0, repeats: int = 5) -> dict:
     plant.set_flow(1e-4)
     plant.run_open_loop(u[:100])  # compile / load cache
     n_ref = min(n, int(0.5 * fs))  # dlsim is slow: time a shorter run, compare per sample
+    def kernel():
+        ts = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            plant.run_open_loop(u)
+            ts.append(time.perf_counter() - t0)
+        return float(statistics.median(ts))
+
     t = _interleaved_all({
-        "kernel": lambda: plant.run_open_loop(u),
+        "kernel": kernel,
         "dlsim": lambda: scipy.signal.dlsim((Ad, Bd, Cd, Dd, 1 / fs), u[:n_ref]),
     }, repeats)
     k_ns = [x / n * 1e9 for x in t["kernel"]]
@@ -277,7 +291,7 @@ def main(argv=None) -> int:
     from bench_model import bench_model
 
     step("model", lambda: bench_model())
-    step("plant", lambda: bench_plant(1.0 if q else 2.0, rep))
+    step("plant", lambda: bench_plant(2.0 if q else 10.0, rep))
     from bench_dsp import bench_demod
 
     step("demod", lambda: {f"demod_{k}" if not k.startswith("demod") else k: v

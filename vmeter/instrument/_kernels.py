@@ -135,49 +135,92 @@ def _wrap_pi(x):
     return x - TWO_PI * math.floor((x + math.pi) / TWO_PI)
 
 
+#: Inputs and outputs of the plant kernel (Eq 10): u = [M_act, a0 (6)], y = [y_act, y_cor, s1, s2].
+PLANT_INPUTS = 7
+PLANT_OUTPUTS = 4
+
+
+def mode_width(n: int) -> tuple:
+    """The compile-time width of :func:`plant_open_loop`: a tuple of ``n`` zeros (its length is
+    part of the kernel's type, so numba compiles the mode loops with a constant trip count, one
+    cached specialisation per padded width)."""
+    return (0,) * int(n)
+
+
 @njit(cache=True, fastmath=True, nogil=True)
-def plant_open_loop(lr, li, gr, gi, cr, ci, xr, xi, u, y):
+def plant_open_loop(lr0, li0, gr0, gi0, cr0, ci0, xr0, xi0, u, y, width):
     """Open-loop run of the discrete modal plant (split, padded arrays).
 
     Parameters
     ----------
-    lr, li : float (n,)   Re, Im of e^{λT}
-    gr, gi : float (n_in, n)   Re, Im of Λ⁻¹(e^{ΛT} − 1) W⁻¹ B (half set), one row per input
-    cr, ci : float (n_out, n)   Re, Im of C W (half set)
-    xr, xi : float (n,)   state, updated in place
-    u : float (N, n_in)   inputs
-    y : float (N, n_out)   outputs ``2·Re(C W ξ)``, written
+    lr0, li0 : float (n,)   Re, Im of e^{λT}
+    gr0, gi0 : float (7, n)   Re, Im of Λ⁻¹(e^{ΛT} − 1) W⁻¹ B (half set), one row per input
+    cr0, ci0 : float (4, n)   Re, Im of C W (half set)
+    xr0, xi0 : float (n,)   state, updated in place
+    u : float (N, 7)   inputs [M_act, a0]
+    y : float (N, 4)   outputs ``2·Re(C W ξ)``, written
+    width : tuple of n ints (:func:`mode_width`)
+
+    Notes
+    -----
+    LLVM vectorises the mode loop across modes only when it has a constant trip count and
+    touches no array that might alias another: the coefficients and the state are copied into
+    arrays of this call (a few hundred numbers), the 7 inputs and 4 outputs of a sample are
+    scalars, and ``n`` is a compile-time constant (``len(width)``).  About 2.5× the general
+    loop (issue 11, docs/notes.md).
     """
-    n = lr.shape[0]
-    n_in = gr.shape[0]
-    n_out = cr.shape[0]
-    pr = np.empty(n)  # this sample's input, projected: Σ_j γ_j·u[k, j]
-    pi = np.empty(n)
+    n = len(width)
+    lr = np.empty(n)
+    li = np.empty(n)
+    xr = np.empty(n)
+    xi = np.empty(n)
+    gr = np.empty((7, n))
+    gi = np.empty((7, n))
+    cr = np.empty((4, n))
+    ci = np.empty((4, n))
+    for i in range(n):
+        lr[i] = lr0[i]
+        li[i] = li0[i]
+        xr[i] = xr0[i]
+        xi[i] = xi0[i]
+        for j in range(7):
+            gr[j, i] = gr0[j, i]
+            gi[j, i] = gi0[j, i]
+        for o in range(4):  # y_o = 2·Re(c_o ξ) = Σ 2c_re·ξ_re − 2c_im·ξ_im
+            cr[o, i] = 2.0 * cr0[o, i]
+            ci[o, i] = -2.0 * ci0[o, i]
     for k in range(u.shape[0]):
-        uk = u[k]
-        yk = y[k]
-        u0 = uk[0]
-        g0r, g0i = gr[0], gi[0]
-        for i in range(n):
-            pr[i] = g0r[i] * u0
-            pi[i] = g0i[i] * u0
-        for j in range(1, n_in):  # rows as 1-D arrays
-            uj = uk[j]
-            gjr, gji = gr[j], gi[j]
-            for i in range(n):
-                pr[i] += gjr[i] * uj
-                pi[i] += gji[i] * uj
-        for o in range(n_out):
-            cor, coi = cr[o], ci[o]
-            acc = 0.0
-            for i in range(n):
-                acc += cor[i] * xr[i] - coi[i] * xi[i]
-            yk[o] = 2.0 * acc
+        u0 = u[k, 0]
+        u1 = u[k, 1]
+        u2 = u[k, 2]
+        u3 = u[k, 3]
+        u4 = u[k, 4]
+        u5 = u[k, 5]
+        u6 = u[k, 6]
+        y0 = 0.0
+        y1 = 0.0
+        y2 = 0.0
+        y3 = 0.0
         for i in range(n):
             r = xr[i]
             m = xi[i]
-            xr[i] = lr[i] * r - li[i] * m + pr[i]
-            xi[i] = lr[i] * m + li[i] * r + pi[i]
+            y0 += cr[0, i] * r + ci[0, i] * m
+            y1 += cr[1, i] * r + ci[1, i] * m
+            y2 += cr[2, i] * r + ci[2, i] * m
+            y3 += cr[3, i] * r + ci[3, i] * m
+            pr = (gr[0, i] * u0 + gr[1, i] * u1 + gr[2, i] * u2 + gr[3, i] * u3
+                  + gr[4, i] * u4 + gr[5, i] * u5 + gr[6, i] * u6)
+            pi = (gi[0, i] * u0 + gi[1, i] * u1 + gi[2, i] * u2 + gi[3, i] * u3
+                  + gi[4, i] * u4 + gi[5, i] * u5 + gi[6, i] * u6)
+            xr[i] = lr[i] * r - li[i] * m + pr
+            xi[i] = lr[i] * m + li[i] * r + pi
+        y[k, 0] = y0
+        y[k, 1] = y1
+        y[k, 2] = y2
+        y[k, 3] = y3
+    for i in range(n):
+        xr0[i] = xr[i]
+        xi0[i] = xi[i]
 
 
 @njit(cache=True, fastmath=True, nogil=True)

@@ -173,8 +173,10 @@ class DiscretePlant:
     def run_open_loop(self, u: np.ndarray) -> np.ndarray:
         """Outputs [y_act, y_cor, s1, s2] for inputs u (N, 7) at the current flow."""
         u = np.ascontiguousarray(u, dtype=float)
-        y = np.empty((u.shape[0], 4))
+        if u.ndim != 2 or u.shape[1] != _kernels.PLANT_INPUTS:
+            raise ValueError(f"u must have shape (N, {_kernels.PLANT_INPUTS}), got {u.shape}")
+        y = np.empty((u.shape[0], _kernels.PLANT_OUTPUTS))
         p = self.d._parts
         _kernels.plant_open_loop(*p["lam"], *p["gam"], *p["c"], self.state[0], self.state[1],
-                                 u, y)
+                                 u, y, _kernels.mode_width(self.state.shape[1]))
         return y

@@ -1,0 +1,51 @@
+"""The open-loop plant kernel (constant-width mode loop): against dlsim at other widths, and any
+split of the input gives the same bits."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from vmeter.instrument.plant import DiscretePlant
+from vmeter.model import build_model, default_design
+
+
+def _u(n, seed=1):
+    rng = np.random.default_rng(seed)
+    return rng.standard_normal((n, 7)) * np.array([1e-6, 0.1, 0.1, 0.1, 1, 1, 1])
+
+
+@pytest.mark.parametrize("n_modes", [6, 20])  # padded widths 8 and 24
+def test_other_widths_match_dlsim(n_modes):
+    d = default_design()
+    d = dataclasses.replace(d, model=dataclasses.replace(d.model, n_modes=n_modes))
+    m = build_model(d)
+    fs = d.electronics.fs_hz
+    flow = 2e-4
+    ss = m.state_space(flow)
+    u = _u(3000)
+    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((ss.A, ss.B, ss.C, ss.D), 1 / fs, "zoh")
+    _, y_ref, _ = scipy.signal.dlsim((Ad, Bd, Cd, Dd, 1 / fs), u)
+    plant = DiscretePlant(m, fs)
+    plant.set_flow(flow)
+    y = plant.run_open_loop(u)
+    scale = np.max(np.abs(y_ref), axis=0)
+    assert np.max(np.abs(y - y_ref) / scale) < 1e-9
+
+
+def test_split_is_bit_identical(air):
+    fs = air.design.electronics.fs_hz
+    u = _u(5000, seed=2)
+    whole = DiscretePlant(air, fs)
+    y = whole.run_open_loop(u)
+    parts = DiscretePlant(air, fs)
+    y2 = np.concatenate([parts.run_open_loop(u[a:b]) for a, b in
+                         [(0, 1), (1, 777), (777, 778), (778, 5000)]])
+    assert np.array_equal(y, y2)
+    assert np.array_equal(whole.state, parts.state)
+
+
+def test_bad_input_shape(air):
+    with pytest.raises(ValueError, match=r"\(N, 7\)"):
+        DiscretePlant(air, 1e4).run_open_loop(np.zeros((10, 6)))
