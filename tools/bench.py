@@ -239,9 +239,12 @@ def bench_cold_start() -> dict:
     return {"cold_start_s": cold}
 
 
-def bench_ensemble(seconds: float = 20.0, n_seeds: int = 4, repeats: int = 5) -> dict:
-    """Throughput of an ensemble (``vmeter run --seeds``) on 2 worker threads against 1, the
-    two timed in turn; PSD casing generated in the loop, as users run it."""
+def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5) -> dict:
+    """Throughput of an ensemble (``vmeter run --seeds``) on 2 workers against 1, the two timed
+    in turn; PSD casing generated in the loop, as users run it.  The workers are what
+    ``simulate_ensemble`` picks (forked processes on Linux); 1 worker runs the seeds in turn in
+    this process.  4 seeds × 120 s is ~0.4 s of work on one core: a pool's start (~15 ms) and
+    each meter's set-up (~4 ms) weigh on it as on a short user ensemble."""
     from vmeter import analysis
     from vmeter.instrument.run import simulate_ensemble
     from vmeter.model import default_design
@@ -299,7 +302,7 @@ def main(argv=None) -> int:
     for suffix in ("", "_min", "_max"):
         res["demod_speedup_vs_sosfilt" + suffix] = res.get("demod_speedup" + suffix)
     step("meter", lambda: bench_meter(10.0 if q else 60.0, rep))
-    step("ensemble", lambda: bench_ensemble(5.0 if q else 20.0, 4, rep))
+    step("ensemble", lambda: bench_ensemble(20.0 if q else 120.0, 4, rep))
     step("read", lambda: bench_read(10.0 if q else 60.0, rep))
     step("rss", lambda: bench_rss((60.0, 120.0) if q else (60.0, 600.0), rep))
     step("warm start", lambda: bench_warm_start(rep))

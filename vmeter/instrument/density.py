@@ -201,6 +201,12 @@ class DriveGainAlarm:
         with np.errstate(divide="ignore", invalid="ignore"):
             dev = np.asarray(gain_nm, float) / expected - 1.0
         ok = np.asarray(locked, bool) & np.isfinite(dev)
+        limit = self.clear_rel if self.on else self.band_rel
+        flips = ok & ((np.abs(dev) < limit) if self.on else (np.abs(dev) > limit))
+        if not np.any(flips):  # the loop below would only reset the counter (the usual block)
+            if dev.shape[0]:
+                self._count = 0
+            return []
         out = []
         for j in range(dev.shape[0]):
             if not ok[j]:

@@ -305,17 +305,49 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: The job of the forked ensemble workers (set by :func:`simulate_ensemble` before its pool
+#: forks, so the children inherit the model and the loaded kernels instead of unpickling them).
+_ENSEMBLE_JOB: dict = {}
+
+
+def _ensemble_seed(seed):
+    return _ENSEMBLE_JOB["one"](seed)
+
+
+def _can_fork() -> bool:
+    import multiprocessing
+    import threading
+
+    # forking a process that runs other threads (a Dask client, a live view) can deadlock the
+    # child: those callers get the thread pool
+    return ("fork" in multiprocessing.get_all_start_methods()
+            and threading.active_count() == 1)
+
+
 def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None,
                       axis: str = "ay", seeds=(0, 1), workers: int | None = None,
-                      config: MeterConfig | None = None, model=None) -> EnsembleSummary:
+                      config: MeterConfig | None = None, model=None,
+                      pool: str = "auto") -> EnsembleSummary:
     """The same run over several seeds (sensor noise and casing excitation), on several cores.
 
     Each seed is an independent :func:`simulate`; the runs share one model and go to a pool of
-    threads (the kernels release the GIL), so ``workers`` cores are busy.  Seed ``s`` gives the
-    same numbers as ``simulate(..., seed=s)`` alone, whatever ``workers`` is.
+    ``workers``.  Seed ``s`` gives the same numbers as ``simulate(..., seed=s)`` alone, whatever
+    ``workers`` and ``pool`` are.
+
+    Parameters
+    ----------
+    pool : {'auto', 'process', 'thread'}
+        'process': forked worker processes (they inherit the model and the loaded kernels; no
+        GIL is shared, so the Python part of each chunk and of each meter's set-up runs in
+        parallel too).  'thread': threads (the kernels release the GIL, the Python part does
+        not: with 20 s runs about 40 % of a run holds it).  'auto' is 'process' where ``fork``
+        exists and this process runs no other thread, else 'thread'.
     """
     import concurrent.futures
     import dataclasses
+
+    if pool not in ("auto", "process", "thread"):
+        raise ValueError(f"pool must be 'auto', 'process' or 'thread', got {pool!r}")
 
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
@@ -340,11 +372,24 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
         return simulate(design, duration_s, flow_kg_s, psd=psd, axis=axis, seed=seed,
                         config=cfg, model=model, progress=False)
 
+    n_pool = min(workers, len(seeds))
+    if pool == "auto":
+        pool = "process" if _can_fork() else "thread"
     t0 = time.perf_counter()
-    if workers == 1 or len(seeds) == 1:
+    if n_pool == 1:
         res = [one(s) for s in seeds]
+    elif pool == "process":
+        import multiprocessing
+
+        _ENSEMBLE_JOB["one"] = one
+        try:
+            with concurrent.futures.ProcessPoolExecutor(
+                    n_pool, mp_context=multiprocessing.get_context("fork")) as ex:
+                res = list(ex.map(_ensemble_seed, seeds))
+        finally:
+            _ENSEMBLE_JOB.clear()
     else:
-        with concurrent.futures.ThreadPoolExecutor(min(workers, len(seeds))) as ex:
+        with concurrent.futures.ThreadPoolExecutor(n_pool) as ex:
             res = list(ex.map(one, seeds))
     wall = time.perf_counter() - t0
     r0 = res[0]
@@ -353,6 +398,6 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
         dphi_rms_rad=tuple(r.dphi_rms_rad for r in res),
         reading_mean_kg_s=tuple(r.reading_mean_kg_s for r in res),
         flow_true_kg_s=r0.flow_true_kg_s, duration_s=float(duration_s), settle_s=r0.settle_s,
-        sensitivity_rad_s_kg=r0.sensitivity_rad_s_kg, workers=min(workers, len(seeds)),
+        sensitivity_rad_s_kg=r0.sensitivity_rad_s_kg, workers=n_pool,
         wall_s=wall,
     )
