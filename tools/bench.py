@@ -307,6 +307,11 @@ def main(argv=None) -> int:
     step("rss", lambda: bench_rss((60.0, 120.0) if q else (60.0, 600.0), rep))
     step("warm start", lambda: bench_warm_start(rep))
     step("cold start", bench_cold_start)
+    from bench_import import bench_import, bench_import_hour
+
+    step("import", lambda: bench_import(10.0 if q else 60.0, rep))
+    if not q:
+        step("import hour", bench_import_hour)
     from bench_recording import bench_read_write
 
     step("recording", lambda: bench_read_write(repeats=rep))
@@ -342,6 +347,13 @@ TARGETS = [
     ("read_samples_per_s", "MCAP read back, synthetic 1000-sample blocks", "samples/s", ""),
     ("read_samples_per_s_real", "MCAP read back, a real 60 s recording (all topics)", "samples/s", ">= 5e6"),
     ("study_speedup", "200-design study, 2 workers vs 1", "x", ">= 1.7"),
+    ("import_samples_per_s_tdms", "vmeter import, TDMS (4 channels, 10 kHz)", "samples/s", ""),
+    ("import_samples_per_s_hdf5", "vmeter import, HDF5", "samples/s", ""),
+    ("import_samples_per_s_csv", "vmeter import, CSV", "samples/s", ""),
+    ("import_samples_per_s_wav", "vmeter import, WAV", "samples/s", ""),
+    ("import_hour_peak_rss_mb", "vmeter import of a one-hour TDMS log, peak RSS", "MB", "< 500"),
+    ("analyze_hour_peak_rss_mb", "vmeter analyze of that one-hour import, peak RSS", "MB", ""),
+    ("analyze_samples_per_s", "vmeter analyze of that one-hour import", "samples/s", ""),
 ]
 
 

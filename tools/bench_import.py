@@ -7,7 +7,12 @@
   all formats interleaved ``--repeats`` times (min-max beside the median);
 * with ``--hour``: a one-hour four-channel 10 kHz TDMS file (made by tools/make_long_log.py, not
   shipped) imported in a fresh process: its peak RSS (``import_hour_peak_rss_mb``, target
-  < 500 MB) and throughput (``import_hour_samples_per_s``).
+  < 500 MB) and throughput (``import_hour_samples_per_s``); then ``vmeter analyze`` of that
+  one-hour recording in a fresh process (a real meter's log: s1, s2 demodulated here): its peak
+  RSS (``analyze_hour_peak_rss_mb``) and throughput (``analyze_samples_per_s``, full-rate time
+  samples of the log per second).
+
+``tools/bench`` runs both (the hour unless ``--quick``).
 
 Nothing here asserts a time.
 """
@@ -61,8 +66,10 @@ def bench_import(seconds: float = 60.0, repeats: int = 3, fs_hz: float = 10000.0
         n = seconds * fs_hz * CHANNELS
         for ext, ts in times.items():
             fmt = {"h5": "hdf5"}.get(ext, ext)
-            out[f"import_samples_per_s_{fmt}"] = n / statistics.median(ts)
-            out[f"import_samples_per_s_{fmt}_range"] = [n / max(ts), n / min(ts)]
+            v = [n / t for t in ts]
+            out[f"import_samples_per_s_{fmt}"] = statistics.median(v)
+            out[f"import_samples_per_s_{fmt}_min"] = min(v)
+            out[f"import_samples_per_s_{fmt}_max"] = max(v)
     out["import_bench_seconds"] = seconds
     return out
 
@@ -83,16 +90,22 @@ def bench_import_hour(fs_hz: float = 10000.0, keep: Path | None = None) -> dict:
         code = ("import sys; from vmeter.cli import main; rc = main(sys.argv[1:]); "
                 "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0]; "
                 "print(int(hwm.split()[1]), file=sys.stderr); sys.exit(rc)")
-        t = time.perf_counter()
-        p = subprocess.run([sys.executable, "-c", code, *args], check=True, env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        wall = time.perf_counter() - t
-        peak_kb = int(p.stderr.strip().splitlines()[-1])
-        return {"import_hour_peak_rss_mb": peak_kb / 1024,
+        def fresh(argv):  # (wall s, peak RSS MB) of one vmeter command in its own process
+            t = time.perf_counter()
+            p = subprocess.run([sys.executable, "-c", code, *argv], check=True, env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            return time.perf_counter() - t, int(p.stderr.strip().splitlines()[-1]) / 1024
+
+        wall, peak = fresh(args)
+        a_wall, a_peak = fresh(["analyze", str(rec), "--json"])
+        return {"import_hour_peak_rss_mb": peak,
                 "import_hour_samples_per_s": 3600.0 * fs_hz * CHANNELS / wall,
                 "import_hour_wall_s": wall,
                 "import_hour_file_mb": src.stat().st_size / 1e6,
-                "import_hour_recording_mb": rec.stat().st_size / 1e6}
+                "import_hour_recording_mb": rec.stat().st_size / 1e6,
+                "analyze_hour_peak_rss_mb": a_peak,
+                "analyze_samples_per_s": 3600.0 * fs_hz / a_wall,
+                "analyze_hour_wall_s": a_wall}
 
 
 def main(argv=None) -> int:
@@ -110,10 +123,10 @@ def main(argv=None) -> int:
         print(json.dumps(res, indent=2))
     else:
         for k, v in res.items():
-            if isinstance(v, list):
+            if k.endswith(("_min", "_max")):
                 continue
-            rng = res.get(f"{k}_range")
-            extra = f"  (min-max {rng[0]:.3g}-{rng[1]:.3g})" if rng else ""
+            lo, hi = res.get(f"{k}_min"), res.get(f"{k}_max")
+            extra = f"  (min-max {lo:.3g}-{hi:.3g})" if lo is not None else ""
             print(f"{k:40s} {v:.4g}{extra}")
     return 0
 
