@@ -214,7 +214,8 @@ def _vmeter_cmd() -> list[str]:
 
 
 def bench_warm_start(repeats: int = 5) -> dict:
-    """``vmeter run --duration 1 --no-record`` as a whole process (numba cache warm)."""
+    """``vmeter run --duration 1 --no-record`` as a whole process (numba cache and the model
+    cache, $VMETER_CACHE_DIR or ~/.cache/vmeter, warm: the first run fills them)."""
     cmd = _vmeter_cmd() + ["run", "--duration", "1", "--no-record"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=ROOT)  # warm the caches
@@ -228,12 +229,13 @@ def bench_warm_start(repeats: int = 5) -> dict:
 
 
 def bench_cold_start() -> dict:
-    """A fresh process building and running a meter with the numba cache empty."""
+    """A fresh process building and running a meter with the numba cache and the model cache
+    empty."""
     code = ("import time; t=time.perf_counter(); import sys; sys.path.insert(0, %r); "
             "from bench import _meter_run; _meter_run(0.5); print(time.perf_counter()-t)"
             % str(ROOT / "tools"))
     with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "NUMBA_CACHE_DIR": tmp}
+        env = {**os.environ, "NUMBA_CACHE_DIR": tmp, "VMETER_CACHE_DIR": str(Path(tmp) / "models")}
         cold = float(subprocess.run([sys.executable, "-c", code], capture_output=True,
                                     text=True, check=True, env=env).stdout.split()[-1])
     return {"cold_start_s": cold}
