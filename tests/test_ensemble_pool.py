@@ -21,3 +21,17 @@ def test_pool_gives_the_single_runs(air, pool):
 def test_bad_pool(air):
     with pytest.raises(ValueError, match="pool"):
         simulate_ensemble(air.design, 1.0, seeds=(0, 1), workers=2, model=air, pool="gpu")
+
+
+def test_forked_map_order_and_errors():
+    from vmeter.instrument.run import _forked_map
+
+    assert _forked_map(lambda x: x * x, list(range(7)), 3) == [x * x for x in range(7)]
+
+    def boom(x):
+        if x == 3:  # a share of a child (this process takes 0, 2, 4)
+            raise ValueError("seed 3")
+        return x
+
+    with pytest.raises(RuntimeError, match="seed 3"):
+        _forked_map(boom, [0, 1, 2, 3, 4], 2)

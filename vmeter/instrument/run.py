@@ -305,13 +305,54 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-#: The job of the forked ensemble workers (set by :func:`simulate_ensemble` before its pool
-#: forks, so the children inherit the model and the loaded kernels instead of unpickling them).
-_ENSEMBLE_JOB: dict = {}
+def _forked_map(fn, items, n_workers: int) -> list:
+    """``[fn(x) for x in items]`` on ``n_workers`` cores: this process takes every
+    ``n_workers``-th item and ``n_workers − 1`` forked children the others (static shares: the
+    items are runs of one length).  The children inherit ``fn``, the model and the loaded
+    kernels (nothing is pickled but the results); a pool would cost ~40 ms more per ensemble
+    (its processes, queues and management thread)."""
+    import multiprocessing
+    import pickle
 
+    ctx = multiprocessing.get_context("fork")
+    shares = [list(range(w, len(items), n_workers)) for w in range(n_workers)]
 
-def _ensemble_seed(seed):
-    return _ENSEMBLE_JOB["one"](seed)
+    def child(conn, idx):
+        try:
+            conn.send_bytes(pickle.dumps(("ok", [fn(items[i]) for i in idx])))
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
+            conn.send_bytes(pickle.dumps(("error", f"{type(exc).__name__}: {exc}")))
+        finally:
+            conn.close()
+
+    procs = []
+    try:
+        for idx in shares[1:]:
+            r, w = ctx.Pipe(duplex=False)
+            p = ctx.Process(target=child, args=(w, idx), daemon=True)
+            p.start()
+            w.close()
+            procs.append((p, r, idx))
+        out = [None] * len(items)
+        for i in shares[0]:
+            out[i] = fn(items[i])
+        for p, r, idx in procs:
+            try:
+                status, res = pickle.loads(r.recv_bytes())
+            except EOFError:
+                raise RuntimeError("an ensemble worker process died") from None
+            if status != "ok":
+                raise RuntimeError(f"an ensemble worker failed: {res}")
+            for i, v in zip(idx, res):
+                out[i] = v
+        return out
+    finally:
+        for p, r, _ in procs:
+            r.close()
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+                p.join()
 
 
 def _can_fork() -> bool:
@@ -337,9 +378,9 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     Parameters
     ----------
     pool : {'auto', 'process', 'thread'}
-        'process': forked worker processes (they inherit the model and the loaded kernels; no
-        GIL is shared, so the Python part of each chunk and of each meter's set-up runs in
-        parallel too).  'thread': threads (the kernels release the GIL, the Python part does
+        'process': this process and ``workers − 1`` forked children (they inherit the model and
+        the loaded kernels; no GIL is shared, so the Python part of each chunk and of each
+        meter's set-up runs in parallel too).  'thread': threads (the kernels release the GIL, the Python part does
         not: with 20 s runs about 40 % of a run holds it).  'auto' is 'process' where ``fork``
         exists and this process runs no other thread, else 'thread'.
     """
@@ -379,15 +420,7 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     if n_pool == 1:
         res = [one(s) for s in seeds]
     elif pool == "process":
-        import multiprocessing
-
-        _ENSEMBLE_JOB["one"] = one
-        try:
-            with concurrent.futures.ProcessPoolExecutor(
-                    n_pool, mp_context=multiprocessing.get_context("fork")) as ex:
-                res = list(ex.map(_ensemble_seed, seeds))
-        finally:
-            _ENSEMBLE_JOB.clear()
+        res = _forked_map(one, seeds, n_pool)
     else:
         with concurrent.futures.ThreadPoolExecutor(n_pool) as ex:
             res = list(ex.map(one, seeds))
