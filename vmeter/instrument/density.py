@@ -33,8 +33,8 @@ import numpy as np
 
 from vmeter import analysis
 from vmeter.errors import InputDataError
-from vmeter.model.design import FLUIDS, Design, parse_fluid
 from vmeter.model import cache
+from vmeter.model.design import FLUIDS, Design, parse_fluid
 from vmeter.model.modal import build_model
 
 #: Calibration fluids (name, density kg/m³).

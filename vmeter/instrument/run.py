@@ -336,7 +336,7 @@ def _forked_map(fn, items, n_workers: int) -> list:
         out = [None] * len(items)
         for i in shares[0]:
             out[i] = fn(items[i])
-        for p, r, idx in procs:
+        for _, r, idx in procs:
             try:
                 status, res = pickle.loads(r.recv_bytes())
             except EOFError:

@@ -23,6 +23,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+
 from vmeter.errors import DesignError
 from vmeter.model.design import Design
 
