@@ -3,8 +3,9 @@ and the eigen-solution (about 0.15 s per model; a meter builds three: its own an
 water models of its density calibration).
 
 A cache entry is an uncompressed ``.npz`` file (no pickles) named by the SHA-256 of everything
-the model depends on: the vmeter version, the source of the model layer, the numpy version and
-the design (its TOML and its ``repr``, exact floats).  Inside, a SHA-256 over every array's name,
+it depends on: the vmeter version, the numpy version, the source of the model layer and of the
+analysis and calibration code (the cached density-calibration points come from them), and the
+design (its TOML and its ``repr``, exact floats).  Inside, a SHA-256 over every array's name,
 dtype, shape and bytes is stored beside the arrays and checked on every read.  A file that is
 missing, truncated, altered or not ours is ignored (the model is built and the entry rewritten);
 entries are written to a temporary file in the same directory and renamed into place, so a reader
@@ -28,7 +29,10 @@ import numpy as np
 from vmeter.model.design import Design
 
 _FORMAT = "vmeter-model-cache-1"
-_MODEL_FILES = ("design.py", "fe.py", "modal.py", "cache.py", "geometry.py")
+#: The sources an entry depends on (relative to the vmeter package): the model layer, and the
+#: analysis and calibration code behind the cached density-calibration points.
+_SOURCES = ("model/design.py", "model/fe.py", "model/modal.py", "model/cache.py",
+            "model/geometry.py", "analysis.py", "instrument/density.py")
 
 
 def cache_dir() -> Path | None:
@@ -45,10 +49,10 @@ def _source_fingerprint() -> str:
     from vmeter import __version__
 
     h = hashlib.sha256(f"{_FORMAT}\0{__version__}\0{np.__version__}".encode())
-    here = Path(__file__).resolve().parent
-    for name in _MODEL_FILES:
+    package = Path(__file__).resolve().parents[1]
+    for name in _SOURCES:
         try:
-            h.update((here / name).read_bytes())
+            h.update((package / name).read_bytes())
         except OSError:
             h.update(b"?")
     return h.hexdigest()
