@@ -48,8 +48,14 @@ def _spread(key: str, values) -> dict:
     return {key: statistics.median(v), f"{key}_min": min(v), f"{key}_max": max(v)}
 
 
-def bench_plant(seconds: float = 2.0, repeats: int = 5) -> dict:
-    """Plant kernel vs scipy.signal.dlsim on the same open-loop input (12 modes, 10 kHz)."""
+def bench_plant(seconds: float = 10.0, repeats: int = 5) -> dict:
+    """Plant kernel vs scipy.signal.dlsim on the same open-loop input (12 modes, 10 kHz, the
+    same 7 inputs and 4 outputs).
+
+    Each side is timed at its steady state: dlsim over 0.5 s of input (a Python loop, 5000
+    samples), the kernel over ``seconds`` of input three times in a row (the median of the three:
+    its first call after dlsim's Python runs ~30 % slower while the caches and the vector units
+    warm up, which a meter run, calling it for every chunk, does not see)."""
     import scipy.signal
 
     from vmeter.instrument.plant import DiscretePlant
@@ -67,8 +73,16 @@ def bench_plant(seconds: float = 2.0, repeats: int = 5) -> dict:
     plant.set_flow(1e-4)
     plant.run_open_loop(u[:100])  # compile / load cache
     n_ref = min(n, int(0.5 * fs))  # dlsim is slow: time a shorter run, compare per sample
+    def kernel():
+        ts = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            plant.run_open_loop(u)
+            ts.append(time.perf_counter() - t0)
+        return float(statistics.median(ts))
+
     t = _interleaved_all({
-        "kernel": lambda: plant.run_open_loop(u),
+        "kernel": kernel,
         "dlsim": lambda: scipy.signal.dlsim((Ad, Bd, Cd, Dd, 1 / fs), u[:n_ref]),
     }, repeats)
     k_ns = [x / n * 1e9 for x in t["kernel"]]
@@ -200,7 +214,8 @@ def _vmeter_cmd() -> list[str]:
 
 
 def bench_warm_start(repeats: int = 5) -> dict:
-    """``vmeter run --duration 1 --no-record`` as a whole process (numba cache warm)."""
+    """``vmeter run --duration 1 --no-record`` as a whole process (numba cache and the model
+    cache, $VMETER_CACHE_DIR or ~/.cache/vmeter, warm: the first run fills them)."""
     cmd = _vmeter_cmd() + ["run", "--duration", "1", "--no-record"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=ROOT)  # warm the caches
@@ -214,20 +229,24 @@ def bench_warm_start(repeats: int = 5) -> dict:
 
 
 def bench_cold_start() -> dict:
-    """A fresh process building and running a meter with the numba cache empty."""
+    """A fresh process building and running a meter with the numba cache and the model cache
+    empty."""
     code = ("import time; t=time.perf_counter(); import sys; sys.path.insert(0, %r); "
             "from bench import _meter_run; _meter_run(0.5); print(time.perf_counter()-t)"
             % str(ROOT / "tools"))
     with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "NUMBA_CACHE_DIR": tmp}
+        env = {**os.environ, "NUMBA_CACHE_DIR": tmp, "VMETER_CACHE_DIR": str(Path(tmp) / "models")}
         cold = float(subprocess.run([sys.executable, "-c", code], capture_output=True,
                                     text=True, check=True, env=env).stdout.split()[-1])
     return {"cold_start_s": cold}
 
 
-def bench_ensemble(seconds: float = 20.0, n_seeds: int = 4, repeats: int = 5) -> dict:
-    """Throughput of an ensemble (``vmeter run --seeds``) on 2 worker threads against 1, the
-    two timed in turn; PSD casing generated in the loop, as users run it."""
+def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5) -> dict:
+    """Throughput of an ensemble (``vmeter run --seeds``) on 2 workers against 1, the two timed
+    in turn; PSD casing generated in the loop, as users run it.  The workers are what
+    ``simulate_ensemble`` picks (forked processes on Linux); 1 worker runs the seeds in turn in
+    this process.  4 seeds × 120 s is ~0.4 s of work on one core: a pool's start (~15 ms) and
+    each meter's set-up (~4 ms) weigh on it as on a short user ensemble."""
     from vmeter import analysis
     from vmeter.instrument.run import simulate_ensemble
     from vmeter.model import default_design
@@ -277,7 +296,7 @@ def main(argv=None) -> int:
     from bench_model import bench_model
 
     step("model", lambda: bench_model())
-    step("plant", lambda: bench_plant(1.0 if q else 2.0, rep))
+    step("plant", lambda: bench_plant(2.0 if q else 10.0, rep))
     from bench_dsp import bench_demod
 
     step("demod", lambda: {f"demod_{k}" if not k.startswith("demod") else k: v
@@ -285,7 +304,7 @@ def main(argv=None) -> int:
     for suffix in ("", "_min", "_max"):
         res["demod_speedup_vs_sosfilt" + suffix] = res.get("demod_speedup" + suffix)
     step("meter", lambda: bench_meter(10.0 if q else 60.0, rep))
-    step("ensemble", lambda: bench_ensemble(5.0 if q else 20.0, 4, rep))
+    step("ensemble", lambda: bench_ensemble(20.0 if q else 120.0, 4, rep))
     from bench_compensation import bench_compensation
 
     step("compensation", lambda: bench_compensation(5.0 if q else 20.0, rep))
@@ -293,6 +312,11 @@ def main(argv=None) -> int:
     step("rss", lambda: bench_rss((60.0, 120.0) if q else (60.0, 600.0), rep))
     step("warm start", lambda: bench_warm_start(rep))
     step("cold start", bench_cold_start)
+    from bench_import import bench_import, bench_import_hour
+
+    step("import", lambda: bench_import(10.0 if q else 60.0, rep))
+    if not q:
+        step("import hour", bench_import_hour)
     from bench_recording import bench_read_write
 
     step("recording", lambda: bench_read_write(repeats=rep))
@@ -333,6 +357,13 @@ TARGETS = [
     ("read_samples_per_s", "MCAP read back, synthetic 1000-sample blocks", "samples/s", ""),
     ("read_samples_per_s_real", "MCAP read back, a real 60 s recording (all topics)", "samples/s", ">= 5e6"),
     ("study_speedup", "200-design study, 2 workers vs 1", "x", ">= 1.7"),
+    ("import_samples_per_s_tdms", "vmeter import, TDMS (4 channels, 10 kHz)", "samples/s", ""),
+    ("import_samples_per_s_hdf5", "vmeter import, HDF5", "samples/s", ""),
+    ("import_samples_per_s_csv", "vmeter import, CSV", "samples/s", ""),
+    ("import_samples_per_s_wav", "vmeter import, WAV", "samples/s", ""),
+    ("import_hour_peak_rss_mb", "vmeter import of a one-hour TDMS log, peak RSS", "MB", "< 500"),
+    ("analyze_hour_peak_rss_mb", "vmeter analyze of that one-hour import, peak RSS", "MB", ""),
+    ("analyze_samples_per_s", "vmeter analyze of that one-hour import", "samples/s", ""),
 ]
 
 

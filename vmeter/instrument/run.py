@@ -310,17 +310,90 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _forked_map(fn, items, n_workers: int) -> list:
+    """``[fn(x) for x in items]`` on ``n_workers`` cores: this process takes every
+    ``n_workers``-th item and ``n_workers − 1`` forked children the others (static shares: the
+    items are runs of one length).  The children inherit ``fn``, the model and the loaded
+    kernels (nothing is pickled but the results); a pool would cost ~40 ms more per ensemble
+    (its processes, queues and management thread)."""
+    import multiprocessing
+    import pickle
+
+    ctx = multiprocessing.get_context("fork")
+    shares = [list(range(w, len(items), n_workers)) for w in range(n_workers)]
+
+    def child(conn, idx):
+        try:
+            conn.send_bytes(pickle.dumps(("ok", [fn(items[i]) for i in idx])))
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
+            conn.send_bytes(pickle.dumps(("error", f"{type(exc).__name__}: {exc}")))
+        finally:
+            conn.close()
+
+    procs = []
+    try:
+        for idx in shares[1:]:
+            r, w = ctx.Pipe(duplex=False)
+            p = ctx.Process(target=child, args=(w, idx), daemon=True)
+            p.start()
+            w.close()
+            procs.append((p, r, idx))
+        out = [None] * len(items)
+        for i in shares[0]:
+            out[i] = fn(items[i])
+        for _, r, idx in procs:
+            try:
+                status, res = pickle.loads(r.recv_bytes())
+            except EOFError:
+                raise RuntimeError("an ensemble worker process died") from None
+            if status != "ok":
+                raise RuntimeError(f"an ensemble worker failed: {res}")
+            for i, v in zip(idx, res):
+                out[i] = v
+        return out
+    finally:
+        for p, r, _ in procs:
+            r.close()
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+                p.join()
+
+
+def _can_fork() -> bool:
+    import multiprocessing
+    import threading
+
+    # forking a process that runs other threads (a Dask client, a live view) can deadlock the
+    # child: those callers get the thread pool
+    return ("fork" in multiprocessing.get_all_start_methods()
+            and threading.active_count() == 1)
+
+
 def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None,
                       axis: str = "ay", seeds=(0, 1), workers: int | None = None,
-                      config: MeterConfig | None = None, model=None) -> EnsembleSummary:
+                      config: MeterConfig | None = None, model=None,
+                      pool: str = "auto") -> EnsembleSummary:
     """The same run over several seeds (sensor noise and casing excitation), on several cores.
 
     Each seed is an independent :func:`simulate`; the runs share one model and go to a pool of
-    threads (the kernels release the GIL), so ``workers`` cores are busy.  Seed ``s`` gives the
-    same numbers as ``simulate(..., seed=s)`` alone, whatever ``workers`` is.
+    ``workers``.  Seed ``s`` gives the same numbers as ``simulate(..., seed=s)`` alone, whatever
+    ``workers`` and ``pool`` are.
+
+    Parameters
+    ----------
+    pool : {'auto', 'process', 'thread'}
+        'process': this process and ``workers − 1`` forked children (they inherit the model and
+        the loaded kernels; no GIL is shared, so the Python part of each chunk and of each
+        meter's set-up runs in parallel too).  'thread': threads (the kernels release the GIL, the Python part does
+        not: with 20 s runs about 40 % of a run holds it).  'auto' is 'process' where ``fork``
+        exists and this process runs no other thread, else 'thread'.
     """
     import concurrent.futures
     import dataclasses
+
+    if pool not in ("auto", "process", "thread"):
+        raise ValueError(f"pool must be 'auto', 'process' or 'thread', got {pool!r}")
 
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
@@ -329,9 +402,9 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     if workers < 1:
         raise InputDataError(f"workers must be >= 1, got {workers}")
     if model is None:
-        from vmeter.model.modal import build_model
+        from vmeter.model.cache import cached_model
 
-        model = build_model(design)
+        model = cached_model(design)
     base = config or MeterConfig()
     # build the meters' shared parts once (model caches) and load the kernels before the
     # threads start (and before the clock)
@@ -345,11 +418,16 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
         return simulate(design, duration_s, flow_kg_s, psd=psd, axis=axis, seed=seed,
                         config=cfg, model=model, progress=False)
 
+    n_pool = min(workers, len(seeds))
+    if pool == "auto":
+        pool = "process" if _can_fork() else "thread"
     t0 = time.perf_counter()
-    if workers == 1 or len(seeds) == 1:
+    if n_pool == 1:
         res = [one(s) for s in seeds]
+    elif pool == "process":
+        res = _forked_map(one, seeds, n_pool)
     else:
-        with concurrent.futures.ThreadPoolExecutor(min(workers, len(seeds))) as ex:
+        with concurrent.futures.ThreadPoolExecutor(n_pool) as ex:
             res = list(ex.map(one, seeds))
     wall = time.perf_counter() - t0
     r0 = res[0]
@@ -358,6 +436,6 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
         dphi_rms_rad=tuple(r.dphi_rms_rad for r in res),
         reading_mean_kg_s=tuple(r.reading_mean_kg_s for r in res),
         flow_true_kg_s=r0.flow_true_kg_s, duration_s=float(duration_s), settle_s=r0.settle_s,
-        sensitivity_rad_s_kg=r0.sensitivity_rad_s_kg, workers=min(workers, len(seeds)),
+        sensitivity_rad_s_kg=r0.sensitivity_rad_s_kg, workers=n_pool,
         wall_s=wall,
     )
