@@ -323,7 +323,7 @@ def modes_at_flow(model: ReducedModel, mass_flow_kg_s: float, steps: int = 64) -
     so two modes that cross keep their identity).  When an eigenvalue reaches Re λ > 0 on the way,
     the onset is bracketed on the step grid and found by bisection (:class:`StabilityOnset`).
     """
-    import scipy.optimize as so  # noqa: PLC0415
+    import scipy.optimize as so
 
     phi_end = model.check_flow(mass_flow_kg_s)
     lam_all0, lam0, z0 = _eig_upper(model, 0.0)

@@ -49,7 +49,7 @@ class RunRequest:
 
     def meter_config(self) -> MeterConfig:
         """The meter's configuration: seed and vibration compensation of this request."""
-        from vmeter.instrument.compensation import (  # noqa: PLC0415
+        from vmeter.instrument.compensation import (
             CompensationConfig,
             mismatched_design,
         )

@@ -95,7 +95,7 @@ def _point_model(design: Design) -> tuple[float, float]:
 def _point_meter(design: Design, duration_s: float) -> tuple[float, float]:
     """(drive frequency, drive gain) of a virtual meter on a still casing: means over the last
     half of a run that has locked (no sensor noise: a calibration averages it away)."""
-    from vmeter.instrument.meter import MeterConfig, VirtualMeter  # noqa: PLC0415  (cycle)
+    from vmeter.instrument.meter import MeterConfig, VirtualMeter  # (an import cycle otherwise)
 
     meter = VirtualMeter(design, MeterConfig(sensor_noise=False),
                          density_calibration=_NO_CALIBRATION)
