@@ -25,8 +25,8 @@ from vmeter.instrument import _kernels as K
 from vmeter.instrument.block import MeterBlock, MeterEvent
 from vmeter.instrument.compensation import CompensationConfig, build_compensator
 from vmeter.instrument.plant import DiscretePlant
-from vmeter.model.design import Design
 from vmeter.model.cache import cached_model
+from vmeter.model.design import Design
 from vmeter.model.modal import ReducedModel
 
 
