@@ -224,7 +224,7 @@ def test_recorded_topics_read_by_mcap_and_protobuf(tmp_path, capsys):
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
     from mcap.reader import make_reader
 
-    from vmeter.io.recording import open_recording
+    from vmeter.io import open_recording
 
     rec = tmp_path / "comp.mcap"
     assert main(["run", "--duration", "2", "--compensate", "adaptive", "--record", str(rec),
@@ -267,7 +267,7 @@ def test_viewer_shows_the_residual(tmp_path, capsys):
     the recorded values (read back with Rerun's own reader)."""
     from test_view_rrd import read_rrd, scal
 
-    from vmeter.io.recording import open_recording
+    from vmeter.io import open_recording
     from vmeter.view import layout as L
 
     rrd, mcap = tmp_path / "comp.rrd", tmp_path / "comp.mcap"
@@ -350,7 +350,7 @@ def test_exp4_ideal_exact_floor_and_adaptive_from_zero(air):
 
 def test_replay_reruns_the_recorded_compensation(tmp_path, capsys):
     """A replay of a compensated recording compensates too: its Δφ follows the original's."""
-    from vmeter.io.recording import open_recording
+    from vmeter.io import open_recording
     from vmeter.offline import replay
 
     rec = tmp_path / "comp.mcap"
@@ -440,7 +440,7 @@ def test_live_view_batches_keep_the_compensation(air):
 
 
 def test_run_records_the_stated_mismatch(tmp_path, capsys):
-    from vmeter.io.recording import open_recording
+    from vmeter.io import open_recording
 
     rec = tmp_path / "mis.mcap"
     assert main(["run", "--duration", "1", "--compensate", "model", "--youngs-error", "0.01",

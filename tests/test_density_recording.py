@@ -11,7 +11,7 @@ from mcap.writer import Writer
 
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import run_meter
-from vmeter.io.recording import Recorder, open_recording
+from vmeter.io import Recorder, open_recording
 from vmeter.model import default_design
 
 

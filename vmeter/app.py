@@ -132,7 +132,7 @@ def recording_model_view(rec) -> tuple:
 
     Parameters
     ----------
-    rec : vmeter.io.recording.Recording
+    rec : vmeter.io.Recording
         An open recording.
 
     Returns

@@ -1,7 +1,7 @@
 """Topic names and protobuf schemas of vmeter recordings, and a fast codec for them.
 
-This module (with :mod:`vmeter.io.recording`) is the only place in the project that knows topic
-names and message layouts.  The schemas are built at run time from
+This module (with :mod:`vmeter.io.fields`, the writer and the reader) is the only place in the
+project that knows topic names and message layouts.  The schemas are built at run time from
 :mod:`google.protobuf.descriptor_pb2` (no ``protoc``) and stored in every file as a serialized
 ``FileDescriptorSet`` (MCAP schema encoding ``"protobuf"``), so any MCAP reader, Foxglove or Rerun
 can decode a recording with the file alone.
