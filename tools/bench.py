@@ -138,6 +138,12 @@ def bench_read(seconds: float = 60.0, repeats: int = 5) -> dict:
         _meter_run(seconds, path)
 
         def read():
+            """Every topic, one pass (the blocks, as replay and the view read them)."""
+            rec = open_recording(path)
+            return sum(b.n_samples for b in rec.blocks())
+
+        def read_per_stream():
+            """Every topic, one stream at a time (each pass decompresses the chunks again)."""
             rec = open_recording(path)
             n = 0
             for name in ("sensors", "drive", "accel", "flow_true", "drive_status", "demod",
@@ -148,9 +154,12 @@ def bench_read(seconds: float = 60.0, repeats: int = 5) -> dict:
             return n
 
         n = read()
-        t = _interleaved({"read": read}, repeats)["read"]
+        assert read_per_stream() == n
+        times = _interleaved({"read": read, "per_stream": read_per_stream}, repeats)
+        t, t_ps = times["read"], times["per_stream"]
         size = path.stat().st_size
     return {"read_samples_per_s_real": n / t, "read_mb_per_s_real": size / t / 1e6,
+            "read_samples_per_s_per_stream": n / t_ps,
             "read_file_mb": size / 1e6}
 
 
@@ -355,7 +364,8 @@ TARGETS = [
     ("recording_slowdown", "full-rate MCAP recording slows a run by", "fraction", "<= 0.15"),
     ("write_samples_per_s", "MCAP write", "samples/s", ""),
     ("read_samples_per_s", "MCAP read back, synthetic 1000-sample blocks", "samples/s", ""),
-    ("read_samples_per_s_real", "MCAP read back, a real 60 s recording (all topics)", "samples/s", ">= 5e6"),
+    ("read_samples_per_s_real", "MCAP read back, a real 60 s recording (all topics, one pass)", "samples/s", ">= 5e6"),
+    ("read_samples_per_s_per_stream", "the same, one stream at a time", "samples/s", ""),
     ("study_speedup", "200-design study, 2 workers vs 1", "x", ">= 1.7"),
     ("import_samples_per_s_tdms", "vmeter import, TDMS (4 channels, 10 kHz)", "samples/s", ""),
     ("import_samples_per_s_hdf5", "vmeter import, HDF5", "samples/s", ""),
