@@ -2,13 +2,12 @@
 
 import numpy as np
 import pytest
-import scipy.signal
+from conftest import plant_vs_dlsim
 
 from dsp.filters import lowpass_sos, step_rise_time_10_90
 from vmeter import analysis
 from vmeter.errors import InputDataError
 from vmeter.instrument import MeterConfig, VirtualMeter, run_meter, simulate
-from vmeter.instrument.plant import DiscretePlant
 from vmeter.instrument.run import PsdCasing
 from vmeter.model import build_model, default_design
 
@@ -28,18 +27,9 @@ def water():
 def test_plant_matches_scipy_dlsim(air):
     """The complex-diagonal ZOH kernel equals cont2discrete(zoh) + dlsim of Eq 10."""
     d, m = air
-    flow = 3e-4
-    ss = m.state_space(flow)
-    fs = d.electronics.fs_hz
     rng = np.random.default_rng(1)
     u = rng.standard_normal((4000, 7)) * np.array([1e-6, 0.1, 0.1, 0.1, 1, 1, 1])
-    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((ss.A, ss.B, ss.C, ss.D), 1 / fs, "zoh")
-    _, y_ref, _ = scipy.signal.dlsim((Ad, Bd, Cd, Dd, 1 / fs), u)
-    plant = DiscretePlant(m, fs)
-    plant.set_flow(flow)
-    y = plant.run_open_loop(u)
-    scale = np.max(np.abs(y_ref), axis=0)
-    assert np.max(np.abs(y - y_ref) / scale) < 1e-9
+    assert plant_vs_dlsim(m, d.electronics.fs_hz, 3e-4, u) < 1e-9
 
 
 def test_reading_matches_true_flow_without_calibration(water):

@@ -5,7 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-import scipy.signal
+from conftest import plant_vs_dlsim
 
 from vmeter.instrument.plant import DiscretePlant
 from vmeter.model import build_model, default_design
@@ -21,17 +21,7 @@ def test_other_widths_match_dlsim(n_modes):
     d = default_design()
     d = dataclasses.replace(d, model=dataclasses.replace(d.model, n_modes=n_modes))
     m = build_model(d)
-    fs = d.electronics.fs_hz
-    flow = 2e-4
-    ss = m.state_space(flow)
-    u = _u(3000)
-    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((ss.A, ss.B, ss.C, ss.D), 1 / fs, "zoh")
-    _, y_ref, _ = scipy.signal.dlsim((Ad, Bd, Cd, Dd, 1 / fs), u)
-    plant = DiscretePlant(m, fs)
-    plant.set_flow(flow)
-    y = plant.run_open_loop(u)
-    scale = np.max(np.abs(y_ref), axis=0)
-    assert np.max(np.abs(y - y_ref) / scale) < 1e-9
+    assert plant_vs_dlsim(m, d.electronics.fs_hz, 2e-4, _u(3000)) < 1e-9
 
 
 def test_split_is_bit_identical(air):

@@ -16,6 +16,7 @@ from vmeter import analysis, offline
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
 from vmeter.errors import RecordingError
+from vmeter.experiments.runs import DelayedSource
 from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
 from vmeter.instrument.run import run_meter
 from vmeter.io import Recorder, open_recording, schema
@@ -45,18 +46,6 @@ def shaken(tmp_path_factory):
     return path, result
 
 
-class _DelayedSweep:
-    def __init__(self, sweep, start_n):
-        self.sweep, self.left = sweep, start_n
-
-    def next(self, n):
-        a0 = np.zeros((n, 6))
-        z = min(n, self.left)
-        self.left -= z
-        a0[z:, 1] = self.sweep.generate(n - z)
-        return a0
-
-
 @pytest.fixture(scope="module")
 def sweep_rec(tmp_path_factory):
     """A recorded shaker sweep, 80 -> 96 Hz in 30 s on a_y after the drive has settled; the
@@ -69,7 +58,7 @@ def sweep_rec(tmp_path_factory):
            "amplitude_m_s2": 0.03, "start_s": start, "axis": "ay"}
     cfg = {"design": d.to_dict(), "run": {"duration_s": start + 30.5, "seed": 3, "axis": "ay",
                                           "flow_kg_s": 0.0, "excitation": exc}}
-    casing = _DelayedSweep(ExpSweep(80.0, 96.0, 30.0, 0.03, meter.fs_hz),
+    casing = DelayedSource(ExpSweep(80.0, 96.0, 30.0, 0.03, meter.fs_hz),
                            int(round(start * meter.fs_hz)))
     with Recorder(path, config=cfg, design_toml=d.to_toml(), seed=3) as rec:
         run_meter(meter, start + 30.5, casing=casing, sinks=(rec,))
