@@ -466,3 +466,39 @@ def test_adaptive_learns_what_the_model_filter_does_not_know(air):
     assert abs(est / model - 1) < 0.15
     assert 20 * np.log10(off / model) < 10
     assert 20 * np.log10(off / adaptive) >= 20
+
+
+# --- clipped sensor samples -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["model", "adaptive"])
+def test_clip_repair_changes_no_bit_when_nothing_clips(air, kind):
+    """A finite range that is never reached (repair on) gives the same bits as no range at all
+    (repair off)."""
+    rng = np.random.default_rng(5)
+    n = 6000
+    acc = rng.standard_normal((n, 3)) * 0.1
+    theta = (2 * np.pi * 88.0 * np.arange(n) / FS) % (2 * np.pi)
+    s1 = 70e-6 * np.cos(theta) + rng.standard_normal(n) * 1e-6
+    s2 = -70e-6 * np.cos(theta + 1e-3) + rng.standard_normal(n) * 1e-6
+    cfg = CompensationConfig(kind, power_tau_s=0.01)
+
+    def run(range_m):
+        f = CompensationFilter(air, FS, ("ax", "ay", "az"), 88.0, 100, cfg, sensor_range_m=range_m)
+        return f.process(acc, s1, s2, theta)
+
+    for a, b in zip(run(float("inf")), run(85e-6 * 2)):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["model", "adaptive"])
+def test_exp4_with_the_design_range_clip_repair(air, kind):
+    """Experiment 4 with the design's 85 µm range clips ~4 % of the samples; an ideal
+    accelerometer and the exact model still give ≥ 40 dB against the uncompensated run of the
+    same design (without the clip repair: 38.5 dB model, 36.9 dB adaptive)."""
+    d = air.design
+    s1 = []
+    off = run_exp4(d, None, model=air, on_block=lambda b: s1.append(b.s1_m))
+    r = run_exp4(d, CompensationConfig(kind), model=air)
+    assert np.mean(np.abs(np.concatenate(s1)) >= d.sensors.range_m) > 0.01  # it does clip
+    assert 20 * np.log10(off.rms_rad / r.rms_rad) >= 40

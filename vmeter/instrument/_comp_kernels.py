@@ -23,7 +23,9 @@ A_DECIM = 4  # output decimation (weights written every A_DECIM samples)
 A_WARM = 5  # samples of power estimation before the weights move
 A_RANGE = 6  # the displacement sensors' range, m: a clipped sample is no linear data
 A_HOLD = 7  # samples the weights stay put after a clipped sample (the band-pass's memory)
-A_SIZE = 8
+A_TRACK = 8  # step of the fundamental trackers that repair clipped samples (0: no repair)
+A_REF = 9  # 1: the clip repair's vibration estimate is the initial (model) weights', 0: current
+A_SIZE = 10
 
 #: Samples between refreshes of the normalised steps (a power of two).
 _NORM = 32
@@ -33,6 +35,15 @@ C_DEC = 0  # samples since the last output (decimation phase, as the meter's)
 C_N = 1  # samples processed
 C_HOLD = 2  # samples left before the weights may move again (after a clipped sample)
 C_SIZE = 3
+
+# Fundamental tracker state layout (float64, owned by the compensator): the compensated s1, s2
+# near the drive frequency as ``a·cos θ + b·sin θ`` (i.e. Re(Y·e^{iθ}) with Y = a − i·b, the
+# demodulator's convention), learnt from the unclipped samples.
+T_A1 = 0
+T_B1 = 1
+T_A2 = 2
+T_B2 = 3
+T_SIZE = 4
 
 
 @njit(cache=True, inline="always")
@@ -80,7 +91,7 @@ def accel_chunk(a, gain, sos, zi, lowpass, noise, sigma, out, hit):
 
 @njit(cache=True, fastmath=True, nogil=True)
 def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, cos_t, sin_t,
-                     bp, zx, zd, ze, pw, pd, prm, cnt, adapt,
+                     bp, zx, zd, ze, pw, pd, prm, cnt, trk, adapt,
                      ya_out, yc_out, p1_out, p2_out, w_out):
     """Predict and subtract the vibration-induced part of s1, s2, sample by sample.
 
@@ -99,6 +110,14 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, cos
       power-normalised LMS: mode responses of very different size adapt at the same rate);
     * no weight moves while a sensor is at its range ``prm[A_RANGE]`` or within
       ``prm[A_HOLD]`` samples after (a clipped sample is not a linear function of a0);
+    * clip repair (``prm[A_TRACK]`` > 0): a sensor at its range reports no usable value, so its
+      compensated sample is replaced by the tracked vibration-free fundamental
+      ``a·cos θ + b·sin θ`` (``trk``), which an LMS on cos θ, sin θ learns from that sensor's
+      compensated, unclipped samples (time constant ≈ 1/(A_TRACK·fs/2)); with ``prm[A_REF]``
+      the tracker learns from, and the repair adds back, the initial (model) weights'
+      prediction instead of the adapted one (``+ ŷ_ref − ŷ`` at a clipped sample, so the
+      repaired sample keeps what the adapted prediction carries off f₃); samples where neither
+      sensor clips are computed exactly as without repair (same bits);
     * the ZOH state update ``ξ ← e^{λT}ξ + Σ_a γ_a·acc[k, a]``.
 
     Every ``prm[A_DECIM]`` samples the weights are written to the next row of ``w_out``, per
@@ -123,6 +142,9 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, cos
     n_seen = cnt[C_N]
     hold = cnt[C_HOLD]
     r_m = prm[A_RANGE]
+    g_t = prm[A_TRACK]
+    do_track = g_t > 0.0
+    use_ref = prm[A_REF] > 0.0
     do_adapt = adapt and mu > 0.0
     na = 0
     for i in range(n):
@@ -147,6 +169,42 @@ def compensate_chunk(lr, li, gr, gi, xr, xi, w, w0, wd, active, acc, s1, s2, cos
         yc_out[k] = yc - pc
         p1_out[k] = pc + pa
         p2_out[k] = pc - pa
+        if do_track:
+            c_k = cos_t[k]
+            s_k = sin_t[k]
+            clip1 = abs(s1[k]) >= r_m
+            clip2 = abs(s2[k]) >= r_m
+            # reference vibration estimate: the model's weights for the adaptive kind (its own
+            # prediction wanders off f3, where the band error does not hold it)
+            r1 = p1_out[k]
+            r2 = p2_out[k]
+            if use_ref:
+                qa = 0.0
+                qc = 0.0
+                for i in range(n):
+                    qa += w0[0, i] * xr[i] + w0[1, i] * xi[i]
+                    qc += w0[2, i] * xr[i] + w0[3, i] * xi[i]
+                r1 = qc + qa
+                r2 = qc - qa
+            f1 = trk[T_A1] * c_k + trk[T_B1] * s_k
+            f2 = trk[T_A2] * c_k + trk[T_B2] * s_k
+            v1 = s1[k] - p1_out[k]
+            v2 = s2[k] - p2_out[k]
+            if clip1:  # the vibration-free fundamental, + where the prediction is off the reference
+                v1 = f1 + r1 - p1_out[k]
+            else:
+                e1 = g_t * (s1[k] - r1 - f1)
+                trk[T_A1] += e1 * c_k
+                trk[T_B1] += e1 * s_k
+            if clip2:
+                v2 = f2 + r2 - p2_out[k]
+            else:
+                e2 = g_t * (s2[k] - r2 - f2)
+                trk[T_A2] += e2 * c_k
+                trk[T_B2] += e2 * s_k
+            if clip1 or clip2:  # Eq 8-9 of the repaired sensors
+                ya_out[k] = 0.5 * (v1 - v2)
+                yc_out[k] = 0.5 * (v1 + v2)
         if do_adapt:
             pbar = 0.0
             for i in range(n):

@@ -66,6 +66,10 @@ class CompensationConfig:
         Time constant of the regressor power estimates.
     init : str
         ``"model"`` (start from the model's weights) or ``"zero"``.
+    clip_track_tau_s : float
+        Time constant of the fundamental trackers that repair a sensor's clipped samples (a
+        sensor at its range reports it; the compensated sample there is replaced by the tracked
+        vibration-free fundamental of that sensor).
     """
 
     kind: str = "off"
@@ -76,20 +80,22 @@ class CompensationConfig:
     band_order: int = 4
     power_tau_s: float = 0.2
     init: str = "model"
+    clip_track_tau_s: float = 0.05
 
     def __post_init__(self):
         if self.kind not in KINDS:
             raise InputDataError(f"compensation: unknown kind {self.kind!r} (use {', '.join(KINDS)})")
         if self.init not in ("model", "zero"):
             raise InputDataError(f"compensation: init must be 'model' or 'zero', got {self.init!r}")
-        for name in ("step", "leak_per_s", "band_hz", "power_tau_s"):
+        for name in ("step", "leak_per_s", "band_hz", "power_tau_s", "clip_track_tau_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InputDataError(f"compensation.{name}: must be >= 0, got {v}")
         if not 1 <= self.band_order <= 8:
             raise InputDataError(f"compensation.band_order: must be 1..8, got {self.band_order}")
-        if not self.band_hz > 0 or not self.power_tau_s > 0:
-            raise InputDataError("compensation: band_hz and power_tau_s must be > 0")
+        if not self.band_hz > 0 or not self.power_tau_s > 0 or not self.clip_track_tau_s > 0:
+            raise InputDataError(
+                "compensation: band_hz, power_tau_s and clip_track_tau_s must be > 0")
 
     def as_dict(self) -> dict:
         """Plain data for the recorded configuration (the model design by name)."""
@@ -190,7 +196,8 @@ class CompensationFilter:
     mass_flow_kg_s : float
         Flow at which the model is discretised.
     sensor_range_m : float
-        The displacement sensors' range: the adaptive weights hold still around clipped samples.
+        The displacement sensors' range: the adaptive weights hold still around clipped samples,
+        and clipped samples are repaired (finite range only; see :attr:`CompensationConfig.clip_track_tau_s`).
     """
 
     def __init__(self, model: ReducedModel, fs_hz: float, axes, f_drive_hz: float,
@@ -227,6 +234,14 @@ class CompensationFilter:
         self._prm[K.A_RANGE] = sensor_range_m
         # the band-pass's memory: ~ its order over its bandwidth
         self._prm[K.A_HOLD] = round(config.band_order / (2 * config.band_hz) * fs_hz)
+        # clip repair: a clipped sample is replaced by the tracked fundamental (LMS on cos θ,
+        # sin θ; its coefficients converge at g/2 per sample)
+        # (not for an adaptive filter started from zero: it has no vibration estimate to repair
+        # with, and its own prediction wanders off f₃: −5.6 dB with the repair, 23.3 without)
+        if math.isfinite(sensor_range_m) and (not adaptive or config.init == "model"):
+            self._prm[K.A_TRACK] = 2.0 / (config.clip_track_tau_s * fs_hz)
+        # the repair's vibration estimate: the model's weights when the adaptive starts there
+        self._prm[K.A_REF] = 1.0 if adaptive and config.init == "model" else 0.0
         lo, hi = f_drive_hz - config.band_hz, f_drive_hz + config.band_hz
         if not 0 < lo < hi < fs_hz / 2:
             raise InputDataError(f"compensation band {lo:g}-{hi:g} Hz is outside (0, fs/2)")
@@ -252,6 +267,7 @@ class CompensationFilter:
         self._pw = np.zeros((4, n))  # band powers of Re ξ, Im ξ; their normalised steps
         self._pd = np.zeros(4)  # the same for cos θ, sin θ
         self._cnt = np.zeros(K.C_SIZE)
+        self._trk = np.zeros(K.T_SIZE)
 
     @staticmethod
     def _layout(w: np.ndarray, wd: np.ndarray) -> np.ndarray:
@@ -287,7 +303,7 @@ class CompensationFilter:
         n = s1.shape[0]
         ya, yc, p1, p2 = (np.empty(n) for _ in range(4))
         acc = np.ascontiguousarray(acc)
-        if adapt and self._prm[K.A_MU] > 0:  # the drive reference regressors
+        if (adapt and self._prm[K.A_MU] > 0) or self._prm[K.A_TRACK] > 0:  # the drive reference
             cos_t, sin_t = np.cos(theta), np.sin(theta)
         else:
             cos_t = sin_t = theta[:0]
@@ -302,7 +318,7 @@ class CompensationFilter:
         m = K.compensate_chunk(self._lr, self._li, gr, gi, self._xr, self._xi,
                                self._w, self._w0, self._wd, self.active,
                                acc, s1, s2, cos_t, sin_t, self._bp, self._zx, self._zd,
-                               self._ze, self._pw, self._pd, self._prm, self._cnt, bool(adapt),
+                               self._ze, self._pw, self._pd, self._prm, self._cnt, self._trk, bool(adapt),
                                ya, yc, p1, p2, w_out)
         return ya, yc, p1, p2, w_out[:m]
 
