@@ -40,3 +40,39 @@ def plant_vs_dlsim(model, fs_hz: float, flow_kg_s: float, u):
     plant.set_flow(flow_kg_s)
     y = plant.run_open_loop(u)
     return float(np.max(np.abs(y - y_ref) / np.max(np.abs(y_ref), axis=0)))
+
+
+def design_2k():
+    """The default design with its electronics at 2 kHz and 11 modes (as the shipped
+    recordings): small, fast recordings for the replay and offline tests."""
+    import dataclasses
+
+    from vmeter.model.design import default_design
+
+    d = default_design()
+    return dataclasses.replace(d, electronics=dataclasses.replace(d.electronics, fs_hz=2000.0),
+                               model=dataclasses.replace(d.model, n_modes=11))
+
+
+def record_sweep(path, seed: int):
+    """Record a shaker sweep at ``path``: 80 -> 96 Hz in 30 s on a_y after the drive has settled
+    (:func:`design_2k`), the sweep law in the configuration the way tools/make_recordings.py
+    writes it.  Returns ``path``."""
+    from dsp.generators import ExpSweep
+    from vmeter.experiments.runs import DelayedSource
+    from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
+    from vmeter.instrument.run import run_meter
+    from vmeter.io import Recorder
+
+    d = design_2k()
+    start = settle_time_s(d)
+    meter = VirtualMeter(d, MeterConfig(seed=seed))
+    exc = {"kind": "sweep", "f1_hz": 80.0, "f2_hz": 96.0, "duration_s": 30.0,
+           "amplitude_m_s2": 0.03, "start_s": start, "axis": "ay"}
+    cfg = {"design": d.to_dict(), "run": {"duration_s": start + 30.5, "seed": seed, "axis": "ay",
+                                          "flow_kg_s": 0.0, "excitation": exc}}
+    casing = DelayedSource(ExpSweep(80.0, 96.0, 30.0, 0.03, meter.fs_hz),
+                           int(round(start * meter.fs_hz)))
+    with Recorder(path, config=cfg, design_toml=d.to_toml(), seed=seed) as rec:
+        run_meter(meter, start + 30.5, casing=casing, sinks=(rec,))
+    return path

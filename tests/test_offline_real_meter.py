@@ -8,31 +8,23 @@ The logs are real virtual-meter runs written to MCAP and then stripped with the 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import numpy as np
 import pytest
 import scipy.signal as ss
 from _strip import strip_recording
+from conftest import design_2k, record_sweep
 
-from dsp.generators import ExpSweep
 from vmeter import analysis, offline
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
-from vmeter.experiments.runs import DelayedSource
-from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
-from vmeter.instrument.run import run_meter
-from vmeter.io import Recorder, open_recording
+from vmeter.instrument.meter import settle_time_s
+from vmeter.io import open_recording
 from vmeter.model.design import default_design
 
 LOG_TOPICS = ["/meter/sensors", "/casing/accel"]
 
-
-def design_2k():
-    d = default_design()
-    return dataclasses.replace(d, electronics=dataclasses.replace(d.electronics, fs_hz=2000.0),
-                               model=dataclasses.replace(d.model, n_modes=11))
 
 
 @pytest.fixture(scope="module")
@@ -133,19 +125,8 @@ def test_replay_of_a_floor_log_through_design_b(shaken, tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def sweep_logs(tmp_path_factory):
-    d = design_2k()
     tmp = tmp_path_factory.mktemp("realsweep")
-    path = tmp / "sweep.mcap"
-    start = settle_time_s(d)
-    meter = VirtualMeter(d, MeterConfig(seed=4))
-    exc = {"kind": "sweep", "f1_hz": 80.0, "f2_hz": 96.0, "duration_s": 30.0,
-           "amplitude_m_s2": 0.03, "start_s": start, "axis": "ay"}
-    cfg = {"design": d.to_dict(), "run": {"duration_s": start + 30.5, "seed": 4, "axis": "ay",
-                                          "flow_kg_s": 0.0, "excitation": exc}}
-    casing = DelayedSource(ExpSweep(80.0, 96.0, 30.0, 0.03, meter.fs_hz),
-                           int(round(start * meter.fs_hz)))
-    with Recorder(path, config=cfg, design_toml=d.to_toml(), seed=4) as rec:
-        run_meter(meter, start + 30.5, casing=casing, sinks=(rec,))
+    path = record_sweep(tmp / "sweep.mcap", seed=4)
     return path, strip_recording(path, tmp / "sweep-log.mcap", LOG_TOPICS)
 
 

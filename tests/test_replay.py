@@ -2,34 +2,25 @@
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import design_2k, record_sweep
 from mcap.writer import Writer
 
-from dsp.generators import ExpSweep
 from vmeter import analysis, offline
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
 from vmeter.errors import RecordingError
-from vmeter.experiments.runs import DelayedSource
-from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
-from vmeter.instrument.run import run_meter
-from vmeter.io import Recorder, open_recording, schema
+from vmeter.io import open_recording, schema
 from vmeter.model.design import default_design
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_SWEEP = ROOT / "recordings" / "sweep-35-100hz.mcap"
 
-
-def design_2k():
-    d = default_design()
-    return dataclasses.replace(d, electronics=dataclasses.replace(d.electronics, fs_hz=2000.0),
-                               model=dataclasses.replace(d.model, n_modes=11))
 
 
 def _sha(path) -> str:
@@ -50,19 +41,7 @@ def shaken(tmp_path_factory):
 def sweep_rec(tmp_path_factory):
     """A recorded shaker sweep, 80 -> 96 Hz in 30 s on a_y after the drive has settled; the
     sweep law in the configuration the way tools/make_recordings.py writes it."""
-    d = design_2k()
-    path = tmp_path_factory.mktemp("sweep") / "sweep.mcap"
-    start = settle_time_s(d)
-    meter = VirtualMeter(d, MeterConfig(seed=3))
-    exc = {"kind": "sweep", "f1_hz": 80.0, "f2_hz": 96.0, "duration_s": 30.0,
-           "amplitude_m_s2": 0.03, "start_s": start, "axis": "ay"}
-    cfg = {"design": d.to_dict(), "run": {"duration_s": start + 30.5, "seed": 3, "axis": "ay",
-                                          "flow_kg_s": 0.0, "excitation": exc}}
-    casing = DelayedSource(ExpSweep(80.0, 96.0, 30.0, 0.03, meter.fs_hz),
-                           int(round(start * meter.fs_hz)))
-    with Recorder(path, config=cfg, design_toml=d.to_toml(), seed=3) as rec:
-        run_meter(meter, start + 30.5, casing=casing, sinks=(rec,))
-    return path
+    return record_sweep(tmp_path_factory.mktemp("sweep") / "sweep.mcap", seed=3)
 
 
 def test_replay_through_the_recorded_design_is_bit_identical(shaken, tmp_path):
