@@ -51,6 +51,7 @@ def test_replay_through_the_recorded_design_is_bit_identical(shaken, tmp_path):
     out = tmp_path / "again.mcap"
     res = offline.replay(path, record=out)
     assert res.difference["identical"] and res.difference["rms_kg_s"] == 0.0
+    assert res.difference["recorded_kernel_target"] == res.difference["kernel_target"]
     assert res.difference["samples"] > 800
     assert res.replay == res.original
     # the run's own summary (computed in memory during the original run) agrees
@@ -195,7 +196,11 @@ def test_shipped_sweep_replay_reproduces_fig8():
     before = _sha(SHIPPED_SWEEP)
     res = offline.replay(SHIPPED_SWEEP, record=False)
     sw = res.sweep
-    assert res.difference["identical"]
+    d = res.difference
+    if d["recorded_kernel_target"] == d["kernel_target"]:
+        assert d["identical"]  # the same numba on the same kind of CPU: the same bits
+    else:  # another CPU kind (vector width) or numba: the closed loop drifts in the last bits
+        assert not d["interpolated"] and d["dphi_relative"] < 1e-2, d
     assert sw.max_abs_error_db((83, 93), "lockin") < 2.0
     assert sw.max_abs_error_db((83, 93), "rms", exclude_hz=1.0) < 2.0
     f, t = sw.freq_hz, sw.magnitude

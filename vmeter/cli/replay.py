@@ -86,9 +86,12 @@ def _run(args) -> int:
         print(f"  Δφ RMS [mrad]      {o['dphi_rms_rad'] * 1e3:>14.4g}"
               f"{r['dphi_rms_rad'] * 1e3:>14.4g}")
         if d.get("samples"):
+            other = d.get("recorded_kernel_target") != d.get("kernel_target")
             same = (" (bit-identical)" if d["identical"] else
                     " (original interpolated to the replay's output instants)"
-                    if d["interpolated"] else "")
+                    if d["interpolated"] else
+                    " (recorded by another numba or kind of CPU: last bits differ)" if other
+                    else "")
             print(f"  difference replay - original: RMS {d['rms_kg_s']:.4g} kg/s "
                   f"({d['rms_g_h']:.4g} g/h, Δφ {d['dphi_rms_rad'] * 1e3:.4g} mrad) over "
                   f"{d['samples']} output samples{same}")

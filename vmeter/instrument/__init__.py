@@ -5,7 +5,7 @@ The heavy parts (numba kernels, scipy) load on first use, so importing the light
 """
 
 __all__ = ["EnsembleSummary", "MeterConfig", "RunSummary", "VirtualMeter", "run_meter",
-           "simulate", "simulate_ensemble"]
+           "simulate", "simulate_ensemble", "kernel_target"]
 
 _WHERE = {
     "MeterConfig": "vmeter.instrument.meter",
@@ -15,6 +15,7 @@ _WHERE = {
     "simulate": "vmeter.instrument.run",
     "simulate_ensemble": "vmeter.instrument.run",
     "EnsembleSummary": "vmeter.instrument.run",
+    "kernel_target": "vmeter.instrument.meter",
 }
 
 

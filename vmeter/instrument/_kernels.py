@@ -470,4 +470,25 @@ def scan_casing(x):
 
 
 def empty_events(n: int = 64) -> np.ndarray:
+    """An event buffer for :func:`meter_chunk` (sample index, kind) per row."""
     return np.zeros((n, 2), dtype=np.int64)
+
+
+def kernel_target() -> str:
+    """What the kernels' bits depend on: numba's version and the CPU it compiles for.
+
+    numba compiles for the host CPU, and the ``fastmath`` sums over modes are split across its
+    vector width, so the same run gives the same bits on the same kind of CPU and the same
+    numba, and may differ in the last bits elsewhere (a closed-loop run then drifts apart
+    slowly: the shipped 180 s sweep, made with AVX-512 and replayed on an AVX2 machine, differs
+    by 0.2 % of its Δφ's standard deviation).  Recordings carry this string, so a
+    replay can tell which of the two to expect.
+    """
+    import hashlib
+
+    import llvmlite.binding as llvm
+    import numba
+
+    features = llvm.get_host_cpu_features().flatten()
+    digest = hashlib.sha1(features.encode()).hexdigest()[:8]
+    return f"numba {numba.__version__} {llvm.get_host_cpu_name()} {digest}"

@@ -22,12 +22,16 @@ from dsp.demod import PhaseDemodulator
 from vmeter import analysis
 from vmeter.errors import InputDataError
 from vmeter.instrument import _kernels as K
+from vmeter.instrument._kernels import kernel_target
 from vmeter.instrument.block import MeterBlock, MeterEvent
 from vmeter.instrument.compensation import CompensationConfig, build_compensator
 from vmeter.instrument.plant import DiscretePlant
 from vmeter.model.cache import cached_model
 from vmeter.model.design import Design
 from vmeter.model.modal import ReducedModel
+
+__all__ = ["DriveConfig", "MeterConfig", "VirtualMeter", "RunSummary", "settle_time_s",
+           "kernel_target"]
 
 
 @dataclass(frozen=True)

@@ -115,6 +115,9 @@ class Recording:
         The vmeter version that wrote the file.
     command : str
     created_utc : str or None
+    kernel_target : str or None
+        numba and the CPU kind the meter's kernels ran on (simulated runs; None in older files
+        and imports).
     streams : tuple of str
         The streams whose topics the file holds (some may hold no samples; see
         :meth:`has_stream`).
@@ -193,6 +196,7 @@ class Recording:
         self.version: str | None = meta.get("version")
         self.command: str = meta.get("command", "")
         self.created_utc: str | None = meta.get("created_utc")
+        self.kernel_target: str | None = meta.get("kernel_target")
         att = self._s.attachments.get(DESIGN_ATTACHMENT)
         self.design_toml: str | None = None
         if att is not None:
@@ -611,7 +615,7 @@ def info(path) -> dict:
     """What ``vmeter info --json`` prints: completeness, run metadata and per-topic counts.
 
     Keys: ``path``, ``size_bytes``, ``complete``, ``recovered_note``, ``version``, ``seed``,
-    ``command``, ``created_utc``, ``duration_s``, ``t0_ns``, ``t1_ns``, ``messages``,
+    ``command``, ``created_utc``, ``kernel_target``, ``duration_s``, ``t0_ns``, ``t1_ns``, ``messages``,
     ``chunks``, ``has_design_toml``, ``streams`` (those with samples), ``missing_streams``
     (sampled streams without a topic or samples), ``topics`` and ``config``.
     """
@@ -628,6 +632,7 @@ def info(path) -> dict:
         "seed": rec.seed,
         "command": rec.command,
         "created_utc": rec.created_utc,
+        "kernel_target": rec.kernel_target,
         "duration_s": rec.duration_s(),
         "t0_ns": None if span is None else span[0],
         "t1_ns": None if span is None else span[1],

@@ -87,6 +87,7 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
         The run and the recording written.
     """
     from vmeter.errors import RecordingError
+    from vmeter.instrument.meter import kernel_target
     from vmeter.instrument.run import run_meter
 
     seed = int(run.get("seed", 0) or 0)
@@ -103,7 +104,7 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
                 raise RecordingError(f"{path}: is the recording being replayed; refusing to "
                                      "overwrite it")
             rec = Recorder(path, config=cfg, design_toml=meter.design.to_toml(), seed=seed,
-                           command=command, force=force)
+                           command=command, force=force, kernel_target=kernel_target())
             stack.callback(rec.close)
             all_sinks.insert(0, rec)
             written = path

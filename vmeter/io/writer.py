@@ -10,7 +10,8 @@ Topic names and message layouts are listed in :mod:`vmeter.io.schema`; the mappi
   encoded, in zstd chunks -- or, written with :meth:`Recorder.write_stream` (an imported
   foreign file), only the streams that were written;
 * a Metadata record ``vmeter`` with ``config_json`` (the full resolved configuration),
-  ``version``, ``seed``, ``command``, ``created_utc``, ``format`` and ``crc32`` (of the other
+  ``version``, ``seed``, ``command``, ``created_utc``, ``format``, for a simulated run
+  ``kernel_target`` (numba and the CPU kind the kernels ran on) and ``crc32`` (of the other
   entries, so that the reader can tell a damaged record);
 * the design file as an attachment ``design.toml`` (media type ``application/toml``, with the
   MCAP attachment CRC).
@@ -158,6 +159,9 @@ class Recorder:
         simulated run: :meth:`write` fills every topic).  An importer that writes only some
         streams with :meth:`write_stream` passes ``streams=()``: a stream's topic is then
         created by its first message, and the file holds only the topics written.
+    kernel_target : str, optional
+        :func:`vmeter.instrument.kernel_target` of the meter that made the data, stored in the
+        metadata (a replay on the same kind of CPU reproduces it bit for bit).
 
     Raises
     ------
@@ -168,7 +172,7 @@ class Recorder:
     def __init__(self, path, *, config: dict, design_toml: str | None, seed: int | None,
                  command: str = "", force: bool = False, flush_interval_s: float = 0.5,
                  flush_data_s: float = 0.5, zstd_level: int = -1,
-                 streams: Iterable[str] | None = None):
+                 streams: Iterable[str] | None = None, kernel_target: str | None = None):
         if not flush_interval_s > 0 or not flush_data_s > 0:
             raise ValueError("flush_interval_s and flush_data_s must be > 0")
         self.path = Path(path)
@@ -201,6 +205,8 @@ class Recorder:
             "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "config_json": config_json,
         }
+        if kernel_target is not None:
+            meta["kernel_target"] = str(kernel_target)
         meta["crc32"] = metadata_crc(meta)
         self._w.add_metadata(METADATA_NAME, meta)
         if design_toml:

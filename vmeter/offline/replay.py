@@ -204,7 +204,7 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
     RecordingError
         The recording holds no casing acceleration (or no usable design when none is given).
     """
-    from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
+    from vmeter.instrument.meter import MeterConfig, VirtualMeter, kernel_target, settle_time_s
     from vmeter.io.runs import record_run
 
     rec = open_source(source)
@@ -313,6 +313,9 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
         t_o = o.t_s - t0_s
         orig = _stats(t_o, o.dphi_rad, o.reading_kg_s, o.flow_true_kg_s, S_old, settle)
         diff = _difference(t_o, o.reading_kg_s, o.dphi_rad, t_out, cat["r"], cat["d"], settle)
+        # bit-identity is expected only from the same numba on the same kind of CPU
+        diff["recorded_kernel_target"] = rec.kernel_target
+        diff["kernel_target"] = kernel_target()
     sweep = None
     law, src = coll.law(sweep_from_config(cfg))
     if law is not None and t_out.size >= 16:
@@ -356,6 +359,7 @@ def _difference(t_o, r_o, d_o, t_r, r_r, d_r, settle) -> dict:
         io, ir = np.searchsorted(ns_o, common), np.searchsorted(ns_r, common)
         dr, dd = r_r[ir] - r_o[io], d_r[ir] - d_o[io]
         out = {"interpolated": False, "identical": bool(np.array_equal(r_r[ir], r_o[io]))}
+        d_sel = d_o[io]
     else:
         sel = (t_r >= settle) & (t_r >= t_o[0]) & (t_r <= t_o[-1]) if t_o.size else t_r < 0
         if not np.any(sel):
@@ -363,8 +367,12 @@ def _difference(t_o, r_o, d_o, t_r, r_r, d_r, settle) -> dict:
         dr = r_r[sel] - np.interp(t_r[sel], t_o, r_o)
         dd = d_r[sel] - np.interp(t_r[sel], t_o, d_o)
         out = {"interpolated": True, "identical": False}
+        d_sel = d_r[sel]
     out.update(samples=int(dr.size), rms_kg_s=float(np.sqrt(np.mean(dr**2))),
                rms_g_h=float(np.sqrt(np.mean(dr**2)) * 3.6e6),
                dphi_rms_rad=float(np.sqrt(np.mean(dd**2))),
+               # the difference against the recorded Δφ's own variation (its std)
+               dphi_relative=float(np.sqrt(np.mean(dd**2)) / np.std(d_sel))
+               if np.std(d_sel) > 0 else float("nan"),
                max_abs_kg_s=float(np.max(np.abs(dr))))
     return out
