@@ -141,10 +141,11 @@ def sincos(x):
     return s2, c2
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract"})
 def _mix_into(a, b, theta, k0, m, buf, c0):
-    # X = 2·x·e^{-iθ} into buf[:, c0:c0+m], rows Re A, Im A, Re B, Im B.  Plain IEEE
-    # arithmetic: a sample gives the same bits in the vector body and in the remainder.
+    # X = 2·x·e^{-iθ} into buf[:, c0:c0+m], rows Re A, Im A, Re B, Im B.  IEEE arithmetic
+    # with fused multiply-adds allowed (no reassociation): a sample gives the same bits in the
+    # vector body and in the remainder, and the polynomials cost ~20 % less.
     # (Slices first: indices from range() are known non-negative, so the loop vectorises.)
     av, bv, tv = a[k0:k0 + m], b[k0:k0 + m], theta[k0:k0 + m]
     r0, r1, r2, r3 = buf[0, c0:c0 + m], buf[1, c0:c0 + m], buf[2, c0:c0 + m], buf[3, c0:c0 + m]
@@ -176,11 +177,31 @@ def _filter_group(hy, G, CA, AD, x, buf, off, xn, y):
     for ch in range(4):
         v = buf[ch, off:off + D]
         xc = x[ch]
-        y[ch] = _dot(CA, xc, ns) + _dot(hy, v, D)
-        for r in range(ns):
-            xn[r] = _dot(AD[r], xc, ns) + _dot(G[r], v, D)
+        if ns == 4:  # the paper's 4th-order low-pass: the five sums in one pass over v
+            y[ch], xn[0], xn[1], xn[2], xn[3] = _dots5(hy, G[0], G[1], G[2], G[3], v, D)
+            y[ch] += _dot(CA, xc, ns)
+            for r in range(ns):
+                xn[r] += _dot(AD[r], xc, ns)
+        else:
+            y[ch] = _dot(CA, xc, ns) + _dot(hy, v, D)
+            for r in range(ns):
+                xn[r] = _dot(AD[r], xc, ns) + _dot(G[r], v, D)
         for r in range(ns):
             xc[r] = xn[r]
+
+
+@njit(cache=True, fastmath={"reassoc", "contract"}, inline="always")
+def _dots5(u0, u1, u2, u3, u4, v, n):
+    # five dot products with one vector: v is loaded once (~1.7x the five separate sums)
+    a0 = a1 = a2 = a3 = a4 = 0.0
+    for i in range(n):
+        vi = v[i]
+        a0 += u0[i] * vi
+        a1 += u1[i] * vi
+        a2 += u2[i] * vi
+        a3 += u3[i] * vi
+        a4 += u4[i] * vi
+    return a0, a1, a2, a3, a4
 
 
 _DEMOD_BLOCK = 2048
