@@ -379,7 +379,7 @@ def normal_pair(s):
     return normal(s), normal(s)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def normal_fill(s, out):
     """Fill ``out`` (1-D, even or odd length) with standard normals from ``s``."""
     n = out.shape[0]

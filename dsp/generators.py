@@ -31,7 +31,81 @@ from dsp import _kernels
 from dsp.blocks import gaussian_state
 from dsp.spectra import interpolate_psd
 
-__all__ = ["PsdNoise", "BandlimitedWhiteNoise", "Multisine", "ExpSweep", "crest_factor"]
+__all__ = ["PsdNoise", "BandlimitedWhiteNoise", "Multisine", "ExpSweep", "NormalStream",
+           "crest_factor"]
+
+
+class NormalStream:
+    """Seeded standard normals (xoshiro256++ and a ziggurat), taken in pieces of any size.
+
+    What :meth:`take` returns, concatenated, is one fixed sequence however it is cut: the same
+    as ``normal_pair`` drawn in turn from ``gaussian_state(seed)`` by a kernel.  With an
+    ``executor`` (e.g. a one-thread ``concurrent.futures.ThreadPoolExecutor``) the next block,
+    of the size last taken, is drawn on it in the background while the caller works on the
+    current one (the kernel releases the GIL); what is drawn ahead and not yet taken waits.
+
+    Parameters
+    ----------
+    seed : int or numpy.random.SeedSequence
+    executor : concurrent.futures.Executor, optional
+    """
+
+    def __init__(self, seed, executor=None):
+        self.seed = seed
+        self.executor = executor
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start of the sequence (a block drawn ahead is waited for and dropped)."""
+        self._wait_pending()
+        self._state = gaussian_state(self.seed)
+        self._buf = np.empty(0)
+        self._pos = 0
+        self._pending = None
+
+    def _wait_pending(self):
+        p = getattr(self, "_pending", None)
+        if p is not None:
+            p.result()
+
+    def _draw(self, n: int) -> np.ndarray:
+        out = np.empty(n + n % 2)  # whole pairs: the sequence does not depend on the cuts
+        _kernels.normal_fill(self._state, out)
+        return out
+
+    def _refill(self, need: int) -> None:
+        if self._pending is not None:
+            self._buf, self._pending = self._pending.result(), None
+        else:
+            self._buf = self._draw(need)
+        self._pos = 0
+
+    def take(self, n: int) -> np.ndarray:
+        """The next ``n`` normals of the sequence (a new array, or a block drawn for it)."""
+        n = int(n)
+        if self._pos == self._buf.shape[0] and self._pending is not None:
+            self._refill(n)
+        if self._pos == 0 and self._buf.shape[0] == n:  # the usual case: a block of this size
+            out, self._buf = self._buf, np.empty(0)
+        else:
+            out = np.empty(n)
+            got = 0
+            while got < n:
+                if self._pos == self._buf.shape[0]:
+                    self._refill(n - got)
+                m = min(n - got, self._buf.shape[0] - self._pos)
+                out[got:got + m] = self._buf[self._pos:self._pos + m]
+                got += m
+                self._pos += m
+        if self.executor is not None and self._pending is None and n > 0:
+            if self._pos == self._buf.shape[0]:
+                self._buf, self._pos = np.empty(0), 0
+                self._pending = self.executor.submit(self._draw, n)  # the next block, ahead
+        return out
+
+    def detach(self) -> None:
+        """Stop drawing ahead (a block already being drawn is kept for the next take)."""
+        self.executor = None
 
 
 def crest_factor(x) -> float:

@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from dsp.blocks import normal_pair, onepole_step, pi_step, sincos
+from dsp.blocks import onepole_step, pi_step, sincos
 
 TWO_PI = 2.0 * math.pi
 
@@ -224,7 +224,7 @@ def plant_open_loop(lr0, li0, gr0, gi0, cr0, ci0, xr0, xi0, u, y, width):
 
 
 @njit(cache=True, fastmath=True, nogil=True)
-def meter_chunk(p, xr, xi, a0, rng, sensor, st, prm, out):
+def meter_chunk(p, xr, xi, a0, noise, sensor, st, prm, out):
     """Plant + sensors + gain-controlled drive loop, sample by sample, for one chunk.
 
     Per sample k, in one pass over the modes: outputs from the state (D = 0, Eq 10:
@@ -233,7 +233,8 @@ def meter_chunk(p, xr, xi, a0, rng, sensor, st, prm, out):
     The casing axes are those that move in this chunk (``a0`` holds just their columns,
     ``p.cas_*`` their input rows; the first is fused into the mode pass, further ones get
     their own pass).  Then the sensor model — characteristic ``s = x + k2·x² + k3·x³``
-    (skipped when k2 = k3 = 0), seeded white noise, the finite range — the drive's phase
+    (skipped when k2 = k3 = 0), white noise (standard normals drawn ahead, two per sample,
+    scaled by σ), the finite range — the drive's phase
     detector on the measured y_act = (s1 − s2)/2, and the NCO (a unit phasor rotated by
     e^{i·2πf·T}, re-anchored to θ at each control tick).  Every ``prm.ctrl_samples`` samples
     the control tick runs the two PI loops: phase of y_act → NCO frequency (lock at −90°, the
@@ -244,7 +245,7 @@ def meter_chunk(p, xr, xi, a0, rng, sensor, st, prm, out):
     p : MeterPlant
     xr, xi : float (n,)  complex modal state, updated in place
     a0 : float (N, n_axes)  casing acceleration of the moving axes (n_axes may be 0)
-    rng : uint64 (4,)  sensor-noise generator state
+    noise : float (2N,)  standard normals for s1, s2 of each sample (unused when σ = 0)
     sensor : SENSOR_PARAMS record array (1,)
     st : DRIVE_STATE record array (1,), updated in place
     prm : DRIVE_PARAMS record array (1,)
@@ -319,10 +320,9 @@ def meter_chunk(p, xr, xi, a0, rng, sensor, st, prm, out):
         if nonlinear:  # the sensors' characteristic, on the displacement
             s1 = s1 + s1 * s1 * (k2 + k3 * s1)
             s2 = s2 + s2 * s2 * (k2 + k3 * s2)
-        if sigma > 0.0:  # white sensor noise (seeded, carried state: split-invariant)
-            z1, z2 = normal_pair(rng)
-            s1 += sigma * z1
-            s2 += sigma * z2
+        if sigma > 0.0:  # white sensor noise (one seeded sequence: split-invariant)
+            s1 += sigma * noise[2 * k]
+            s2 += sigma * noise[2 * k + 1]
         s1, sat1 = _clip(s1, range_m)  # the sensors' finite range
         s2, sat2 = _clip(s2, range_m)
         if sat1 or sat2:

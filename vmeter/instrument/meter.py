@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dsp.blocks import gaussian_state
 from dsp.demod import PhaseDemodulator
+from dsp.generators import NormalStream
 from vmeter import analysis
 from vmeter.errors import InputDataError
 from vmeter.instrument import _kernels as K
@@ -155,7 +155,19 @@ class VirtualMeter:
         self._comp = build_compensator(self.config.compensation, design, self.model, self.fs_hz,
                                        self.f_drive0_hz, self.decimation, self.config.seed)
         self._init_density(density_calibration)
+        # the sensors' white noise: one seeded sequence, drawn ahead on a background thread
+        # while the kernel runs when the run gives one (see background())
+        self._noise = NormalStream(np.random.SeedSequence([self.config.seed, 2]))
         self.reset()
+
+    def background(self, executor) -> None:
+        """Draw the next chunk's sensor noise on ``executor`` (one thread, e.g. from
+        :func:`vmeter.instrument.run.run_meter`) while a chunk runs; None stops it.  The
+        numbers are the same either way."""
+        if executor is None:
+            self._noise.detach()
+        else:
+            self._noise.executor = executor
 
     def reset(self) -> None:
         """Back to the start: tube at rest, drive loop unlocked at the model's ω₃, demodulator
@@ -164,7 +176,7 @@ class VirtualMeter:
         self.seq = 0
         self.saturated_samples = 0
         self._pending_events = []
-        self._rng = gaussian_state(np.random.SeedSequence([self.config.seed, 2]))
+        self._noise.reset()
         self.plant.state[...] = 0.0
         self.drive_state = K.init_drive_state(self.f_drive0_hz, 1.0 / self.fs_hz)
         self._demod.reset()
@@ -341,8 +353,10 @@ class VirtualMeter:
             part = raw if len(segments) == 1 else K.MeterOutputs(
                 *(x[lo:hi] for x in raw[:6]),
                 *(x[j:j + seg_n_out] for x in raw[6:10]), self._events_buf)
+            noise = (self._noise.take(2 * (hi - lo)) if self._sensor["noise_sigma_m"][0] > 0
+                     else _NO_NOISE)
             jj, ne, ns = K.meter_chunk(plant.d.meter_plant(axes), plant.state[0], plant.state[1],
-                                       seg, self._rng, self._sensor, self.drive_state,
+                                       seg, noise, self._sensor, self.drive_state,
                                        self._params, part)
             j += jj
             nsat += ns
@@ -392,6 +406,7 @@ class VirtualMeter:
 
 
 _NO_CASING = np.zeros((1, 0))
+_NO_NOISE = np.zeros(0)
 
 
 def _flow_segments(flow: np.ndarray, current: float, tol: float):

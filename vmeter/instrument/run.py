@@ -59,6 +59,9 @@ class StillCasing:
 class PsdCasing:
     """Gaussian casing acceleration along one axis with a given PSD (seeded, streaming)."""
 
+    #: Worth drawing ahead on a background thread (see :func:`run_meter`'s ``background``).
+    draw_ahead = True
+
     def __init__(self, f_hz, psd, fs_hz: float, axis: str = "ay", seed: int = 0):
         if axis not in AXES:
             raise InputDataError(f"unknown axis {axis!r} (use one of {', '.join(AXES)})")
@@ -117,11 +120,52 @@ class RunResult:
     density_kg_m3: np.ndarray | None = None
 
 
+def _chunk_plan(n_total: int, chunk: int, fs: float, change_s: list[float]) -> list[int]:
+    """Chunk lengths of a run: ``chunk`` samples, cut at the fluid changes (the loop of
+    :func:`run_meter`, with the same expressions)."""
+    plan, k, i = [], 0, 0
+    while k < n_total:
+        n = min(chunk, n_total - k)
+        while i < len(change_s) and change_s[i] <= k / fs + 1e-12:
+            i += 1
+        if i < len(change_s):
+            n = min(n, max(1, int(round(change_s[i] * fs)) - k))
+        plan.append(n)
+        k += n
+    return plan
+
+
+class _DrawAhead:
+    """``source.next(n)`` for the chunks of a plan, each drawn on ``executor`` while the one
+    before runs (the same calls in the same order: the same numbers)."""
+
+    def __init__(self, source, plan: list[int], executor):
+        self._source, self._plan, self._ex = source, plan, executor
+        self._i = 0
+        self._future = executor.submit(source.next, plan[0]) if plan else None
+
+    def next(self, n: int):
+        """The next chunk (drawn ahead); the one after it is started."""
+        if self._i >= len(self._plan) or self._plan[self._i] != n:
+            raise RuntimeError(f"casing chunk {self._i} of {n} samples is off the plan")
+        out = self._future.result()
+        self._i += 1
+        self._future = (self._ex.submit(self._source.next, self._plan[self._i])
+                        if self._i < len(self._plan) else None)
+        return out
+
+    def close(self) -> None:
+        """Drop a draw not started; wait for one still running."""
+        if self._future is not None and not self._future.cancel():
+            self._future.exception()
+
+
 def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Callable = 0.0,
               casing: AccelSource | None = None, sinks: tuple = (), chunk_s: float = 1.0,
               realtime: bool = False, progress: bool | None = None, settle_s: float | None = None,
               on_block: Callable[[MeterBlock], None] | None = None,
-              fluid_changes: tuple[tuple[float, str], ...] = ()) -> RunResult:
+              fluid_changes: tuple[tuple[float, str], ...] = (),
+              background: bool | None = None) -> RunResult:
     """Run ``meter`` for ``duration_s`` seconds of simulated time.
 
     Parameters
@@ -140,6 +184,11 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         Show a progress bar (default: when stderr is a terminal and the run is long).
     fluid_changes : tuple of (t_s, fluid)
         Change the fluid at these times (e.g. ``((10.0, "water"),)``).
+    background : bool, optional
+        Draw the next chunk's sensor noise and PSD casing excitation on one background thread
+        while a chunk runs (their kernels release the GIL).  Default: when this process may use
+        two or more cores.  Ensembles, which fill the cores with runs, turn it off.  The
+        numbers are the same either way.
     """
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise InputDataError(f"duration must be > 0 s, got {duration_s}")
@@ -149,6 +198,31 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
     chunk = max(1, int(round(chunk_s * fs)))
     settle = settle_time_s(meter.design) if settle_s is None else settle_s
     changes = sorted(fluid_changes)
+    if background is None:
+        background = default_workers() >= 2
+    executor = None
+    if background:
+        import concurrent.futures
+
+        executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="vmeter-ahead")
+        meter.background(executor)
+        if getattr(casing, "draw_ahead", False):
+            plan = _chunk_plan(n_total, chunk, fs, [t for t, _ in changes])
+            casing = _DrawAhead(casing, plan, executor)
+    try:
+        return _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks,
+                           realtime, progress, settle, on_block, changes)
+    finally:
+        if executor is not None:
+            meter.background(None)
+            if isinstance(casing, _DrawAhead):
+                casing.close()
+            executor.shutdown(wait=True)
+
+
+def _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks, realtime,
+                progress, settle, on_block, changes) -> RunResult:
+    """The chunk loop of :func:`run_meter` and the run's summary."""
     if progress is None:
         progress = sys.stderr.isatty() and duration_s >= 20
     bar = None
@@ -169,7 +243,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         t_s = k / fs
         while changes and changes[0][0] <= t_s + 1e-12:
             meter.set_fluid(changes.pop(0)[1])
-        if changes:  # end the chunk at the next fluid change
+        if changes:  # end the chunk at the next fluid change (as _chunk_plan does)
             n = min(n, max(1, int(round(changes[0][0] * fs)) - k))
         a0 = casing.next(n)
         if callable(flow_kg_s):
@@ -415,8 +489,9 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
 
     def one(seed):
         cfg = dataclasses.replace(base, seed=seed)
+        # the ensemble fills the cores with runs: none draws ahead on a thread of its own
         return simulate(design, duration_s, flow_kg_s, psd=psd, axis=axis, seed=seed,
-                        config=cfg, model=model, progress=False)
+                        config=cfg, model=model, progress=False, background=False)
 
     n_pool = min(workers, len(seeds))
     if pool == "auto":
