@@ -61,7 +61,7 @@ def test_run_in_background_is_bit_identical(water, changes):
         s1 = []
         res = run_meter(meter, 1.0, flow_kg_s=1e-3, casing=casing, chunk_s=0.3,
                         fluid_changes=changes, background=bg, progress=False,
-                        on_block=lambda b: s1.append(b.s1_m.copy()))
+                        on_block=lambda b, s1=s1: s1.append(b.s1_m.copy()))
         out[bg] = (np.concatenate(s1), res.reading_kg_s, res.drive_freq_hz)
     for a, b in zip(out[False], out[True]):
         assert np.array_equal(a, b)
