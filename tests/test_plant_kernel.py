@@ -39,3 +39,25 @@ def test_split_is_bit_identical(air):
 def test_bad_input_shape(air):
     with pytest.raises(ValueError, match=r"\(N, 7\)"):
         DiscretePlant(air, 1e4).run_open_loop(np.zeros((10, 6)))
+
+
+def test_control_tick_series_match_libm():
+    """The drive loop's cheap angle and rotation (series near lock) against libm."""
+    import math
+
+    from numba import njit
+
+    from vmeter.instrument._kernels import _angle, _rotation
+
+    angle = njit(lambda x, y: _angle(x, y))
+    rot = njit(lambda c0, s0, d, phi: _rotation(c0, s0, d, phi))
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        r = 10.0 ** rng.uniform(-9, -3)
+        a = rng.uniform(-0.2, 0.2) if rng.random() < 0.7 else rng.uniform(-math.pi, math.pi)
+        x, y = r * math.cos(a), r * math.sin(a)
+        assert abs(angle(x, y) - math.atan2(y, x)) <= 4e-16 * max(1.0, abs(a))
+        phi0 = rng.uniform(0, 0.5)
+        d = rng.uniform(-0.03, 0.03)
+        c, s = rot(math.cos(phi0), math.sin(phi0), d, phi0 + d)
+        assert abs(c - math.cos(phi0 + d)) < 1e-15 and abs(s - math.sin(phi0 + d)) < 1e-15

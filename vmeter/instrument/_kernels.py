@@ -45,6 +45,7 @@ DRIVE_STATE = np.dtype([
     ("cos_theta", np.float64), ("sin_theta", np.float64),  # NCO phasor, re-anchored each tick
     ("rot_cos", np.float64), ("rot_sin", np.float64),  # per-sample rotation e^{i·2πf·T}
     ("lock_count", np.int64),  # ticks the opposite lock condition has held
+    ("anchor_count", np.int64),  # ticks since the NCO phasor was last re-anchored to θ
     ("ctrl_count", np.int64),  # samples since the last control tick
     ("dec_count", np.int64),  # samples since the last output (decimation phase)
     ("locked", np.bool_),
@@ -133,6 +134,47 @@ def _clip(x, r):
 @njit(cache=True, inline="always")
 def _wrap_pi(x):
     return x - TWO_PI * math.floor((x + math.pi) / TWO_PI)
+
+
+#: The NCO phasor is re-anchored to θ (one sin/cos) every this many control ticks; in between
+#: it drifts from θ by rounding only (~1e-16 per sample, a random walk: ~1e-15 rad over a
+#: period, far below anything the meter resolves).
+ANCHOR_TICKS = 64
+
+# atan(t) = t·(1 + t²·P(t²)) for |t| <= 1/8, Taylor to t¹⁷ (the next term is < 2e-17 relative)
+_ATAN_SMALL = 0.125
+
+
+@njit(cache=True, inline="always")
+def _angle(x, y):
+    """``atan2(y, x)``: near the positive real axis (the drive loop in lock) by its series,
+    elsewhere by libm."""
+    if x > 0.0 and abs(y) <= _ATAN_SMALL * x:
+        t = y / x
+        z = t * t
+        p = -1.0 / 17.0
+        p = 1.0 / 15.0 + z * p
+        p = -1.0 / 13.0 + z * p
+        p = 1.0 / 11.0 + z * p
+        p = -1.0 / 9.0 + z * p
+        p = 1.0 / 7.0 + z * p
+        p = -1.0 / 5.0 + z * p
+        p = 1.0 / 3.0 + z * p
+        return t - t * z * p
+    return math.atan2(y, x)
+
+
+@njit(cache=True, inline="always")
+def _rotation(c0, s0, d, phi):
+    """``(cos φ, sin φ)`` for ``φ = φ0 + d`` from ``(cos φ0, sin φ0)`` when ``d`` is small
+    (|d| < 0.02: the series below are exact in double precision there), else by sin/cos."""
+    if abs(d) >= 0.02:
+        s, c = sincos(phi)
+        return c, s
+    z = d * d
+    cd = 1.0 - z * (0.5 - z * (1.0 / 24.0 - z * (1.0 / 720.0 - z * (1.0 / 40320.0))))
+    sd = d * (1.0 - z * (1.0 / 6.0 - z * (1.0 / 120.0 - z * (1.0 / 5040.0 - z * (1.0 / 362880.0)))))
+    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
 
 
 #: Inputs and outputs of the plant kernel (Eq 10): u = [M_act, a0 (6)], y = [y_act, y_cor, s1, s2].
@@ -296,6 +338,7 @@ def meter_chunk(p, xr, xi, a0, noise, sensor, st, prm, out):
     s = d.sin_theta
     rc = d.rot_cos
     rs = d.rot_sin
+    s0, c0 = sincos(TWO_PI * q.f0_hz * dt)  # the per-sample rotation at the centre frequency
     for k in range(N):
         mact = gain * c
         u0 = a0[k, 0] if n_ax > 0 else 0.0
@@ -353,8 +396,8 @@ def meter_chunk(p, xr, xi, a0, noise, sensor, st, prm, out):
         if cnt >= ctrl_n:
             cnt = 0
             amp = math.sqrt(pre * pre + pim * pim)
-            # lock point: y_act lags the drive by 90°
-            ph_err = _wrap_pi(math.atan2(pim, pre) + 0.5 * math.pi + q.phase_comp_rad_per_hz * freq)
+            # lock point: y_act lags the drive by 90° (the angle of i·det, ~0 in lock)
+            ph_err = _wrap_pi(_angle(-pim, pre) + q.phase_comp_rad_per_hz * freq)
             amp_err = (amp_set - amp) / amp_set
             # the set point reaches the PI through a one-pole prefilter on the PI's zero, so a
             # step of the set point (start-up) gives no overshoot
@@ -367,8 +410,12 @@ def meter_chunk(p, xr, xi, a0, noise, sensor, st, prm, out):
             g, d.integ_amp = pi_step(d.integ_amp, ref_err, q.kp_amp, q.ki_amp, t_ctrl,
                                      0.0, q.gain_max)
             gain = q.gain_ref_nm * g
-            s, c = sincos(theta)
-            rs, rc = sincos(TWO_PI * freq * dt)
+            d.anchor_count += 1
+            if d.anchor_count >= ANCHOR_TICKS:  # the phasor back onto θ
+                d.anchor_count = 0
+                s, c = sincos(theta)
+            # the rotation e^{i·2πf·T}: the centre frequency's turned by 2π(f − f0)·T
+            rc, rs = _rotation(c0, s0, TWO_PI * (freq - q.f0_hz) * dt, TWO_PI * freq * dt)
             # hysteresis: lock is acquired within the tolerances and lost only beyond
             # lock_loose times them (a shaken casing perturbs the detector)
             locked = d.locked
