@@ -65,3 +65,17 @@ def test_run_in_background_is_bit_identical(water, changes):
         out[bg] = (np.concatenate(s1), res.reading_kg_s, res.drive_freq_hz)
     for a, b in zip(out[False], out[True]):
         assert np.array_equal(a, b)
+
+
+def test_blocks_reach_the_sinks_in_order_and_whole(water):
+    """With the demodulation one chunk behind, every block still reaches a sink once, in
+    order, and the last one too."""
+    d, m = water
+    seen = []
+    meter = VirtualMeter(d, MeterConfig(seed=2), model=m)
+    res = run_meter(meter, 0.95, flow_kg_s=1e-3, chunk_s=0.2, background=True, progress=False,
+                    on_block=lambda b: seen.append((b.seq, b.t0_ns, b.n_samples)))
+    assert [s for s, _, _ in seen] == list(range(5))
+    assert sum(n for _, _, n in seen) == round(0.95 * meter.fs_hz)
+    assert all(t1 == t0 + n * 100_000 for (_, t0, n), (_, t1, _) in zip(seen, seen[1:]))
+    assert res.t_s.size == round(0.95 * 100)

@@ -234,7 +234,7 @@ def test_recorded_topics_read_by_mcap_and_protobuf(tmp_path, capsys):
     assert r.config["run"]["compensate"] == "adaptive"
     assert r.config["meter"]["compensation"]["kind"] == "adaptive"
     blocks = list(r.blocks())
-    assert len(blocks) == 2 and all(b.comp is not None for b in blocks)
+    assert sum(b.n_samples for b in blocks) == 20_000 and all(b.comp is not None for b in blocks)
     res = r.stream("comp_residual")
     filt = r.stream("comp_filter")
     assert res["y_cor_residual_m"].shape == (20_000,) and filt["weights"].shape[0] == 200
@@ -254,8 +254,8 @@ def test_recorded_topics_read_by_mcap_and_protobuf(tmp_path, capsys):
                 seen.setdefault(ch.topic, []).append(cls.FromString(msg.data))
     got = np.concatenate([np.array(m.y_cor_residual_m) for m in seen["/meter/comp/residual"]])
     np.testing.assert_array_equal(got, res["y_cor_residual_m"])
-    m0 = seen["/meter/comp/filter"][0]
-    assert len(m0.weights) == 100 * m0.n_weights
+    m0 = seen["/meter/comp/filter"][0]  # 2 s at the 100 Hz output rate, however it is cut
+    assert sum(len(m.weights) for m in seen["/meter/comp/filter"]) == 200 * m0.n_weights
     # a recording without compensation has no messages on the compensation topics
     rec2 = tmp_path / "off.mcap"
     assert main(["run", "--duration", "1", "--record", str(rec2)]) == 0

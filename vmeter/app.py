@@ -38,7 +38,7 @@ class RunRequest:
     force: bool = False
     view: dict = field(default_factory=dict)  # keyword arguments of vmeter.view.open_view
     command: str = ""
-    chunk_s: float = 1.0
+    chunk_s: float | None = None
     progress: bool | None = None
     fluid_changes: tuple[tuple[float, str], ...] = ()
     kind: str = "run"
@@ -314,7 +314,7 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
         view.update(live=True, hold=True)  # the viewer keeps the finished run (serve_held)
     req = RunRequest(design=design, duration_s=duration_s, flow_kg_s=0.0, psd=(f, p), seed=seed,
                      realtime=live, record=mcap, view=view, command="vmeter demo",
-                     chunk_s=0.05 if live else 1.0, progress=None, kind="demo")
+                     chunk_s=0.05 if live else None, progress=None, kind="demo")
     result, meter, written = execute_run(req)
     s = result.summary
     measured = s.dphi_rms_rad

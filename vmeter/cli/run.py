@@ -123,7 +123,7 @@ def _run(args) -> int:
         design=design, duration_s=args.duration, flow_kg_s=design.flow.mass_flow_kg_s,
         psd=psd, axis=args.axis, seed=args.seed, realtime=args.realtime or live,
         record=record_target(args), force=args.force, view=view_options(args),
-        command=shlex.join(["vmeter", *sys.argv[1:]]), chunk_s=0.05 if live else 1.0,
+        command=shlex.join(["vmeter", *sys.argv[1:]]), chunk_s=0.05 if live else None,
         compensate=args.compensate, compensate_youngs_error=args.youngs_error,
     )
     result, meter, written = execute_run(req)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -276,12 +277,36 @@ class VirtualMeter:
         -------
         MeterBlock
         """
+        return self._finish(self.start(a0, flow_kg_s, n, fs_hz))
+
+    def start(self, a0=None, flow_kg_s=0.0, n: int | None = None,
+              fs_hz: float | None = None) -> _Started:
+        """The first half of :meth:`process`: plant, sensors and drive loop over the chunk.
+
+        The rest — compensation, demodulation, density, the block — depends on nothing the
+        next chunk's :meth:`start` changes, so it may run while that one does:
+        ``executor.submit(meter.finish, meter.start(a0, flow))``.  :meth:`finish` must be
+        called once per :meth:`start`, in order (one thread at a time), and before
+        :meth:`set_fluid` or :meth:`reset`.
+        """
         if fs_hz is not None and abs(float(fs_hz) - self.fs_hz) > 1e-9 * self.fs_hz:
             raise InputDataError(
                 f"chunk sample rate {fs_hz:g} Hz differs from the meter's {self.fs_hz:g} Hz"
             )
         a0, flow, n, flow_const = self._check_inputs(a0, flow_kg_s, n)
         raw, n_out, nsat, events = self._run_plant(a0, flow, n, flow_const)
+        part = _Started(a0, flow, n, raw, n_out, nsat, events, self.t_index, self.seq,
+                        self.sensitivity_rad_s_kg)
+        self.t_index += n
+        self.seq += 1
+        return part
+
+    def finish(self, part: _Started) -> MeterBlock:
+        """The second half of :meth:`process` for a chunk begun with :meth:`start`."""
+        return self._finish(part)
+
+    def _finish(self, part: _Started) -> MeterBlock:
+        a0, flow, n, raw, n_out, nsat, events, k0, seq, sens = part
         # -- the seam after the sensors: measured y_act, y_cor (Eq 8-9) and the reference phase
         #    go to the demodulator
         ya, yc, comp = raw.y_act_m, raw.y_cor_m, None
@@ -289,8 +314,7 @@ class VirtualMeter:
             # s1, s2 (from the casing accelerometer) subtracted; y_act, y_cor recomputed
             ya, yc, comp = self._comp.process(a0, raw.s1_m, raw.s2_m, raw.theta_rad)
         dm = self._demod.process(ya, yc, raw.theta_rad)
-        reading = dm.dphi / self.sensitivity_rad_s_kg
-        k0 = self.t_index
+        reading = dm.dphi / sens
         # output j is produced after overall input sample (j+1)·D − 1
         n_before = k0 // self.decimation
         out_t0_ns = ((n_before + 1) * self.decimation - 1) * self.dt_ns
@@ -304,8 +328,8 @@ class VirtualMeter:
                        detail=(f"{nsat} samples in this chunk" if kind == "saturation" else detail))
             for k, kind, detail in events
         )
-        block = MeterBlock(
-            seq=self.seq, t0_ns=k0 * self.dt_ns, dt_ns=self.dt_ns,
+        return MeterBlock(
+            seq=seq, t0_ns=k0 * self.dt_ns, dt_ns=self.dt_ns,
             s1_m=raw.s1_m, s2_m=raw.s2_m, m_act_nm=raw.m_act_nm,
             a0=(a0 if a0 is not None else np.zeros((n, 6))), flow_true_kg_s=flow,
             out_t0_ns=out_t0_ns, out_dt_ns=self.dt_ns * self.decimation,
@@ -314,9 +338,6 @@ class VirtualMeter:
             y_act=dm.a, y_cor=dm.b, dphi_rad=dm.dphi, flow_reading_kg_s=reading,
             z_modal=raw.z_modal[:n_out], events=ev, density_kg_m3=density, comp=comp,
         )
-        self.t_index += n
-        self.seq += 1
-        return block
 
     def _run_plant(self, a0, flow, n, flow_const):
         """Plant + sensors + drive loop over one chunk (the meter kernel, per flow segment).
@@ -403,6 +424,21 @@ class VirtualMeter:
     def t_s(self) -> float:
         """Simulated time so far, s (full-rate samples processed / fs)."""
         return self.t_index / self.fs_hz
+
+
+class _Started(NamedTuple):
+    """A chunk between :meth:`VirtualMeter.start` and :meth:`VirtualMeter.finish`."""
+
+    a0: np.ndarray | None
+    flow: np.ndarray
+    n: int
+    raw: K.MeterOutputs
+    n_out: int
+    nsat: int
+    events: list
+    k0: int  # full-rate index of the chunk's first sample
+    seq: int
+    sensitivity_rad_s_kg: float  # S of the fluid the chunk ran with
 
 
 _NO_CASING = np.zeros((1, 0))

@@ -161,7 +161,7 @@ class _DrawAhead:
 
 
 def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Callable = 0.0,
-              casing: AccelSource | None = None, sinks: tuple = (), chunk_s: float = 1.0,
+              casing: AccelSource | None = None, sinks: tuple = (), chunk_s: float | None = None,
               realtime: bool = False, progress: bool | None = None, settle_s: float | None = None,
               on_block: Callable[[MeterBlock], None] | None = None,
               fluid_changes: tuple[tuple[float, str], ...] = (),
@@ -176,8 +176,10 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         Casing acceleration; default a still casing.
     sinks : tuple
         Objects with ``write(block)`` (e.g. :class:`vmeter.io.Recorder`).
-    chunk_s : float
-        Simulated time per chunk.
+    chunk_s : float, optional
+        Simulated time per chunk.  Default: 1 s with ``realtime`` (the pace's granularity),
+        else 2 s (each chunk costs ~0.2 ms of Python: 2 s chunks make a run ~15 % faster than
+        1 s ones; any split gives the same numbers).
     realtime : bool
         Pace the run to the wall clock.
     progress : bool, optional
@@ -185,21 +187,25 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
     fluid_changes : tuple of (t_s, fluid)
         Change the fluid at these times (e.g. ``((10.0, "water"),)``).
     background : bool, optional
-        Draw the next chunk's sensor noise and PSD casing excitation on one background thread
-        while a chunk runs (their kernels release the GIL).  Default: when this process may use
-        two or more cores.  Ensembles, which fill the cores with runs, turn it off.  The
-        numbers are the same either way.
+        Use one background thread beside this one: it draws the next chunk's sensor noise and
+        PSD casing excitation, and runs each chunk's demodulation (with compensation and
+        density) while the next chunk's plant runs here (the kernels release the GIL).
+        Default: when this process may use two or more cores and the run is not paced
+        (``realtime``).  Ensembles, which fill the cores with runs, turn it off.  The numbers
+        are the same either way.
     """
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise InputDataError(f"duration must be > 0 s, got {duration_s}")
     casing = casing or StillCasing()
     fs = meter.fs_hz
     n_total = int(round(duration_s * fs))
+    if chunk_s is None:
+        chunk_s = 1.0 if realtime else 2.0
     chunk = max(1, int(round(chunk_s * fs)))
     settle = settle_time_s(meter.design) if settle_s is None else settle_s
     changes = sorted(fluid_changes)
-    if background is None:
-        background = default_workers() >= 2
+    if background is None:  # (a paced run has time to spare: it keeps its blocks prompt)
+        background = default_workers() >= 2 and not realtime
     executor = None
     if background:
         import concurrent.futures
@@ -211,7 +217,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
             casing = _DrawAhead(casing, plan, executor)
     try:
         return _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks,
-                           realtime, progress, settle, on_block, changes)
+                           realtime, progress, settle, on_block, changes, executor)
     finally:
         if executor is not None:
             meter.background(None)
@@ -221,8 +227,12 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
 
 
 def _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks, realtime,
-                progress, settle, on_block, changes) -> RunResult:
-    """The chunk loop of :func:`run_meter` and the run's summary."""
+                progress, settle, on_block, changes, executor=None) -> RunResult:
+    """The chunk loop of :func:`run_meter` and the run's summary.
+
+    With an ``executor`` a chunk's second half (:meth:`VirtualMeter.finish`: compensation,
+    demodulation, density, the block) runs on it while the next chunk's plant runs here; the
+    blocks reach the sinks one chunk later, in order."""
     if progress is None:
         progress = sys.stderr.isatty() and duration_s >= 20
     bar = None
@@ -238,28 +248,20 @@ def _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks,
     cpu0 = time.process_time()
     lag_s = float("nan")
     k = 0
-    while k < n_total:
-        n = min(chunk, n_total - k)
-        t_s = k / fs
-        while changes and changes[0][0] <= t_s + 1e-12:
-            meter.set_fluid(changes.pop(0)[1])
-        if changes:  # end the chunk at the next fluid change (as _chunk_plan does)
-            n = min(n, max(1, int(round(changes[0][0] * fs)) - k))
-        a0 = casing.next(n)
-        if callable(flow_kg_s):
-            flow = np.asarray(flow_kg_s((meter.t_index + np.arange(n)) / fs), dtype=float)
-        else:
-            flow = float(flow_kg_s)
-        block = meter.process(a0, flow, n=n)
+    done = 0  # samples whose blocks have reached the sinks
+
+    def emit(block):
+        nonlocal lock_time, done, lag_s
+        n = block.n_samples
         for s in sinks:
             s.write(block)
         if on_block is not None:
             on_block(block)
-        t_out = block.out_t_ns() * 1e-9
-        parts["t"].append(t_out)
+        t_out_ns = block.out_t_ns()
+        parts["t"].append(t_out_ns * 1e-9)
         parts["r"].append(block.flow_reading_kg_s)
         parts["d"].append(block.dphi_rad)
-        idx = np.minimum(((block.out_t_ns() - block.t0_ns) // block.dt_ns).astype(int), n - 1)
+        idx = np.minimum(((t_out_ns - block.t0_ns) // block.dt_ns).astype(int), n - 1)
         parts["f"].append(block.flow_true_kg_s[idx])
         parts["l"].append(block.locked)
         parts["fr"].append(block.drive_freq_hz)
@@ -270,12 +272,44 @@ def _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks,
             events.append(e)
             if e.kind == "lock_acquired" and lock_time is None:
                 lock_time = e.t_ns * 1e-9
-        k += n
+        done += n
         if bar is not None:
             bar.update(n / fs)
-        lag_s = (time.perf_counter() - wall0) - k / fs
+        lag_s = (time.perf_counter() - wall0) - done / fs
         if realtime and lag_s < 0:
             time.sleep(-lag_s)
+
+    pending = None  # the previous chunk's second half, running on the executor
+    try:
+        while k < n_total:
+            n = min(chunk, n_total - k)
+            t_s = k / fs
+            if changes and changes[0][0] <= t_s + 1e-12 and pending is not None:
+                emit(pending.result())  # the old fluid's chunk finished before the change
+                pending = None
+            while changes and changes[0][0] <= t_s + 1e-12:
+                meter.set_fluid(changes.pop(0)[1])
+            if changes:  # end the chunk at the next fluid change (as _chunk_plan does)
+                n = min(n, max(1, int(round(changes[0][0] * fs)) - k))
+            a0 = casing.next(n)
+            if callable(flow_kg_s):
+                flow = np.asarray(flow_kg_s((meter.t_index + np.arange(n)) / fs), dtype=float)
+            else:
+                flow = float(flow_kg_s)
+            if executor is None:
+                emit(meter.process(a0, flow, n=n))
+            else:
+                part = meter.start(a0, flow, n=n)  # this chunk's plant, while the last one ends
+                if pending is not None:
+                    emit(pending.result())
+                pending = executor.submit(meter.finish, part)
+            k += n
+        if pending is not None:
+            emit(pending.result())
+            pending = None
+    finally:
+        if pending is not None:  # an error: let the running half end before the meter is left
+            pending.cancel() or pending.exception()
     wall = time.perf_counter() - wall0
     cpu_s = time.process_time() - cpu0
     if bar is not None:
