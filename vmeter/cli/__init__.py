@@ -3,6 +3,12 @@
 Each module in this package registers its sub-commands with ``register(subparsers)``; the
 handler it sets (``set_defaults(func=...)``) parses nothing more and calls library functions.
 Any :class:`vmeter.errors.VmeterError` becomes one line on stderr and exit code 2.
+
+When :func:`main` owns the process (the ``vmeter`` script, ``python -m vmeter.cli``: called
+without ``argv``) it pauses the cyclic garbage collector while the process starts up
+(:mod:`vmeter._startup`): a handler whose parser sets ``ends_startup_pause=True`` ends the pause
+itself once its work has started (``vmeter run``: after the first chunk, when numba has loaded
+its kernels); for every other command it ends before the handler runs.
 """
 
 from __future__ import annotations
@@ -12,7 +18,7 @@ import importlib
 import pkgutil
 import sys
 
-from vmeter import __version__
+from vmeter import __version__, _startup
 from vmeter.errors import VmeterError
 
 
@@ -59,13 +65,33 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Run one ``vmeter`` command; bad input is one line on stderr and exit code 2."""
+    """Run one ``vmeter`` command; bad input is one line on stderr and exit code 2.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``vmeter``.  Without them (``sys.argv``) the call owns the process,
+        and the garbage collector is paused while it starts up (module docstring).
+    """
+    own_process = argv is None
+    if own_process:
+        _startup.pause()
+    try:
+        return _main(argv)
+    finally:
+        if own_process:
+            _startup.end_pause()
+
+
+def _main(argv) -> int:
     words = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(words[0] if words and words[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
+    if not getattr(args, "ends_startup_pause", False):
+        _startup.end_pause()
     try:
         rc = args.func(args)
     except VmeterError as exc:

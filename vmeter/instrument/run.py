@@ -17,6 +17,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from vmeter._startup import end_pause
 from vmeter.errors import InputDataError
 from vmeter.instrument.block import AXES, MeterBlock
 from vmeter.instrument.meter import MeterConfig, RunSummary, VirtualMeter, settle_time_s
@@ -197,6 +198,8 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
             if e.kind == "lock_acquired" and lock_time is None:
                 lock_time = e.t_ns * 1e-9
         k += n
+        if k == n:  # the first chunk loaded numba's kernels: the process has started up
+            end_pause()
         if bar is not None:
             bar.update(n / fs)
         lag_s = (time.perf_counter() - wall0) - k / fs
