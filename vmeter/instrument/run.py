@@ -17,6 +17,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from vmeter._startup import end_pause
 from vmeter.errors import InputDataError
 from vmeter.instrument.block import AXES, MeterBlock
 from vmeter.instrument.meter import MeterConfig, RunSummary, VirtualMeter, settle_time_s
@@ -273,6 +274,8 @@ def _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks,
             if e.kind == "lock_acquired" and lock_time is None:
                 lock_time = e.t_ns * 1e-9
         done += n
+        if done == n:  # the first block loaded numba's kernels: the process has started up
+            end_pause()
         if bar is not None:
             bar.update(n / fs)
         lag_s = (time.perf_counter() - wall0) - done / fs
