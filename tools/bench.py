@@ -224,17 +224,26 @@ def _vmeter_cmd() -> list[str]:
 
 def bench_warm_start(repeats: int = 5) -> dict:
     """``vmeter run --duration 1 --no-record`` as a whole process (numba cache and the model
-    cache, $VMETER_CACHE_DIR or ~/.cache/vmeter, warm: the first run fills them)."""
+    cache, $VMETER_CACHE_DIR or ~/.cache/vmeter, warm: the first run fills them).
+
+    Warm includes Python's bytecode cache, as on a user's machine: ``PYTHONDONTWRITEBYTECODE``
+    (set in some sandboxes; then every start compiles vmeter's ~50 modules from source) is
+    dropped from the child's environment, and ``warm_start_s_no_bytecode_cache`` times the
+    same command with it set."""
     cmd = _vmeter_cmd() + ["run", "--duration", "1", "--no-record"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env_nobc = {**env, "PYTHONDONTWRITEBYTECODE": "1"}
     subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=ROOT)  # warm the caches
 
-    def once():
+    def once(e):
         t = time.perf_counter()
-        subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=ROOT)
+        subprocess.run(cmd, capture_output=True, check=True, env=e, cwd=ROOT)
         return time.perf_counter() - t
 
-    return _spread("warm_start_s", [once() for _ in range(repeats)])
+    t = _interleaved_all({"bc": lambda: once(env), "nobc": lambda: once(env_nobc)}, repeats)
+    return {**_spread("warm_start_s", t["bc"]),
+            **_spread("warm_start_s_no_bytecode_cache", t["nobc"])}
 
 
 def bench_cold_start() -> dict:
@@ -361,6 +370,7 @@ TARGETS = [
     ("peak_rss_mb_120s", "peak RSS, 120 s run", "MB", ""),
     ("cold_start_s", "fresh process, numba cache empty", "s", ""),
     ("warm_start_s", "vmeter run --duration 1 --no-record, whole process", "s", "<= 0.7"),
+    ("warm_start_s_no_bytecode_cache", "the same with PYTHONDONTWRITEBYTECODE=1", "s", ""),
     ("recording_slowdown", "full-rate MCAP recording slows a run by", "fraction", "<= 0.15"),
     ("write_samples_per_s", "MCAP write", "samples/s", ""),
     ("read_samples_per_s", "MCAP read back, synthetic 1000-sample blocks", "samples/s", ""),
