@@ -4,12 +4,19 @@ parsers of MCAP records for reading (no mcap internals; see "reading" below).
 Why not :class:`mcap.writer.Writer`: it compresses at zstd's default level 3, computes a crc32
 of every chunk and copies every message through a ``BytesIO`` three times.  On the float64 noise
 of a meter, zstd level 3 compresses to 0.80 of the raw size at ~450 MB/s, level 1 to 0.83 at
-~550-700 MB/s and the fast level -1 to 0.85 at ~1800-2300 MB/s (measured here), so this writer
-uses level -1 by default and a zstd frame checksum instead of the crc32.  This writer uses the record classes of the ``mcap`` package for everything but the hot
-path (Message and Chunk records, packed with ``struct``), writes Schema, Channel, Metadata and
-Attachment records unchunked at the start of the data section (so a truncated file still has
-them), and closes a chunk only when told to (:meth:`McapFileWriter.flush_chunk`).  Files are
-read back in the tests by the ``mcap`` package's readers and by Rerun.
+~550-700 MB/s and the fast level -1 to 0.85 at ~1800-2300 MB/s (measured on a faster machine).
+On a 2-core znver3 a whole 60 s chunked recording (48 MB of records, 41 % after zstd: the still
+casing axes and constant streams compress, the noise does not) took 27 ms at -1 and ~18 ms at
+-100 (0.5 % bigger files), against 17 ms for zlib's crc32 alone, so this writer uses level -100
+by default and the zstd frame checksum (XXH64) instead of the crc32.
+
+The hot path: a block's messages are assembled straight into one reused chunk buffer
+(:meth:`McapFileWriter.add_packed`: precomputed layouts, one numpy copy per block attribute,
+no per-element Python); the chunk is compressed from that buffer.  The record classes of the
+``mcap`` package are used for everything else.  Schema, Channel, Metadata and Attachment records
+are written unchunked at the start of the data section (so a truncated file still has them),
+and a chunk is closed only when told to (:meth:`McapFileWriter.flush_chunk`).  Files are read
+back in the tests by the ``mcap`` package's readers and by Rerun.
 """
 
 from __future__ import annotations
@@ -31,7 +38,6 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
-    MessageIndex,
     Metadata,
     MetadataIndex,
     Schema,
@@ -43,24 +49,88 @@ MAGIC = b"\x89MCAP0\r\n"
 
 
 class PendingChunk(NamedTuple):
-    """A chunk detached from the writer, waiting to be compressed and written."""
+    """A chunk taken from the writer, waiting to be compressed and written.
 
-    parts: list
-    size: int
+    ``data`` is a view of the writer's chunk buffer: write the chunk before adding messages.
+    """
+
+    data: np.ndarray
     index: dict
     start: int
     end: int
 
+
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log_time, publish_time
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
+_LEN: dict[int, bytes] = {}  # protobuf length varints by length
+
+
+def _len_bytes(n: int) -> bytes:
+    b = _LEN.get(n)
+    if b is None:
+        out = bytearray()
+        v = n
+        while v >= 0x80:
+            out.append((v & 0x7F) | 0x80)
+            v >>= 7
+        out.append(v)
+        b = bytes(out)
+        if len(_LEN) < 4096:
+            _LEN[n] = b
+    return b
+
+
+def _packed_layout(tags: tuple[bytes, ...], groups: list) -> tuple:
+    """(size, header positions, header bytes, per group (offset, shape, strides)) of the packed
+    array fields of one message; a group's offset is -1 when its fields are all empty."""
+    at, hdr, places = [], [], []
+    pos = 0
+    fields = iter(tags)
+    for g in groups:
+        k, n = g.shape
+        nb = n * g.itemsize
+        ftags = [next(fields) for _ in range(k)]
+        if not nb:
+            places.append((-1, None, None))
+            continue
+        heads = [t + _len_bytes(nb) for t in ftags]
+        hl = len(heads[0])
+        if any(len(h) != hl for h in heads):
+            raise ValueError("fields of one group need tags of one length")
+        places.append((pos + hl, (k, n), (hl + nb, g.itemsize)))
+        for h in heads:
+            at.extend(range(pos, pos + hl))
+            hdr.extend(h)
+            pos += hl + nb
+    if not at:
+        return pos, None, None, places
+    return pos, np.array(at, np.intp), np.array(hdr, np.uint8), places
 
 
 class McapFileWriter:
-    """Write an MCAP file to an open binary file object (``write`` and ``tell`` are used)."""
+    """Write an MCAP file to an open binary file object (``write`` and ``tell`` are used).
 
-    def __init__(self, fileobj, *, zstd_level: int = -1, library: str = "vmeter"):
+    Parameters
+    ----------
+    fileobj : binary file
+        Where the file goes.
+    zstd_level : int
+        zstd level of the chunks (``compression="zstd"``).
+    library : str
+        The Header record's ``library``.
+    compression : {"zstd", ""}
+        Chunk compression.  ``"zstd"`` chunks carry a zstd frame checksum (XXH64) and leave
+        the MCAP ``uncompressed_crc`` 0; uncompressed chunks (``""``) carry the crc32.
+    """
+
+    def __init__(self, fileobj, *, zstd_level: int = -100, library: str = "vmeter",
+                 compression: str = "zstd"):
+        if compression not in ("zstd", ""):
+            raise ValueError(f"chunk compression must be 'zstd' or '', not {compression!r}")
         self._f = fileobj
-        # the frame checksum (XXH64, ~10x faster than crc32) guards each chunk's content; the
-        # MCAP uncompressed_crc is left 0 ("not computed")
+        self._compression = compression
+        # the frame checksum (XXH64, faster than crc32 here) guards each chunk's content; the
+        # MCAP uncompressed_crc is then left 0 ("not computed")
         self._zstd = zstandard.ZstdCompressor(level=zstd_level, write_checksum=True)
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
@@ -71,6 +141,9 @@ class McapFileWriter:
         self._n_messages = 0
         self._t_start = None
         self._t_end = 0
+        self._layouts: dict[tuple, tuple] = {}  # add_packed's, by channel and shapes
+        self._buf = np.empty(1 << 20, np.uint8)  # the open chunk's records, reused
+        self._mv = memoryview(self._buf)
         self._reset_chunk()
         self._f.write(MAGIC)
         self._write_records(Header(profile="", library=library))
@@ -114,7 +187,6 @@ class McapFileWriter:
 
     # -- chunked messages --------------------------------------------------------------------
     def _reset_chunk(self):
-        self._parts: list = []
         self._size = 0
         self._index: dict[int, list] = defaultdict(list)
         self._c_start = None
@@ -125,63 +197,124 @@ class McapFileWriter:
         """Uncompressed bytes in the open chunk."""
         return self._size
 
-    def add_message(self, channel_id: int, log_time: int, parts: list, sequence: int = 0):
-        """Append a message whose data is ``b"".join(parts)`` to the open chunk.
+    def _reserve(self, n: int) -> None:
+        """Room for ``n`` more bytes in the chunk buffer."""
+        need = self._size + n
+        if need > self._buf.size:
+            buf = np.empty(max(need, 2 * self._buf.size), np.uint8)
+            buf[:self._size] = self._buf[:self._size]
+            self._buf, self._mv = buf, memoryview(buf)
 
-        The parts (bytes, or byte memoryviews of arrays) are kept, not copied, until the chunk
-        is written: buffers must not change until then.
-        """
-        length = sum(map(len, parts))
-        self._index[channel_id].append((log_time, self._size))
-        self._parts.append(_MSG_HEAD.pack(Opcode.MESSAGE, 22 + length, channel_id,
-                                          sequence & 0xFFFFFFFF, log_time, log_time))
-        self._parts.extend(parts)
-        self._size += 31 + length
-        self._c_start = log_time if self._c_start is None else min(self._c_start, log_time)
-        self._c_end = max(self._c_end, log_time)
+    def _open_message(self, channel_id: int, log_time: int, sequence: int, length: int) -> int:
+        """Write a Message record's header for ``length`` data bytes; return where they go."""
+        self._reserve(31 + length)
+        pos = self._size
+        self._index[channel_id].append((log_time, pos))
+        _MSG_HEAD.pack_into(self._mv, pos, 0x05, 22 + length, channel_id,
+                            sequence & 0xFFFFFFFF, log_time, log_time)
+        self._size = pos + 31 + length
+        if self._c_start is None or log_time < self._c_start:
+            self._c_start = log_time
+        if log_time > self._c_end:
+            self._c_end = log_time
         self._counts[channel_id] += 1
         self._n_messages += 1
+        return pos + 31
+
+    def add_message(self, channel_id: int, log_time: int, parts: list, sequence: int = 0):
+        """Append a message whose data is ``b"".join(parts)`` to the open chunk (copied now)."""
+        pos = self._open_message(channel_id, log_time, sequence, sum(map(len, parts)))
+        mv = self._mv
+        for p in parts:
+            n = len(p)
+            mv[pos:pos + n] = p
+            pos += n
+
+    def add_packed(self, channel_id: int, log_time: int, sequence: int, head: bytes,
+                   tags: tuple[bytes, ...], groups: list) -> None:
+        """Append a protobuf message: ``head`` (its scalar fields, encoded), then packed arrays.
+
+        Parameters
+        ----------
+        head : bytes
+            The encoded fields before the arrays.
+        tags : tuple of bytes
+            The tag of every array field, in order.
+        groups : list of ndarray
+            The array fields' values, 2-D ``(k, n)`` arrays (``<f8`` or ``uint8``, any
+            strides) of ``k`` consecutive fields each.  Empty fields are left out (proto3).
+
+        Notes
+        -----
+        The layout of the message's array part (where each field's tag, length and values go)
+        is computed once per channel and shape; then the field headers are written by one
+        numpy index assignment and each group's values by one numpy copy, from the caller's
+        arrays straight into the chunk buffer.
+        """
+        key = (channel_id, *[g.shape for g in groups])
+        lay = self._layouts.get(key)
+        if lay is None:
+            lay = self._layouts[key] = _packed_layout(tags, groups)
+        size, hdr_at, hdr, places = lay
+        nh = len(head)
+        pos = self._open_message(channel_id, log_time, sequence, nh + size)
+        self._mv[pos:pos + nh] = head
+        pos += nh
+        buf = self._buf
+        if hdr_at is not None:
+            buf[pos:pos + size][hdr_at] = hdr
+        for g, (off, shape, strides) in zip(groups, places):
+            if off >= 0:
+                np.ndarray(shape, g.dtype, buf, pos + off, strides)[...] = g
 
     def take_chunk(self) -> PendingChunk | None:
-        """Detach the open chunk (None when empty); a new one is opened."""
-        if not self._parts:
+        """Take the open chunk (None when empty); a new one is opened in the same buffer, so
+        write the taken one (:meth:`write_chunk`) before adding messages."""
+        if not self._size:
             return None
-        pc = PendingChunk(self._parts, self._size, self._index, self._c_start, self._c_end)
+        pc = PendingChunk(self._buf[:self._size], self._index, self._c_start, self._c_end)
         self._reset_chunk()
         return pc
 
     def write_chunk(self, pc: PendingChunk) -> None:
-        """Compress and write a detached chunk and its message indexes, then flush the file.
+        """Compress and write a taken chunk and its message indexes, then flush the file.
 
         Chunks must be written in the order they were taken; only one thread may call this.
         """
-        # one gathering copy, by numpy, which releases the GIL (b"".join does not): the meter
-        # thread runs on while the chunk is assembled, compressed and written
-        raw = np.concatenate([np.frombuffer(p, np.uint8) for p in pc.parts])
-        comp = self._zstd.compress(raw)  # releases the GIL, as does write
-        comp_name = b"zstd"
-        # Chunk: start, end, uncompressed size, crc, compression, records
-        head = struct.pack("<BQQQQI", Opcode.CHUNK, 8 + 8 + 8 + 4 + 4 + len(comp_name) + 8 +
-                           len(comp), pc.start, pc.end, len(raw), 0)
-        head += struct.pack("<I", len(comp_name)) + comp_name + struct.pack("<Q", len(comp))
+        raw = pc.data
+        usize = raw.size
+        if self._compression == "zstd":
+            body = self._zstd.compress(raw)  # releases the GIL, as does write
+            crc = 0
+        else:
+            body = raw
+            crc = zlib.crc32(raw)  # releases the GIL
+        comp_name = self._compression.encode()
+        head = _CHUNK_HEAD.pack(0x06, 8 + 8 + 8 + 4 + 4 + len(comp_name) + 8 + len(body),
+                                pc.start, pc.end, usize, crc)
+        head += struct.pack("<I", len(comp_name)) + comp_name + struct.pack("<Q", len(body))
         chunk_offset = self._f.tell()
-        chunk_length = len(head) + len(comp)
-        b = RecordBuilder()
+        chunk_length = len(head) + len(body)
         offsets = {}
-        idx_start = chunk_offset + chunk_length
+        idx = []
+        at = chunk_offset + chunk_length
         for cid, recs in pc.index.items():
-            offsets[cid] = idx_start + b.count
-            MessageIndex(channel_id=cid, records=recs).write(b)
-        idx = b.end()
+            k = len(recs)
+            flat = [v for r in recs for v in r]
+            rec = struct.pack(f"<BQHI{2 * k}Q", 0x07, 6 + 16 * k, cid, 16 * k, *flat)
+            offsets[cid] = at
+            at += len(rec)
+            idx.append(rec)
+        idx = b"".join(idx)
         self._f.write(head)
-        self._f.write(comp)
+        self._f.write(body)
         self._f.write(idx)
         self._f.flush()  # to the operating system: survives a SIGKILL of this process
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=pc.start, message_end_time=pc.end,
             chunk_start_offset=chunk_offset, chunk_length=chunk_length,
-            message_index_offsets=offsets, message_index_length=len(idx), compression="zstd",
-            compressed_size=len(comp), uncompressed_size=len(raw)))
+            message_index_offsets=offsets, message_index_length=len(idx),
+            compression=self._compression, compressed_size=len(body), uncompressed_size=usize))
         self._t_start = pc.start if self._t_start is None else min(self._t_start, pc.start)
         self._t_end = max(self._t_end, pc.end)
 

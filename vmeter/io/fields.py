@@ -66,6 +66,54 @@ def _plan(spec: TopicSpec) -> list[tuple[str, str, tuple[str, ...]]]:
 
 
 _PLANS = {s.stream: _plan(s) for s in SAMPLED}
+# block_sources' plans: bool[] fields told apart from double[] ones
+_SOURCE_PLANS = tuple(
+    (s, [("bool" if k == "plain" and dict(s.fields)[a] == "bool[]" else k, a, f)
+         for k, a, f in _PLANS[s.stream]], s.rate == "full")
+    for s in SAMPLED)
+for _s in SAMPLED:  # block_sources relies on it: an attribute's fields are consecutive
+    assert [f for _, _, fs in _PLANS[_s.stream] for f in fs if f in array_fields(_s)] == list(
+        array_fields(_s)), _s.stream
+
+
+def block_sources(b) -> Iterator[tuple[TopicSpec, int, int, dict, list]]:
+    """``(spec, t0_ns, dt_ns, ints, groups)`` of every sampled stream of one block, uncopied.
+
+    ``groups`` holds the values of the stream's array fields in schema order, one 2-D array
+    ``(k, n)`` per block attribute (``<f8``, or ``uint8`` for ``bool[]``): its ``k``
+    consecutive fields of ``n`` values each, as views of the block's arrays (``a0.T``, the
+    real and imaginary parts of ``y_act``).  ``ints`` holds the other fields but the header
+    (``n_modes``).  :func:`block_messages` gives the same as field dicts.
+    """
+    for spec, plan, full in _SOURCE_PLANS:
+        src = b
+        if spec.stream in COMPENSATION:
+            src = b.comp
+            if src is None:  # compensation off: no messages on its topics
+                continue
+        ints: dict = {}
+        groups: list = []
+        for kind, attr, names in plan:
+            v = getattr(src, attr)
+            if v is None and spec.stream in OPTIONAL:
+                v = np.full(b.n_samples if full else b.n_out, np.nan)
+            if kind == "plain":
+                groups.append(np.asarray(v, "<f8").reshape(1, -1))
+            elif kind == "bool":
+                groups.append(np.asarray(v, bool).view(np.uint8).reshape(1, -1))
+            elif kind == "columns":
+                groups.append(np.asarray(v, "<f8").T)
+            elif kind == "complex":
+                c = np.ascontiguousarray(v, np.complex128)
+                groups.append(c.view("<f8").reshape(-1, 2).T)
+            else:  # matrix
+                z = np.asarray(v, "<f8")
+                groups.append(z.reshape(1, -1))
+                ints[names[1]] = z.shape[1] if z.ndim == 2 else 0
+        if full:
+            yield spec, b.t0_ns, b.dt_ns, ints, groups
+        else:
+            yield spec, b.out_t0_ns, b.out_dt_ns, ints, groups
 
 
 def block_messages(b) -> Iterator[tuple[TopicSpec, int, int, dict]]:
@@ -74,34 +122,10 @@ def block_messages(b) -> Iterator[tuple[TopicSpec, int, int, dict]]:
     ``fields`` maps the message's field names to arrays (and ``n_modes`` to an int), ready for
     :func:`vmeter.io.schema.encode`; ``seq`` is the block's.
     """
-    for spec in SAMPLED:
-        src = b
-        if spec.stream in COMPENSATION:
-            src = b.comp
-            if src is None:  # compensation off: no messages on its topics
-                continue
-        fields: dict = {}
-        for kind, attr, names in _PLANS[spec.stream]:
-            v = getattr(src, attr)
-            if v is None and spec.stream in OPTIONAL:
-                v = np.full(b.n_samples if spec.rate == "full" else b.n_out, np.nan)
-            if kind == "plain":
-                fields[names[0]] = v
-            elif kind == "columns":
-                a = np.asarray(v, dtype="<f8").T.copy()  # one pass; each column contiguous
-                for i, name in enumerate(names):
-                    fields[name] = a[i]
-            elif kind == "complex":
-                c = np.asarray(v, dtype=np.complex128)
-                fields[names[0]], fields[names[1]] = c.real, c.imag
-            else:  # matrix
-                z = np.asarray(v, dtype="<f8")
-                fields[names[0]] = z.ravel()
-                fields[names[1]] = z.shape[1] if z.ndim == 2 else 0
-        if spec.rate == "full":
-            yield spec, b.t0_ns, b.dt_ns, fields
-        else:
-            yield spec, b.out_t0_ns, b.out_dt_ns, fields
+    for spec, t0_ns, dt_ns, ints, groups in block_sources(b):
+        fields = dict(zip(array_fields(spec), (row for g in groups for row in g)))
+        fields.update(ints)
+        yield spec, t0_ns, dt_ns, fields
 
 
 def _complex(re_, im_) -> np.ndarray:

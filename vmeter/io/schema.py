@@ -264,6 +264,38 @@ def encode(spec: TopicSpec, values: dict, copy: bool = True) -> list:
     return parts
 
 
+def encode_scalars(spec: TopicSpec, values: dict) -> bytes:
+    """The fields of one message that are not arrays (ints, strings), encoded in field order:
+    what :func:`encode` puts before the arrays (every stream lists its arrays last)."""
+    return b"".join(encode(spec, {k: v for k, v in values.items()
+                                  if not isinstance(v, np.ndarray)}))
+
+
+def array_tags(spec: TopicSpec) -> tuple[bytes, ...]:
+    """The tags of a stream's array fields, in field order (see :func:`encode`)."""
+    t = _ARRAY_TAGS.get(spec.schema_name)
+    if t is None:
+        t = _ARRAY_TAGS[spec.schema_name] = tuple(
+            tag for _, kind, tag in _enc_table(spec) if kind.endswith("[]"))
+    return t
+
+
+_ARRAY_TAGS: dict[str, tuple[bytes, ...]] = {}
+
+
+_HEADER_TAGS = tuple(tag for _, _, tag in _enc_table(TopicSpec("", "", "", "", _HEADER)))
+
+
+def encode_header(seq: int, t0_ns: int, dt_ns: int) -> bytes:
+    """The header fields ``seq``, ``t0_ns``, ``dt_ns`` every sampled stream starts with, encoded
+    as :func:`encode` does (zeros omitted)."""
+    out = b""
+    for tag, v in zip(_HEADER_TAGS, (seq, t0_ns, dt_ns)):
+        if v:
+            out += tag + _varint(int(v))
+    return out
+
+
 def _read_varint(buf, pos: int) -> tuple[int, int]:
     result = 0
     shift = 0

@@ -48,7 +48,7 @@ from vmeter.errors import RecordingError
 from vmeter.instrument.block import MeterBlock
 from vmeter.io import schema as _schema
 from vmeter.io._mcap import McapFileWriter
-from vmeter.io.fields import array_fields, block_messages
+from vmeter.io.fields import array_fields, block_sources
 from vmeter.io.schema import STREAMS
 
 __all__ = ["Recorder", "default_recording_path", "metadata_crc"]
@@ -149,10 +149,16 @@ class Recorder:
     flush_data_s : float
         Data time after which an open chunk is closed and written.
     zstd_level : int
-        zstd level of the chunks.  The default -1 (zstd's fast mode) is ~3x faster than level 1
-        and makes files ~3 % bigger: the float64 noise of a meter barely compresses (0.85 of
-        the raw size at -1, 0.83 at 1, 0.80 at 3), and a full-rate recording must keep up with
-        a meter running ~1000x real time.
+        zstd level of the chunks.  The default -100 (zstd's fast mode, strongly accelerated)
+        compresses ~25 % faster than -1, which was ~3x faster than level 1, for files 0.5 %
+        bigger than at -1 (3 % bigger than at 1): the float64 noise of a meter does not
+        compress (what does are the still casing axes and constant streams, which compress at
+        any level), and a full-rate recording must keep up with a meter running ~1000x real
+        time.
+    compression : {"zstd", ""}
+        Chunk compression.  zstd chunks carry the zstd frame checksum; uncompressed ones
+        (``""``: bigger files, no faster here, where crc32 costs as much as zstd) the MCAP crc32
+        of their records.  Both are checked when the file is read.
     streams : iterable of str, optional
         The streams whose topics are created before any data.  By default all of them (a
         simulated run: :meth:`write` fills every topic).  An importer that writes only some
@@ -167,10 +173,12 @@ class Recorder:
 
     def __init__(self, path, *, config: dict, design_toml: str | None, seed: int | None,
                  command: str = "", force: bool = False, flush_interval_s: float = 0.5,
-                 flush_data_s: float = 0.5, zstd_level: int = -1,
+                 flush_data_s: float = 0.5, zstd_level: int = -100, compression: str = "zstd",
                  streams: Iterable[str] | None = None):
         if not flush_interval_s > 0 or not flush_data_s > 0:
             raise ValueError("flush_interval_s and flush_data_s must be > 0")
+        if compression not in ("zstd", ""):
+            raise ValueError(f"compression must be 'zstd' or '', not {compression!r}")
         self.path = Path(path)
         self._flush_interval_s = float(flush_interval_s)
         self._flush_data_ns = int(flush_data_s * 1e9)
@@ -191,7 +199,7 @@ class Recorder:
             self._file = open(self.path, "xb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
             raise RecordingError(f"cannot create {self.path}: {exc.strerror}") from None
-        self._w = McapFileWriter(self._file, zstd_level=zstd_level,
+        self._w = McapFileWriter(self._file, zstd_level=zstd_level, compression=compression,
                                  library=f"vmeter {__version__}")
         meta = {
             "format": f"vmeter-mcap/{_schema.FORMAT_VERSION}",
@@ -395,21 +403,33 @@ class Recorder:
         return cid
 
     def _add_block(self, block: MeterBlock) -> None:
-        """Encode one block into the open chunk (writer thread)."""
+        """Encode one block into the open chunk (writer thread).
+
+        The messages are those of :func:`vmeter.io.schema.encode` on
+        :func:`vmeter.io.fields.block_messages`, assembled with little Python (the GIL is the
+        meter's): the header fields are encoded once per rate, and each array is copied once,
+        by numpy, from the block into the chunk buffer.
+        """
         w = self._w
         seq = block.seq
         t_out = block.out_t0_ns if block.n_out else block.t0_ns
-        for spec, t0_ns, dt_ns, fields in block_messages(block):
-            fields.update(seq=seq, t0_ns=t0_ns, dt_ns=dt_ns)
-            w.add_message(self._channel(spec.stream),
-                          block.t0_ns if spec.rate == "full" else t_out,
-                          _schema.encode(spec, fields, copy=False), seq)
-        ev_spec = STREAMS["events"]
-        ev_cid = self._channel("events")
-        for e in block.events:
-            parts = _schema.encode(ev_spec, {"seq": seq, "t_ns": e.t_ns, "kind": e.kind,
-                                             "detail": e.detail})
-            w.add_message(ev_cid, max(int(e.t_ns), 0), parts, seq)
+        heads: dict = {}
+        for spec, t0_ns, dt_ns, ints, groups in block_sources(block):
+            key = (t0_ns, dt_ns)
+            head = heads.get(key)
+            if head is None:
+                head = heads[key] = _schema.encode_header(seq, t0_ns, dt_ns)
+            if ints:
+                head = head + _schema.encode_scalars(spec, ints)
+            w.add_packed(self._channel(spec.stream), block.t0_ns if spec.rate == "full" else t_out,
+                         seq, head, _schema.array_tags(spec), groups)
+        if block.events:
+            ev_spec = STREAMS["events"]
+            ev_cid = self._channel("events")
+            for e in block.events:
+                parts = _schema.encode(ev_spec, {"seq": seq, "t_ns": e.t_ns, "kind": e.kind,
+                                                 "detail": e.detail})
+                w.add_message(ev_cid, max(int(e.t_ns), 0), parts, seq)
 
     def _writer_loop(self):
         period = self._flush_interval_s / 4
