@@ -123,7 +123,8 @@ def block_messages(b) -> Iterator[tuple[TopicSpec, int, int, dict]]:
     :func:`vmeter.io.schema.encode`; ``seq`` is the block's.
     """
     for spec, t0_ns, dt_ns, ints, groups in block_sources(b):
-        fields = dict(zip(array_fields(spec), (row for g in groups for row in g)))
+        rows = (row.view(bool) if row.dtype == np.uint8 else row for g in groups for row in g)
+        fields = dict(zip(array_fields(spec), rows))
         fields.update(ints)
         yield spec, t0_ns, dt_ns, fields
 

@@ -151,7 +151,7 @@ class Recorder:
     zstd_level : int
         zstd level of the chunks.  The default -100 (zstd's fast mode, strongly accelerated)
         compresses ~25 % faster than -1, which was ~3x faster than level 1, for files 0.5 %
-        bigger than at -1 (3 % bigger than at 1): the float64 noise of a meter does not
+        bigger than at -1 (~5 % bigger than at 1): the float64 noise of a meter does not
         compress (what does are the still casing axes and constant streams, which compress at
         any level), and a full-rate recording must keep up with a meter running ~1000x real
         time.
