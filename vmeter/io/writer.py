@@ -423,13 +423,12 @@ class Recorder:
                 head = head + _schema.encode_scalars(spec, ints)
             w.add_packed(self._channel(spec.stream), block.t0_ns if spec.rate == "full" else t_out,
                          seq, head, _schema.array_tags(spec), groups)
-        if block.events:
-            ev_spec = STREAMS["events"]
-            ev_cid = self._channel("events")
-            for e in block.events:
-                parts = _schema.encode(ev_spec, {"seq": seq, "t_ns": e.t_ns, "kind": e.kind,
-                                                 "detail": e.detail})
-                w.add_message(ev_cid, max(int(e.t_ns), 0), parts, seq)
+        ev_spec = STREAMS["events"]
+        ev_cid = self._channel("events")  # a meter recording has the topic, events or not
+        for e in block.events:
+            parts = _schema.encode(ev_spec, {"seq": seq, "t_ns": e.t_ns, "kind": e.kind,
+                                             "detail": e.detail})
+            w.add_message(ev_cid, max(int(e.t_ns), 0), parts, seq)
 
     def _writer_loop(self):
         period = self._flush_interval_s / 4
