@@ -191,9 +191,11 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         Use one background thread beside this one: it draws the next chunk's sensor noise and
         PSD casing excitation, and runs each chunk's demodulation (with compensation and
         density) while the next chunk's plant runs here (the kernels release the GIL).
-        Default: when this process may use two or more cores and the run is not paced
-        (``realtime``).  Ensembles, which fill the cores with runs, turn it off.  The numbers
-        are the same either way.
+        Default: when this process may use two or more cores, the run is not paced
+        (``realtime``) and no sink runs a thread of its own (``runs_a_thread``: a recorder's
+        writer, which then gets the second core: on 2 cores a recorded 60 s run took 77 ms
+        that way against 84 ms with both).  Ensembles, which fill the cores with runs, turn it
+        off.  The numbers are the same either way.
     """
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise InputDataError(f"duration must be > 0 s, got {duration_s}")
@@ -206,7 +208,8 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
     settle = settle_time_s(meter.design) if settle_s is None else settle_s
     changes = sorted(fluid_changes)
     if background is None:  # (a paced run has time to spare: it keeps its blocks prompt)
-        background = default_workers() >= 2 and not realtime
+        background = (default_workers() >= 2 and not realtime
+                      and not any(getattr(s, "runs_a_thread", False) for s in sinks))
     executor = None
     if background:
         import concurrent.futures

@@ -131,6 +131,9 @@ def _check_block(b: MeterBlock) -> None:
 class Recorder:
     """Record meter blocks to an MCAP file; a context manager.
 
+    It encodes, compresses and writes on a thread of its own (``runs_a_thread``: a run
+    leaves it the second core, see :func:`vmeter.instrument.run.run_meter`).
+
     Parameters
     ----------
     path : path-like
@@ -235,6 +238,9 @@ class Recorder:
         self._thread = threading.Thread(target=self._writer_loop, name="vmeter-recorder",
                                         daemon=True)
         self._thread.start()
+
+    #: Its writer thread wants a core (see the class notes).
+    runs_a_thread = True
 
     def __enter__(self) -> Recorder:
         return self
