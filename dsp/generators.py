@@ -52,21 +52,20 @@ class NormalStream:
 
     def __init__(self, seed, executor=None):
         self.seed = seed
+        #: Where the next block is drawn ahead (None: drawn when taken).  A block already
+        #: being drawn when this is changed is kept for the next take.
         self.executor = executor
+        self._pending = None
         self.reset()
 
     def reset(self) -> None:
         """Back to the start of the sequence (a block drawn ahead is waited for and dropped)."""
-        self._wait_pending()
+        if self._pending is not None:
+            self._pending.result()
         self._state = gaussian_state(self.seed)
         self._buf = np.empty(0)
         self._pos = 0
         self._pending = None
-
-    def _wait_pending(self):
-        p = getattr(self, "_pending", None)
-        if p is not None:
-            p.result()
 
     def _draw(self, n: int) -> np.ndarray:
         out = np.empty(n + n % 2)  # whole pairs: the sequence does not depend on the cuts
@@ -102,10 +101,6 @@ class NormalStream:
                 self._buf, self._pos = np.empty(0), 0
                 self._pending = self.executor.submit(self._draw, n)  # the next block, ahead
         return out
-
-    def detach(self) -> None:
-        """Stop drawing ahead (a block already being drawn is kept for the next take)."""
-        self.executor = None
 
 
 def crest_factor(x) -> float:

@@ -165,10 +165,7 @@ class VirtualMeter:
         """Draw the next chunk's sensor noise on ``executor`` (one thread, e.g. from
         :func:`vmeter.instrument.run.run_meter`) while a chunk runs; None stops it.  The
         numbers are the same either way."""
-        if executor is None:
-            self._noise.detach()
-        else:
-            self._noise.executor = executor
+        self._noise.executor = executor
 
     def reset(self) -> None:
         """Back to the start: tube at rest, drive loop unlocked at the model's ω₃, demodulator
@@ -277,7 +274,7 @@ class VirtualMeter:
         -------
         MeterBlock
         """
-        return self._finish(self.start(a0, flow_kg_s, n, fs_hz))
+        return self.finish(self.start(a0, flow_kg_s, n, fs_hz))
 
     def start(self, a0=None, flow_kg_s=0.0, n: int | None = None,
               fs_hz: float | None = None) -> _Started:
@@ -303,9 +300,6 @@ class VirtualMeter:
 
     def finish(self, part: _Started) -> MeterBlock:
         """The second half of :meth:`process` for a chunk begun with :meth:`start`."""
-        return self._finish(part)
-
-    def _finish(self, part: _Started) -> MeterBlock:
         a0, flow, n, raw, n_out, nsat, events, k0, seq, sens = part
         # -- the seam after the sensors: measured y_act, y_cor (Eq 8-9) and the reference phase
         #    go to the demodulator

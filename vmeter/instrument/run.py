@@ -122,8 +122,8 @@ class RunResult:
 
 
 def _chunk_plan(n_total: int, chunk: int, fs: float, change_s: list[float]) -> list[int]:
-    """Chunk lengths of a run: ``chunk`` samples, cut at the fluid changes (the loop of
-    :func:`run_meter`, with the same expressions)."""
+    """Chunk lengths of a run: ``chunk`` samples, each ended at the next fluid change (which
+    :func:`run_meter`'s loop applies at the first chunk starting at or after it)."""
     plan, k, i = [], 0, 0
     while k < n_total:
         n = min(chunk, n_total - k)
@@ -146,9 +146,8 @@ class _DrawAhead:
         self._future = executor.submit(source.next, plan[0]) if plan else None
 
     def next(self, n: int):
-        """The next chunk (drawn ahead); the one after it is started."""
-        if self._i >= len(self._plan) or self._plan[self._i] != n:
-            raise RuntimeError(f"casing chunk {self._i} of {n} samples is off the plan")
+        """The next chunk of the plan (``n`` samples, drawn ahead); the one after it is
+        started."""
         out = self._future.result()
         self._i += 1
         self._future = (self._ex.submit(self._source.next, self._plan[self._i])
@@ -210,6 +209,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
     if background is None:  # (a paced run has time to spare: it keeps its blocks prompt)
         background = (default_workers() >= 2 and not realtime
                       and not any(getattr(s, "runs_a_thread", False) for s in sinks))
+    plan = _chunk_plan(n_total, chunk, fs, [t for t, _ in changes])
     executor = None
     if background:
         import concurrent.futures
@@ -217,11 +217,10 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="vmeter-ahead")
         meter.background(executor)
         if getattr(casing, "draw_ahead", False):
-            plan = _chunk_plan(n_total, chunk, fs, [t for t, _ in changes])
             casing = _DrawAhead(casing, plan, executor)
     try:
-        return _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks,
-                           realtime, progress, settle, on_block, changes, executor)
+        return _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
+                           progress, settle, on_block, changes, executor)
     finally:
         if executor is not None:
             meter.background(None)
@@ -230,8 +229,8 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
             executor.shutdown(wait=True)
 
 
-def _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks, realtime,
-                progress, settle, on_block, changes, executor=None) -> RunResult:
+def _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime, progress,
+                settle, on_block, changes, executor=None) -> RunResult:
     """The chunk loop of :func:`run_meter` and the run's summary.
 
     With an ``executor`` a chunk's second half (:meth:`VirtualMeter.finish`: compensation,
@@ -287,16 +286,13 @@ def _run_chunks(meter, duration_s, n_total, chunk, fs, flow_kg_s, casing, sinks,
 
     pending = None  # the previous chunk's second half, running on the executor
     try:
-        while k < n_total:
-            n = min(chunk, n_total - k)
+        for n in plan:
             t_s = k / fs
             if changes and changes[0][0] <= t_s + 1e-12 and pending is not None:
                 emit(pending.result())  # the old fluid's chunk finished before the change
                 pending = None
             while changes and changes[0][0] <= t_s + 1e-12:
                 meter.set_fluid(changes.pop(0)[1])
-            if changes:  # end the chunk at the next fluid change (as _chunk_plan does)
-                n = min(n, max(1, int(round(changes[0][0] * fs)) - k))
             a0 = casing.next(n)
             if callable(flow_kg_s):
                 flow = np.asarray(flow_kg_s((meter.t_index + np.arange(n)) / fs), dtype=float)

@@ -45,6 +45,8 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from vmeter.io.schema import _len_varint  # the protobuf length prefix (cached)
+
 MAGIC = b"\x89MCAP0\r\n"
 
 
@@ -62,22 +64,6 @@ class PendingChunk(NamedTuple):
 
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log_time, publish_time
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
-_LEN: dict[int, bytes] = {}  # protobuf length varints by length
-
-
-def _len_bytes(n: int) -> bytes:
-    b = _LEN.get(n)
-    if b is None:
-        out = bytearray()
-        v = n
-        while v >= 0x80:
-            out.append((v & 0x7F) | 0x80)
-            v >>= 7
-        out.append(v)
-        b = bytes(out)
-        if len(_LEN) < 4096:
-            _LEN[n] = b
-    return b
 
 
 def _packed_layout(tags: tuple[bytes, ...], groups: list) -> tuple:
@@ -93,7 +79,7 @@ def _packed_layout(tags: tuple[bytes, ...], groups: list) -> tuple:
         if not nb:
             places.append((-1, None, None))
             continue
-        heads = [t + _len_bytes(nb) for t in ftags]
+        heads = [t + _len_varint(nb) for t in ftags]
         hl = len(heads[0])
         if any(len(h) != hl for h in heads):
             raise ValueError("fields of one group need tags of one length")
