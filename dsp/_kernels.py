@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from dsp.jit import njit
 
 TWO_PI = 2.0 * math.pi
 

@@ -16,8 +16,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
+from dsp.jit import njit
 from vmeter.instrument.block import synthetic_blocks
 from vmeter.io import Recorder, open_recording
 from vmeter.io.schema import STREAMS

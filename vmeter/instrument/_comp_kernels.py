@@ -12,7 +12,8 @@ weights ``2·Re c``, ``−2·Im c`` of the model's output matrix this *is* the m
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from dsp.jit import njit
 
 # Adaptation parameter vector layout (float64, owned by the compensator).
 A_MU = 0  # normalised step (0: a fixed filter)

@@ -23,9 +23,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from dsp.blocks import onepole_step, pi_step, sincos
+from dsp.jit import njit
 
 TWO_PI = 2.0 * math.pi
 

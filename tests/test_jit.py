@@ -1,0 +1,97 @@
+"""numba imported without its start-up probes (:mod:`dsp.jit`), in fresh interpreters."""
+
+from __future__ import annotations
+
+import importlib.util
+import inspect
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _python(code: str, cwd) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+_AFTER_IMPORT = """
+import json, sys
+{before}
+import dsp.jit
+loaded = {{m: m in sys.modules for m in dsp.jit.PROBED}}
+import importlib
+later = {{}}
+for m in dsp.jit.PROBED:
+    try:
+        importlib.import_module(m)
+        later[m] = True
+    except ImportError:
+        later[m] = False
+print(json.dumps({{"loaded": loaded, "later": later}}))
+"""
+
+
+def _installed(m: str) -> bool:
+    return importlib.util.find_spec(m.split(".")[0]) is not None
+
+
+def test_probes_hidden_while_numba_loads_and_importable_after(tmp_path):
+    r = _python(_AFTER_IMPORT.format(before=""), tmp_path)
+    assert not any(r["loaded"].values()), r  # numba's registries were built without them
+    for m in ("yaml", "cffi", "scipy.linalg"):  # and they import as usual afterwards
+        if _installed(m):
+            assert r["later"][m], m
+
+
+def test_numba_config_file_keeps_yaml(tmp_path):
+    if not _installed("yaml"):
+        pytest.skip("PyYAML not installed")
+    (tmp_path / ".numba_config.yaml").write_text("{}\n")
+    r = _python(_AFTER_IMPORT.format(before=""), tmp_path)
+    assert r["loaded"]["yaml"], "numba must be able to read .numba_config.yaml"
+
+
+def test_already_imported_scipy_linalg_gives_numba_blas(tmp_path):
+    code = """
+import json
+import numpy as np
+import scipy.linalg
+from dsp.jit import njit
+
+@njit
+def dot(a, b):
+    return np.dot(a, b)
+
+print(json.dumps({"dot": float(dot(np.arange(3.0), np.ones(3)))}))
+"""
+    assert _python(code, tmp_path)["dot"] == 3.0
+
+
+def test_kernels_need_no_blas():
+    """What hiding scipy.linalg costs: numba cannot compile BLAS calls; no kernel makes one."""
+    from numba.core.registry import CPUDispatcher
+
+    from dsp import _kernels as dk
+    from vmeter.instrument import _comp_kernels as ck
+    from vmeter.instrument import _kernels as ik
+
+    blas = re.compile(r"np\.(dot|vdot|matmul|linalg|inner|kron)\b|[\w\])]\s*@\s*[\w(\[]")
+    n = 0
+    for mod in (dk, ik, ck):
+        for name, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher):
+                n += 1
+                src = inspect.getsource(obj.py_func)
+                body = src.split("\n", 1)[1] if src.startswith("@") else src
+                assert not blas.search(body), f"{mod.__name__}.{name} calls BLAS"
+    assert n >= 20
