@@ -164,8 +164,13 @@ def bench_read(seconds: float = 60.0, repeats: int = 5) -> dict:
 
 
 def bench_meter(seconds: float = 60.0, repeats: int = 5) -> dict:
-    """Whole meter (plant + drive + sensors + casing excitation + demodulation), one process."""
+    """Whole meter (plant + drive + sensors + casing excitation + demodulation), one process.
+
+    The host probe (:mod:`bench_host`) is timed in each round beside the four runs."""
+    from bench_host import host_probe_ns
+
     _meter_run(1.0)  # compile / load caches
+    probe = []
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
         _meter_run(1.0, path)
@@ -174,6 +179,7 @@ def bench_meter(seconds: float = 60.0, repeats: int = 5) -> dict:
             "shaken": lambda: _meter_run(seconds),
             "shaken_generated": lambda: _meter_run(seconds, pregenerate=False),
             "shaken_recorded": lambda: _meter_run(seconds, path),
+            "host": lambda: probe.append(host_probe_ns()),
         }, repeats)
         size = path.stat().st_size
     return {
@@ -186,6 +192,7 @@ def bench_meter(seconds: float = 60.0, repeats: int = 5) -> dict:
         **_spread("recording_slowdown",
                   [r / b - 1.0 for r, b in zip(t["shaken_recorded"], t["shaken"])]),
         "recording_mb_per_s_of_data": size / seconds / 1e6,
+        **_spread("host_probe_ns_meter", probe),
     }
 
 
@@ -301,14 +308,18 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     q = args.quick
     rep = 3 if q else 5
+    from bench_host import host_probe_ns
+
     res: dict = {"machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0],
-                             "repeats": rep, "load_avg_1min_per_step": {}}}
+                             "repeats": rep, "load_avg_1min_per_step": {},
+                             "host_probe_ns_per_step": {}}}
 
     def step(name, fn):
         print(f"[bench] {name} ...", file=sys.stderr, flush=True)
         t = time.perf_counter()
         res.update(fn())
         res["machine"]["load_avg_1min_per_step"][name] = os.getloadavg()[0]
+        res["machine"]["host_probe_ns_per_step"][name] = host_probe_ns()
         print(f"[bench] {name} done in {time.perf_counter() - t:.1f} s", file=sys.stderr)
 
     from bench_model import bench_model
@@ -356,6 +367,7 @@ TARGETS = [
     ("eq16_10k_s", "Eq 16 on 10^4 frequencies", "s", "< 0.02 s"),
     ("meter_realtime_factor_with_psd_generator", "whole meter + PSD casing generator (as run)", "x real time", ">= 2500"),
     ("meter_realtime_factor", "whole meter, shaken casing pregenerated", "x real time", ""),
+    ("host_probe_ns_meter", "host probe beside those runs (fixed loop; lower = faster host)", "ns/step", ""),
     ("meter_realtime_factor_still_casing", "whole meter, still casing", "x real time", ""),
     ("compensation_off_realtime_factor", "whole meter, shaken, --compensate off", "x real time", ""),
     ("compensation_model_realtime_factor", "whole meter, shaken, --compensate model", "x real time", ""),
@@ -399,6 +411,10 @@ def _print_table(res: dict) -> None:
     m = res["machine"]
     print(f"\n{m['cpus']} CPUs, load average {m['load_avg_1min']:.2f} at start, "
           f"{m['load_avg_1min_end']:.2f} at end")
+    probes = m.get("host_probe_ns_per_step", {})
+    if probes:
+        print("host probe after each step, ns/step: "
+              + ", ".join(f"{k} {v:.1f}" for k, v in probes.items()))
 
 
 if __name__ == "__main__":

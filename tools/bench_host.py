@@ -1,0 +1,55 @@
+"""The host's speed now: a fixed numba loop timed beside the benchmarks (``tools/bench``).
+
+This machine is a shared VM whose speed per core swings by up to ~1.5× between runs, and from
+one process to the next (docs/notes.md, "Performance, round 6").  The probe is the plant's
+shape of work without any of vmeter's code: 16 independent complex one-pole recursions in
+split real/imaginary arrays, stepped 2·10⁵ times (vectorised multiply-adds, loads and stores,
+one sample's state feeding the next).  Its time moves with the host, not with vmeter: timed
+next to a benchmark's repeats, it tells a slow repeat of the host from a slow change.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from dsp.jit import njit
+
+_STEPS = 200_000
+_LANES = 16
+
+
+@njit(cache=True, fastmath=True, nogil=True)
+def _recursions(lr, li, br, bi, xr, xi, u):
+    n = lr.shape[0]
+    for k in range(u.shape[0]):
+        uk = u[k]
+        for i in range(n):
+            r = xr[i]
+            m = xi[i]
+            xr[i] = lr[i] * r - li[i] * m + br[i] * uk
+            xi[i] = lr[i] * m + li[i] * r + bi[i] * uk
+    return xr[0] + xi[0]
+
+
+def _arrays():
+    rng = np.random.default_rng(0)
+    ang = rng.uniform(0.01, 0.5, _LANES)
+    mag = 0.9999
+    u = rng.standard_normal(_STEPS)
+    return (mag * np.cos(ang), mag * np.sin(ang), rng.standard_normal(_LANES),
+            rng.standard_normal(_LANES), np.zeros(_LANES), np.zeros(_LANES), u)
+
+
+_ARGS: list = []
+
+
+def host_probe_ns() -> float:
+    """Thread CPU per step of the probe, ns (compiled and warmed on the first call)."""
+    if not _ARGS:
+        _ARGS.extend(_arrays())
+        _recursions(*_ARGS[:6], _ARGS[6][:100])
+    t = time.thread_time()
+    _recursions(*_ARGS)
+    return (time.thread_time() - t) / _STEPS * 1e9
