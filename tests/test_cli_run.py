@@ -150,3 +150,20 @@ def test_command_table_matches_the_modules():
         lazy = cli.build_parser(command)
         lsub = next(a for a in lazy._actions if isinstance(a, argparse._SubParsersAction))
         assert command in lsub.choices
+
+
+@pytest.mark.parametrize("word, value", [("-1e-3", -1e-3), ("-2.5E+2", -250.0), ("-.5", -0.5),
+                                         ("-3", -3.0), ("-0.25", -0.25), ("-4.e-1", -0.4)])
+def test_negative_numbers_in_any_notation_are_values(word, value):
+    """argparse alone takes ``-1e-3`` for an unknown option ("expected one argument")."""
+    import vmeter.cli as cli
+
+    args = cli.build_parser("run").parse_args(["run", "--flow", word, "--duration", "1"])
+    assert args.flow == value
+
+
+def test_an_option_after_an_option_is_still_an_error(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--flow", "--duration", "1"])
+    assert e.value.code == 2
+    assert "--flow: expected one argument" in capsys.readouterr().err

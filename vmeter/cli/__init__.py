@@ -16,13 +16,23 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import re
 import sys
 
 from vmeter import __version__, _startup
 from vmeter.errors import VmeterError
 
+#: What argparse takes for a negative number rather than an option: its own pattern (``-1``,
+#: ``-.5``, ``-0.5``) plus scientific notation (``--flow -1e-3``), which it would reject as an
+#: unknown option.
+_NEGATIVE_NUMBER = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?$")
+
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
+
     def error(self, message):  # usage errors: one line, exit 2
         self.exit(2, f"{self.prog}: error: {message}\n")
 
