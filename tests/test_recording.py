@@ -737,3 +737,24 @@ def test_files_of_the_mcap_writer_read_complete(tmp_path, compression):
         rec = open_recording(path)
     assert rec.complete and rec.n_chunks == 4 and rec.config == {}
     assert _same_array(rec.stream("accel")["a0"], a0)
+
+
+@pytest.mark.parametrize("compensate", ["off", "model"])
+def test_compensation_topics_only_when_the_meter_compensates(tmp_path, compensate, capsys):
+    path = tmp_path / "run.mcap"
+    assert cli_main(["run", "--duration", "0.5", "--compensate", compensate,
+                     "--record", str(path)]) == 0
+    capsys.readouterr()
+    with open(path, "rb") as f:  # the mcap project's reader
+        summary = make_reader(f).get_summary()
+    counts = summary.statistics.channel_message_counts
+    topics = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
+    comp = {t for t in topics if t.startswith("/meter/comp/")}
+    if compensate == "off":
+        assert not comp
+    else:
+        assert comp == {"/meter/comp/residual", "/meter/comp/filter"}
+        assert all(topics[t] > 0 for t in comp)
+    assert topics["/meter/sensors"] > 0
+    rec = open_recording(path)
+    assert rec.has_stream("comp_residual") == (compensate != "off")

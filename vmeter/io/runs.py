@@ -103,8 +103,15 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
             if refuse is not None and path.resolve() == Path(refuse).resolve():
                 raise RecordingError(f"{path}: is the recording being replayed; refusing to "
                                      "overwrite it")
+            from vmeter.io.schema import COMPENSATION, STREAMS
+
+            # the compensation topics only when the meter compensates (else they would be
+            # listed, empty, by every reader)
+            streams = [s for s in STREAMS if meter.config.compensation.kind != "off"
+                       or s not in COMPENSATION]
             rec = Recorder(path, config=cfg, design_toml=meter.design.to_toml(), seed=seed,
-                           command=command, force=force, kernel_target=kernel_target())
+                           command=command, force=force, kernel_target=kernel_target(),
+                           streams=streams)
             stack.callback(rec.close)
             all_sinks.insert(0, rec)
             written = path

@@ -26,7 +26,8 @@ topic                message                rate        fields (besides seq, t0_
 ==================== ====================== =========== ==============================================
 
 The two ``/meter/comp/*`` topics (vibration compensation, ``vmeter run --compensate``) are
-optional: a recording without compensation has no messages on them (:data:`COMPENSATION`).
+optional (:data:`COMPENSATION`): a run without compensation records neither topic (older
+recordings list them with no messages; readers accept both).
 
 Sample ``k`` of a message is at ``t0_ns + k * dt_ns``; ``seq`` is the meter block number, so the
 messages of one block on all topics share it.
