@@ -167,3 +167,20 @@ def test_an_option_after_an_option_is_still_an_error(capsys):
         main(["run", "--flow", "--duration", "1"])
     assert e.value.code == 2
     assert "--flow: expected one argument" in capsys.readouterr().err
+
+
+def test_command_warnings_are_one_line_each(capsys):
+    """What info, analyze and replay show of the warnings their work raises."""
+    from vmeter.cli.analyze import warning_lines
+    from vmeter.io import RecoveredRecordingWarning
+
+    with warning_lines("info"):
+        warnings.warn("a column\nof the file is empty", UserWarning, stacklevel=1)
+        warnings.warn("a column\nof the file is empty", UserWarning, stacklevel=1)
+        warnings.warn("dropping modes above 0.45·fs = 4500 Hz: 5000 Hz", UserWarning,
+                      stacklevel=1)
+        warnings.warn("chunk 3 is damaged; read up to it", RecoveredRecordingWarning,
+                      stacklevel=1)
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["vmeter info: warning: a column of the file is empty",
+                   "vmeter info: warning: chunk 3 is damaged; read up to it"]

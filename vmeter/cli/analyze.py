@@ -45,8 +45,14 @@ def register(subparsers) -> None:
     p.set_defaults(func=_run)
 
 
-def recovered_warnings(command: str):
-    """Context manager printing RecoveredRecordingWarning as one stderr line each."""
+def warning_lines(command: str):
+    """Context manager printing the warnings raised inside as one stderr line each.
+
+    Every :class:`~vmeter.io.RecoveredRecordingWarning` is shown (a damaged file that was read
+    up to its damage); other warnings pass Python's usual filters (library deprecations stay
+    hidden) and are shown once each; the meter's "dropping modes above 0.45·fs" is left out
+    (a replay or analysis rebuilds the recording's meter, which warned when it was made).
+    """
     import contextlib
 
     from vmeter.io import RecoveredRecordingWarning
@@ -60,9 +66,12 @@ def recovered_warnings(command: str):
             try:
                 yield
             finally:
+                shown = set()
                 for w in caught:
-                    if issubclass(w.category, RecoveredRecordingWarning):
-                        print(f"vmeter {command}: warning: {w.message}", file=sys.stderr)
+                    text = " ".join(str(w.message).split())
+                    if issubclass(w.category, RecoveredRecordingWarning) or text not in shown:
+                        shown.add(text)
+                        print(f"vmeter {command}: warning: {text}", file=sys.stderr)
     return cm()
 
 
@@ -95,12 +104,12 @@ def _run(args) -> int:
                 raise VmeterError(f"{path}: no such file")
         from vmeter.studies.runner import dask_client
 
-        with recovered_warnings("analyze"), dask_client(args.scheduler, args.workers) as client:
+        with warning_lines("analyze"), dask_client(args.scheduler, args.workers) as client:
             results = offline.analyze_many(args.recordings, client, **kw)
     else:
         results = []
         for path in args.recordings:
-            with recovered_warnings("analyze"):
+            with warning_lines("analyze"):
                 results.append(offline.analyze(path, **kw))
     written = []
     if args.out is not None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import sys
-import warnings
 
 
 def register(subparsers) -> None:
@@ -31,14 +30,11 @@ def _fmt_rate(hz) -> str:
 
 
 def _run(args) -> int:
-    from vmeter.io import RecoveredRecordingWarning, info
+    from vmeter.cli.analyze import warning_lines
+    from vmeter.io import info
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", RecoveredRecordingWarning)
+    with warning_lines("info"):
         d = info(args.recording)
-    for w in caught:
-        if issubclass(w.category, RecoveredRecordingWarning):
-            print(f"vmeter info: warning: {w.message}", file=sys.stderr)
     if args.json:
         json.dump(d, sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -35,7 +35,7 @@ def register(subparsers) -> None:
 
 def _run(args) -> int:
     from vmeter import offline
-    from vmeter.cli.analyze import recovered_warnings
+    from vmeter.cli.analyze import warning_lines
     from vmeter.cli.run import record_target
     from vmeter.errors import VmeterError
 
@@ -54,7 +54,7 @@ def _run(args) -> int:
         for t in targets:
             if t.exists() and not args.force:
                 raise VmeterError(f"{t} exists; refusing to overwrite it (use --force)")
-    with recovered_warnings("replay"):
+    with warning_lines("replay"):
         res = offline.replay(args.recording, design=design,
                              design_source=None if args.design is None else str(args.design),
                              realtime=args.realtime, record=record, force=args.force,
