@@ -1,4 +1,4 @@
-"""numba for the kernels, imported without three start-up probes vmeter has no use for (its one import of numba).
+"""numba for vmeter's kernels (their one import of it), without three start-up probes.
 
 When numba is imported, and when it first builds its registries of implementations (at the
 first compilation or cached-kernel load), it imports three optional packages only to learn
@@ -9,9 +9,9 @@ whether a feature is available:
 - scipy.linalg, whose ``cython_blas`` tells :mod:`numba.np.arraymath` that ``np.dot`` and
   ``np.linalg`` can be compiled.
 
-No vmeter kernel uses any of them, and together they are ~0.15 s of every command's start on a
-2-core machine (the scipy.linalg package alone ~0.2 s under ``-X importtime``; docs/notes.md,
-"Performance, round 6").  So every kernel module takes :func:`njit` from here: the first time,
+No vmeter kernel uses any of them, and on a 2-core machine they cost ~0.25 s of a warm
+``vmeter run`` (1.30 → 1.03 s, medians of 12 interleaved; the scipy.linalg package alone is
+~0.2 s under ``-X importtime``; docs/notes.md, "Performance, round 6").  So every kernel module takes :func:`njit` from here: the first time,
 numba is imported and its registries are built while those packages are hidden from the
 import system (``sys.modules[name] = None`` makes ``import name`` raise ImportError); then they
 are importable again, as before.  Only numba's own record that they were missing stays.
