@@ -24,6 +24,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
+from _timing import spread as _spread  # noqa: E402
+
 
 def _interleaved_all(fns: dict, repeats: int) -> dict:
     """Times of each function, run in turn ``repeats`` times (lists, in repeat order).  A
@@ -37,15 +39,6 @@ def _interleaved_all(fns: dict, repeats: int) -> dict:
     return times
 
 
-def _interleaved(fns: dict, repeats: int) -> dict:
-    """Median time of each function, run in turn ``repeats`` times."""
-    return {k: statistics.median(v) for k, v in _interleaved_all(fns, repeats).items()}
-
-
-def _spread(key: str, values) -> dict:
-    """``{key: median, key_min: min, key_max: max}`` of per-repeat values."""
-    v = [float(x) for x in values]
-    return {key: statistics.median(v), f"{key}_min": min(v), f"{key}_max": max(v)}
 
 
 def bench_plant(seconds: float = 10.0, repeats: int = 5) -> dict:
@@ -155,11 +148,12 @@ def bench_read(seconds: float = 60.0, repeats: int = 5) -> dict:
 
         n = read()
         assert read_per_stream() == n
-        times = _interleaved({"read": read, "per_stream": read_per_stream}, repeats)
-        t, t_ps = times["read"], times["per_stream"]
+        times = _interleaved_all({"read": read, "per_stream": read_per_stream}, repeats)
         size = path.stat().st_size
-    return {"read_samples_per_s_real": n / t, "read_mb_per_s_real": size / t / 1e6,
-            "read_samples_per_s_per_stream": n / t_ps,
+    t = statistics.median(times["read"])
+    return {**_spread("read_samples_per_s_real", [n / x for x in times["read"]]),
+            "read_mb_per_s_real": size / t / 1e6,
+            **_spread("read_samples_per_s_per_stream", [n / x for x in times["per_stream"]]),
             "read_file_mb": size / 1e6}
 
 

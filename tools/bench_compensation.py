@@ -52,9 +52,11 @@ def bench_compensation(seconds: float = 20.0, repeats: int = 5) -> dict:
         out[f"compensation_{k}_realtime_factor"] = seconds / med
         out[f"compensation_{k}_realtime_factor_min"] = seconds / max(times[k])
         out[f"compensation_{k}_realtime_factor_max"] = seconds / min(times[k])
-    for k in ("model", "adaptive"):
-        out[f"compensation_{k}_slowdown"] = (statistics.median(times[k])
-                                             / statistics.median(times["off"]))
+    for k in ("model", "adaptive"):  # per round: the kind against off, timed next to it
+        ratios = [a / b for a, b in zip(times[k], times["off"])]
+        out[f"compensation_{k}_slowdown"] = statistics.median(ratios)
+        out[f"compensation_{k}_slowdown_min"] = min(ratios)
+        out[f"compensation_{k}_slowdown_max"] = max(ratios)
     out["compensation_bench_seconds"] = seconds
     out["compensation_bench_repeats"] = repeats
     return out

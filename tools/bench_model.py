@@ -19,7 +19,7 @@ from vmeter import analysis  # noqa: E402
 from vmeter.model import build_model, default_design  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import median_time  # noqa: E402
+from _timing import spread, times  # noqa: E402
 
 TARGETS = {"build_model_s": 2.0, "eq16_10k_s": 0.020}
 
@@ -27,7 +27,7 @@ TARGETS = {"build_model_s": 2.0, "eq16_10k_s": 0.020}
 
 
 def bench_model(repeats: int = 5) -> dict:
-    """Median wall times of the model's two hot paths.
+    """Wall times of the model's two hot paths (medians, with ``_min`` and ``_max``).
 
     Returns
     -------
@@ -40,14 +40,14 @@ def bench_model(repeats: int = 5) -> dict:
     """
     design = default_design()
     model = build_model(design)  # warm-up (imports, caches)
-    build_s = median_time(lambda: build_model(design), repeats)
+    build_s = times(lambda: build_model(design), repeats)
     f = np.linspace(10.0, 500.0, 10_000)
     psd = np.full(f.size, 0.1492**2 / 490.0)
     analysis.sigma_dphi(model, f, psd)  # warm-up
-    eq16_s = median_time(lambda: analysis.sigma_dphi(model, f, psd), max(repeats, 11))
+    eq16_s = times(lambda: analysis.sigma_dphi(model, f, psd), max(repeats, 11))
     return {
-        "build_model_s": build_s,
-        "eq16_10k_s": eq16_s,
+        **spread("build_model_s", build_s),
+        **spread("eq16_10k_s", eq16_s),
         "n_dof": int(model.fe.M.shape[0]),
         "n_modes": model.n_modes,
         "eq16_grid_points": int(analysis.integration_grid(model, f).size),

@@ -76,7 +76,11 @@ def bench_read_write(data_s: float = 2.0, block_samples: int = 1000, fs_hz: floa
     r = statistics.median(r_times)
     return {
         "write_samples_per_s": n_samples / w,
+        "write_samples_per_s_min": n_samples / max(w_times),
+        "write_samples_per_s_max": n_samples / min(w_times),
         "read_samples_per_s": n_samples / r,
+        "read_samples_per_s_min": n_samples / max(r_times),
+        "read_samples_per_s_max": n_samples / min(r_times),
         "write_values_per_s": 10 * n_samples / w,
         "read_values_per_s": 10 * n_samples / r,
         "write_samples_per_cpu_s": n_samples / statistics.median(w_cpu),
