@@ -11,9 +11,9 @@ whether a feature is available:
 
 No vmeter kernel uses any of them, and on a 2-core machine they cost ~0.25 s of a warm
 ``vmeter run`` (1.30 → 1.03 s, medians of 12 interleaved; the scipy.linalg package alone is
-~0.2 s under ``-X importtime``; docs/notes.md, "Performance, round 6").  So every kernel module takes :func:`njit` from here: the first time,
-numba is imported and its registries are built while those packages are hidden from the
-import system (``sys.modules[name] = None`` makes ``import name`` raise ImportError); then they
+~0.2 s under ``-X importtime``; docs/notes.md, "Performance, round 6").  So every kernel
+module takes :func:`njit` from here: the first time, numba is imported and its registries are
+built while those packages are hidden from the import system (``sys.modules[name] = None`` makes ``import name`` raise ImportError); then they
 are importable again, as before.  Only numba's own record that they were missing stays.
 
 What that means:

@@ -171,7 +171,7 @@ def test_an_option_after_an_option_is_still_an_error(capsys):
 
 def test_command_warnings_are_one_line_each(capsys):
     """What info, analyze and replay show of the warnings their work raises."""
-    from vmeter.cli.analyze import warning_lines
+    from vmeter.cli._output import warning_lines
     from vmeter.io import RecoveredRecordingWarning
 
     with warning_lines("info"):

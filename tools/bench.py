@@ -39,8 +39,6 @@ def _interleaved_all(fns: dict, repeats: int) -> dict:
     return times
 
 
-
-
 def bench_plant(seconds: float = 10.0, repeats: int = 5) -> dict:
     """Plant kernel vs scipy.signal.dlsim on the same open-loop input (12 modes, 10 kHz, the
     same 7 inputs and 4 outputs).

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import sys
-import warnings
 from pathlib import Path
 
 
@@ -45,41 +44,12 @@ def register(subparsers) -> None:
     p.set_defaults(func=_run)
 
 
-def warning_lines(command: str):
-    """Context manager printing the warnings raised inside as one stderr line each.
-
-    Every :class:`~vmeter.io.RecoveredRecordingWarning` is shown (a damaged file that was read
-    up to its damage); other warnings pass Python's usual filters (library deprecations stay
-    hidden) and are shown once each; the meter's "dropping modes above 0.45·fs" is left out
-    (a replay or analysis rebuilds the recording's meter, which warned when it was made).
-    """
-    import contextlib
-
-    from vmeter.io import RecoveredRecordingWarning
-
-    @contextlib.contextmanager
-    def cm():
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", RecoveredRecordingWarning)
-            warnings.filterwarnings("ignore", category=UserWarning,
-                                    message="dropping modes above")
-            try:
-                yield
-            finally:
-                shown = set()
-                for w in caught:
-                    text = " ".join(str(w.message).split())
-                    if issubclass(w.category, RecoveredRecordingWarning) or text not in shown:
-                        shown.add(text)
-                        print(f"vmeter {command}: warning: {text}", file=sys.stderr)
-    return cm()
-
-
 def _run(args) -> int:
     import math
 
     from vmeter import offline
     from vmeter.app import print_table
+    from vmeter.cli._output import warning_lines
     from vmeter.errors import VmeterError
 
     if not (args.window > 0):

@@ -30,7 +30,7 @@ def _fmt_rate(hz) -> str:
 
 
 def _run(args) -> int:
-    from vmeter.cli.analyze import warning_lines
+    from vmeter.cli._output import warning_lines
     from vmeter.io import info
 
     with warning_lines("info"):

@@ -35,7 +35,7 @@ def register(subparsers) -> None:
 
 def _run(args) -> int:
     from vmeter import offline
-    from vmeter.cli.analyze import warning_lines
+    from vmeter.cli._output import warning_lines
     from vmeter.cli.run import record_target
     from vmeter.errors import VmeterError
 
