@@ -42,7 +42,7 @@ DRIVE_STATE = np.dtype([
     ("integ_phase_hz", np.float64),  # phase PI integrator
     ("integ_amp", np.float64),  # amplitude PI integrator (normalised gain)
     ("amp_ref_m", np.float64),  # amplitude set point after its prefilter (soft start)
-    ("cos_theta", np.float64), ("sin_theta", np.float64),  # NCO phasor, re-anchored each tick
+    ("cos_theta", np.float64), ("sin_theta", np.float64),  # NCO phasor (re-anchored: ANCHOR_TICKS)
     ("rot_cos", np.float64), ("rot_sin", np.float64),  # per-sample rotation e^{i·2πf·T}
     ("lock_count", np.int64),  # ticks the opposite lock condition has held
     ("anchor_count", np.int64),  # ticks since the NCO phasor was last re-anchored to θ
@@ -278,7 +278,7 @@ def meter_chunk(p, xr, xi, a0, noise, sensor, st, prm, out):
     (skipped when k2 = k3 = 0), white noise (standard normals drawn ahead, two per sample,
     scaled by σ), the finite range — the drive's phase
     detector on the measured y_act = (s1 − s2)/2, and the NCO (a unit phasor rotated by
-    e^{i·2πf·T}, re-anchored to θ at each control tick).  Every ``prm.ctrl_samples`` samples
+    e^{i·2πf·T}, re-anchored to θ every :data:`ANCHOR_TICKS` control ticks).  Every ``prm.ctrl_samples`` samples
     the control tick runs the two PI loops: phase of y_act → NCO frequency (lock at −90°, the
     ω₃ of Eq 12), |y_act| → gain.
 

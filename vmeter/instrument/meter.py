@@ -161,6 +161,11 @@ class VirtualMeter:
         self._noise = NormalStream(np.random.SeedSequence([self.config.seed, 2]))
         self.reset()
 
+    @property
+    def compensates(self) -> bool:
+        """Whether the meter runs a vibration compensation stage (``config.compensation``)."""
+        return self._comp is not None
+
     def background(self, executor) -> None:
         """Draw the next chunk's sensor noise on ``executor`` (one thread, e.g. from
         :func:`vmeter.instrument.run.run_meter`) while a chunk runs; None stops it.  The

@@ -615,8 +615,8 @@ def info(path) -> dict:
     """What ``vmeter info --json`` prints: completeness, run metadata and per-topic counts.
 
     Keys: ``path``, ``size_bytes``, ``complete``, ``recovered_note``, ``version``, ``seed``,
-    ``command``, ``created_utc``, ``kernel_target``, ``duration_s``, ``t0_ns``, ``t1_ns``, ``messages``,
-    ``chunks``, ``has_design_toml``, ``streams`` (those with samples), ``missing_streams``
+    ``command``, ``created_utc``, ``kernel_target``, ``duration_s``, ``t0_ns``, ``t1_ns``,
+    ``messages``, ``chunks``, ``has_design_toml``, ``streams`` (those with samples), ``missing_streams``
     (sampled streams without a topic or samples), ``topics`` and ``config``.
     """
     rec = open_recording(path)

@@ -107,8 +107,7 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
 
             # the compensation topics only when the meter compensates (else they would be
             # listed, empty, by every reader)
-            streams = [s for s in STREAMS if meter.config.compensation.kind != "off"
-                       or s not in COMPENSATION]
+            streams = [s for s in STREAMS if meter.compensates or s not in COMPENSATION]
             rec = Recorder(path, config=cfg, design_toml=meter.design.to_toml(), seed=seed,
                            command=command, force=force, kernel_target=kernel_target(),
                            streams=streams)

@@ -368,11 +368,10 @@ def _difference(t_o, r_o, d_o, t_r, r_r, d_r, settle) -> dict:
         dd = d_r[sel] - np.interp(t_r[sel], t_o, d_o)
         out = {"interpolated": True, "identical": False}
         d_sel = d_r[sel]
-    out.update(samples=int(dr.size), rms_kg_s=float(np.sqrt(np.mean(dr**2))),
-               rms_g_h=float(np.sqrt(np.mean(dr**2)) * 3.6e6),
-               dphi_rms_rad=float(np.sqrt(np.mean(dd**2))),
+    rms, dphi_rms, d_std = np.sqrt(np.mean(dr**2)), np.sqrt(np.mean(dd**2)), np.std(d_sel)
+    out.update(samples=int(dr.size), rms_kg_s=float(rms), rms_g_h=float(rms * 3.6e6),
+               dphi_rms_rad=float(dphi_rms),
                # the difference against the recorded Δφ's own variation (its std)
-               dphi_relative=float(np.sqrt(np.mean(dd**2)) / np.std(d_sel))
-               if np.std(d_sel) > 0 else float("nan"),
+               dphi_relative=float(dphi_rms / d_std) if d_std > 0 else float("nan"),
                max_abs_kg_s=float(np.max(np.abs(dr))))
     return out
