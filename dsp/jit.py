@@ -1,20 +1,20 @@
-"""numba for vmeter's kernels (their one import of it), without three start-up probes.
+"""numba for vmeter's kernels (their one import of it), without what a warm start does not need.
 
-When numba is imported, and when it first builds its registries of implementations (at the
-first compilation or cached-kernel load), it imports three optional packages only to learn
-whether a feature is available:
+Two costs of a warm ``vmeter run`` on a 2-core machine are numba's, not the kernels':
 
-- PyYAML, for a ``.numba_config.yaml`` in the working folder;
-- cffi, to type cffi functions (cffi then builds a C parser);
-- scipy.linalg, whose ``cython_blas`` tells :mod:`numba.np.arraymath` that ``np.dot`` and
-  ``np.linalg`` can be compiled.
-
-No vmeter kernel uses any of them, and on a 2-core machine they cost ~0.25 s of a warm
-``vmeter run`` (1.30 → 1.03 s, medians of 12 interleaved; the scipy.linalg package alone is
-~0.2 s under ``-X importtime``; docs/notes.md, "Performance, round 6").  So every kernel
-module takes :func:`njit` from here: the first time, numba is imported and its registries are
-built while those packages are hidden from the import system (``sys.modules[name] = None`` makes ``import name`` raise ImportError); then they
-are importable again, as before.  Only numba's own record that they were missing stays.
+- When numba is imported, and when it first builds its registries of implementations, it
+  imports three optional packages only to learn whether a feature is available: PyYAML (for a
+  ``.numba_config.yaml`` in the working folder), cffi (to type cffi functions; cffi then builds
+  a C parser) and scipy.linalg (whose ``cython_blas`` tells :mod:`numba.np.arraymath` that
+  ``np.dot`` and ``np.linalg`` can be compiled).  No vmeter kernel uses any of them; they cost
+  ~0.25 s (1.30 → 1.03 s, medians of 12 interleaved; docs/notes.md, "Performance, round 6").
+  They are hidden from the import system (``sys.modules[name] = None`` makes ``import name``
+  raise ImportError) while numba imports and while it builds its registries, then importable
+  again.  Only numba's own record that they were missing stays.
+- numba's cache builds the registries (~40 modules of implementations) before it looks a
+  kernel up, though a kernel loaded from the cache needs only numba's runtime.  A kernel made
+  by :func:`njit` here looks itself up first and builds them only on a miss (0.85 → 0.70 s,
+  medians of 12 interleaved; "Performance, round 7").
 
 What that means:
 
@@ -27,6 +27,7 @@ What that means:
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 
@@ -34,29 +35,101 @@ import sys
 PROBED = ("yaml", "cffi", "scipy.linalg")
 
 
+def _hidden(names):
+    """A context in which ``import name`` raises ImportError for each of ``names`` not loaded
+    already (``sys.modules[name] = None``); afterwards they import as before."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def ctx():
+        hide = [m for m in names if m not in sys.modules]
+        for m in hide:
+            sys.modules[m] = None
+        try:
+            yield
+        finally:
+            for m in hide:
+                if m in sys.modules and sys.modules[m] is None:
+                    del sys.modules[m]
+
+    return ctx()
+
+
+def _probed() -> list[str]:
+    if os.path.exists(".numba_config.yaml"):  # numba reads it from the working folder
+        return [m for m in PROBED if m != "yaml"]
+    return list(PROBED)
+
+
 def _import_numba():
     if "numba" in sys.modules:  # loaded before vmeter: leave it as it is
         import numba
 
-        return numba
-    hide = [m for m in PROBED if m not in sys.modules]
-    if os.path.exists(".numba_config.yaml"):  # numba reads it from the working folder
-        hide = [m for m in hide if m != "yaml"]
-    for m in hide:
-        sys.modules[m] = None
-    try:
+        return numba, False
+    with _hidden(_probed()):
         import numba
-        from numba.core.registry import cpu_target
-
-        cpu_target.target_context.refresh()  # the registries (numba.np.arraymath probes BLAS)
-    finally:
-        for m in hide:
-            if m in sys.modules and sys.modules[m] is None:
-                del sys.modules[m]
-    return numba
+    return numba, True
 
 
-numba = _import_numba()
-njit = numba.njit
+numba, _ours = _import_numba()
+
+
+class _Registries:
+    """numba's registries, built once, the first time a kernel is compiled.
+
+    numba's cache builds them (``target_context.refresh()``: ~40 modules of implementations,
+    0.15-0.3 s here) before it looks a kernel up, though a cached kernel needs only the runtime
+    (NRT) to run.  :func:`_load_cached` looks up first; on the first miss the registries are
+    built here, with the probed packages hidden, then numba compiles as usual.
+    """
+
+    built = False
+
+    @classmethod
+    def build(cls, target_context) -> None:
+        if not cls.built:
+            with _hidden(_probed() if _ours else []):
+                target_context.refresh()
+            cls.built = True
+
+
+def _load_cached(cache, sig, target_context):
+    """``Cache.load_overload`` that builds the registries only when the kernel is not cached."""
+    from numba.core.caching import Cache
+    from numba.core.runtime import rtsys
+
+    if not _Registries.built:
+        try:
+            rtsys.initialize(target_context)  # what a cached kernel's wrapper calls into
+            data = cache._load_overload(sig, target_context)
+        except Exception:  # noqa: BLE001 - any doubt: numba's own path below
+            data = None
+        if data is not None:
+            return data
+        _Registries.build(target_context)
+    return Cache.load_overload(cache, sig, target_context)
+
+
+def _lazy_registries(dispatcher):
+    from numba.core.caching import Cache
+
+    cache = getattr(dispatcher, "_cache", None)
+    if isinstance(cache, Cache):
+        cache.load_overload = functools.partial(_load_cached, cache)
+    return dispatcher
+
+
+def njit(*args, **kwargs):
+    """``numba.njit``; a kernel with ``cache=True`` loaded from the cache skips numba's
+    registries (see :class:`_Registries`)."""
+    if len(args) == 1 and callable(args[0]) and not kwargs:
+        return _lazy_registries(numba.njit(args[0]))
+    decorate = numba.njit(*args, **kwargs)
+
+    def wrap(fn):
+        return _lazy_registries(decorate(fn))
+
+    return wrap
+
 
 __all__ = ["njit", "PROBED"]

@@ -95,3 +95,64 @@ def test_kernels_need_no_blas():
                 body = src.split("\n", 1)[1] if src.startswith("@") else src
                 assert not blas.search(body), f"{mod.__name__}.{name} calls BLAS"
     assert n >= 20
+
+
+_KERNEL = """
+import json, sys
+import numpy as np
+import dsp.jit
+from dsp._kernels import sosfilt_chunk
+sos = np.load("sos.npy"); x = np.load("x.npy")
+zi = np.zeros((1, sos.shape[0], 2)); y = np.empty_like(x)
+sosfilt_chunk(sos, zi, x, y)
+np.save("y.npy", y)
+out = {{"registries": dsp.jit._Registries.built,
+        "arraymath": "numba.np.arraymath" in sys.modules,
+        "probed": [m for m in dsp.jit.PROBED if m in sys.modules]}}
+{after}
+print(json.dumps(out))
+"""
+
+_COMPILE_AFTER = """
+from dsp.jit import njit
+@njit
+def total(a):
+    return np.sum(a) + np.cumsum(a)[-1]
+out["total"] = float(total(np.arange(4.0)))
+out["arraymath_after"] = "numba.np.arraymath" in sys.modules
+"""
+
+
+def test_cached_kernel_runs_without_registries_and_a_miss_builds_them(tmp_path):
+    """A kernel compiled into a fresh cache (the registries are built, with the probed packages
+    hidden) and then loaded from it in a new interpreter (the registries are not built: numba's
+    cache would build them first), both against scipy's ``sosfilt``; a kernel compiled after a
+    cached load (not cached itself: numba builds them on its own) still finds numba's
+    implementations (``np.sum``, ``np.cumsum``)."""
+    import numpy as np
+    from scipy import signal
+
+    sos = signal.butter(4, 0.1, output="sos")
+    x = np.random.default_rng(3).standard_normal((500, 1))
+    np.save(tmp_path / "sos.npy", sos)
+    np.save(tmp_path / "x.npy", x)
+    ref = signal.sosfilt(sos, x[:, 0])
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+
+    def child(after=""):
+        code = _KERNEL.format(after=after)
+        out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                             text=True, timeout=300,
+                             env=dict(os.environ, PYTHONPATH=str(ROOT), **env))
+        assert out.returncode == 0, out.stderr
+        np.testing.assert_allclose(np.load(tmp_path / "y.npy")[:, 0], ref, rtol=1e-12,
+                                   atol=1e-15)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    cold = child()
+    assert cold["registries"] and cold["arraymath"], cold  # a miss: numba compiled it
+    assert cold["probed"] == [], cold  # the registries were built with the probes hidden
+    warm = child()
+    assert not warm["registries"] and not warm["arraymath"], warm  # loaded, nothing built
+    later = child(_COMPILE_AFTER)
+    assert later["total"] == 12.0 and later["arraymath_after"], later
