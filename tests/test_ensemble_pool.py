@@ -24,14 +24,45 @@ def test_bad_pool(air):
 
 
 def test_forked_map_order_and_errors():
+    import os
+
     from vmeter.instrument.run import _forked_map
 
     assert _forked_map(lambda x: x * x, list(range(7)), 3) == [x * x for x in range(7)]
+    assert _forked_map(lambda x: x, [], 2) == []
 
     def boom(x):
-        if x == 3:  # a share of a child (this process takes 0, 2, 4)
+        if x == 3:
             raise ValueError("seed 3")
         return x
 
-    with pytest.raises(RuntimeError, match="seed 3"):
-        _forked_map(boom, [0, 1, 2, 3, 4], 2)
+    for _ in range(3):  # whichever worker takes item 3, its own exception comes out
+        with pytest.raises(ValueError, match="seed 3"):
+            _forked_map(boom, [0, 1, 2, 3, 4], 2)
+
+    def die(x):
+        if x == 1 and os.getpid() != parent:
+            os._exit(3)  # a child killed mid-run
+        return x
+
+    parent = os.getpid()
+    try:
+        r = _forked_map(die, [0, 1, 2, 3], 2)
+    except RuntimeError as exc:
+        assert "died" in str(exc)
+    else:  # this process took item 1 (the child never did)
+        assert r == [0, 1, 2, 3]
+
+
+def test_forked_workers_are_reaped():
+    """A child's exit is not waited for in the map; it is reaped later (no zombie stays)."""
+    from pathlib import Path
+
+    from vmeter.instrument.run import _UNREAPED, _forked_map, _reap
+
+    for _ in range(3):
+        assert _forked_map(lambda x: x, list(range(4)), 3) == [0, 1, 2, 3]
+    pids = list(_UNREAPED)
+    _reap(block=True)
+    assert _UNREAPED == []
+    assert not [p for p in pids if Path(f"/proc/{p}").exists()]

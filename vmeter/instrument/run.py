@@ -420,54 +420,109 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: Forked workers that had not exited when their results came in; reaped later.
+_UNREAPED: list[int] = []
+
+
+def _reap(block: bool = False) -> None:
+    """Collect the exit status of earlier forked workers (without waiting unless ``block``)."""
+    for pid in list(_UNREAPED):
+        try:
+            done, _ = os.waitpid(pid, 0 if block else os.WNOHANG)
+        except ChildProcessError:
+            done = pid
+        if done:
+            _UNREAPED.remove(pid)
+
+
 def _forked_map(fn, items, n_workers: int) -> list:
-    """``[fn(x) for x in items]`` on ``n_workers`` cores: this process takes every
-    ``n_workers``-th item and ``n_workers − 1`` forked children the others (static shares: the
-    items are runs of one length).  The children inherit ``fn``, the model and the loaded
-    kernels (nothing is pickled but the results); a pool would cost ~40 ms more per ensemble
-    (its processes, queues and management thread)."""
+    """``[fn(x) for x in items]`` on ``n_workers`` cores: this process and ``n_workers − 1``
+    children forked from it (:func:`os.fork`) take the items one at a time from a shared
+    counter, so a worker slowed by the machine (a 2-core VM loses 5-15 % of a core to its
+    host, unevenly) leaves more items to the others.  The children inherit ``fn``, the model
+    and the loaded kernels; nothing is pickled but the results, sent back once per child
+    through a pipe.  A child's exit (unmapping its copy of this process) is not waited for:
+    it is reaped later.  An exception in any worker is raised here (the first one; the
+    workers take no more items after it).  Cheaper than :mod:`multiprocessing`'s processes (an empty map of 4
+    items on 2 workers: ~19 → ~9 ms here) and far cheaper than a pool (~40 ms more)."""
     import multiprocessing
     import pickle
 
-    ctx = multiprocessing.get_context("fork")
-    shares = [list(range(w, len(items), n_workers)) for w in range(n_workers)]
+    _reap()
+    n = len(items)
+    nxt = multiprocessing.get_context("fork").Value("q", 0)  # shared memory and a lock
 
-    def child(conn, idx):
-        try:
-            conn.send_bytes(pickle.dumps(("ok", [fn(items[i]) for i in idx])))
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
-            conn.send_bytes(pickle.dumps(("error", f"{type(exc).__name__}: {exc}")))
-        finally:
-            conn.close()
-
-    procs = []
-    try:
-        for idx in shares[1:]:
-            r, w = ctx.Pipe(duplex=False)
-            p = ctx.Process(target=child, args=(w, idx), daemon=True)
-            p.start()
-            w.close()
-            procs.append((p, r, idx))
-        out = [None] * len(items)
-        for i in shares[0]:
-            out[i] = fn(items[i])
-        for _, r, idx in procs:
+    def work() -> list:
+        done = []
+        while True:
+            with nxt.get_lock():
+                i = nxt.value
+                nxt.value = i + 1
+            if i >= n:
+                return done
             try:
-                status, res = pickle.loads(r.recv_bytes())
-            except EOFError:
-                raise RuntimeError("an ensemble worker process died") from None
+                done.append((i, fn(items[i])))
+            except BaseException:
+                with nxt.get_lock():
+                    nxt.value = n  # the others take no more
+                raise
+
+    children = []  # (pid, read end of its pipe)
+    try:
+        for _ in range(n_workers - 1):
+            r, w = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # the child: work, send, leave without any of the parent's exit code
+                code = 1
+                try:
+                    os.close(r)
+                    try:
+                        payload = pickle.dumps(("ok", work()))
+                    except BaseException as exc:  # noqa: BLE001 - raised in the parent
+                        try:
+                            payload = pickle.dumps(("error", exc))
+                        except Exception:  # noqa: BLE001 - an exception that does not pickle
+                            payload = pickle.dumps(("error", RuntimeError(
+                                f"an ensemble worker failed: {type(exc).__name__}: {exc}")))
+                    with os.fdopen(w, "wb") as f:
+                        f.write(payload)
+                    code = 0
+                finally:
+                    os._exit(code)
+            os.close(w)
+            children.append((pid, r))
+        out = [None] * n
+        for i, v in work():
+            out[i] = v
+        error = None
+        for pid, r in children:
+            with os.fdopen(r, "rb") as f:
+                data = f.read()
+            children = [c for c in children if c[0] != pid]
+            _UNREAPED.append(pid)
+            if not data:
+                error = error or RuntimeError("an ensemble worker process died")
+                continue
+            status, res = pickle.loads(data)
             if status != "ok":
-                raise RuntimeError(f"an ensemble worker failed: {res}")
-            for i, v in zip(idx, res):
+                error = error or res
+                continue
+            for i, v in res:
                 out[i] = v
+        if error is not None:
+            raise error
+        _reap()
         return out
-    finally:
-        for p, r, _ in procs:
-            r.close()
-            p.join(timeout=5)
-            if p.is_alive():
-                p.kill()
-                p.join()
+    finally:  # an error or an interrupt here: the children still working are stopped
+        for pid, r in children:
+            os.close(r)
+            try:
+                os.kill(pid, 9)
+            except ProcessLookupError:
+                pass
+            _UNREAPED.append(pid)
+        if children:
+            _reap(block=True)
 
 
 def _can_fork() -> bool:
