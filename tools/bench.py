@@ -300,16 +300,18 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     q = args.quick
     rep = 3 if q else 5
-    from bench_host import host_probe_ns
+    from bench_host import cpu_ticks, host_probe_ns, steal_fraction
 
     res: dict = {"machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0],
                              "repeats": rep, "load_avg_1min_per_step": {},
-                             "host_probe_ns_per_step": {}}}
+                             "host_probe_ns_per_step": {}, "steal_fraction_per_step": {}}}
 
     def step(name, fn):
         print(f"[bench] {name} ...", file=sys.stderr, flush=True)
         t = time.perf_counter()
+        ticks = cpu_ticks()
         res.update(fn())
+        res["machine"]["steal_fraction_per_step"][name] = steal_fraction(ticks, cpu_ticks())
         res["machine"]["load_avg_1min_per_step"][name] = os.getloadavg()[0]
         res["machine"]["host_probe_ns_per_step"][name] = host_probe_ns()
         print(f"[bench] {name} done in {time.perf_counter() - t:.1f} s", file=sys.stderr)
@@ -407,6 +409,10 @@ def _print_table(res: dict) -> None:
     if probes:
         print("host probe after each step, ns/step: "
               + ", ".join(f"{k} {v:.1f}" for k, v in probes.items()))
+    steal = m.get("steal_fraction_per_step", {})
+    if steal:
+        print("CPU time stolen by the hypervisor during each step: "
+              + ", ".join(f"{k} {100 * v:.1f} %" for k, v in steal.items()))
 
 
 if __name__ == "__main__":

@@ -53,3 +53,23 @@ def host_probe_ns() -> float:
     t = time.thread_time()
     _recursions(*_ARGS)
     return (time.thread_time() - t) / _STEPS * 1e9
+
+
+def cpu_ticks() -> tuple[int, int]:
+    """All CPUs' ticks so far from ``/proc/stat``: (steal, total); (0, 0) where it is not.
+
+    Steal is time the hypervisor gave this VM's virtual CPUs to someone else while they had
+    work: a step's share of it (:func:`steal_fraction`) is time its runs did not get."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    # user nice system idle iowait irq softirq steal (guest counted in user)
+    return (v[7] if len(v) > 7 else 0), sum(v[:8])
+
+
+def steal_fraction(before: tuple[int, int], after: tuple[int, int]) -> float:
+    """Share of all CPU time between two :func:`cpu_ticks` readings that was stolen."""
+    total = after[1] - before[1]
+    return (after[0] - before[0]) / total if total > 0 else 0.0
