@@ -14,7 +14,8 @@ Two costs of a warm ``vmeter run`` on a 2-core machine are numba's, not the kern
 - numba's cache builds the registries (~40 modules of implementations) before it looks a
   kernel up, though a kernel loaded from the cache needs only numba's runtime.  A kernel made
   by :func:`njit` here looks itself up first and builds them only on a miss (0.85 → 0.70 s,
-  medians of 12 interleaved; "Performance, round 7").
+  medians of 12 interleaved; "Performance, round 7").  And numba's ``typeof`` of an array
+  imports numpy.ma to rule out a masked array; a plain ndarray is typed here without it.
 
 What that means:
 
@@ -72,6 +73,39 @@ def _import_numba():
 
 
 numba, _ours = _import_numba()
+
+
+def _typeof_plain_ndarray():
+    """numba's ``typeof`` of an ndarray, without importing numpy.ma for a plain ndarray.
+
+    numba's own asks ``isinstance(val, np.ma.MaskedArray)`` first, and numpy imports
+    ``numpy.ma`` on that first access (~20 ms of a warm start here).  An array of exact type
+    ``np.ndarray`` is no MaskedArray: it is typed here as numba types it; anything else goes to
+    numba's function.  ``tests/test_jit.py`` compares the two on many arrays.
+    """
+    import numpy as np
+    from numba.core import errors, types
+    from numba.core.typing.typeof import typeof_impl
+    from numba.np import numpy_support
+
+    numbas = typeof_impl.dispatch(np.ndarray)
+
+    def typeof_ndarray(val, c):
+        if type(val) is not np.ndarray:
+            return numbas(val, c)
+        try:
+            dtype = numpy_support.from_dtype(val.dtype)
+        except errors.NumbaNotImplementedError:
+            raise errors.NumbaValueError(f"Unsupported array dtype: {val.dtype}") from None
+        layout = numpy_support.map_layout(val)
+        return types.Array(dtype, val.ndim, layout, readonly=not val.flags.writeable)
+
+    typeof_impl.register(np.ndarray)(typeof_ndarray)
+    return numbas
+
+
+#: numba's own ``typeof`` of an ndarray (replaced by :func:`_typeof_plain_ndarray`'s).
+_numba_typeof_ndarray = _typeof_plain_ndarray() if _ours else None
 
 
 class _Registries:

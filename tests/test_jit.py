@@ -156,3 +156,50 @@ def test_cached_kernel_runs_without_registries_and_a_miss_builds_them(tmp_path):
     assert not warm["registries"] and not warm["arraymath"], warm  # loaded, nothing built
     later = child(_COMPILE_AFTER)
     assert later["total"] == 12.0 and later["arraymath_after"], later
+
+
+_TYPEOF = """
+import json
+import numpy as np
+import dsp.jit
+from numba.core.typing.typeof import Purpose, typeof
+
+numbas = dsp.jit._numba_typeof_ndarray
+ctx = type("C", (), {"purpose": Purpose.argument})()
+ro = np.arange(6.0)
+ro.flags.writeable = False
+base = np.arange(24.0).reshape(4, 6)
+arrays = [np.zeros(3), np.zeros((3, 4), order="F"), base[:, ::2], base[::2], base.T,
+          np.array(3.0), ro, np.zeros(5, np.int32), np.zeros(2, np.complex128),
+          np.zeros(4, bool), np.zeros(3, np.uint8), np.zeros((2, 0)),
+          np.zeros(2, [("a", "<f8"), ("b", "<i4")]), np.arange(3).astype(">f8"),
+          np.zeros(2, object)]
+
+
+def outcome(f, a):
+    try:
+        return repr(f(a))
+    except Exception as exc:
+        return type(exc).__name__
+
+
+ma_before = "numpy.ma" in __import__("sys").modules
+ours = [outcome(lambda a: typeof(a, Purpose.argument), a) for a in arrays]
+ma_after_plain = "numpy.ma" in __import__("sys").modules
+theirs = [outcome(lambda a: numbas(a, ctx), a) for a in arrays]
+masked = outcome(lambda a: typeof(a, Purpose.argument), np.ma.masked_array([1.0, 2.0]))
+print(json.dumps({"ours": ours, "theirs": theirs, "masked": masked, "ma_before": ma_before,
+                  "ma_after_plain": ma_after_plain}))
+"""
+
+
+def test_typeof_of_plain_arrays_as_numbas(tmp_path):
+    """In a fresh interpreter: the typeof that skips numpy.ma gives numba's own type (or the
+    same error) for every kind of array, without importing numpy.ma, and a masked array is
+    still refused as numba refuses it."""
+    r = _python(_TYPEOF, tmp_path)
+    assert r["ours"] == r["theirs"], r
+    assert r["ours"][1].startswith("Array(float64, 2, 'F', False"), r  # Fortran order
+    assert r["ours"][6].startswith("Array(float64, 1, 'C', True"), r  # read-only
+    assert not r["ma_before"] and not r["ma_after_plain"], r
+    assert r["masked"] == "NumbaTypeError", r
