@@ -78,3 +78,49 @@ def test_pause_is_a_no_op_when_collection_is_off():
         gc.enable()
     _startup.end_pause()  # nothing paused: nothing happens
     assert gc.isenabled()
+
+
+# The script's end (vmeter._startup.leave): exit handlers and flushed output, no teardown.  The
+# witness is a file written and never flushed: only the interpreter's teardown writes it out.
+_LEAVE = """
+import atexit, sys, threading, time
+witness = open(sys.argv.pop(1), "w")
+witness.write("torn down")
+atexit.register(lambda: print("handler ran"))
+if "--thread" in sys.argv:
+    sys.argv.remove("--thread")
+    threading.Thread(target=lambda: (time.sleep(3), print("thread done"))).start()
+from vmeter.cli import entry
+sys.argv = ["vmeter"] + sys.argv[1:]
+entry()
+"""
+
+
+def _leave(tmp_path, *args):
+    w = tmp_path / "witness.txt"
+    r = subprocess.run([sys.executable, "-c", _LEAVE, str(w), *args], capture_output=True,
+                       text=True, timeout=300)
+    return r, w.read_text()
+
+
+def test_the_script_leaves_without_teardown_after_exit_handlers(tmp_path):
+    r, witness = _leave(tmp_path, "run", "--duration", "0.3", "--no-record", "--json")
+    assert r.returncode == 0, r.stderr
+    body, _, tail = r.stdout.rpartition("}")
+    assert json.loads(body + "}")["duration_s"] == 0.3  # all of it, flushed
+    assert tail.strip() == "handler ran"  # atexit ran
+    assert witness == ""  # no teardown
+
+
+def test_the_script_keeps_exit_codes(tmp_path):
+    r, witness = _leave(tmp_path, "run", "--duration", "-1", "--no-record")  # main returns 2
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stdout.strip() == "handler ran" and witness == ""
+    r, witness = _leave(tmp_path, "run", "--no-such-option")  # argparse's SystemExit(2)
+    assert r.returncode == 2 and witness == "torn down"  # Python's own exit
+
+
+def test_the_script_exits_as_usual_while_a_thread_runs(tmp_path):
+    r, witness = _leave(tmp_path, "--thread", "run", "--duration", "0.3", "--no-record")
+    assert r.returncode == 0, r.stderr
+    assert "thread done" in r.stdout and witness == "torn down"  # waited for, as Python does

@@ -14,11 +14,16 @@ chunk, when numba has loaded its cached kernels; every other command ends it bef
 Nothing here changes a result: garbage collection only decides when unreachable reference
 cycles are freed.  Outside a paused process (tests, notebooks, library use) both functions do
 nothing.
+
+The end of such a process is :func:`leave`: Python's own exit frees every object of every
+module one at a time (numpy's, numba's, LLVM's: 30-40 ms of a warm ``vmeter run --duration 1``
+here), work the operating system does at once when the process ends.
 """
 
 from __future__ import annotations
 
 import gc
+import sys
 
 _paused = False
 
@@ -44,3 +49,30 @@ def end_pause() -> None:
 def is_paused() -> bool:
     """Whether the start-up pause is on."""
     return _paused
+
+
+def leave(rc) -> None:
+    """End a process the command line owns with exit code ``rc``, without the interpreter's
+    teardown when nothing else runs.
+
+    With no other thread alive, the exit handlers run (:mod:`atexit`: logging's, Rerun's
+    flush, multiprocessing's), stdout and stderr are flushed and the process ends
+    (:func:`os._exit`); if flushing fails (a closed pipe) the code is 120, as Python's own exit
+    gives.  With another thread alive (the interpreter would wait for it), or an ``rc`` that is
+    not an int, it is :func:`sys.exit`.
+    """
+    import atexit
+    import os
+    import threading
+
+    rc = 0 if rc is None else rc
+    run_exitfuncs = getattr(atexit, "_run_exitfuncs", None)
+    if not isinstance(rc, int) or threading.active_count() > 1 or run_exitfuncs is None:
+        sys.exit(rc)
+    run_exitfuncs()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        os._exit(120)
+    os._exit(rc)

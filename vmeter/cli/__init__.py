@@ -8,7 +8,8 @@ When :func:`main` owns the process (the ``vmeter`` script, ``python -m vmeter.cl
 without ``argv``) it pauses the cyclic garbage collector while the process starts up
 (:mod:`vmeter._startup`): a handler whose parser sets ``ends_startup_pause=True`` ends the pause
 itself once its work has started (``vmeter run``: after the first chunk, when numba has loaded
-its kernels); for every other command it ends before the handler runs.
+its kernels); for every other command it ends before the handler runs.  The script ends the
+process with :func:`vmeter._startup.leave` (:func:`entry`): no interpreter teardown.
 """
 
 from __future__ import annotations
@@ -72,6 +73,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         if register is not None:
             register(sub)
     return parser
+
+
+def entry() -> None:
+    """The ``vmeter`` script and ``python -m vmeter.cli``: :func:`main`, then the process ends
+    (:func:`vmeter._startup.leave`)."""
+    _startup.leave(main())
 
 
 def main(argv=None) -> int:

@@ -1,5 +1,3 @@
-import sys
+from vmeter.cli import entry
 
-from vmeter.cli import main
-
-sys.exit(main())
+entry()
