@@ -303,7 +303,7 @@ def main(argv=None) -> int:
     from bench_host import cpu_ticks, host_probe_ns, steal_fraction
 
     res: dict = {"machine": {"cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0],
-                             "repeats": rep, "load_avg_1min_per_step": {},
+                             "repeats": rep, "repeats_meter_and_ensemble": 2 * rep + 1, "load_avg_1min_per_step": {},
                              "host_probe_ns_per_step": {}, "steal_fraction_per_step": {}}}
 
     def step(name, fn):
@@ -326,8 +326,9 @@ def main(argv=None) -> int:
                            for k, v in bench_demod(20.0 if q else 60.0, repeats=rep).items()})
     for suffix in ("", "_min", "_max"):
         res["demod_speedup_vs_sosfilt" + suffix] = res.get("demod_speedup" + suffix)
-    step("meter", lambda: bench_meter(10.0 if q else 60.0, rep))
-    step("ensemble", lambda: bench_ensemble(20.0 if q else 120.0, 4, rep))
+    # the two shortest and noisiest comparisons (a few seconds each): more rounds
+    step("meter", lambda: bench_meter(10.0 if q else 60.0, 2 * rep + 1))
+    step("ensemble", lambda: bench_ensemble(20.0 if q else 120.0, 4, 2 * rep + 1))
     from bench_compensation import bench_compensation
 
     step("compensation", lambda: bench_compensation(5.0 if q else 20.0, rep))
