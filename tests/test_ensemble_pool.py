@@ -66,3 +66,27 @@ def test_forked_workers_are_reaped():
     _reap(block=True)
     assert _UNREAPED == []
     assert not [p for p in pids if Path(f"/proc/{p}").exists()]
+
+
+def test_forked_workers_output_is_flushed():
+    """What a worker prints reaches the pipe, whichever process ran it (stdout to a pipe is
+    block-buffered: a child must flush before it leaves)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os, time\n"
+            "from vmeter.instrument.run import _forked_map\n"
+            "def say(x):\n"
+            "    time.sleep(0.05)  # slow enough for both workers to take items\n"
+            "    print(f'item {x}', end='; ')\n"
+            "    return os.getpid()\n"
+            "pids = _forked_map(say, list(range(6)), 2)\n"
+            "print(f'workers {len(set(pids))}', end='; ')\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env=env)
+    assert r.returncode == 0, r.stderr
+    said = r.stdout.split("; ")[:-1]
+    assert said[-1] == "workers 2", said
+    assert sorted(said[:-1]) == [f"item {x}" for x in range(6)]

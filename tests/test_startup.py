@@ -3,6 +3,7 @@ owns pauses it, ``vmeter run`` ends it after its first chunk, and it changes no 
 
 import gc
 import json
+import os
 import subprocess
 import sys
 
@@ -98,8 +99,9 @@ entry()
 
 def _leave(tmp_path, *args):
     w = tmp_path / "witness.txt"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # block-buffered
     r = subprocess.run([sys.executable, "-c", _LEAVE, str(w), *args], capture_output=True,
-                       text=True, timeout=300)
+                       text=True, timeout=300, env=env)
     return r, w.read_text()
 
 

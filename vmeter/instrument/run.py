@@ -488,6 +488,11 @@ def _forked_map(fn, items, n_workers: int) -> list:
                         f.write(payload)
                     code = 0
                 finally:
+                    for stream in (sys.stdout, sys.stderr):  # what fn printed, as a
+                        try:  # multiprocessing child would
+                            stream.flush()
+                        except Exception:  # noqa: BLE001, S110 - leaving anyway
+                            pass
                     os._exit(code)
             os.close(w)
             children.append((pid, r))
