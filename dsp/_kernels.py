@@ -208,9 +208,15 @@ def _dots5(u0, u1, u2, u3, u4, v, n):
 _DEMOD_BLOCK = 2048
 
 
+def demod_buffer_len(decimation: int) -> int:
+    """Length of the rows of :func:`demod_chunk`'s ``buf``: whole output groups of about
+    ``_DEMOD_BLOCK`` samples, +8 so that its rows are not 4 KiB apart."""
+    return max(1, _DEMOD_BLOCK // decimation) * decimation + 8
+
+
 @njit(cache=True, nogil=True)
-def demod_chunk(a, b, theta, hy, G, CA, AD, x, pend, count, out_a, out_b, out_dphi,
-                amp_floor2=0.0):
+def demod_chunk(a, b, theta, hy, G, CA, AD, x, pend, count, out_a, out_b, out_dphi, buf, xn,
+                y, amp_floor2=0.0):
     """Fused I/Q mix + low-pass (4 real channels) + decimation + Eq 11.
 
     Mixing: ``X = 2·x·e^{-iθ}`` so that ``A·cos(θ + φ)`` becomes ``A·e^{iφ}`` after the low-pass.
@@ -224,7 +230,9 @@ def demod_chunk(a, b, theta, hy, G, CA, AD, x, pend, count, out_a, out_b, out_dp
     has not built up yet) the division uses the floor instead of |A|², so Δφ stays bounded.
 
     Internally the chunk is mixed a block of whole groups at a time (mix, then the groups'
-    dot products), which keeps both loops tight.
+    dot products), which keeps both loops tight.  ``buf`` (4, :func:`demod_buffer_len`),
+    ``xn`` (n_state,) and ``y`` (4,) are scratch space, given by the caller (a kernel that
+    allocates makes numba import its array module, ~27 ms, when the cached kernel loads).
 
     Returns
     -------
@@ -234,9 +242,6 @@ def demod_chunk(a, b, theta, hy, G, CA, AD, x, pend, count, out_a, out_b, out_dp
     n = a.shape[0]
     D = hy.shape[0]
     groups = max(1, _DEMOD_BLOCK // D)
-    buf = np.empty((4, groups * D + 8))  # +8: rows not 4 KiB apart
-    xn = np.empty(AD.shape[0])
-    y = np.empty(4)
     c = count[0]
     for ch in range(4):
         for i in range(c):

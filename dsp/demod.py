@@ -95,6 +95,9 @@ class PhaseDemodulator:
         n_state = self._blocks[3].shape[0]
         self._x = np.zeros((4, n_state))
         self._pend = np.zeros((4, self.decimation))
+        # the kernel's scratch space (its contents do not carry over from one chunk to the next)
+        self._scratch = (_aligned_empty((4, _kernels.demod_buffer_len(self.decimation))),
+                         _aligned_empty((n_state,)), _aligned_empty((4,)))
         self._count = np.zeros(1, dtype=np.int64)
         self.n_in = 0
 
@@ -135,10 +138,23 @@ class PhaseDemodulator:
         out_b = np.empty(m, np.complex128)
         out_d = np.empty(m)
         got = _kernels.demod_chunk(a, b, theta, *self._blocks, self._x, self._pend, self._count,
-                                   out_a, out_b, out_d, self.amp_floor * self.amp_floor)
+                                   out_a, out_b, out_d, *self._scratch,
+                                   self.amp_floor * self.amp_floor)
         assert got == m
         self.n_in += a.shape[0]
         return DemodResult(out_a, out_b, out_d)
+
+
+def _aligned_empty(shape, align: int = 64) -> np.ndarray:
+    """``np.empty(shape)`` whose data starts on an ``align``-byte boundary (numpy gives 16).
+
+    The kernel's scratch buffers were once allocated inside it, 64-byte aligned; given from
+    here at numpy's alignment the demodulation ran 2.5-5 % slower (its vector loads cross cache
+    lines), aligned as fast as before (in-process, 15 interleaved)."""
+    n = int(np.prod(shape))
+    raw = np.empty(n + align // 8)
+    off = (-raw.ctypes.data % align) // 8
+    return raw[off:off + n].reshape(shape)
 
 
 def sos_state_space(sos) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

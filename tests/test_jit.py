@@ -203,3 +203,47 @@ def test_typeof_of_plain_arrays_as_numbas(tmp_path):
     assert r["ours"][6].startswith("Array(float64, 1, 'C', True"), r  # read-only
     assert not r["ma_before"] and not r["ma_after_plain"], r
     assert r["masked"] == "NumbaTypeError", r
+
+
+_NO_ARRAY_MODULE = """
+import json, sys
+from vmeter.cli import main
+sys.argv = ["vmeter", "run", "--duration", "0.5", "--no-record", "--psd", sys.argv[1]]
+rc = main()
+print(json.dumps({"rc": rc, "arrayobj": "numba.np.arrayobj" in sys.modules}))
+"""
+
+
+def test_a_warm_run_loads_no_kernel_that_allocates(tmp_path):
+    """The kernels of a plain and a shaken run make no array (nor reshape or view one), so
+    loading them from the cache does not import numba's array module (~27 ms of a start)."""
+    psd = tmp_path / "flat.csv"
+    psd.write_text("frequency_hz,psd\n10,1e-3\n500,1e-3\n")
+    for _ in range(2):  # the first run may compile; the second loads from the cache
+        out = subprocess.run([sys.executable, "-c", _NO_ARRAY_MODULE, str(psd)], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=300,
+                             env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r == {"rc": 0, "arrayobj": False}, r
+
+
+def test_scan_casing_against_numpy():
+    """The bit-level scan against numpy's isfinite / != 0 (signed zeros, subnormals, ±Inf,
+    NaN, one column or several moving)."""
+    import numpy as np
+
+    from vmeter.instrument._kernels import scan_casing
+
+    rng = np.random.default_rng(5)
+    specials = np.array([0.0, -0.0, 5e-324, -5e-324, 1e-300, np.inf, -np.inf, np.nan, 1.0])
+    for trial in range(300):
+        n = int(rng.integers(1, 40))
+        a = np.zeros((n, 6))
+        for j in rng.choice(6, size=int(rng.integers(0, 7)), replace=False):
+            k = rng.integers(0, n, size=int(rng.integers(1, n + 1)))
+            a[k, j] = rng.choice(specials[:5] if trial % 3 else specials, size=k.size)
+        finite, axes = scan_casing(a)
+        assert finite == bool(np.isfinite(a).all())
+        if finite:
+            np.testing.assert_array_equal(axes, np.flatnonzero((a != 0).any(axis=0)))

@@ -94,7 +94,10 @@ class MeterPlant(NamedTuple):
     yact_im: np.ndarray
     ycor_re: np.ndarray  # (n,) output row of y_cor
     ycor_im: np.ndarray
-    cas_re: np.ndarray  # (n_axes, n) input rows of the casing axes that move in this chunk
+    # (max(n_axes, 1), n) input rows of the casing axes that move in this chunk; one zero row
+    # when none does (the kernel allocates nothing: numba would import its array module, ~27 ms,
+    # when the cached kernel loads)
+    cas_re: np.ndarray
     cas_im: np.ndarray
     z_re: np.ndarray  # (n_modes, n) modal displacements
     z_im: np.ndarray
@@ -305,9 +308,8 @@ def meter_chunk(p, xr, xi, a0, noise, sensor, st, prm, out):
     n_ax = a0.shape[1]
     lr, li, gr, gi = p.lam_re, p.lam_im, p.act_re, p.act_im
     car, cai, ccr, cci = p.yact_re, p.yact_im, p.ycor_re, p.ycor_im
-    zero = np.zeros(n)
-    g0r = p.cas_re[0] if n_ax > 0 else zero
-    g0i = p.cas_im[0] if n_ax > 0 else zero
+    g0r = p.cas_re[0]  # a zero row when no axis moves (no allocation here: see MeterPlant)
+    g0i = p.cas_im[0]
     events = out.events
     o_s1, o_s2, o_ya, o_yc, o_m, o_th = (out.s1_m, out.s2_m, out.y_act_m, out.y_cor_m,
                                          out.m_act_nm, out.theta_rad)
@@ -487,16 +489,23 @@ def all_finite(x):
 _EXP_MASK = np.uint64(0x7FF0000000000000)
 
 
-@njit(cache=True, nogil=True)
-def scan_casing(x):
+def scan_casing(x) -> tuple[bool, np.ndarray]:
     """One pass over a C-contiguous casing chunk (n, 6): (all finite?, indices of the columns
-    that move).
+    that move)."""
+    finite, moving = _scan_casing(x.reshape(-1).view(np.uint64), x.shape[0])
+    return bool(finite), np.flatnonzero(np.array(moving))
+
+
+@njit(cache=True, nogil=True)
+def _scan_casing(u, n):
+    """:func:`scan_casing`'s pass over the chunk's n·6 values as bits ``u`` (uint64): (all
+    finite?, a flag per column: does it move?).
 
     On the bits, so that it vectorises: a float is NaN or ±Inf exactly when its exponent bits
-    are all ones, and non-zero (either sign) when any bit but the sign bit is set.
+    are all ones, and non-zero (either sign) when any bit but the sign bit is set.  It makes
+    no array, nor reshapes or views one (numba would import its array module, ~27 ms, when the
+    cached kernel loads).
     """
-    n = x.shape[0]
-    u = x.reshape(-1).view(np.uint64)
     e = _EXP_MASK
     one = np.uint64(1)
     low = e
@@ -512,8 +521,7 @@ def scan_casing(x):
         b3 |= u3 << one
         b4 |= u4 << one
         b5 |= u5 << one
-    hit = np.array([b0 != 0, b1 != 0, b2 != 0, b3 != 0, b4 != 0, b5 != 0])
-    return low != 0, np.flatnonzero(hit)
+    return low != 0, (b0 != 0, b1 != 0, b2 != 0, b3 != 0, b4 != 0, b5 != 0)
 
 
 def empty_events(n: int = 64) -> np.ndarray:

@@ -63,9 +63,12 @@ class DiscreteModal:
         g_re, g_im = p["gam"]  # rows: inputs [M_act, a0(6)]
         c_re, c_im = p["c"]  # rows: outputs [y_act, y_cor, s1, s2]
         rows = np.asarray(axes, dtype=np.int64) + 1
+        cas_re, cas_im = np.ascontiguousarray(g_re[rows]), np.ascontiguousarray(g_im[rows])
+        if not len(axes):  # no moving axis: one zero row (see MeterPlant)
+            cas_re, cas_im = np.zeros((1, g_re.shape[1])), np.zeros((1, g_im.shape[1]))
         return _kernels.MeterPlant(
             *p["lam"], g_re[0], g_im[0], c_re[0], c_im[0], c_re[1], c_im[1],
-            np.ascontiguousarray(g_re[rows]), np.ascontiguousarray(g_im[rows]), *p["c_z"])
+            cas_re, cas_im, *p["c_z"])
 
 
 def discretise(model: ReducedModel, fs_hz: float, mass_flow_kg_s: float = 0.0) -> DiscreteModal:
