@@ -178,8 +178,9 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         Objects with ``write(block)`` (e.g. :class:`vmeter.io.Recorder`).
     chunk_s : float, optional
         Simulated time per chunk.  Default: 1 s with ``realtime`` (the pace's granularity),
-        else 2 s (each chunk costs ~0.2 ms of Python: 2 s chunks make a run ~15 % faster than
-        1 s ones; any split gives the same numbers).
+        else 4 s (a chunk has a fixed cost of a few tenths of a millisecond across the two
+        threads: 4 s chunks made 60 s runs 5-15 % faster than 2 s ones, for ~5 MB more peak
+        memory; any split gives the same numbers).
     realtime : bool
         Pace the run to the wall clock.
     progress : bool, optional
@@ -202,7 +203,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
     fs = meter.fs_hz
     n_total = int(round(duration_s * fs))
     if chunk_s is None:
-        chunk_s = 1.0 if realtime else 2.0
+        chunk_s = 1.0 if realtime else 4.0
     chunk = max(1, int(round(chunk_s * fs)))
     settle = settle_time_s(meter.design) if settle_s is None else settle_s
     changes = sorted(fluid_changes)
