@@ -241,7 +241,7 @@ def demod_chunk(a, b, theta, hy, G, CA, AD, x, pend, count, out_a, out_b, out_dp
     """
     n = a.shape[0]
     D = hy.shape[0]
-    groups = max(1, _DEMOD_BLOCK // D)
+    groups = (buf.shape[1] - 8) // D  # whole groups (demod_buffer_len)
     c = count[0]
     for ch in range(4):
         for i in range(c):

@@ -28,6 +28,7 @@ What that means:
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import sys
@@ -36,24 +37,19 @@ import sys
 PROBED = ("yaml", "cffi", "scipy.linalg")
 
 
+@contextlib.contextmanager
 def _hidden(names):
     """A context in which ``import name`` raises ImportError for each of ``names`` not loaded
     already (``sys.modules[name] = None``); afterwards they import as before."""
-    import contextlib
-
-    @contextlib.contextmanager
-    def ctx():
-        hide = [m for m in names if m not in sys.modules]
+    hide = [m for m in names if m not in sys.modules]
+    for m in hide:
+        sys.modules[m] = None
+    try:
+        yield
+    finally:
         for m in hide:
-            sys.modules[m] = None
-        try:
-            yield
-        finally:
-            for m in hide:
-                if m in sys.modules and sys.modules[m] is None:
-                    del sys.modules[m]
-
-    return ctx()
+            if m in sys.modules and sys.modules[m] is None:
+                del sys.modules[m]
 
 
 def _probed() -> list[str]:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import warnings
 
 
+@contextlib.contextmanager
 def warning_lines(command: str):
     """Context manager printing the warnings raised inside as one stderr line each.
 
@@ -14,23 +16,17 @@ def warning_lines(command: str):
     hidden) and are shown once each; the meter's "dropping modes above 0.45·fs" is left out
     (a replay or analysis rebuilds the recording's meter, which warned when it was made).
     """
-    import contextlib
-
     from vmeter.io import RecoveredRecordingWarning
 
-    @contextlib.contextmanager
-    def cm():
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", RecoveredRecordingWarning)
-            warnings.filterwarnings("ignore", category=UserWarning,
-                                    message="dropping modes above")
-            try:
-                yield
-            finally:
-                shown = set()
-                for w in caught:
-                    text = " ".join(str(w.message).split())
-                    if issubclass(w.category, RecoveredRecordingWarning) or text not in shown:
-                        shown.add(text)
-                        print(f"vmeter {command}: warning: {text}", file=sys.stderr)
-    return cm()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RecoveredRecordingWarning)
+        warnings.filterwarnings("ignore", category=UserWarning, message="dropping modes above")
+        try:
+            yield
+        finally:
+            shown = set()
+            for w in caught:
+                text = " ".join(str(w.message).split())
+                if issubclass(w.category, RecoveredRecordingWarning) or text not in shown:
+                    shown.add(text)
+                    print(f"vmeter {command}: warning: {text}", file=sys.stderr)

@@ -501,10 +501,11 @@ def _forked_map(fn, items, n_workers: int) -> list:
         for i, v in work():
             out[i] = v
         error = None
-        for pid, r in children:
+        while children:  # a child still on the list when something fails is stopped below
+            pid, r = children[0]
             with os.fdopen(r, "rb") as f:
                 data = f.read()
-            children = [c for c in children if c[0] != pid]
+            children.pop(0)
             _UNREAPED.append(pid)
             if not data:
                 error = error or RuntimeError("an ensemble worker process died")
@@ -521,7 +522,10 @@ def _forked_map(fn, items, n_workers: int) -> list:
         return out
     finally:  # an error or an interrupt here: the children still working are stopped
         for pid, r in children:
-            os.close(r)
+            try:  # (closed already if reading it was interrupted)
+                os.close(r)
+            except OSError:
+                pass
             try:
                 os.kill(pid, 9)
             except ProcessLookupError:
