@@ -106,9 +106,14 @@ sos = np.load("sos.npy"); x = np.load("x.npy")
 zi = np.zeros((1, sos.shape[0], 2)); y = np.empty_like(x)
 sosfilt_chunk(sos, zi, x, y)
 np.save("y.npy", y)
+from numba.core import entrypoints
+from numba.core.runtime import rtsys
 out = {{"registries": dsp.jit._Registries.built,
         "arraymath": "numba.np.arraymath" in sys.modules,
-        "probed": [m for m in dsp.jit.PROBED if m in sys.modules]}}
+        "probed": [m for m in dsp.jit.PROBED if m in sys.modules],
+        "runtime_compiled": rtsys._init,
+        "entry_points": entrypoints._already_initialized,
+        "metadata_lazy": type(sys.modules["importlib.metadata"]).__name__ == "_LazyModule"}}
 {after}
 print(json.dumps(out))
 """
@@ -120,6 +125,10 @@ def total(a):
     return np.sum(a) + np.cumsum(a)[-1]
 out["total"] = float(total(np.arange(4.0)))
 out["arraymath_after"] = "numba.np.arraymath" in sys.modules
+out["runtime_compiled_after"] = rtsys._init
+out["entry_points_after"] = entrypoints._already_initialized
+import importlib.metadata
+out["numpy_version"] = importlib.metadata.version("numpy") == np.__version__
 """
 
 
@@ -152,10 +161,92 @@ def test_cached_kernel_runs_without_registries_and_a_miss_builds_them(tmp_path):
     cold = child()
     assert cold["registries"] and cold["arraymath"], cold  # a miss: numba compiled it
     assert cold["probed"] == [], cold  # the registries were built with the probes hidden
+    assert cold["runtime_compiled"] and cold["entry_points"], cold  # numba's own start
     warm = child()
     assert not warm["registries"] and not warm["arraymath"], warm  # loaded, nothing built
+    # nor the runtime's library compiled, nor the extensions scanned, nor their metadata read
+    assert not warm["runtime_compiled"] and not warm["entry_points"], warm
+    assert warm["metadata_lazy"], warm
     later = child(_COMPILE_AFTER)
     assert later["total"] == 12.0 and later["arraymath_after"], later
+    assert later["runtime_compiled_after"] and later["entry_points_after"], later
+    assert later["numpy_version"], later  # the lazy importlib.metadata works when used
+
+
+def _undefined_symbols(elf: bytes) -> set[str]:
+    """Names an ELF64 little-endian relocatable object uses but does not define (its symbol
+    table's entries in no section), read with :mod:`struct` alone."""
+    import struct
+
+    assert elf[:4] == b"\x7fELF" and elf[4] == 2 and elf[5] == 1, "not ELF64 LE"
+    shoff, = struct.unpack_from("<Q", elf, 0x28)
+    shentsize, shnum = struct.unpack_from("<HH", elf, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", elf, shoff + i * shentsize)
+                for i in range(shnum)]
+    names = set()
+    for _, sh_type, _, _, off, size, link, _, _, entsize in sections:
+        if sh_type != 2:  # SHT_SYMTAB
+            continue
+        str_off = sections[link][4]
+        for k in range(off, off + size, entsize):
+            st_name, _, _, st_shndx, _, _ = struct.unpack_from("<IBBHQQ", elf, k)
+            if st_shndx == 0 and st_name:
+                end = elf.index(b"\0", str_off + st_name)
+                names.add(elf[str_off + st_name:end].decode())
+    return names
+
+
+def test_kernels_of_a_run_need_only_the_runtimes_c_functions():
+    """A cached kernel is loaded without numba's runtime library compiled (``dsp.jit._Runtime``).
+    So no kernel of a run may use a function that library defines; every name a kernel's
+    object code leaves undefined must resolve from the C functions, Python and libm."""
+    import llvmlite.binding as ll
+    import numpy as np
+    from numba.core.registry import CPUDispatcher, cpu_target
+    from numba.core.runtime import nrtdynmod
+
+    from dsp import generators
+    from vmeter import analysis
+    from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
+    from vmeter.instrument.run import PsdCasing
+    from vmeter.model import default_design
+
+    d = default_design()
+    meter = VirtualMeter(d, MeterConfig(seed=1))
+    f, p = analysis.flat_psd(0.1)
+    run_meter(meter, 2.0, flow_kg_s=1e-4, casing=PsdCasing(f, p, meter.fs_hz, seed=1),
+              progress=False)
+    generators.NormalStream(3).take(10)
+    ir_mod, _ = nrtdynmod.create_nrt_module(cpu_target.target_context)
+    runtime_library = {fn.name for fn in ir_mod.functions if not fn.is_declaration}
+    assert {"NRT_incref", "NRT_decref", "NRT_MemInfo_data_fast"} <= runtime_library
+    import dsp._kernels
+    import vmeter.instrument._kernels
+
+    checked = 0
+    seen = set()
+    for mod in (dsp._kernels, vmeter.instrument._kernels):
+        for name, obj in vars(mod).items():
+            if not isinstance(obj, CPUDispatcher):
+                continue
+            cache = obj._cache
+            for sig in obj.overloads:
+                # the kernel as a warm start loads it: from its cache file
+                payload = cache._cache_file.load(
+                    cache._index_key(sig, cpu_target.target_context.codegen()))
+                assert payload is not None, name
+                kind, (elf, _bitcode) = payload[0][1:]
+                assert kind == "object", (name, kind)
+                undefined = _undefined_symbols(elf)
+                seen |= undefined
+                assert not undefined & runtime_library, (name, undefined & runtime_library)
+                missing = {s for s in undefined if not ll.address_of_symbol(s)}
+                assert not missing, (name, missing)
+                checked += 1
+    assert checked >= 5, checked
+    # the reader sees what a kernel's Python wrapper calls (it unpacks its arguments)
+    assert "PyArg_UnpackTuple" in seen and "NRT_adapt_ndarray_from_python" in seen, seen
+    assert np.isfinite(meter.t_s)
 
 
 _TYPEOF = """
