@@ -43,6 +43,10 @@ import sys
 
 #: The optional packages numba probes for at start-up and vmeter's kernels never use.
 PROBED = ("yaml", "cffi", "scipy.linalg")
+#: What numba imports when it is imported only to check its version (scipy >= 1.0, which
+#: vmeter requires anyway): hidden then, as the probes are (~12 ms of a warm start that
+#: needs no scipy).
+VERSION_CHECKED = ("scipy",)
 
 
 @contextlib.contextmanager
@@ -99,7 +103,7 @@ def _import_numba():
 
         return numba, False
     _lazy(LAZY)
-    with _hidden(_probed()):
+    with _hidden(_probed() + list(VERSION_CHECKED)):
         import numba
     return numba, True
 
@@ -244,4 +248,4 @@ def njit(*args, **kwargs):
     return wrap
 
 
-__all__ = ["njit", "PROBED", "LAZY"]
+__all__ = ["njit", "PROBED", "LAZY", "VERSION_CHECKED"]

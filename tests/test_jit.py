@@ -28,10 +28,11 @@ _AFTER_IMPORT = """
 import json, sys
 {before}
 import dsp.jit
-loaded = {{m: m in sys.modules for m in dsp.jit.PROBED}}
+names = dsp.jit.PROBED + dsp.jit.VERSION_CHECKED
+loaded = {{m: m in sys.modules for m in names}}
 import importlib
 later = {{}}
-for m in dsp.jit.PROBED:
+for m in names:
     try:
         importlib.import_module(m)
         later[m] = True
@@ -48,7 +49,7 @@ def _installed(m: str) -> bool:
 def test_probes_hidden_while_numba_loads_and_importable_after(tmp_path):
     r = _python(_AFTER_IMPORT.format(before=""), tmp_path)
     assert not any(r["loaded"].values()), r  # numba's registries were built without them
-    for m in ("yaml", "cffi", "scipy.linalg"):  # and they import as usual afterwards
+    for m in ("yaml", "cffi", "scipy.linalg", "scipy"):  # and they import as usual afterwards
         if _installed(m):
             assert r["later"][m], m
 
