@@ -394,8 +394,10 @@ class Multisine:
         Tone spacing; adjusted so that the period ``fs/df`` is an integer number of samples.
     psd : (freq_hz, psd) tuple, optional
         Shape of the amplitude spectrum (tone power ∝ psd(f_k)·df); default flat.
-    phases : {"random", "schroeder"}
-        Initial phases.
+    phases : {"random", "schroeder"} or array_like
+        Initial phases: random, Schroeder's, or given (one per tone, rad; e.g. the
+        :attr:`phases` of a multisine made before with the same tones: with
+        ``crest_iterations=0`` it is made again, bit for bit, without its iterations).
     crest_iterations : int
         Clipping/projection iterations (Van der Ouderaa) to lower the crest factor (random
         phases: ≈5 → ≈1.75 with 40 for a 10–500 Hz band); 0 keeps the initial phases.
@@ -407,7 +409,7 @@ class Multisine:
     """
 
     def __init__(self, f_lo_hz: float, f_hi_hz: float, rms: float, fs_hz: float, seed=0,
-                 df_hz: float = 0.1, psd=None, phases: str = "random",
+                 df_hz: float = 0.1, psd=None, phases="random",
                  crest_iterations: int = 40):
         self.fs_hz = _check_fs(fs_hz)
         if not (0 < f_lo_hz <= f_hi_hz < self.fs_hz / 2):
@@ -430,14 +432,18 @@ class Multisine:
             if not np.any(power > 0):
                 raise ValueError("psd is zero at every tone")
         self.amplitudes = np.sqrt(2.0 * power / power.sum()) * rms  # Σ A²/2 = rms²
-        rng = np.random.default_rng(seed)
-        if phases == "random":
-            ph = rng.uniform(0, 2 * np.pi, k.size)
+        if not isinstance(phases, str):
+            ph = np.array(phases, dtype=float)
+            if ph.shape != k.shape or not np.all(np.isfinite(ph)):
+                raise ValueError(f"given phases must be {k.size} finite numbers (one per tone), "
+                                 f"got shape {ph.shape}")
+        elif phases == "random":
+            ph = np.random.default_rng(seed).uniform(0, 2 * np.pi, k.size)
         elif phases == "schroeder":
             i = np.arange(1, k.size + 1)
             ph = -np.pi * i * (i - 1) / k.size
         else:
-            raise ValueError(f"phases must be 'random' or 'schroeder', got {phases!r}")
+            raise ValueError(f"phases must be 'random', 'schroeder' or an array, got {phases!r}")
         self._k = k
         self.phases = self._lower_crest(ph, int(crest_iterations))
         self._period = self._synth(self.phases)

@@ -75,6 +75,53 @@ def test_psd_noise_welch_within_1db_on_a_long_run(air):
     assert abs(np.std(x) / dist.rms_m_s2 - 1) < 0.02
 
 
+def test_multisine_phases_kept_in_memory_and_on_disk_give_the_same_bits(tmp_path, monkeypatch):
+    """A disturbance's multisine made from its kept phases (this process's, then the on-disk
+    entry's) is bit for bit the one made with the 40 crest iterations; a damaged entry is
+    made again, and so is everything with the cache off."""
+    from vmeter.experiments import disturbances as D
+    from vmeter.model import cache
+
+    monkeypatch.setenv("VMETER_CACHE_DIR", str(tmp_path / "cache"))
+    fs, f3 = 2000.0, 87.99935  # a short period (20 000 samples): the same code path as 10 kHz
+    dist = table1_disturbances()[0]  # the flat band and the 25 Hz peak
+    direct = dist._multisine(fs, f3, dist.experiment)  # no cache: the iterations run
+    D._phases.cache_clear()
+    first = dist.multisine(fs, f3)  # made, kept, written
+    entries = list((tmp_path / "cache").glob("*.npz"))
+    assert len(entries) == 1
+    again = dist.multisine(fs, f3)  # from this process
+    D._phases.cache_clear()
+    from_disk = dist.multisine(fs, f3)
+    for g in (first, again, from_disk):
+        assert np.array_equal(g.period, direct.period)
+        assert np.array_equal(g.phases, direct.phases)
+    assert not D._phases(dist, fs, f3, dist.experiment).flags.writeable
+    assert not np.array_equal(dist.multisine(fs, f3, seed=7).period, direct.period)
+    entries[0].write_bytes(b"not an npz")  # damaged: ignored, made again and rewritten
+    D._phases.cache_clear()
+    assert np.array_equal(dist.multisine(fs, f3).period, direct.period)
+    assert cache.load_entry(entries[0].stem) is not None
+    monkeypatch.setenv("VMETER_CACHE_DIR", "off")
+    D._phases.cache_clear()
+    assert np.array_equal(dist.multisine(fs, f3).period, direct.period)
+    D._phases.cache_clear()
+
+
+def test_multisine_refuses_bad_given_phases():
+    from dsp.generators import Multisine
+
+    m = Multisine(10.0, 20.0, 1.0, 1000.0, df_hz=1.0, crest_iterations=0)
+    assert np.array_equal(
+        Multisine(10.0, 20.0, 1.0, 1000.0, df_hz=1.0, phases=m.phases, crest_iterations=0).period,
+        m.period)
+    for bad in (m.phases[:-1], np.full(m.phases.shape, np.nan)):
+        with pytest.raises(ValueError, match="one per tone"):
+            Multisine(10.0, 20.0, 1.0, 1000.0, df_hz=1.0, phases=bad)
+    with pytest.raises(ValueError, match="'random', 'schroeder' or an array"):
+        Multisine(10.0, 20.0, 1.0, 1000.0, df_hz=1.0, phases="sorted")
+
+
 def test_tone_grid_puts_f3_a_quarter_spacing_off():
     df = tone_spacing_hz(10_000.0, 87.99935)
     frac = (87.99935 / df) % 1

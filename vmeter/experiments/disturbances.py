@@ -26,7 +26,9 @@ over ``2 / df`` seconds (≈ 20 s) the reading's mean square is exactly the sum 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -102,11 +104,48 @@ class Disturbance:
         return f, np.where((f >= self.f_lo_hz) & (f <= self.f_hi_hz), np.interp(f, grid, p), 0.0)
 
     def multisine(self, fs_hz: float, f_drive_hz: float, seed: int | None = None) -> Multisine:
-        """The multisine generator at ``fs_hz`` with the tone grid a quarter spacing off f₃."""
+        """The multisine generator at ``fs_hz`` with the tone grid a quarter spacing off f₃.
+
+        Its phases (40 crest-factor iterations, two FFTs of a period each: ~0.7 s here, the
+        period's length being a prime's multiple) are made once per process and kept in the
+        on-disk cache (:mod:`vmeter.model.cache`); the generator from them is the same, bit for
+        bit (:func:`_phases`)."""
+        seed = self.experiment if seed is None else int(seed)
+        ph = _phases(self, float(fs_hz), float(f_drive_hz), seed)
+        return self._multisine(fs_hz, f_drive_hz, seed, phases=ph, crest_iterations=0)
+
+    def _multisine(self, fs_hz, f_drive_hz, seed, **kw) -> Multisine:
         f, p = self.psd()
-        return Multisine(self.f_lo_hz, self.f_hi_hz, self.rms_m_s2, fs_hz,
-                         seed=self.experiment if seed is None else seed,
-                         df_hz=tone_spacing_hz(fs_hz, f_drive_hz), psd=(f, p))
+        return Multisine(self.f_lo_hz, self.f_hi_hz, self.rms_m_s2, fs_hz, seed=seed,
+                         df_hz=tone_spacing_hz(fs_hz, f_drive_hz), psd=(f, p), **kw)
+
+
+@functools.lru_cache(maxsize=32)
+def _phases(dist: Disturbance, fs_hz: float, f_drive_hz: float, seed: int) -> np.ndarray:
+    """The crest-factor-optimised phases of ``dist.multisine(fs_hz, f_drive_hz, seed)``: kept
+    in this process and in the on-disk cache, keyed by the disturbance, the arguments (exact
+    floats), numpy's and scipy's versions (the FFTs' rounding) and the source of the generator
+    and of this module; read-only."""
+    import scipy
+
+    from dsp import generators
+    from vmeter.model import cache
+
+    text = repr((dist, fs_hz, f_drive_hz, seed, scipy.__version__))
+    key = cache.keyed("multisine_phases", text, (Path(generators.__file__), Path(__file__)))
+    a = cache.load_entry(key)
+    if a is not None and set(a) == {"phases"}:
+        ph = a["phases"]
+        df = tone_spacing_hz(fs_hz, f_drive_hz)
+        n_tones = (int(np.floor(dist.f_hi_hz / df + 1e-9))
+                   - int(np.ceil(dist.f_lo_hz / df - 1e-9)) + 1)
+        if ph.dtype == np.float64 and ph.shape == (n_tones,) and np.all(np.isfinite(ph)):
+            ph.flags.writeable = False
+            return ph
+    ph = np.array(dist._multisine(fs_hz, f_drive_hz, seed).phases, dtype=np.float64)
+    cache.store_entry(key, {"phases": ph})
+    ph.flags.writeable = False
+    return ph
 
 
 def tone_spacing_hz(fs_hz: float, f_drive_hz: float, nominal_hz: float = TONE_SPACING_HZ) -> float:

@@ -76,12 +76,33 @@ def _digest(key: str, arrays: dict) -> str:
     return h.hexdigest()
 
 
+def keyed(kind: str, text: str, sources: tuple[Path, ...] = ()) -> str:
+    """Hex SHA-256 naming an entry of ``kind`` that is not a design's: ``text`` says everything
+    it depends on besides the versions (vmeter, numpy) and the contents of ``sources``."""
+    from vmeter import __version__
+
+    h = hashlib.sha256(f"{_FORMAT}\0{kind}\0{__version__}\0{np.__version__}\0".encode())
+    for path in sources:
+        try:
+            h.update(Path(path).read_bytes())
+        except OSError:
+            h.update(b"?")
+        h.update(b"\0")
+    h.update(text.encode())
+    return h.hexdigest()
+
+
 def load_arrays(kind: str, design: Design) -> dict | None:
-    """The arrays of a valid entry, or None (missing, damaged, not ours, cache off)."""
+    """The arrays of the design's valid entry of ``kind``, or None (missing, damaged, not
+    ours, cache off)."""
+    return load_entry(entry_key(kind, design))
+
+
+def load_entry(key: str) -> dict | None:
+    """The arrays of the valid entry named ``key`` (:func:`entry_key`, :func:`keyed`), or None."""
     d = cache_dir()
     if d is None:
         return None
-    key = entry_key(kind, design)
     try:
         with np.load(d / f"{key}.npz", allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -94,11 +115,16 @@ def load_arrays(kind: str, design: Design) -> dict | None:
 
 
 def store_arrays(kind: str, design: Design, arrays: dict) -> None:
-    """Write an entry atomically (temporary file + rename); failures are ignored."""
+    """Write the design's entry of ``kind`` (see :func:`store_entry`)."""
+    store_entry(entry_key(kind, design), arrays)
+
+
+def store_entry(key: str, arrays: dict) -> None:
+    """Write the entry named ``key`` atomically (temporary file + rename); failures are
+    ignored."""
     d = cache_dir()
     if d is None:
         return
-    key = entry_key(kind, design)
     tmp = None
     try:
         d.mkdir(parents=True, exist_ok=True)
