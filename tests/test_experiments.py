@@ -108,6 +108,26 @@ def test_multisine_phases_kept_in_memory_and_on_disk_give_the_same_bits(tmp_path
     D._phases.cache_clear()
 
 
+def test_multisines_prepared_together_are_those_made_one_by_one(monkeypatch):
+    """The phases made for several disturbances at once, on a thread per core, equal those
+    made one by one (the cache off: nothing is read back)."""
+    from vmeter.experiments import disturbances as D
+
+    monkeypatch.setenv("VMETER_CACHE_DIR", "off")
+    fs, f3 = 2000.0, 87.99935
+    dists = table1_disturbances()[:3]
+    one_by_one = [d._multisine(fs, f3, s).phases for d, s in zip(dists, (4, 5, 6))]
+    D._phases.cache_clear()
+    D.prepare_multisines(dists, fs, f3, seeds=(4, 5, 6))
+    assert D._phases.cache_info().currsize == 3
+    for d, s, ph in zip(dists, (4, 5, 6), one_by_one):
+        assert np.array_equal(D._phases(d, fs, f3, s), ph)
+    assert D._phases.cache_info().misses == 3  # all three were made by the preparation
+    with pytest.raises(ValueError):
+        D.prepare_multisines(dists, fs, f3, seeds=(1, 2))
+    D._phases.cache_clear()
+
+
 def test_multisine_refuses_bad_given_phases():
     from dsp.generators import Multisine
 

@@ -22,7 +22,12 @@ import numpy as np
 
 from dsp.spectra import band_integral, welch_psd
 from vmeter import analysis
-from vmeter.experiments.disturbances import Disturbance, measurement_period_s, table1_disturbances
+from vmeter.experiments.disturbances import (
+    Disturbance,
+    measurement_period_s,
+    prepare_multisines,
+    table1_disturbances,
+)
 from vmeter.experiments.runs import DelayedSource, run_experiment
 from vmeter.experiments.table1 import Table1Result, run_one
 from vmeter.instrument.meter import settle_time_s
@@ -69,8 +74,10 @@ def table1_with_characteristic(design: Design, ch: Characteristic, experiments=(
         from vmeter.model.modal import build_model
 
         model = build_model(d)
+    chosen = [dist for dist in table1_disturbances() if dist.experiment in experiments]
+    prepare_multisines(chosen, float(d.electronics.fs_hz), analysis.actuation_frequency_hz(model))
     return [run_one(d, dist, model=model, periods=periods, no_range=False, progress=False)
-            for dist in table1_disturbances() if dist.experiment in experiments]
+            for dist in chosen]
 
 
 @dataclass(frozen=True)

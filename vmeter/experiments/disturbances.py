@@ -120,6 +120,32 @@ class Disturbance:
                          df_hz=tone_spacing_hz(fs_hz, f_drive_hz), psd=(f, p), **kw)
 
 
+def prepare_multisines(disturbances, fs_hz: float, f_drive_hz: float, seeds=None) -> None:
+    """Make the phases of several disturbances' multisines at once, one per core (their FFTs
+    release the GIL), so that the ``multisine`` calls after it find them made.
+
+    ``seeds`` gives each disturbance's seed (default: its experiment number, as
+    :meth:`Disturbance.multisine`).  The phases are the same as made one by one."""
+    import concurrent.futures
+    import os
+
+    dists = tuple(disturbances)
+    seeds = [d.experiment for d in dists] if seeds is None else [int(s) for s in seeds]
+    todo = [(d, float(fs_hz), float(f_drive_hz), s) for d, s in zip(dists, seeds, strict=True)]
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    n = min(cores, len(todo))
+    if n <= 1:
+        for args in todo:
+            _phases(*args)
+        return
+    with concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="vmeter-multisine") as ex:
+        for f in [ex.submit(_phases, *args) for args in todo]:
+            f.result()
+
+
 @functools.lru_cache(maxsize=32)
 def _phases(dist: Disturbance, fs_hz: float, f_drive_hz: float, seed: int) -> np.ndarray:
     """The crest-factor-optimised phases of ``dist.multisine(fs_hz, f_drive_hz, seed)``: kept

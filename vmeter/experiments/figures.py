@@ -8,7 +8,7 @@ import numpy as np
 
 from dsp.spectra import welch_psd
 from vmeter import analysis, floor
-from vmeter.experiments.disturbances import Disturbance, measurement_period_s
+from vmeter.experiments.disturbances import Disturbance, measurement_period_s, prepare_multisines
 from vmeter.experiments.runs import save_figure, write_csv
 from vmeter.paper import FIT_BAND_HZ
 
@@ -64,6 +64,7 @@ def fig9_data(disturbances, fs_hz: float, f_drive_hz: float) -> dict[str, np.nda
     """Welch PSD (1 Hz resolution) of one measurement period of each generated a_y."""
     cols: dict[str, np.ndarray] = {}
     n = int(round(measurement_period_s(fs_hz, f_drive_hz) * fs_hz))
+    prepare_multisines(disturbances, fs_hz, f_drive_hz)  # on all cores
     for dist in disturbances:
         x = dist.multisine(fs_hz, f_drive_hz).generate(n)
         f, p = welch_psd(x, fs_hz, nperseg=int(fs_hz))

@@ -18,7 +18,12 @@ import numpy as np
 
 from vmeter import analysis
 from vmeter.errors import VmeterError
-from vmeter.experiments.disturbances import Disturbance, measurement_period_s, table1_disturbances
+from vmeter.experiments.disturbances import (
+    Disturbance,
+    measurement_period_s,
+    prepare_multisines,
+    table1_disturbances,
+)
 from vmeter.experiments.runs import DelayedSource, run_experiment
 from vmeter.instrument.meter import settle_time_s
 from vmeter.model.design import Design
@@ -141,10 +146,12 @@ def run_table1(design: Design, *, model=None, periods: int = DEFAULT_PERIODS,
                progress: bool | None = None, experiments=(1, 2, 3, 4, 5)) -> list[Table1Result]:
     """All (or some) Table 1 experiments; recordings ``table1-expN.mcap`` in ``record_dir``."""
     model = model if model is not None else _model(design)
+    chosen = [d for d in table1_disturbances() if d.experiment in experiments]
+    # the multisines' phases, made on all cores before the runs (run_one finds them made)
+    prepare_multisines(chosen, float(design.electronics.fs_hz),
+                       analysis.actuation_frequency_hz(model))
     rows = []
-    for dist in table1_disturbances():
-        if dist.experiment not in experiments:
-            continue
+    for dist in chosen:
         rec = None if record_dir is None else Path(record_dir) / table1_recording_name(dist.experiment)
         rows.append(run_one(design, dist, model=model, periods=periods, record=rec,
                             command=command, force=force, progress=progress))
