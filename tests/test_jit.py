@@ -339,3 +339,54 @@ def test_scan_casing_against_numpy():
         assert finite == bool(np.isfinite(a).all())
         if finite:
             np.testing.assert_array_equal(axes, np.flatnonzero((a != 0).any(axis=0)))
+
+
+_ALLOCATING = '''
+import numpy as np
+from dsp.jit import njit
+
+@njit(cache=True)
+def halves(n):
+    a = np.empty(n)
+    for i in range(n):
+        a[i] = i * 0.5
+    return a
+
+@njit(cache=True)
+def copy_sum(a):
+    return a.copy().sum()
+'''
+
+_CALL_ALLOCATING = """
+import json
+import numpy as np
+from numba.core.runtime import rtsys
+import kmod
+for _ in range(3000):  # 2.4 GB if the arrays were never freed
+    a = kmod.halves(100_000)
+    s = kmod.copy_sum(a)
+with open("/proc/self/status") as f:
+    hwm_kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+print(json.dumps({"equal": bool(np.array_equal(a, np.arange(100_000) * 0.5)),
+                  "sum": float(s), "ref": float(np.sum(np.arange(100_000) * 0.5)),
+                  "runtime_compiled": rtsys._init, "hwm_mb": hwm_kb / 1024}))
+"""
+
+
+def test_a_cached_kernel_that_allocates_runs_and_frees_without_the_runtime_library(tmp_path):
+    """Kernels that make and return arrays, loaded from the cache with only the runtime's C
+    functions registered: right values (against numpy), and their arrays are freed."""
+    (tmp_path / "kmod.py").write_text(_ALLOCATING)
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{tmp_path}",
+               NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    runs = []
+    for _ in range(2):  # compiled into the cache, then loaded from it
+        out = subprocess.run([sys.executable, "-c", _CALL_ALLOCATING], cwd=tmp_path, env=env,
+                             capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    cold, warm = runs
+    assert cold["runtime_compiled"] and not warm["runtime_compiled"], runs
+    for r in runs:
+        assert r["equal"] and r["sum"] == r["ref"], r
+        assert r["hwm_mb"] < 600, r
