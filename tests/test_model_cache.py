@@ -141,3 +141,20 @@ def test_density_point_entry(cdir, damage):
     density._cached_model_point.cache_clear()
     assert density._cached_model_point(d) == expect
     density._cached_model_point.cache_clear()
+
+
+def test_keys_follow_the_cpu_features(monkeypatch):
+    """Another kind of CPU (other features for numpy to dispatch on) names other entries, for
+    models and for keyed entries alike: a cache shared by two kinds of machine keeps both."""
+    d = default_design()
+    here = (cache.entry_key("model", d), cache.keyed("x", "text"))
+    mine = cache.cpu_features()
+    monkeypatch.setattr(cache, "cpu_features", lambda: sorted(set(mine) ^ {"AVX512F"}))
+    cache._source_fingerprint.cache_clear()
+    try:
+        other = (cache.entry_key("model", d), cache.keyed("x", "text"))
+    finally:
+        monkeypatch.undo()
+        cache._source_fingerprint.cache_clear()
+    assert other[0] != here[0] and other[1] != here[1]
+    assert (cache.entry_key("model", d), cache.keyed("x", "text")) == here

@@ -150,16 +150,15 @@ def prepare_multisines(disturbances, fs_hz: float, f_drive_hz: float, seeds=None
 def _phases(dist: Disturbance, fs_hz: float, f_drive_hz: float, seed: int) -> np.ndarray:
     """The crest-factor-optimised phases of ``dist.multisine(fs_hz, f_drive_hz, seed)``: kept
     in this process and in the on-disk cache, keyed by the disturbance, the arguments (exact
-    floats), numpy's and scipy's versions and the CPU features numpy dispatches on (the FFTs'
-    and ufuncs' rounding: a cache shared by two kinds of machine keeps an entry for each) and
-    the source of the generator and of this module; read-only."""
+    floats), numpy's and scipy's versions, the CPU's features (:func:`vmeter.model.cache.keyed`:
+    a cache shared by two kinds of machine keeps an entry for each) and the source of the
+    generator and of this module; read-only."""
     import scipy
 
     from dsp import generators
     from vmeter.model import cache
 
-    cpu = sorted(k for k, on in np._core._multiarray_umath.__cpu_features__.items() if on)
-    text = repr((dist, fs_hz, f_drive_hz, seed, scipy.__version__, cpu))
+    text = repr((dist, fs_hz, f_drive_hz, seed, scipy.__version__))
     key = cache.keyed("multisine_phases", text, (Path(generators.__file__), Path(__file__)))
     a = cache.load_entry(key)
     if a is not None and set(a) == {"phases"}:

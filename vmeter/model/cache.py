@@ -3,7 +3,8 @@ and the eigen-solution (about 0.15 s per model; a meter builds three: its own an
 water models of its density calibration).
 
 A cache entry is an uncompressed ``.npz`` file (no pickles) named by the SHA-256 of everything
-it depends on: the vmeter version, the numpy version, the source of the model layer and of the
+it depends on: the vmeter version, the numpy version, the CPU's features (numpy's and the BLAS's
+rounding follow them), the source of the model layer and of the
 analysis and calibration code (the cached density-calibration points come from them), and the
 design (its TOML and its ``repr``, exact floats).  Inside, a SHA-256 over every array's name,
 dtype, shape and bytes is stored beside the arrays and checked on every read.  A file that is
@@ -49,6 +50,9 @@ def _source_fingerprint() -> str:
     from vmeter import __version__
 
     h = hashlib.sha256(f"{_FORMAT}\0{__version__}\0{np.__version__}".encode())
+    # the CPU features numpy dispatches on (the BLAS under the eigen-solution picks its kernels
+    # by CPU too): a cache shared by two kinds of machine keeps an entry for each
+    h.update(repr(cpu_features()).encode())
     package = Path(__file__).resolve().parents[1]
     for name in _SOURCES:
         try:
@@ -76,12 +80,19 @@ def _digest(key: str, arrays: dict) -> str:
     return h.hexdigest()
 
 
+def cpu_features() -> list[str]:
+    """The CPU features numpy found and dispatches its loops on (sorted names)."""
+    return sorted(k for k, on in np._core._multiarray_umath.__cpu_features__.items() if on)
+
+
 def keyed(kind: str, text: str, sources: tuple[Path, ...] = ()) -> str:
     """Hex SHA-256 naming an entry of ``kind`` that is not a design's: ``text`` says everything
-    it depends on besides the versions (vmeter, numpy) and the contents of ``sources``."""
+    it depends on besides the versions (vmeter, numpy), the CPU's features and the contents of
+    ``sources``."""
     from vmeter import __version__
 
     h = hashlib.sha256(f"{_FORMAT}\0{kind}\0{__version__}\0{np.__version__}\0".encode())
+    h.update(repr(cpu_features()).encode())
     for path in sources:
         try:
             h.update(Path(path).read_bytes())
