@@ -31,7 +31,7 @@ from dsp import _kernels
 from dsp.blocks import gaussian_state
 from dsp.spectra import interpolate_psd
 
-__all__ = ["PsdNoise", "BandlimitedWhiteNoise", "Multisine", "ExpSweep", "NormalStream",
+__all__ = ["PsdNoise", "BandlimitedWhiteNoise", "Multisine", "tone_grid", "ExpSweep", "NormalStream",
            "crest_factor"]
 
 
@@ -378,6 +378,15 @@ class BandlimitedWhiteNoise(PsdNoise):
         return np.where((grid >= lo) & (grid <= hi), level, 0.0)
 
 
+def tone_grid(f_lo_hz: float, f_hi_hz: float, fs_hz: float, df_hz: float):
+    """A multisine's tone grid: (period in samples, the spacing it gives exactly, the FFT bins
+    of the tones in [f_lo, f_hi])."""
+    period = int(round(fs_hz / df_hz))
+    df = fs_hz / period
+    k = np.arange(int(np.ceil(f_lo_hz / df - 1e-9)), int(np.floor(f_hi_hz / df + 1e-9)) + 1)
+    return period, df, k
+
+
 class Multisine:
     """Periodic multisine: tones at multiples of ``df_hz`` in [f_lo, f_hi], random phases
     improved for a low crest factor, flat (or PSD-shaped) amplitudes, given RMS.
@@ -418,10 +427,7 @@ class Multisine:
             raise ValueError(f"df_hz must be positive, got {df_hz}")
         if not (np.isfinite(rms) and rms >= 0):
             raise ValueError(f"rms must be non-negative, got {rms}")
-        self.period_samples = int(round(self.fs_hz / df_hz))
-        self.df_hz = self.fs_hz / self.period_samples
-        k = np.arange(int(np.ceil(f_lo_hz / self.df_hz - 1e-9)),
-                      int(np.floor(f_hi_hz / self.df_hz + 1e-9)) + 1)
+        self.period_samples, self.df_hz, k = tone_grid(f_lo_hz, f_hi_hz, self.fs_hz, df_hz)
         if k.size == 0:
             raise ValueError("no tone inside the band; use a smaller df_hz")
         self.freqs_hz = k * self.df_hz

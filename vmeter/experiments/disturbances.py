@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dsp.generators import Multisine
+from dsp.generators import Multisine, tone_grid
 from vmeter.paper import (
     PLATFORM_MODE_HZ,
     TABLE1,
@@ -127,16 +127,13 @@ def prepare_multisines(disturbances, fs_hz: float, f_drive_hz: float, seeds=None
     ``seeds`` gives each disturbance's seed (default: its experiment number, as
     :meth:`Disturbance.multisine`).  The phases are the same as made one by one."""
     import concurrent.futures
-    import os
+
+    from vmeter.instrument.run import default_workers
 
     dists = tuple(disturbances)
     seeds = [d.experiment for d in dists] if seeds is None else [int(s) for s in seeds]
     todo = [(d, float(fs_hz), float(f_drive_hz), s) for d, s in zip(dists, seeds, strict=True)]
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    n = min(cores, len(todo))
+    n = min(default_workers(), len(todo))
     if n <= 1:
         for args in todo:
             _phases(*args)
@@ -163,9 +160,8 @@ def _phases(dist: Disturbance, fs_hz: float, f_drive_hz: float, seed: int) -> np
     a = cache.load_entry(key)
     if a is not None and set(a) == {"phases"}:
         ph = a["phases"]
-        df = tone_spacing_hz(fs_hz, f_drive_hz)
-        n_tones = (int(np.floor(dist.f_hi_hz / df + 1e-9))
-                   - int(np.ceil(dist.f_lo_hz / df - 1e-9)) + 1)
+        n_tones = tone_grid(dist.f_lo_hz, dist.f_hi_hz, fs_hz,
+                            tone_spacing_hz(fs_hz, f_drive_hz))[2].size
         if ph.dtype == np.float64 and ph.shape == (n_tones,) and np.all(np.isfinite(ph)):
             ph.flags.writeable = False
             return ph

@@ -45,21 +45,28 @@ def cache_dir() -> Path | None:
     return Path(base) / "vmeter"
 
 
-@functools.lru_cache(maxsize=1)
-def _source_fingerprint() -> str:
+def _fingerprint(label: str, paths):
+    """SHA-256 (open, to be updated further) over the cache format, ``label``, the vmeter and
+    numpy versions, the CPU features numpy dispatches on (the BLAS under the eigen-solution
+    picks its kernels by CPU too: a cache shared by two kinds of machine keeps an entry for
+    each) and the contents of ``paths``."""
     from vmeter import __version__
 
-    h = hashlib.sha256(f"{_FORMAT}\0{__version__}\0{np.__version__}".encode())
-    # the CPU features numpy dispatches on (the BLAS under the eigen-solution picks its kernels
-    # by CPU too): a cache shared by two kinds of machine keeps an entry for each
+    h = hashlib.sha256(f"{_FORMAT}\0{label}\0{__version__}\0{np.__version__}\0".encode())
     h.update(repr(cpu_features()).encode())
-    package = Path(__file__).resolve().parents[1]
-    for name in _SOURCES:
+    for path in paths:
         try:
-            h.update((package / name).read_bytes())
+            h.update(Path(path).read_bytes())
         except OSError:
             h.update(b"?")
-    return h.hexdigest()
+        h.update(b"\0")
+    return h
+
+
+@functools.lru_cache(maxsize=1)
+def _source_fingerprint() -> str:
+    package = Path(__file__).resolve().parents[1]
+    return _fingerprint("", [package / name for name in _SOURCES]).hexdigest()
 
 
 def entry_key(kind: str, design: Design) -> str:
@@ -89,16 +96,7 @@ def keyed(kind: str, text: str, sources: tuple[Path, ...] = ()) -> str:
     """Hex SHA-256 naming an entry of ``kind`` that is not a design's: ``text`` says everything
     it depends on besides the versions (vmeter, numpy), the CPU's features and the contents of
     ``sources``."""
-    from vmeter import __version__
-
-    h = hashlib.sha256(f"{_FORMAT}\0{kind}\0{__version__}\0{np.__version__}\0".encode())
-    h.update(repr(cpu_features()).encode())
-    for path in sources:
-        try:
-            h.update(Path(path).read_bytes())
-        except OSError:
-            h.update(b"?")
-        h.update(b"\0")
+    h = _fingerprint(kind, sources)
     h.update(text.encode())
     return h.hexdigest()
 
