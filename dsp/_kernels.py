@@ -404,3 +404,21 @@ def random_spectrum(s, amp, idx, spec):
     for j in range(idx.shape[0]):
         a, b = normal_pair(s)
         spec[idx[j]] = complex(amp[j] * a, amp[j] * b)
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def interpolate_fill(x, taps, out):
+    """Polyphase interpolation by ``R``: ``out[R·m + p] = Σ_t taps[p, t]·x[m + t]`` for the
+    ``len(out)`` outputs, a multiple of R (``taps`` (R, T); ``x`` needs ``len(out)/R + T − 1``
+    samples).
+
+    Each output is one dot product of length T in the same order wherever it falls, so a
+    stream cut anywhere gives the same bits."""
+    r = taps.shape[0]
+    t_len = taps.shape[1]
+    for m in range(out.shape[0] // r):
+        for p in range(r):
+            acc = 0.0
+            for t in range(t_len):
+                acc += taps[p, t] * x[m + t]
+            out[m * r + p] = acc

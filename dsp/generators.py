@@ -13,7 +13,11 @@ PSD-shaped noise is made one of two ways (:class:`PsdNoise` ``method``):
   sample.  One inverse FFT and normals only for the bins with power: about a third of the cost of
   filtering white noise.  Frequency resolution fs/N (N the block length, ≥ 32·fs/f_min); inside
   a cross-fade of L samples the correlation at lag τ is scaled by cos(πτ/2L), a smoothing of the
-  spectrum by ≈ fs/(4L) (0.6 Hz at 10 kHz) for 1/8 of the time.
+  spectrum by ≈ fs/(4L) (0.6 Hz at 10 kHz) for 1/8 of the time.  A PSD that ends well below
+  fs/2 (a floor's, up to a few hundred Hz, at a meter's 10 kHz) is drawn so at fs/r, the
+  largest power of two r with its top within 0.8 of fs/(2r), and brought to fs by a polyphase
+  FIR (Kaiser-windowed sinc, 32 taps per phase, images ~100 dB down): at 10 kHz and 500 Hz,
+  r = 8, a third of the cost of the full-rate blocks.
 - ``"fir"``: white Gaussian noise (numpy ``Generator``, ``PCG64`` from the seed) drawn in fixed
   blocks and shaped by a long linear-phase FIR (designed with :func:`scipy.signal.firwin2` from
   the square root of the PSD) applied by overlap-save with carried history; the history is
@@ -224,6 +228,101 @@ class _SpectralNoise:
         return out
 
 
+#: Taps per phase of the interpolator (:func:`_interpolator_taps`): with the band edge at 0.8 of
+#: the low rate's Nyquist frequency, the images are attenuated by about 100 dB.
+INTERP_TAPS_PER_PHASE = 32
+#: The band a low-rate block may fill, as a fraction of its Nyquist frequency.
+INTERP_BAND = 0.8
+
+
+def _interpolator_taps(r: int, t_len: int = INTERP_TAPS_PER_PHASE) -> np.ndarray:
+    """Polyphase taps (r, t_len) of a Kaiser-windowed sinc low-pass for interpolation by ``r``.
+
+    The prototype has ``r·t_len`` taps, cut-off at the low rate's Nyquist frequency, DC gain
+    ``r`` (each phase sums to ~1) and a Kaiser window of β = 10.06 (Kaiser's formula for
+    100 dB): the pass band reaches 0.8 and the stop band starts at 1.2 of that Nyquist
+    frequency, a transition of 0.2·fs/r.  Row ``p``, column ``t`` is the prototype's tap
+    ``r·(t_len − 1 − t) + p`` (reversed: :func:`dsp._kernels.interpolate_fill` runs forward).
+    """
+    n = r * t_len
+    j = np.arange(n) - (n - 1) / 2.0
+    h = np.sinc(j / r) * np.kaiser(n, 0.1102 * (100.0 - 8.7))
+    h *= r / h.sum()
+    return np.ascontiguousarray(h.reshape(t_len, r)[::-1].T)
+
+
+def _f_top(f, p) -> float:
+    """The highest frequency where the PSD (as :func:`dsp.spectra.interpolate_psd` reads it)
+    is not zero: the point after the last non-zero one (the PSD falls linearly to it)."""
+    last = int(np.flatnonzero(p > 0)[-1])
+    return float(f[min(last + 1, f.shape[0] - 1)])
+
+
+def _interpolation_factor(fs_hz: float, f_top_hz: float, r_max: int = 64) -> int:
+    """The largest power of two ``r`` ≤ ``r_max`` whose rate fs/r carries ``f_top_hz`` within
+    :data:`INTERP_BAND` of its Nyquist frequency; 1 when even r = 2 does not."""
+    r = 1
+    while 2 * r <= r_max and f_top_hz <= INTERP_BAND * fs_hz / (4 * r):
+        r *= 2
+    return r
+
+
+def _interpolator_gain2(r: int, nfft: int) -> np.ndarray:
+    """``|H(f_k)/r|²`` of the interpolator at the ``nfft//2 + 1`` bins of a low-rate block
+    (ones when ``r`` = 1)."""
+    if r == 1:
+        return np.ones(nfft // 2 + 1)
+    h = _interpolator_taps(r)[:, ::-1].T.reshape(-1)  # the prototype, in order
+    return np.abs(np.fft.rfft(h, nfft * r)[:nfft // 2 + 1] / r) ** 2
+
+
+class _Interpolated:
+    """A low-rate noise stream (any generator with ``generate``/``reset``) interpolated by
+    ``r``: band-limited noise is drawn at fs/r and brought to fs by a polyphase FIR
+    (:func:`_interpolator_taps`).  The filter's history is filled from the stream at reset, so
+    the output is stationary from the first sample."""
+
+    def __init__(self, low, r: int):
+        self._low = low
+        self.r = int(r)
+        self._taps = _interpolator_taps(self.r)
+        self.reset()
+
+    def reset(self):
+        self._low.reset()
+        t_len = self._taps.shape[1]
+        self._hist = self._low.generate(t_len - 1)
+        self._left = np.empty(0)  # outputs of the last partial group not yet handed out
+        self._pos = 0
+
+    def generate(self, n, out=None):
+        n = int(n)
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
+        if out is None:
+            out = np.empty(n)
+        k = min(n, self._left.shape[0] - self._pos)
+        out[:k] = self._left[self._pos:self._pos + k]
+        self._pos += k
+        rest = n - k
+        if rest == 0:
+            return out
+        r = self.r
+        groups = -(-rest // r)  # low-rate samples consumed
+        buf = np.concatenate((self._hist, self._low.generate(groups)))
+        whole = rest // r
+        _kernels.interpolate_fill(buf, self._taps, out[k:k + whole * r])
+        if whole < groups:  # a partial group: made whole, the rest kept for the next call
+            self._left = np.empty(r)
+            _kernels.interpolate_fill(buf[whole:], self._taps, self._left)
+            self._pos = rest - whole * r
+            out[k + whole * r:] = self._left[:self._pos]
+        else:
+            self._left, self._pos = np.empty(0), 0
+        self._hist = buf[groups:]
+        return out
+
+
 def _default_numtaps(fs_hz, f_feature_hz):
     # frequency resolution of a Hann/Hamming-windowed FIR ≈ 4·fs/numtaps: resolve f_feature/2
     nt = int(8.0 * fs_hz / max(f_feature_hz, 1e-9))
@@ -251,14 +350,22 @@ class PsdNoise:
         How the noise is made (see the module notes): cross-faded frequency-domain blocks
         (default, fast) or white noise through an FIR by overlap-save (strictly stationary).
     nfft : int, optional
-        Block length of the spectral method (a power of two; default the smallest ≥ 32·fs/f_min,
-        at least 4096); the cross-fades are nfft/8 long.
+        Block length of the spectral method at fs (a power of two; the cross-fades are nfft/8
+        long).  Default: the PSD is drawn at fs/r (``interpolation``, see the module notes)
+        in blocks of the smallest power of two ≥ 32·(fs/r)/f_min, at least 4096/r.
+
+    Attributes
+    ----------
+    interpolation : int
+        The spectral method's r: its blocks are drawn at fs/r and interpolated (1: at fs).
 
     Notes
     -----
     FIR: unit-variance white noise at fs has PSD 2/fs; the FIR magnitude is sqrt(psd·fs/2).
     Spectral: a bin k of an N-sample block carries variance psd(f_k)·fs/N; with ``irfft``'s
     scaling each of Re, Im of its coefficient then has standard deviation (N/2)·sqrt(psd·fs/N).
+    Interpolated, the bins' variances are those at fs/r, and ``normalize`` counts the
+    interpolator's gain at each bin (within 1e-5 of 1 in the band).
     """
 
     def __init__(self, freq_hz, psd, fs_hz: float, seed=0, numtaps: int | None = None,
@@ -282,33 +389,43 @@ class PsdNoise:
         self.method = method
         self.freq_hz = f
         self.psd = p
+        self.interpolation = 1
         if method == "spectral":
             self._init_spectral(f, p, f_min, seed, normalize, nfft)
         else:
             self._init_fir(f, p, f_min, seed, normalize, numtaps)
 
     def _init_spectral(self, f, p, f_min, seed, normalize, nfft):
+        # a band-limited PSD is drawn at fs/r and interpolated (see _Interpolated): r = 1
+        # when the PSD reaches above 0.8 of fs/4, or when the block length is given
+        r = 1 if nfft is not None else _interpolation_factor(self.fs_hz, _f_top(f, p))
+        fs_gen = self.fs_hz / r
+        self.interpolation = r
         if nfft is None:
-            nfft = max(4096, 1 << int(np.ceil(np.log2(32.0 * self.fs_hz / f_min))))
+            nfft = max(4096 // r, 1 << int(np.ceil(np.log2(32.0 * fs_gen / f_min))))
             nfft = min(nfft, 1 << 20)
         nfft = int(nfft)
         if nfft < 64 or nfft & (nfft - 1):
             raise ValueError(f"nfft must be a power of two >= 64, got {nfft}")
         self.nfft = nfft
-        grid = np.arange(nfft // 2 + 1) * (self.fs_hz / nfft)
+        grid = np.arange(nfft // 2 + 1) * (fs_gen / nfft)
         target = self._on_grid(f, p, grid)
         target[0] = target[-1] = 0.0  # no DC, no Nyquist bin
         if not np.any(target > 0):
             raise ValueError("psd is zero on every FFT bin; give a larger nfft")
         self.target_variance = float(np.trapezoid(self._on_grid(f, p, grid), grid))
-        var_bins = target * (self.fs_hz / nfft)  # variance each bin carries
+        var_bins = target * (fs_gen / nfft)  # variance each bin carries
+        # what the interpolator passes of each bin's power (≈ 1 in the band; 1 when r = 1)
+        gain2 = _interpolator_gain2(r, nfft)
         if normalize:
-            var_bins *= self.target_variance / float(var_bins.sum())
-        self._variance = float(var_bins.sum())
+            var_bins *= self.target_variance / float(np.sum(var_bins * gain2))
+        self._variance = float(np.sum(var_bins * gain2))
         # Re, Im of bin k each with std σ_k: the irfft term (2/N)·Re(X_k e^{iω_k t}) has
         # variance 4σ_k²/N², so σ_k = (N/2)·sqrt(var_k)
         amp = 0.5 * nfft * np.sqrt(var_bins)
         self._gen = _SpectralNoise(amp, nfft, nfft // 8, seed)
+        if r > 1:
+            self._gen = _Interpolated(self._gen, r)
 
     def _init_fir(self, f, p, f_min, seed, normalize, numtaps):
         nyq = self.fs_hz / 2

@@ -82,6 +82,55 @@ def test_spectral_noise_is_gaussian_with_the_right_variance_in_the_crossfades():
     assert abs(np.mean(z**4) - 3) < 0.1  # Gaussian kurtosis
 
 
+def test_interpolator_kernel_equals_scipy_upfirdn():
+    """The polyphase kernel against scipy.signal.upfirdn of the same prototype FIR (zeros
+    stuffed, then filtered: an independent implementation), for several factors."""
+    import scipy.signal as ss
+
+    from dsp import _kernels
+    from dsp.generators import _interpolator_taps
+
+    rng = np.random.default_rng(4)
+    for r in (2, 4, 8, 16):
+        taps = _interpolator_taps(r)
+        t_len = taps.shape[1]
+        h = taps[:, ::-1].T.reshape(-1)  # the prototype, in order
+        assert abs(h.sum() - r) < 1e-12 and np.allclose(h, h[::-1])  # DC gain r, linear phase
+        x = rng.standard_normal(300)
+        m = x.size - t_len + 1
+        out = np.empty(m * r)
+        _kernels.interpolate_fill(x, taps, out)
+        ref = ss.upfirdn(h, x, up=r)[r * (t_len - 1):r * (t_len - 1) + m * r]
+        assert np.max(np.abs(out - ref)) < 1e-12, r
+
+
+def test_band_limited_psd_is_drawn_at_a_lower_rate_and_interpolated():
+    """A PSD that ends at 500 Hz is drawn at fs/8 and interpolated at 10 kHz: Welch (scipy)
+    within ±1 dB of the target in the band, the interpolator's images > 90 dB down, the
+    variance as predicted, any split the same bits; a PSD up to 2 kHz gives r = 2, one up to
+    fs/2 or a given block length the full-rate blocks."""
+    import scipy.signal as ss
+
+    fs = 10_000.0
+    level = 0.149**2 / 490.0
+    g = PsdNoise(np.array([10.0, 500.0]), np.full(2, level), fs, seed=5)
+    assert g.interpolation == 8
+    same, x = _split_equal(g, 40_000, seed=2)
+    assert same
+    x = np.concatenate([x, g.generate(1_160_000)])  # 120 s
+    f, p = ss.welch(x, fs, nperseg=4096)
+    band = (f > 20) & (f < 480)
+    err = 10 * np.log10(p[band] / level)
+    assert np.max(np.abs(err)) < 1.0, np.max(np.abs(err))
+    images = f > 760  # the first image of 10-500 Hz at fs/8 starts at 1250 - 500 Hz
+    assert 10 * np.log10(np.max(p[images]) / level) < -90
+    assert abs(np.std(x) / g.rms - 1) < 0.02
+    assert abs(g.rms / 0.149 - 1) < 0.01
+    assert PsdNoise(np.array([10.0, 2000.0]), np.ones(2), fs).interpolation == 2
+    assert PsdNoise(np.array([10.0, 4900.0]), np.ones(2), fs).interpolation == 1
+    assert PsdNoise(np.array([10.0, 500.0]), np.ones(2), fs, nfft=32768).interpolation == 1
+
+
 def test_psd_noise_rejects_bad_input():
     with pytest.raises(ValueError):
         PsdNoise([1, 2], [1, -1], FS)

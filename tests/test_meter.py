@@ -146,6 +146,53 @@ def test_any_chunk_split_gives_identical_output(air):
     assert np.array_equal(run([total])["s1_m"], a["s1_m"])
 
 
+def test_casing_by_its_moving_axes_gives_the_bits_of_the_full_array(air):
+    """A chunk handed over as its moving axes (AxisChunk, what the PSD casing gives
+    run_meter) runs the meter to the same bits as the (n, 6) array with the still columns
+    zero, with one axis and with two; and the block's a0 is that array."""
+    from vmeter.instrument.block import AxisChunk
+
+    d, m = air
+    rng = np.random.default_rng(5)
+    n = 12_345
+    for axes in ((1,), (0, 4)):
+        vals = 0.1 * rng.standard_normal((n, len(axes)))
+        full = np.zeros((n, 6))
+        full[:, list(axes)] = vals
+        flow = np.linspace(1e-4, 3e-4, n)  # a moving flow: the kernel runs in segments
+        blocks = []
+        for a0 in (full, AxisChunk(axes, vals)):
+            meter = VirtualMeter(d, MeterConfig(seed=2), model=m)
+            blocks.append([meter.process(a0, 2e-4), meter.process(a0, flow)])
+        for b_full, b_axes in zip(*blocks):
+            for k in ("s1_m", "s2_m", "m_act_nm", "dphi_rad", "y_act", "z_modal", "a0",
+                      "flow_true_kg_s"):
+                assert np.array_equal(getattr(b_full, k), getattr(b_axes, k)), (axes, k)
+
+
+def test_run_with_the_psd_casing_drawn_by_axes_equals_the_pregenerated_run(air):
+    """run_meter takes the PSD casing by its moving axis (PsdCasing.next_axes), on the
+    background thread and in line; the readings are those of the same samples given as an
+    (N, 6) array (SignalCasing), bit for bit."""
+    from vmeter.instrument.run import SignalCasing
+
+    d, m = air
+    f, p = analysis.flat_psd(0.12)
+    fs = d.electronics.fs_hz
+    whole = PsdCasing(f, p, fs, seed=3).next(int(2.5 * fs))
+    assert np.count_nonzero(whole[:, [0, 2, 3, 4, 5]]) == 0
+    runs = []
+    for casing, bg in ((SignalCasing(whole), False), (PsdCasing(f, p, fs, seed=3), False),
+                       (PsdCasing(f, p, fs, seed=3), True)):
+        meter = VirtualMeter(d, MeterConfig(seed=3), model=m)
+        r = run_meter(meter, 2.5, flow_kg_s=1e-4, casing=casing, chunk_s=0.7, background=bg,
+                      progress=False)
+        runs.append((r.reading_kg_s, r.drive_freq_hz, r.y_act_abs_m))
+    for other in runs[1:]:
+        for a, b in zip(runs[0], other):
+            assert np.array_equal(a, b)
+
+
 def test_inputs_are_checked(air):
     d, m = air
     meter = VirtualMeter(d, model=m)
@@ -159,6 +206,15 @@ def test_inputs_are_checked(air):
         meter.process(np.zeros((100, 6)), 0.0, fs_hz=5000.0)
     with pytest.raises(InputDataError, match="true flow"):
         meter.process(np.zeros((100, 6)), np.zeros(50))
+    from vmeter.instrument.block import AxisChunk
+
+    for chunk, what in ((AxisChunk((1,), bad[:, 1:2]), "NaN"),
+                        (AxisChunk((1, 2), np.zeros((100, 1))), "shape"),
+                        (AxisChunk((2, 1), np.zeros((100, 2))), "increasing"),
+                        (AxisChunk((6,), np.zeros((100, 1))), "increasing"),
+                        (AxisChunk(("y",), np.zeros((100, 1))), "column numbers")):
+        with pytest.raises(InputDataError, match=what):
+            meter.process(chunk, 0.0)
     assert meter.t_index == 0  # nothing ran
 
 

@@ -326,6 +326,9 @@ def main(argv=None) -> int:
                            for k, v in bench_demod(20.0 if q else 60.0, repeats=rep).items()})
     for suffix in ("", "_min", "_max"):
         res["demod_speedup_vs_sosfilt" + suffix] = res.get("demod_speedup" + suffix)
+    from bench_dsp import bench_psd_generator
+
+    step("psd generator", lambda: bench_psd_generator(20.0 if q else 60.0, repeats=rep))
     # the two shortest and noisiest comparisons (a few seconds each): more rounds
     step("meter", lambda: bench_meter(10.0 if q else 60.0, 2 * rep + 1))
     step("ensemble", lambda: bench_ensemble(20.0 if q else 120.0, 4, 2 * rep + 1))
@@ -371,6 +374,9 @@ TARGETS = [
     ("compensation_adaptive_slowdown", "--compensate adaptive: time / time off (interleaved)", "x", ""),
     ("plant_speedup_vs_dlsim", "plant kernel vs scipy.signal.dlsim", "x", ">= 200"),
     ("demod_speedup_vs_sosfilt", "demod kernel vs numpy mix + sosfilt", "x", ">= 10"),
+    ("psd_generator_ns_per_sample", "PSD casing generator (fs/8, interpolated)", "ns/sample", ""),
+    ("psd_generator_full_rate_ns_per_sample", "the same drawn at fs (before)", "ns/sample", ""),
+    ("psd_generator_speedup_interpolated", "PSD generator, interpolated vs full rate", "x", ""),
     ("ensemble_speedup_2_workers", "ensemble (--seeds), 2 workers vs 1", "x", ">= 1.8"),
     ("peak_rss_mb_60s", "peak RSS, 60 s run", "MB", ""),
     ("peak_rss_mb_600s", "peak RSS, 600 s run", "MB", "< 300, flat"),

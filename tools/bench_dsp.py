@@ -80,3 +80,42 @@ if __name__ == "__main__":
     res = bench_demod(*args)
     for k, v in res.items():
         print(f"{k:26s} {v:.6g}")
+
+
+def bench_psd_generator(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int = 5,
+                        chunk_s: float = 4.0) -> dict:
+    """The PSD casing generator as a run uses it (the flat 10–500 Hz PSD, 4 s chunks): drawn
+    at fs/8 and interpolated (the default) against the full-rate blocks (``nfft`` given, as
+    before the interpolation), interleaved; ns per sample and the ratio per repeat."""
+    from _timing import spread
+
+    from dsp.generators import PsdNoise
+    from vmeter import analysis
+
+    f, p = analysis.flat_psd(0.1492)
+    n = int(round(seconds * fs_hz))
+    chunk = int(round(chunk_s * fs_hz))
+    gens = {"interpolated": PsdNoise(f, p, fs_hz, seed=1),
+            "full_rate": PsdNoise(f, p, fs_hz, seed=1, nfft=32768)}
+    out = np.empty(chunk)
+
+    def timed(g):
+        g.reset()
+        import time
+
+        t = time.perf_counter()
+        for _ in range(n // chunk):
+            g.generate(chunk, out=out)
+        return (time.perf_counter() - t) / (n // chunk * chunk) * 1e9
+
+    for g in gens.values():
+        timed(g)  # compile / load the kernels
+    ns = {k: [] for k in gens}
+    for _ in range(repeats):
+        for k, g in gens.items():
+            ns[k].append(timed(g))
+    return {**spread("psd_generator_ns_per_sample", ns["interpolated"]),
+            **spread("psd_generator_full_rate_ns_per_sample", ns["full_rate"]),
+            **spread("psd_generator_speedup_interpolated",
+                     [b / a for a, b in zip(ns["interpolated"], ns["full_rate"])]),
+            "psd_generator_interpolation": gens["interpolated"].interpolation}

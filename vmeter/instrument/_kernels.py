@@ -486,6 +486,17 @@ def all_finite(x):
     return True
 
 
+@njit(cache=True, nogil=True)
+def all_finite_2d(x):
+    """True when no element of the 2-D array is NaN or ±Inf (no reshape: numba would import
+    its array module, ~27 ms, when the cached kernel loads)."""
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            if not math.isfinite(x[i, j]):
+                return False
+    return True
+
+
 _EXP_MASK = np.uint64(0x7FF0000000000000)
 
 

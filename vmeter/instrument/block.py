@@ -10,12 +10,47 @@ carries the same time stamp.  A block may hold zero output samples (short chunks
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 #: Casing-motion axis names, in the order of the columns of ``a0``.
 #: Translations in m/s², rotations in rad/s², about the design's reference point.
 AXES = ("ax", "ay", "az", "rx", "ry", "rz")
+
+
+
+class AxisChunk(NamedTuple):
+    """One chunk of casing acceleration given by the axes that move (the others are still).
+
+    What a casing source that knows its axes hands the meter (:meth:`VirtualMeter.start
+    <vmeter.instrument.meter.VirtualMeter.start>` takes it as well as an (n, 6) array): the
+    meter then neither scans five still columns nor copies the moving one out, and the (n, 6)
+    array of the block (:meth:`full`) is made with the rest of the block, on the thread that
+    finishes the chunk.
+
+    Attributes
+    ----------
+    axes : tuple of int
+        Columns of :data:`AXES` that move, increasing.
+    values : ndarray, shape (n, len(axes))
+        Their samples, float64, C-contiguous (m/s², rad/s²).
+    """
+
+    axes: tuple[int, ...]
+    values: np.ndarray
+
+    @property
+    def n_samples(self) -> int:
+        """Samples in the chunk."""
+        return int(self.values.shape[0])
+
+    def full(self) -> np.ndarray:
+        """The chunk as an (n, 6) array, still axes zero."""
+        out = np.zeros((self.values.shape[0], len(AXES)))
+        out[:, list(self.axes)] = self.values
+        return out
+
 
 #: Event kinds a meter can emit.
 EVENT_KINDS = ("saturation", "lock_lost", "lock_acquired", "flow_step", "fluid_change",

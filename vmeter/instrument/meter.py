@@ -24,7 +24,7 @@ from vmeter import analysis
 from vmeter.errors import InputDataError
 from vmeter.instrument import _kernels as K
 from vmeter.instrument._kernels import kernel_target
-from vmeter.instrument.block import MeterBlock, MeterEvent
+from vmeter.instrument.block import AxisChunk, MeterBlock, MeterEvent
 from vmeter.instrument.compensation import CompensationConfig, build_compensator
 from vmeter.instrument.plant import DiscretePlant
 from vmeter.model.cache import cached_model
@@ -265,9 +265,11 @@ class VirtualMeter:
 
         Parameters
         ----------
-        a0 : array_like, shape (n, 6), optional
-            Casing acceleration [ax, ay, az, rx, ry, rz] per sample (m/s², rad/s²); ``None``
-            for a still casing (then give ``n``).
+        a0 : array_like, shape (n, 6), or AxisChunk, optional
+            Casing acceleration [ax, ay, az, rx, ry, rz] per sample (m/s², rad/s²), or only
+            the axes that move (:class:`~vmeter.instrument.block.AxisChunk`: the same numbers,
+            without the scan and copy of the still columns); ``None`` for a still casing (then
+            give ``n``).
         flow_kg_s : float or array_like, shape (n,)
             True mass flow, constant or per sample (steps, ramps).
         n : int, optional
@@ -297,8 +299,9 @@ class VirtualMeter:
             )
         a0, flow, n, flow_const = self._check_inputs(a0, flow_kg_s, n)
         raw, n_out, nsat, events = self._run_plant(a0, flow, n, flow_const)
-        part = _Started(a0, flow, n, raw, n_out, nsat, events, self.t_index, self.seq,
-                        self.sensitivity_rad_s_kg)
+        # (a constant flow's array is made in finish, off the plant's thread)
+        part = _Started(a0, flow if flow_const is None else flow_const, n, raw, n_out, nsat,
+                        events, self.t_index, self.seq, self.sensitivity_rad_s_kg)
         self.t_index += n
         self.seq += 1
         return part
@@ -306,6 +309,10 @@ class VirtualMeter:
     def finish(self, part: _Started) -> MeterBlock:
         """The second half of :meth:`process` for a chunk begun with :meth:`start`."""
         a0, flow, n, raw, n_out, nsat, events, k0, seq, sens = part
+        if isinstance(a0, AxisChunk):
+            a0 = a0.full()
+        if not isinstance(flow, np.ndarray):
+            flow = np.full(n, flow)
         # -- the seam after the sensors: measured y_act, y_cor (Eq 8-9) and the reference phase
         #    go to the demodulator
         ya, yc, comp = raw.y_act_m, raw.y_cor_m, None
@@ -361,9 +368,12 @@ class VirtualMeter:
         else:
             segments = _flow_segments(flow, plant.flow_kg_s, plant.flow_tol_kg_s)
         for lo, hi in segments:
-            if flow[lo] != plant.flow_kg_s and abs(flow[lo] - plant.flow_kg_s) > plant.flow_tol_kg_s:
-                plant.set_flow(flow[lo])
-            if a0 is not None:
+            f_lo = flow_const if flow is None else flow[lo]
+            if f_lo != plant.flow_kg_s and abs(f_lo - plant.flow_kg_s) > plant.flow_tol_kg_s:
+                plant.set_flow(f_lo)
+            if isinstance(a0, AxisChunk):  # the moving axes as given (rows of a C array)
+                axes, seg = a0.axes, a0.values[lo:hi]
+            elif a0 is not None:
                 # leaving out still axes changes no bit (x + 0·g = x)
                 axes = self._moving_axes if len(segments) == 1 else K.scan_casing(a0[lo:hi])[1]
                 seg = np.ascontiguousarray(a0[lo:hi, axes])
@@ -388,7 +398,12 @@ class VirtualMeter:
         return raw, j, nsat, events
 
     def _check_inputs(self, a0, flow_kg_s, n):
-        if a0 is not None:
+        if isinstance(a0, AxisChunk):
+            a0 = _check_axis_chunk(a0)
+            if n is not None and n != a0.n_samples:
+                raise InputDataError(f"n = {n} but the acceleration has {a0.n_samples} samples")
+            n = a0.n_samples
+        elif a0 is not None:
             a0 = np.asarray(a0, dtype=float)
             if a0.ndim != 2 or a0.shape[1] != 6:
                 raise InputDataError(f"casing acceleration must have shape (n, 6), got {a0.shape}")
@@ -407,7 +422,9 @@ class VirtualMeter:
             flow_const = float(flow)
             if not np.isfinite(flow_const):
                 raise InputDataError("true flow contains NaN or Inf")
-            flow = np.full(n, flow_const)
+            if n < 1:
+                raise InputDataError("empty chunk")
+            return a0, None, int(n), flow_const
         elif flow.ndim != 1 or (n is not None and flow.shape[0] != n):
             raise InputDataError(f"true flow must be a scalar or shape ({n},), got {flow.shape}")
         n = flow.shape[0]
@@ -428,8 +445,8 @@ class VirtualMeter:
 class _Started(NamedTuple):
     """A chunk between :meth:`VirtualMeter.start` and :meth:`VirtualMeter.finish`."""
 
-    a0: np.ndarray | None
-    flow: np.ndarray
+    a0: np.ndarray | AxisChunk | None
+    flow: np.ndarray | float  # per sample, or a constant (its array is made in finish)
     n: int
     raw: K.MeterOutputs
     n_out: int
@@ -438,6 +455,22 @@ class _Started(NamedTuple):
     k0: int  # full-rate index of the chunk's first sample
     seq: int
     sensitivity_rad_s_kg: float  # S of the fluid the chunk ran with
+
+
+def _check_axis_chunk(c: AxisChunk) -> AxisChunk:
+    """``c`` with its values as a C-contiguous float array, or InputDataError."""
+    try:
+        axes = tuple(int(a) for a in c.axes)
+    except (TypeError, ValueError):
+        raise InputDataError(f"casing axes must be column numbers, got {c.axes!r}") from None
+    if any(b <= a for a, b in zip(axes, axes[1:])) or any(not 0 <= a < 6 for a in axes):
+        raise InputDataError(f"casing axes must be increasing columns 0-5, got {axes}")
+    v = np.ascontiguousarray(c.values, dtype=float)
+    if v.ndim != 2 or v.shape[1] != len(axes):
+        raise InputDataError(f"casing values must have shape (n, {len(axes)}), got {v.shape}")
+    if not K.all_finite_2d(v):
+        raise InputDataError("casing acceleration contains NaN or Inf")
+    return AxisChunk(axes, v)
 
 
 _NO_CASING = np.zeros((1, 0))

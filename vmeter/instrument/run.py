@@ -19,7 +19,7 @@ import numpy as np
 
 from vmeter._startup import end_pause
 from vmeter.errors import InputDataError
-from vmeter.instrument.block import AXES, MeterBlock
+from vmeter.instrument.block import AXES, AxisChunk, MeterBlock
 from vmeter.instrument.meter import MeterConfig, RunSummary, VirtualMeter, settle_time_s
 from vmeter.model.design import Design
 
@@ -43,7 +43,11 @@ class TimedRunSummary(RunSummary):
 
 
 class AccelSource(Protocol):
-    """Gives the next ``n`` samples of casing acceleration, shape (n, 6)."""
+    """Gives the next ``n`` samples of casing acceleration, shape (n, 6).
+
+    A source that knows which axes move may also have ``next_axes(n)``, the same samples as an
+    :class:`~vmeter.instrument.block.AxisChunk`; :func:`run_meter` then uses that.
+    """
 
     def next(self, n: int) -> np.ndarray | None:
         """The next ``n`` samples, shape (n, 6), or None for a still casing."""
@@ -76,9 +80,13 @@ class PsdCasing:
 
     def next(self, n: int) -> np.ndarray:
         """The next ``n`` samples, shape (n, 6), m/s², nonzero on the chosen axis only."""
-        a0 = np.zeros((n, 6))
-        self._gen.generate(n, out=a0[:, self._col])
-        return a0
+        return self.next_axes(n).full()
+
+    def next_axes(self, n: int) -> AxisChunk:
+        """The next ``n`` samples of the chosen axis alone (the same numbers as :meth:`next`)."""
+        v = np.empty((n, 1))
+        self._gen.generate(n, out=v[:, 0])
+        return AxisChunk((self._col,), v)
 
 
 class SignalCasing:
@@ -86,23 +94,35 @@ class SignalCasing:
 
     def __init__(self, a0: np.ndarray, axis: str | None = "ay"):
         a0 = np.asarray(a0, dtype=float)
-        if a0.ndim == 1:
-            full = np.zeros((a0.shape[0], 6))
-            full[:, AXES.index(axis)] = a0
-            a0 = full
+        self._col = None
+        if a0.ndim == 1:  # one axis: kept as one column (next_axes hands it over uncopied)
+            if axis not in AXES:
+                raise InputDataError(f"unknown axis {axis!r} (use one of {', '.join(AXES)})")
+            self._col = AXES.index(axis)
+            a0 = np.ascontiguousarray(a0).reshape(-1, 1)
         self._a0 = a0
         self._k = 0
 
     def __len__(self) -> int:
         return self._a0.shape[0]
 
-    def next(self, n: int) -> np.ndarray:
-        """The next ``n`` samples, shape (n, 6); zeros once the signal has run out."""
+    def _take(self, n: int) -> np.ndarray:
         out = self._a0[self._k:self._k + n]
         self._k += n
         if out.shape[0] < n:
-            out = np.vstack([out, np.zeros((n - out.shape[0], 6))])
+            out = np.vstack([out, np.zeros((n - out.shape[0], out.shape[1]))])
         return out
+
+    def next(self, n: int) -> np.ndarray:
+        """The next ``n`` samples, shape (n, 6); zeros once the signal has run out."""
+        out = self._take(n)
+        return out if self._col is None else AxisChunk((self._col,), out).full()
+
+    def next_axes(self, n: int) -> AxisChunk | np.ndarray:
+        """The next ``n`` samples: a one-axis signal as an
+        :class:`~vmeter.instrument.block.AxisChunk`, (n, 6) samples as they are."""
+        out = self._take(n)
+        return out if self._col is None else AxisChunk((self._col,), out)
 
 
 @dataclass
@@ -137,20 +157,21 @@ def _chunk_plan(n_total: int, chunk: int, fs: float, change_s: list[float]) -> l
 
 
 class _DrawAhead:
-    """``source.next(n)`` for the chunks of a plan, each drawn on ``executor`` while the one
-    before runs (the same calls in the same order: the same numbers)."""
+    """``draw(n)`` (a casing source's ``next_axes`` or ``next``) for the chunks of a plan, each
+    drawn on ``executor`` while the one before runs (the same calls in the same order: the
+    same numbers)."""
 
-    def __init__(self, source, plan: list[int], executor):
-        self._source, self._plan, self._ex = source, plan, executor
+    def __init__(self, draw, plan: list[int], executor):
+        self._draw, self._plan, self._ex = draw, plan, executor
         self._i = 0
-        self._future = executor.submit(source.next, plan[0]) if plan else None
+        self._future = executor.submit(draw, plan[0]) if plan else None
 
     def next(self, n: int):
         """The next chunk of the plan (``n`` samples, drawn ahead); the one after it is
         started."""
         out = self._future.result()
         self._i += 1
-        self._future = (self._ex.submit(self._source.next, self._plan[self._i])
+        self._future = (self._ex.submit(self._draw, self._plan[self._i])
                         if self._i < len(self._plan) else None)
         return out
 
@@ -158,6 +179,12 @@ class _DrawAhead:
         """Drop a draw not started; wait for one still running."""
         if self._future is not None and not self._future.cancel():
             self._future.exception()
+
+
+def _draw(casing):
+    """How to take a chunk from a casing source: its ``next_axes`` when it has one (the moving
+    axes alone: see :class:`~vmeter.instrument.block.AxisChunk`), else ``next``."""
+    return getattr(casing, "next_axes", casing.next)
 
 
 def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Callable = 0.0,
@@ -218,7 +245,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="vmeter-ahead")
         meter.background(executor)
         if getattr(casing, "draw_ahead", False):
-            casing = _DrawAhead(casing, plan, executor)
+            casing = _DrawAhead(_draw(casing), plan, executor)
     try:
         return _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
                            progress, settle, on_block, changes, executor)
@@ -286,6 +313,7 @@ def _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
             time.sleep(-lag_s)
 
     pending = None  # the previous chunk's second half, running on the executor
+    draw = _draw(casing)
     try:
         for n in plan:
             t_s = k / fs
@@ -294,7 +322,7 @@ def _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
                 pending = None
             while changes and changes[0][0] <= t_s + 1e-12:
                 meter.set_fluid(changes.pop(0)[1])
-            a0 = casing.next(n)
+            a0 = draw(n)
             if callable(flow_kg_s):
                 flow = np.asarray(flow_kg_s((meter.t_index + np.arange(n)) / fs), dtype=float)
             else:
