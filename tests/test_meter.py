@@ -193,6 +193,23 @@ def test_run_with_the_psd_casing_drawn_by_axes_equals_the_pregenerated_run(air):
             assert np.array_equal(a, b)
 
 
+def test_finite_check_on_the_bits_agrees_with_numpy():
+    """The meter's finite check of a casing chunk (on the float bits, vectorised) against
+    numpy's isfinite, on random bit patterns (NaNs of every payload, ±Inf, subnormals, -0)."""
+    from vmeter.instrument._kernels import all_finite_c
+
+    rng = np.random.default_rng(8)
+    for n in (0, 1, 7, 1000):
+        for _ in range(200):
+            bits = rng.integers(0, 2**64, size=(n, 1), dtype=np.uint64, endpoint=False)
+            x = bits.view(np.float64)
+            if n and rng.random() < 0.5:  # mostly ordinary numbers, some with one bad value
+                x = rng.standard_normal((n, 1))
+                if rng.random() < 0.5:
+                    x[rng.integers(n), 0] = bits[0, 0].view(np.float64)
+            assert all_finite_c(x) == bool(np.all(np.isfinite(x)))
+
+
 def test_inputs_are_checked(air):
     d, m = air
     meter = VirtualMeter(d, model=m)

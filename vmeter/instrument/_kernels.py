@@ -476,28 +476,26 @@ def init_drive_state(freq_hz: float, dt: float) -> np.ndarray:
     return st
 
 
-@njit(cache=True, nogil=True)
-def all_finite(x):
-    """True when no element of the (C-contiguous) array is NaN or ±Inf."""
-    v = x.reshape(-1)
-    for i in range(v.shape[0]):
-        if not math.isfinite(v[i]):
-            return False
-    return True
-
-
-@njit(cache=True, nogil=True)
-def all_finite_2d(x):
-    """True when no element of the 2-D array is NaN or ±Inf (no reshape: numba would import
-    its array module, ~27 ms, when the cached kernel loads)."""
-    for i in range(x.shape[0]):
-        for j in range(x.shape[1]):
-            if not math.isfinite(x[i, j]):
-                return False
-    return True
-
-
 _EXP_MASK = np.uint64(0x7FF0000000000000)
+
+
+def all_finite_c(x) -> bool:
+    """True when no element of the C-contiguous float64 array is NaN or ±Inf: one
+    vectorised pass over its bits (:func:`_finite_bits`): 14 µs per 40 000 values here, against
+    35 µs for a loop over the values that stops at the first bad one."""
+    return bool(_finite_bits(x.reshape(-1).view(np.uint64)))
+
+
+@njit(cache=True, nogil=True)
+def _finite_bits(u):
+    """No value with all exponent bits set among the float64 bits ``u`` (uint64, 1-D)?  On the
+    bits and without an early exit, so that it vectorises (it makes no array: see
+    :func:`_scan_casing`)."""
+    e = _EXP_MASK
+    low = e
+    for i in range(u.shape[0]):
+        low = min(low, (u[i] & e) ^ e)
+    return low != 0
 
 
 def scan_casing(x) -> tuple[bool, np.ndarray]:

@@ -430,7 +430,7 @@ class VirtualMeter:
         n = flow.shape[0]
         if flow_const is None:
             flow = np.ascontiguousarray(flow)
-            if not K.all_finite(flow):
+            if not K.all_finite_c(flow):
                 raise InputDataError("true flow contains NaN or Inf")
         if n < 1:
             raise InputDataError("empty chunk")
@@ -468,7 +468,7 @@ def _check_axis_chunk(c: AxisChunk) -> AxisChunk:
     v = np.ascontiguousarray(c.values, dtype=float)
     if v.ndim != 2 or v.shape[1] != len(axes):
         raise InputDataError(f"casing values must have shape (n, {len(axes)}), got {v.shape}")
-    if not K.all_finite_2d(v):
+    if not K.all_finite_c(v):
         raise InputDataError("casing acceleration contains NaN or Inf")
     return AxisChunk(axes, v)
 
