@@ -10,7 +10,7 @@ import numpy as np
 
 from vmeter.errors import VmeterError
 from vmeter.files import save_figure, write_text_atomic  # noqa: F401  (re-exported)
-from vmeter.instrument.block import AXES, MeterBlock
+from vmeter.instrument.block import AXES, AxisChunk, MeterBlock
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import RunResult
 from vmeter.io.runs import record_run
@@ -20,6 +20,9 @@ from vmeter.model.design import Design
 class DelayedSource:
     """Zeros for ``start_n`` samples, then ``gen.generate`` on one axis (a casing source)."""
 
+    #: Worth drawing ahead on the run's background thread (see ``run_meter``'s ``background``).
+    draw_ahead = True
+
     def __init__(self, gen, start_n: int = 0, axis: str = "ay"):
         self._gen = gen
         self._left = int(start_n)
@@ -27,12 +30,16 @@ class DelayedSource:
 
     def next(self, n: int) -> np.ndarray:
         """The next ``n`` samples of casing acceleration, shape (n, 6), m/s²."""
-        a0 = np.zeros((n, 6))
+        return self.next_axes(n).full()
+
+    def next_axes(self, n: int) -> AxisChunk:
+        """The next ``n`` samples of the one axis (the same numbers as :meth:`next`)."""
+        v = np.zeros((n, 1))
         z = min(n, self._left)
         self._left -= z
         if n > z:
-            a0[z:, self._col] = self._gen.generate(n - z)
-        return a0
+            v[z:, 0] = self._gen.generate(n - z)
+        return AxisChunk((self._col,), v)
 
 
 def run_experiment(design: Design, duration_s: float, source_of: Callable[[VirtualMeter], object],
