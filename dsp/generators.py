@@ -147,10 +147,8 @@ class _FirNoise:
         self._hist = seg[seg.shape[0] - nt1:] if nt1 else np.empty(0)
         return y[nt1:nt1 + self.block]
 
-    def generate(self, n, out=None):
-        n = int(n)
-        if n < 0:
-            raise ValueError(f"n must be >= 0, got {n}")
+    def generate(self, n, out):
+        """The next ``n`` samples into ``out`` (``n`` checked by :meth:`PsdNoise.generate`)."""
         parts = [self._buf]
         have = self._buf.shape[0]
         while have < n:
@@ -159,8 +157,6 @@ class _FirNoise:
             have += blk.shape[0]
         allv = np.concatenate(parts) if len(parts) > 1 else self._buf
         self._buf = allv[n:].copy()
-        if out is None:
-            return allv[:n].copy()
         out[:] = allv[:n]
         return out
 
@@ -210,12 +206,8 @@ class _SpectralNoise:
         self._tail = g[self.hop:]
         return g[:self.hop]
 
-    def generate(self, n, out=None):
-        n = int(n)
-        if n < 0:
-            raise ValueError(f"n must be >= 0, got {n}")
-        if out is None:
-            out = np.empty(n)
+    def generate(self, n, out):
+        """The next ``n`` samples into ``out`` (``n`` checked by :meth:`PsdNoise.generate`)."""
         k = 0
         while k < n:
             if self._pos >= self._buf.shape[0]:
@@ -267,40 +259,35 @@ def _interpolation_factor(fs_hz: float, f_top_hz: float, r_max: int = 64) -> int
     return r
 
 
-def _interpolator_gain2(r: int, nfft: int) -> np.ndarray:
-    """``|H(f_k)/r|²`` of the interpolator at the ``nfft//2 + 1`` bins of a low-rate block
-    (ones when ``r`` = 1)."""
-    if r == 1:
-        return np.ones(nfft // 2 + 1)
-    h = _interpolator_taps(r)[:, ::-1].T.reshape(-1)  # the prototype, in order
+def _interpolator_gain2(taps: np.ndarray, nfft: int) -> np.ndarray:
+    """``|H(f_k)/r|²`` of the interpolator of ``taps`` (:func:`_interpolator_taps`, r rows) at
+    the ``nfft//2 + 1`` bins of a low-rate block."""
+    r = taps.shape[0]
+    h = taps[:, ::-1].T.reshape(-1)  # the prototype, in order
     return np.abs(np.fft.rfft(h, nfft * r)[:nfft // 2 + 1] / r) ** 2
 
 
 class _Interpolated:
     """A low-rate noise stream (any generator with ``generate``/``reset``) interpolated by
     ``r``: band-limited noise is drawn at fs/r and brought to fs by a polyphase FIR
-    (:func:`_interpolator_taps`).  The filter's history is filled from the stream at reset, so
+    of ``taps`` (:func:`_interpolator_taps`).  The filter's history is filled from the stream at reset, so
     the output is stationary from the first sample."""
 
-    def __init__(self, low, r: int):
+    def __init__(self, low, taps: np.ndarray):
         self._low = low
-        self.r = int(r)
-        self._taps = _interpolator_taps(self.r)
+        self._taps = taps
+        self.r = taps.shape[0]
         self.reset()
 
     def reset(self):
         self._low.reset()
         t_len = self._taps.shape[1]
-        self._hist = self._low.generate(t_len - 1)
+        self._hist = self._low.generate(t_len - 1, np.empty(t_len - 1))
         self._left = np.empty(0)  # outputs of the last partial group not yet handed out
         self._pos = 0
 
-    def generate(self, n, out=None):
-        n = int(n)
-        if n < 0:
-            raise ValueError(f"n must be >= 0, got {n}")
-        if out is None:
-            out = np.empty(n)
+    def generate(self, n, out):
+        """The next ``n`` samples into ``out`` (``n`` checked by :meth:`PsdNoise.generate`)."""
         k = min(n, self._left.shape[0] - self._pos)
         out[:k] = self._left[self._pos:self._pos + k]
         self._pos += k
@@ -309,7 +296,10 @@ class _Interpolated:
             return out
         r = self.r
         groups = -(-rest // r)  # low-rate samples consumed
-        buf = np.concatenate((self._hist, self._low.generate(groups)))
+        h = self._hist.shape[0]
+        buf = np.empty(h + groups)  # the filter's history, then the new low-rate samples
+        buf[:h] = self._hist
+        self._low.generate(groups, buf[h:])
         whole = rest // r
         _kernels.interpolate_fill(buf, self._taps, out[k:k + whole * r])
         if whole < groups:  # a partial group: made whole, the rest kept for the next call
@@ -416,7 +406,8 @@ class PsdNoise:
         self.target_variance = float(np.trapezoid(self._on_grid(f, p, grid), grid))
         var_bins = target * (fs_gen / nfft)  # variance each bin carries
         # what the interpolator passes of each bin's power (≈ 1 in the band; 1 when r = 1)
-        gain2 = _interpolator_gain2(r, nfft)
+        taps = _interpolator_taps(r) if r > 1 else None
+        gain2 = _interpolator_gain2(taps, nfft) if r > 1 else 1.0
         if normalize:
             var_bins *= self.target_variance / float(np.sum(var_bins * gain2))
         self._variance = float(np.sum(var_bins * gain2))
@@ -425,7 +416,7 @@ class PsdNoise:
         amp = 0.5 * nfft * np.sqrt(var_bins)
         self._gen = _SpectralNoise(amp, nfft, nfft // 8, seed)
         if r > 1:
-            self._gen = _Interpolated(self._gen, r)
+            self._gen = _Interpolated(self._gen, taps)
 
     def _init_fir(self, f, p, f_min, seed, normalize, numtaps):
         nyq = self.fs_hz / 2
@@ -457,7 +448,10 @@ class PsdNoise:
 
     def generate(self, n: int, out: np.ndarray | None = None) -> np.ndarray:
         """The next ``n`` samples (written into ``out``, shape (n,), when given)."""
-        return self._gen.generate(n, out)
+        n = int(n)
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
+        return self._gen.generate(n, np.empty(n) if out is None else out)
 
     process = generate  # the blocks' shape: process(n) → next chunk, reset() → start over
 

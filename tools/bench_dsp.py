@@ -6,6 +6,7 @@ Usage: ``python tools/bench_dsp.py [seconds] [fs_hz]``; or call :func:`bench_dem
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ if __package__ in (None, ""):  # run as a script from a checkout
 from dsp.demod import PhaseDemodulator, reference_chain  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import median_time  # noqa: E402
+from _timing import median_time, spread  # noqa: E402
 
 
 def bench_demod(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int = 5,
@@ -75,20 +76,12 @@ def bench_demod(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int = 5,
     }
 
 
-if __name__ == "__main__":
-    args = [float(v) for v in sys.argv[1:3]]
-    res = bench_demod(*args)
-    for k, v in res.items():
-        print(f"{k:26s} {v:.6g}")
-
 
 def bench_psd_generator(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int = 5,
                         chunk_s: float = 4.0) -> dict:
     """The PSD casing generator as a run uses it (the flat 10–500 Hz PSD, 4 s chunks): drawn
     at fs/8 and interpolated (the default) against the full-rate blocks (``nfft`` given, as
     before the interpolation), interleaved; ns per sample and the ratio per repeat."""
-    from _timing import spread
-
     from dsp.generators import PsdNoise
     from vmeter import analysis
 
@@ -101,8 +94,6 @@ def bench_psd_generator(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int 
 
     def timed(g):
         g.reset()
-        import time
-
         t = time.perf_counter()
         for _ in range(n // chunk):
             g.generate(chunk, out=out)
@@ -119,3 +110,11 @@ def bench_psd_generator(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int 
             **spread("psd_generator_speedup_interpolated",
                      [b / a for a, b in zip(ns["interpolated"], ns["full_rate"])]),
             "psd_generator_interpolation": gens["interpolated"].interpolation}
+
+
+if __name__ == "__main__":
+    args = [float(v) for v in sys.argv[1:3]]
+    res = bench_demod(*args)
+    for k, v in res.items():
+        print(f"{k:26s} {v:.6g}")
+
