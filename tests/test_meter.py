@@ -1,5 +1,7 @@
 """The virtual meter in the time domain against the frequency-domain model (issue 3)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import plant_vs_dlsim
@@ -168,6 +170,29 @@ def test_casing_by_its_moving_axes_gives_the_bits_of_the_full_array(air):
             for k in ("s1_m", "s2_m", "m_act_nm", "dphi_rad", "y_act", "z_modal", "a0",
                       "flow_true_kg_s"):
                 assert np.array_equal(getattr(b_full, k), getattr(b_axes, k)), (axes, k)
+
+
+def test_block_of_an_axis_chunk_builds_its_a0_only_when_read(air):
+    """A block whose casing came as an AxisChunk keeps the chunk (casing_chunk) and makes its
+    (n, 6) a0 on first read: zeros in the still columns, the moving ones as given; replace()
+    gives a block with the array (its casing_chunk then all six axes)."""
+    from vmeter.instrument.block import AxisChunk
+
+    d, m = air
+    vals = 0.1 * np.random.default_rng(8).standard_normal((5_000, 2))
+    chunk = AxisChunk((1, 4), vals)
+    b = VirtualMeter(d, MeterConfig(seed=2), model=m).process(chunk, 1e-4)
+    assert "a0" not in vars(b)  # not built by the meter
+    c = b.casing_chunk()
+    assert c.axes == (1, 4) and np.array_equal(c.values, vals)
+    a0 = b.a0
+    assert a0.shape == (5_000, 6) and b.a0 is a0  # built once
+    assert np.array_equal(a0[:, [1, 4]], vals) and not a0[:, [0, 2, 3, 5]].any()
+    same = dataclasses.replace(b, a0=np.array(a0))
+    assert np.array_equal(same.a0, b.a0)
+    assert same.casing_chunk().axes == tuple(range(6))
+    with pytest.raises(AttributeError, match="no attribute 'a1'"):
+        b.a1  # noqa: B018 - other names still raise
 
 
 def test_run_with_the_psd_casing_drawn_by_axes_equals_the_pregenerated_run(air):

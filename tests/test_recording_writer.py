@@ -86,6 +86,33 @@ def test_bulk_encoder_writes_the_reference_bytes(tmp_path, compression, big):
         assert all(c.compressed_size == c.uncompressed_size for c in chunks)
 
 
+def test_block_with_still_axes_writes_the_bytes_of_its_full_a0(tmp_path):
+    """A block whose casing is an AxisChunk (the meter's, with the still axes not built) is
+    recorded byte for byte as the same block with its (n, 6) a0 (the reference encoder on
+    the array), and its a0 is still not built; a chunk of the wrong length is refused."""
+    from vmeter.instrument.block import AxisChunk
+
+    blocks = synthetic_blocks(n_blocks=3, n=700, decim=70)
+    rng = np.random.default_rng(4)
+    lazy = []
+    for b, axes in zip(blocks, ((1,), (0, 5), ())):
+        vals = rng.standard_normal((b.n_samples, len(axes)))
+        lazy.append(dataclasses.replace(b, a0=AxisChunk(axes, vals)))
+    reference = _reference_messages([dataclasses.replace(b, a0=np.array(b.a0)) for b in lazy])
+    fresh = [dataclasses.replace(b, a0=b.casing_chunk()) for b in lazy]
+    path = _record(tmp_path / "r.mcap", fresh)
+    assert all("a0" not in vars(b) for b in fresh)
+    with open(path, "rb") as f:
+        got = [(ch.topic, msg.log_time, msg.sequence, msg.data) for _, ch, msg in
+               make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)]
+    assert got == reference
+    short = dataclasses.replace(blocks[0], a0=AxisChunk((2,), np.zeros((699, 1))))
+    with Recorder(tmp_path / "s.mcap", config={}, design_toml=None, seed=1) as rec:
+        with pytest.raises(ValueError, match=r"a0 has shape \(699, 1\) \(moving axes\), "
+                                             r"expected \(700, 6\)"):
+            rec.write(short)
+
+
 def test_uncompressed_chunks_read_back_and_damage_is_detected(tmp_path):
     blocks = synthetic_blocks(n_blocks=4, n=500, decim=50)  # every stream in every block
     path = _record(tmp_path / "u.mcap", blocks, compression="")

@@ -81,7 +81,10 @@ class MeterBlock:
     m_act_nm : ndarray, shape (n,)
         Actuator moment applied at each full-rate sample, N·m.
     a0 : ndarray, shape (n, 6)
-        Casing acceleration, columns in the order of :data:`AXES`.
+        Casing acceleration, columns in the order of :data:`AXES`.  It may be given as an
+        :class:`AxisChunk` (the axes that move): the (n, 6) array is then made when ``a0`` is
+        first read, and :meth:`casing_chunk` gives the moving axes without it (a run that
+        neither records nor views its casing never builds it).
     flow_true_kg_s : ndarray, shape (n,)
         True mass flow through the tube.
     out_t0_ns, out_dt_ns : int
@@ -128,6 +131,27 @@ class MeterBlock:
     density_kg_m3: np.ndarray | None = None
     #: The vibration compensation's streams (None when it is off).
     comp: "CompensationBlock | None" = None
+
+    def __post_init__(self):
+        # an AxisChunk is kept aside and ``a0`` left unset: __getattr__ builds it on first read
+        # (a frozen dataclass: the instance dict is written directly, once)
+        if isinstance(self.__dict__.get("a0"), AxisChunk):
+            self.__dict__["_casing"] = self.__dict__.pop("a0")
+
+    def __getattr__(self, name):
+        if name == "a0" and "_casing" in self.__dict__:
+            a0 = self.__dict__["_casing"].full()
+            self.__dict__["a0"] = a0  # (two threads racing here build equal arrays)
+            return a0
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def casing_chunk(self) -> AxisChunk:
+        """The casing acceleration as the axes that move and their samples: as given (an
+        :class:`AxisChunk`), or all six columns of ``a0``."""
+        c = self.__dict__.get("_casing")
+        if c is not None:
+            return c
+        return AxisChunk(tuple(range(len(AXES))), np.asarray(self.a0, dtype=float))
 
     @property
     def n_samples(self) -> int:

@@ -309,8 +309,8 @@ class VirtualMeter:
     def finish(self, part: _Started) -> MeterBlock:
         """The second half of :meth:`process` for a chunk begun with :meth:`start`."""
         a0, flow, n, raw, n_out, nsat, events, k0, seq, sens = part
-        if isinstance(a0, AxisChunk):
-            a0 = a0.full()
+        if isinstance(a0, AxisChunk) and self._comp is not None:
+            a0 = a0.full()  # (else the block keeps the chunk: its (n, 6) a0 is made if read)
         if not isinstance(flow, np.ndarray):
             flow = np.full(n, flow)
         # -- the seam after the sensors: measured y_act, y_cor (Eq 8-9) and the reference phase

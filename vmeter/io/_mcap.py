@@ -62,6 +62,32 @@ class PendingChunk(NamedTuple):
     end: int
 
 
+class ZeroFilledRows:
+    """A ``(k, n)`` float64 group for :meth:`McapFileWriter.add_packed` whose rows are zero but
+    for those given: the still casing axes of a block written without building its (n, k)
+    array.  Iterating gives the k rows (zeros made for the others)."""
+
+    __slots__ = ("shape", "rows")
+    dtype = np.dtype("<f8")
+    itemsize = 8
+
+    def __init__(self, k: int, n: int, rows: dict):
+        self.shape = (int(k), int(n))
+        self.rows = rows  # row index -> 1-D array of n values (any stride)
+
+    def __iter__(self):
+        k, n = self.shape
+        for i in range(k):
+            r = self.rows.get(i)
+            yield np.zeros(n) if r is None else np.asarray(r, "<f8")
+
+    def copy_to(self, dst: np.ndarray) -> None:
+        """Write the group into ``dst`` (k, n)."""
+        for i in range(self.shape[0]):
+            r = self.rows.get(i)
+            dst[i] = 0.0 if r is None else r
+
+
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log_time, publish_time
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
 
@@ -226,7 +252,7 @@ class McapFileWriter:
             The encoded fields before the arrays.
         tags : tuple of bytes
             The tag of every array field, in order.
-        groups : list of ndarray
+        groups : list of ndarray or ZeroFilledRows
             The array fields' values, 2-D ``(k, n)`` arrays (``<f8`` or ``uint8``, any
             strides) of ``k`` consecutive fields each.  Empty fields are left out (proto3).
 
@@ -251,7 +277,11 @@ class McapFileWriter:
             buf[pos:pos + size][hdr_at] = hdr
         for g, (off, shape, strides) in zip(groups, places):
             if off >= 0:
-                np.ndarray(shape, g.dtype, buf, pos + off, strides)[...] = g
+                dst = np.ndarray(shape, g.dtype, buf, pos + off, strides)
+                if isinstance(g, ZeroFilledRows):
+                    g.copy_to(dst)
+                else:
+                    dst[...] = g
 
     def take_chunk(self) -> PendingChunk | None:
         """Take the open chunk (None when empty); a new one is opened in the same buffer, so

@@ -21,6 +21,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from vmeter.io._mcap import ZeroFilledRows
 from vmeter.io.schema import COMPENSATION, STREAMS, TopicSpec
 
 #: Per stream: (kind, block attribute, field names) for the fields not mapped one to one.
@@ -82,7 +83,9 @@ def block_sources(b) -> Iterator[tuple[TopicSpec, int, int, dict, list]]:
     ``groups`` holds the values of the stream's array fields in schema order, one 2-D array
     ``(k, n)`` per block attribute (``<f8``, or ``uint8`` for ``bool[]``): its ``k``
     consecutive fields of ``n`` values each, as views of the block's arrays (``a0.T``, the
-    real and imaginary parts of ``y_act``).  ``ints`` holds the other fields but the header
+    real and imaginary parts of ``y_act``); a casing with still axes gives a
+    :class:`~vmeter.io._mcap.ZeroFilledRows` of its moving ones
+    (:meth:`~vmeter.instrument.block.MeterBlock.casing_chunk`).  ``ints`` holds the other fields but the header
     (``n_modes``).  :func:`block_messages` gives the same as field dicts.
     """
     for spec, plan, full in _SOURCE_PLANS:
@@ -94,6 +97,12 @@ def block_sources(b) -> Iterator[tuple[TopicSpec, int, int, dict, list]]:
         ints: dict = {}
         groups: list = []
         for kind, attr, names in plan:
+            if kind == "columns" and attr == "a0":  # by its moving axes (the block's a0 unbuilt)
+                c = src.casing_chunk()
+                if len(c.axes) < len(names):
+                    groups.append(ZeroFilledRows(len(names), c.n_samples, {
+                        a: c.values[:, j] for j, a in enumerate(c.axes)}))
+                    continue
             v = getattr(src, attr)
             if v is None and spec.stream in OPTIONAL:
                 v = np.full(b.n_samples if full else b.n_out, np.nan)

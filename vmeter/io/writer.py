@@ -110,8 +110,10 @@ def _check_block(b: MeterBlock) -> None:
         if np.shape(getattr(b, name)) != (n,):
             raise ValueError(f"block {b.seq}: {name} has shape {np.shape(getattr(b, name))}, "
                              f"expected ({n},)")
-    if np.shape(b.a0) != (n, 6):
-        raise ValueError(f"block {b.seq}: a0 has shape {np.shape(b.a0)}, expected ({n}, 6)")
+    c = b.casing_chunk()  # (the block's a0 is not built for this)
+    if np.shape(c.values) != (n, len(c.axes)):
+        shape = np.shape(c.values) if len(c.axes) == 6 else f"{np.shape(c.values)} (moving axes)"
+        raise ValueError(f"block {b.seq}: a0 has shape {shape}, expected ({n}, 6)")
     for name in ("drive_freq_hz", "drive_gain_nm", "locked", "y_act", "y_cor",
                  "flow_reading_kg_s"):
         if np.shape(getattr(b, name)) != (m,):
