@@ -324,17 +324,31 @@ def _rotl(x, k):
 
 
 @njit(cache=True, inline="always")
+def _xoshiro(s0, s1, s2, s3):
+    """xoshiro256++ on a state held in four variables: (64-bit output, next state)."""
+    result = _rotl(s0 + s3, 23) + s0
+    t = s1 << np.uint64(17)
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = _rotl(s3, 45)
+    return result, s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
 def xoshiro_next(s):
     """Next 64-bit output of xoshiro256++; ``s`` (uint64[4]) is updated in place."""
-    result = _rotl(s[0] + s[3], 23) + s[0]
-    t = s[1] << np.uint64(17)
-    s[2] ^= s[0]
-    s[3] ^= s[1]
-    s[1] ^= s[2]
-    s[0] ^= s[3]
-    s[2] ^= t
-    s[3] = _rotl(s[3], 45)
-    return result
+    r, s[0], s[1], s[2], s[3] = _xoshiro(s[0], s[1], s[2], s[3])
+    return r
+
+
+@njit(cache=True, inline="always")
+def _u53(r):
+    """The high 53 bits of a draw as a float in [0, 1) (through int64: one conversion
+    instruction, where a uint64 one takes a branchy sequence on x86-64 without AVX-512)."""
+    return float(np.int64(r >> np.uint64(11))) * _U53
 
 
 def _zig_tables(c=128, r=3.442619855899, v=9.91256303526217e-3):
@@ -354,29 +368,56 @@ _ZIG_RTAIL = 3.442619855899
 
 
 @njit(cache=True, inline="always")
+def _zig_layer(r):
+    """A draw's layer (low 7 bits) and abscissa in (−1, 1) (high 53 bits)."""
+    return int(r & np.uint64(0x7F)), 2.0 * _u53(r) - 1.0
+
+
+@njit(cache=True, nogil=True, inline="never")
+def _zig_rest(i, u, s0, s1, s2, s3):
+    """The ziggurat after a draw ``(i, u)`` missed its layer's rectangle (~1 % of draws):
+    the tail or the wedge test, then new draws until one is accepted.  Out of line, so the
+    callers' loop is the rectangle test alone.  Returns (normal, next state)."""
+    while True:
+        if i == 0:  # tail beyond R (Marsaglia)
+            while True:
+                a, s0, s1, s2, s3 = _xoshiro(s0, s1, s2, s3)
+                b, s0, s1, s2, s3 = _xoshiro(s0, s1, s2, s3)
+                x = math.log((float(np.int64(a >> np.uint64(11))) + 1.0) * _U53) / _ZIG_RTAIL
+                y = math.log((float(np.int64(b >> np.uint64(11))) + 1.0) * _U53)
+                if -2.0 * y >= x * x:
+                    return (x - _ZIG_RTAIL if u < 0 else _ZIG_RTAIL - x), s0, s1, s2, s3
+        x = u * _ZIG_X[i]
+        f0 = math.exp(-0.5 * (_ZIG_X[i] * _ZIG_X[i] - x * x))
+        f1 = math.exp(-0.5 * (_ZIG_X[i + 1] * _ZIG_X[i + 1] - x * x))
+        c, s0, s1, s2, s3 = _xoshiro(s0, s1, s2, s3)
+        if f1 + _u53(c) * (f0 - f1) < 1.0:
+            return x, s0, s1, s2, s3
+        r, s0, s1, s2, s3 = _xoshiro(s0, s1, s2, s3)
+        i, u = _zig_layer(r)
+        if abs(u) < _ZIG_R[i]:
+            return u * _ZIG_X[i], s0, s1, s2, s3
+
+
+@njit(cache=True, inline="always")
+def _normal(s0, s1, s2, s3):
+    """One standard normal and the next state (the state in variables: see :func:`normal`)."""
+    r, s0, s1, s2, s3 = _xoshiro(s0, s1, s2, s3)
+    i, u = _zig_layer(r)
+    if abs(u) < _ZIG_R[i]:
+        return u * _ZIG_X[i], s0, s1, s2, s3
+    return _zig_rest(i, u, s0, s1, s2, s3)
+
+
+@njit(cache=True, inline="always")
 def normal(s):
     """One standard normal variate: Doornik's ZIGNOR ziggurat on xoshiro256++ output.
 
     The layer comes from the low 7 bits and the abscissa from the high 53 bits of one 64-bit
     draw (independent bits); the rare wedge and tail cases draw more uniforms.
     """
-    while True:
-        r = xoshiro_next(s)
-        i = int(r & np.uint64(0x7F))
-        u = 2.0 * (float(r >> np.uint64(11)) * _U53) - 1.0
-        if abs(u) < _ZIG_R[i]:
-            return u * _ZIG_X[i]
-        if i == 0:  # tail beyond R (Marsaglia)
-            while True:
-                x = math.log((float(xoshiro_next(s) >> np.uint64(11)) + 1.0) * _U53) / _ZIG_RTAIL
-                y = math.log((float(xoshiro_next(s) >> np.uint64(11)) + 1.0) * _U53)
-                if -2.0 * y >= x * x:
-                    return x - _ZIG_RTAIL if u < 0 else _ZIG_RTAIL - x
-        x = u * _ZIG_X[i]
-        f0 = math.exp(-0.5 * (_ZIG_X[i] * _ZIG_X[i] - x * x))
-        f1 = math.exp(-0.5 * (_ZIG_X[i + 1] * _ZIG_X[i + 1] - x * x))
-        if f1 + float(xoshiro_next(s) >> np.uint64(11)) * _U53 * (f0 - f1) < 1.0:
-            return x
+    x, s[0], s[1], s[2], s[3] = _normal(s[0], s[1], s[2], s[3])
+    return x
 
 
 @njit(cache=True, inline="always")
@@ -387,23 +428,32 @@ def normal_pair(s):
 
 @njit(cache=True, nogil=True)
 def normal_fill(s, out):
-    """Fill ``out`` (1-D, even or odd length) with standard normals from ``s``."""
-    n = out.shape[0]
-    for i in range(0, n - 1, 2):
-        a, b = normal_pair(s)
-        out[i] = a
-        out[i + 1] = b
-    if n % 2:
-        out[n - 1] = normal_pair(s)[0]
+    """Fill ``out`` (1-D, any length) with standard normals from ``s``: the numbers
+    :func:`normal` gives in turn.  The state stays in registers through the loop (stored
+    back once): ~1.5× the loop through ``s`` (issue 11, docs/notes.md)."""
+    s0, s1, s2, s3 = s[0], s[1], s[2], s[3]
+    for k in range(out.shape[0]):
+        x, s0, s1, s2, s3 = _normal(s0, s1, s2, s3)
+        out[k] = x
+    s[0] = s0
+    s[1] = s1
+    s[2] = s2
+    s[3] = s3
 
 
 @njit(cache=True, nogil=True)
 def random_spectrum(s, amp, idx, spec):
     """``spec[idx[j]] = amp[j]·(z₁ + i·z₂)`` with fresh standard normals from the state ``s``
     (the bins of a circular Gaussian process; the other bins of ``spec`` are left as they are)."""
+    s0, s1, s2, s3 = s[0], s[1], s[2], s[3]  # (in registers, as in normal_fill)
     for j in range(idx.shape[0]):
-        a, b = normal_pair(s)
+        a, s0, s1, s2, s3 = _normal(s0, s1, s2, s3)
+        b, s0, s1, s2, s3 = _normal(s0, s1, s2, s3)
         spec[idx[j]] = complex(amp[j] * a, amp[j] * b)
+    s[0] = s0
+    s[1] = s1
+    s[2] = s2
+    s[3] = s3
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
