@@ -90,10 +90,13 @@ def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True):
     """Wall time of a whole run (meter and casing source built before the clock starts).
 
     With ``pregenerate`` the casing acceleration is generated before the clock starts (the meter
-    alone is timed); otherwise the PSD-shaped noise generator runs inside the timed loop.
+    alone is timed) and handed over by its moving axis, as the PSD casing itself does
+    (``SignalCasing`` of the one-axis signal); otherwise the PSD-shaped noise generator runs
+    inside the timed loop.
     """
     from vmeter import analysis
     from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
+    from vmeter.instrument.block import AXES
     from vmeter.instrument.run import PsdCasing, SignalCasing
     from vmeter.model import default_design
 
@@ -104,7 +107,8 @@ def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True):
         f, p = analysis.flat_psd(psd_rms)
         casing = PsdCasing(f, p, meter.fs_hz, seed=1)
         if pregenerate:
-            casing = SignalCasing(casing.next(int(round(seconds * meter.fs_hz))))
+            whole = casing.next_axes(int(round(seconds * meter.fs_hz)))  # the "ay" axis
+            casing = SignalCasing(whole.values[:, 0], axis=AXES[whole.axes[0]])
     sinks = ()
     rec = None
     if record_path is not None:

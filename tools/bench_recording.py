@@ -163,7 +163,7 @@ def bench_meter_slowdown(data_s: float = 2.0, block_samples: int = 1000, n_modes
 
 def bench_real_meter_cost(data_s: float = 60.0, repeats: int = 5, folder=None) -> dict:
     """What full-rate recording costs a real run: the default design's meter, shaken by a flat
-    floor PSD (pregenerated), with and without a :class:`Recorder`, alternating.
+    floor PSD (pregenerated, handed over by its moving axis), with and without a :class:`Recorder`, alternating.
 
     Returns
     -------
@@ -183,8 +183,8 @@ def bench_real_meter_cost(data_s: float = 60.0, repeats: int = 5, folder=None) -
 
     def run(path):
         meter = VirtualMeter(d, MeterConfig(seed=1), model=model)
-        casing = SignalCasing(PsdCasing(f, p, meter.fs_hz, seed=1).next(
-            int(round(data_s * meter.fs_hz))))
+        whole = PsdCasing(f, p, meter.fs_hz, seed=1).next_axes(int(round(data_s * meter.fs_hz)))
+        casing = SignalCasing(whole.values[:, 0], axis="ay")  # by its moving axis, as PsdCasing
         rec = None if path is None else Recorder(path, config={"bench": True},
                                                  design_toml=d.to_toml(), seed=1, force=True)
         c = time.process_time()
