@@ -81,13 +81,17 @@ def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.nda
 
     ``f_hz`` may be negative (the response is Hermitian); for the frequency-domain model of the
     demodulation use ``|lowpass_response(abs(f - f3), ...)|``.
-    """
-    import scipy.signal as ss
 
+    The product over the sections of ``B(z)/A(z)`` at ``z = e^{i·2πf/fs}`` (what
+    ``scipy.signal.sosfreqz`` evaluates), in numpy: Eq 16 and the transmissibility need no
+    scipy.signal import (~1 s).
+    """
     sos = lowpass_sos(cutoff_hz, order, fs_hz)
     f = np.asarray(f_hz, dtype=float)
-    _, h = ss.sosfreqz(sos, worN=np.abs(f).ravel(), fs=fs_hz)
-    h = h.reshape(f.shape)
+    zi = np.exp(-2j * np.pi * np.abs(f) / fs_hz)  # z⁻¹
+    h = np.ones(f.shape, dtype=complex)
+    for b0, b1, b2, a0, a1, a2 in sos:
+        h *= (b0 + zi * (b1 + zi * b2)) / (a0 + zi * (a1 + zi * a2))
     return np.where(f < 0, np.conj(h), h)
 
 

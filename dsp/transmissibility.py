@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal as ss
 
 __all__ = ["SweepTransmissibility", "sweep_transmissibility", "WindowMoments",
            "H1Estimate", "h1_estimate", "noise_floor", "below_noise_floor",
@@ -179,6 +178,8 @@ def h1_estimate(x, y, fs_hz: float, nperseg: int | None = None,
     if nperseg is None:
         nperseg = min(x.size, int(2 ** np.ceil(np.log2(max(fs_hz, 2.0)))))
     nperseg = int(min(nperseg, x.size))
+    import scipy.signal as ss  # (~1 s to import: only the commands that estimate pay it)
+
     kw = dict(fs=fs_hz, window=window, nperseg=nperseg)
     f, pxx = ss.welch(x, **kw)
     _, pyy = ss.welch(y, **kw)
@@ -267,6 +268,8 @@ class WindowMoments:
 def dc_group_delay_s(sos, fs_hz: float) -> float:
     """Group delay near DC of a low-pass in SOS form (s): −dφ/dω from its response at two
     frequencies far below any pole (the latency of a demodulator's output)."""
+    import scipy.signal as ss
+
     sos = np.asarray(sos, dtype=float)
     z, p, _ = ss.sos2zpk(sos)
     corner = np.min(np.abs(np.angle(p[np.abs(p) > 0]))) * fs_hz / (2 * np.pi) if p.size else 1.0
@@ -553,6 +556,8 @@ def sweep_estimate(t_out_s, y, theta, analytic_delayed, *, fs_out_hz: float, f_o
     settle_s : float
         Lock-in windows centred before this are left out.
     """
+    import scipy.signal as ss
+
     t_out = np.asarray(t_out_s, dtype=float)
     y = np.where(np.isfinite(y), y, 0.0)
     theta = np.asarray(theta, dtype=float)
