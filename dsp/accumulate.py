@@ -11,11 +11,32 @@ the concatenated signal: :class:`StreamingWelch` that of :func:`scipy.signal.wel
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal as ss
 
 from dsp.spectra import cumulative_rms
 
 __all__ = ["StreamingWelch", "RunningMoments"]
+
+
+def get_window(window, n: int) -> np.ndarray:
+    """``scipy.signal.get_window(window, n)`` (periodic, as Welch uses it), the Hann window
+    without importing scipy.signal (~1 s: a replay or analysis of a recording need not pay it).
+
+    The Hann window is computed as scipy computes it (``general_cosine`` with ``[0.5, 0.5]``
+    over ``n + 1`` points, the last dropped), so its values are the same bit for bit (tested);
+    any other window comes from scipy.
+    """
+    if isinstance(window, str) and window == "hann" and int(n) == n and n >= 1:
+        n = int(n)
+        if n == 1:
+            return np.ones(1)
+        fac = np.linspace(-np.pi, np.pi, n + 1)
+        w = np.zeros(n + 1)
+        w += 0.5 * np.cos(0 * fac)
+        w += 0.5 * np.cos(1 * fac)
+        return w[:-1]
+    import scipy.signal as ss
+
+    return ss.get_window(window, n)
 
 
 class StreamingWelch:
@@ -60,7 +81,7 @@ class StreamingWelch:
         self.cross = tuple((int(i), int(j)) for i, j in cross)
         self.onesided = bool(onesided)
         self.window = window
-        self._win = ss.get_window(window, self.nperseg)
+        self._win = get_window(window, self.nperseg)
         self._buf = None  # (n_channels, m) samples from the next segment's start on
         self._all = []  # every sample while fewer than nperseg have come (short signals)
         self._n_total = 0

@@ -13,7 +13,8 @@ import numpy as np
 
 from dsp import _kernels
 
-__all__ = ["lowpass_sos", "lowpass_response", "SosFilter", "step_rise_time_10_90", "check_sos"]
+__all__ = ["lowpass_sos", "lowpass_response", "sos_response", "SosFilter", "step_rise_time_10_90",
+           "check_sos"]
 
 
 def _check_lowpass(cutoff_hz, order, fs_hz):
@@ -82,11 +83,17 @@ def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.nda
     ``f_hz`` may be negative (the response is Hermitian); for the frequency-domain model of the
     demodulation use ``|lowpass_response(abs(f - f3), ...)|``.
 
-    The product over the sections of ``B(z)/A(z)`` at ``z = e^{i·2πf/fs}`` (what
-    ``scipy.signal.sosfreqz`` evaluates), in numpy: Eq 16 and the transmissibility need no
-    scipy.signal import (~1 s).
+    Evaluated by :func:`sos_response`: Eq 16 and the transmissibility need no scipy.signal
+    import (~1 s).
     """
-    sos = lowpass_sos(cutoff_hz, order, fs_hz)
+    return sos_response(lowpass_sos(cutoff_hz, order, fs_hz), f_hz, fs_hz)
+
+
+def sos_response(sos, f_hz, fs_hz: float) -> np.ndarray:
+    """Complex frequency response of second-order sections at ``f_hz`` (any shape; negative
+    frequencies give the conjugate): the product over the sections of ``B(z)/A(z)`` at
+    ``z = e^{i·2πf/fs}``, what ``scipy.signal.sosfreqz`` evaluates, in numpy."""
+    sos = check_sos(sos)
     f = np.asarray(f_hz, dtype=float)
     zi = np.exp(-2j * np.pi * np.abs(f) / fs_hz)  # z⁻¹
     h = np.ones(f.shape, dtype=complex)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.signal as ss
 
 __all__ = ["StreamingResampler"]
 
@@ -32,6 +31,8 @@ class StreamingResampler:
             raise ValueError("up and down must be positive integers")
         g = math.gcd(up, down)
         self.up, self.down = up // g, down // g
+        import scipy.signal as ss  # (~1 s to import: only a run that resamples pays it)
+
         max_rate = max(self.up, self.down)
         half_len = 10 * max_rate
         h = ss.firwin(2 * half_len + 1, 1.0 / max_rate, window=window) * self.up
@@ -62,6 +63,8 @@ class StreamingResampler:
             # upfirdn over the input from k0: its output i is ours i + k0·up/down − pre
             i0 = self._m + self._pre - k0 * self.up // self.down
             if seg.shape[0]:
+                import scipy.signal as ss  # (imported by __init__ already)
+
                 y = ss.upfirdn(self.h, seg, self.up, self.down, axis=0)
             else:
                 y = np.zeros((0, self.n_channels))

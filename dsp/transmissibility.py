@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dsp.filters import check_sos, sos_response
+
 __all__ = ["SweepTransmissibility", "sweep_transmissibility", "WindowMoments",
            "H1Estimate", "h1_estimate", "noise_floor", "below_noise_floor",
            "dc_group_delay_s", "hilbert_fir", "AnalyticSampler", "window_length_s",
@@ -267,14 +269,13 @@ class WindowMoments:
 
 def dc_group_delay_s(sos, fs_hz: float) -> float:
     """Group delay near DC of a low-pass in SOS form (s): −dφ/dω from its response at two
-    frequencies far below any pole (the latency of a demodulator's output)."""
-    import scipy.signal as ss
-
-    sos = np.asarray(sos, dtype=float)
-    z, p, _ = ss.sos2zpk(sos)
+    frequencies far below any pole (the latency of a demodulator's output).  numpy only (the
+    sections' poles by ``np.roots``, as ``scipy.signal.sos2zpk`` finds them)."""
+    sos = check_sos(sos)
+    p = np.concatenate([np.roots(sec[3:]) for sec in sos])
     corner = np.min(np.abs(np.angle(p[np.abs(p) > 0]))) * fs_hz / (2 * np.pi) if p.size else 1.0
     df = 1e-3 * max(corner, 1e-6 * fs_hz)
-    _, h = ss.sosfreqz(sos, worN=[df, 2 * df], fs=fs_hz)
+    h = sos_response(sos, np.array([df, 2 * df]), fs_hz)
     return float(-np.angle(h[1] / h[0]) / (2 * np.pi * df))
 
 

@@ -130,3 +130,25 @@ def test_lowpass_sos_equals_scipy_butter(order, cutoff_hz, fs_hz):
     _, h_ref = ss.sosfreqz(ref, worN=f, fs=fs_hz)
     # (a narrow low-pass amplifies coefficient rounding near DC: 1e-13 → ~1e-10)
     np.testing.assert_allclose(h, h_ref, rtol=1e-8, atol=1e-13)
+
+
+def test_sos_response_and_dc_group_delay_match_scipy():
+    """The numpy response of any sections (an elliptic band-pass, odd order) equals scipy's
+    sosfreqz, conjugate at negative frequencies; the DC group delay of the meter's low-pass
+    equals the Butterworth closed form."""
+    from dsp.filters import sos_response
+    from dsp.transmissibility import dc_group_delay_s
+
+    sos = ss.ellip(5, 0.5, 60, [40.0, 90.0], btype="bandpass", fs=1000.0, output="sos")
+    f = np.linspace(0, 500, 401)
+    _, h_ref = ss.sosfreqz(sos, worN=f, fs=1000.0)
+    np.testing.assert_allclose(sos_response(sos, f, 1000.0), h_ref, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(sos_response(sos, -f, 1000.0), np.conj(h_ref), rtol=1e-10,
+                               atol=1e-13)
+    for order, fc, fs in ((4, 5.0, 10_000.0), (3, 7.0, 2000.0)):
+        sos = lowpass_sos(fc, order, fs)
+        # closed form: the analog prototype's DC group delay Σ_k −Re p_k/|p_k|² with its
+        # poles on the circle of the pre-warped cut-off (the bilinear map keeps it at DC)
+        wc = 2 * fs * np.tan(np.pi * fc / fs)
+        tau = np.sum(np.sin((2 * np.arange(1, order + 1) - 1) * np.pi / (2 * order))) / wc
+        assert dc_group_delay_s(sos, fs) == pytest.approx(tau, rel=1e-5)
