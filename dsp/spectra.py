@@ -18,7 +18,11 @@ __all__ = [
 
 def welch_psd(x, fs_hz: float, nperseg: int | None = None, window: str = "hann",
               detrend: str | bool = "constant", axis: int = -1):
-    """One-sided Welch PSD (wraps :func:`scipy.signal.welch`, 50 % overlap).
+    """One-sided Welch PSD (:func:`scipy.signal.welch`'s, 50 % overlap).
+
+    With the default constant detrend it is computed by :class:`dsp.accumulate.StreamingWelch`
+    (the same estimate to rounding, tested against scipy's; scipy.signal, ~1 s to import, is
+    not loaded); other detrends go to scipy.signal.welch itself.
 
     Parameters
     ----------
@@ -39,7 +43,16 @@ def welch_psd(x, fs_hz: float, nperseg: int | None = None, window: str = "hann",
     if nperseg is None:
         nperseg = min(n, int(2 ** np.ceil(np.log2(max(fs_hz, 2.0)))))
     nperseg = int(min(nperseg, n))
-    import scipy.signal as ss  # ~0.5 s to import: loaded on first use, not by every command
+    if isinstance(detrend, str) and detrend == "constant":
+        from dsp.accumulate import StreamingWelch
+
+        xm = np.moveaxis(x, axis, -1)
+        rows = xm.reshape(-1, n)
+        w = StreamingWelch(fs_hz, nperseg, n_channels=rows.shape[0], window=window)
+        w.update(rows)
+        f, p = w.psd()
+        return f, np.moveaxis(p.reshape(*xm.shape[:-1], -1), -1, axis)
+    import scipy.signal as ss
 
     return ss.welch(x, fs=fs_hz, window=window, nperseg=nperseg, detrend=detrend,
                     scaling="density", return_onesided=True, axis=axis)
@@ -96,9 +109,11 @@ def rms_from_psd(f, psd, f_lo: float | None = None, f_hi: float | None = None):
 def cumulative_rms(f, psd) -> np.ndarray:
     """sqrt of the cumulative integral of psd from f[0] to each f (trapezoid), shape of psd."""
     f, psd = _check_fp(f, psd)
-    from scipy.integrate import cumulative_trapezoid
-
-    return np.sqrt(np.maximum(cumulative_trapezoid(psd, f, initial=0.0, axis=-1), 0.0))
+    # scipy.integrate.cumulative_trapezoid's sum, term for term (the same bits; scipy.integrate
+    # takes ~0.8 s to import)
+    steps = np.cumsum(np.diff(f) * (psd[..., 1:] + psd[..., :-1]) / 2.0, axis=-1)
+    cum = np.concatenate([np.zeros(psd.shape[:-1] + (1,)), steps], axis=-1)
+    return np.sqrt(np.maximum(cum, 0.0))
 
 
 # --------------------------------------------------------------------------- interpolation

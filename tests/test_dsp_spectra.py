@@ -49,3 +49,24 @@ def test_interpolate_psd_loglog_exact_for_power_laws():
     # segments touching f = 0 or psd = 0 are linear
     np.testing.assert_allclose(interpolate_psd([0.0, 2.0, 4.0], [1.0, 3.0, 0.0],
                                                [1.0, 3.0]), [2.0, 1.5])
+
+
+def test_welch_psd_and_cumulative_rms_are_scipys():
+    """welch_psd equals scipy.signal.welch (1-D, 2-D along either axis, odd and even segment
+    lengths, a window scipy makes); cumulative_rms is sqrt of scipy's cumulative_trapezoid bit
+    for bit."""
+    import scipy.integrate
+    import scipy.signal as ss
+
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal((3, 5000)) + 0.3
+    for args, kw in (((x[0], 100.0), {"nperseg": 512}), ((x, 100.0), {"nperseg": 333}),
+                     ((x.T, 100.0), {"nperseg": 256, "axis": 0}),
+                     ((x[1], 50.0), {"nperseg": 300, "window": ("tukey", 0.25)})):
+        f, p = welch_psd(*args, **kw)
+        f_ref, p_ref = ss.welch(*args[:1], fs=args[1], **kw)
+        np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(p, p_ref, rtol=1e-10, atol=0)
+    f, p = welch_psd(x, 100.0, nperseg=512)
+    ref = np.sqrt(np.maximum(scipy.integrate.cumulative_trapezoid(p, f, initial=0.0, axis=-1), 0))
+    assert np.array_equal(cumulative_rms(f, p), ref)

@@ -78,15 +78,17 @@ def recorded_design_or(rec, fallback):
 
 
 def meter_model(design):
-    """The reduced model a virtual meter of ``design`` runs (modes above 0.45·fs dropped)."""
+    """The reduced model a virtual meter of ``design`` runs (modes above 0.45·fs dropped):
+    from the model cache when it holds the design (what a run of the meter uses; the same
+    arrays as a fresh build), else built (and cached)."""
     from threadpoolctl import threadpool_limits
 
     from vmeter.instrument.plant import check_nyquist
-    from vmeter.model.modal import build_model
+    from vmeter.model.cache import cached_model
 
     with threadpool_limits(1), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return check_nyquist(build_model(design), design.electronics.fs_hz)
+        return check_nyquist(cached_model(design), design.electronics.fs_hz)
 
 
 class FlowAtInstants:
