@@ -71,6 +71,15 @@ class NormalStream:
         self._pos = 0
         self._pending = None
 
+    def prefetch(self, n: int) -> None:
+        """Start drawing the next ``n`` numbers on the executor now (before the first
+        :meth:`take` that needs them; the numbers are the same either way)."""
+        n = int(n)
+        if (self.executor is not None and self._pending is None and n > 0
+                and self._pos == self._buf.shape[0]):
+            self._buf, self._pos = np.empty(0), 0
+            self._pending = self.executor.submit(self._draw, n)
+
     def _draw(self, n: int) -> np.ndarray:
         out = np.empty(n + n % 2)  # whole pairs: the sequence does not depend on the cuts
         _kernels.normal_fill(self._state, out)

@@ -33,6 +33,9 @@ def test_normal_stream_is_one_sequence_however_it_is_cut():
         assert np.array_equal(got, ref)
         s.reset()  # back to the start, a block drawn ahead dropped
         assert np.array_equal(s.take(5), ref[:5])
+        s.reset()  # a first block fetched ahead of another size than the pieces
+        s.prefetch(777)
+        assert np.array_equal(np.concatenate([s.take(n) for n in cuts]), ref)
         if executor is not None:
             executor.shutdown()
 

@@ -172,6 +172,19 @@ class VirtualMeter:
         numbers are the same either way."""
         self._noise.executor = executor
 
+    def prepare(self, n: int, flow_kg_s: float | None = None) -> None:
+        """Get ready for a chunk of ``n`` samples at a constant ``flow_kg_s``: its sensor
+        noise starts being drawn on the background executor (:meth:`background`) and the
+        plant is discretised at that flow here, while the run's first casing chunk is drawn.
+        What :meth:`start` would do first; the numbers are the same either way."""
+        if self._sensor["noise_sigma_m"][0] > 0:
+            self._noise.prefetch(2 * int(n))
+        plant = self.plant
+        if flow_kg_s is not None and math.isfinite(flow_kg_s):
+            flow = float(flow_kg_s)
+            if flow != plant.flow_kg_s and abs(flow - plant.flow_kg_s) > plant.flow_tol_kg_s:
+                plant.set_flow(flow)
+
     def reset(self) -> None:
         """Back to the start: tube at rest, drive loop unlocked at the model's ω₃, demodulator
         and sensor noise restarted (the same seed gives the same run again)."""

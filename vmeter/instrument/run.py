@@ -246,6 +246,10 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         meter.background(executor)
         if getattr(casing, "draw_ahead", False):
             casing = _DrawAhead(_draw(casing), plan, executor)
+    if plan and (not changes or changes[0][0] > 0):
+        # the first chunk's noise drawn behind its casing chunk on the executor, while the
+        # plant is discretised for the run's flow here
+        meter.prepare(plan[0], None if callable(flow_kg_s) else float(flow_kg_s))
     try:
         return _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
                            progress, settle, on_block, changes, executor)
