@@ -145,7 +145,7 @@ def recording_model_view(rec) -> tuple:
         What could not be shown, and why (one line each).
     """
     from dsp.spectra import welch_psd
-    from vmeter.model import build_model
+    from vmeter.model.cache import cached_model
     from vmeter.model.design import loads_design
     from vmeter.model.modal import AXES
 
@@ -154,7 +154,7 @@ def recording_model_view(rec) -> tuple:
     if not toml:
         return None, {}, notes
     try:
-        model = build_model(loads_design(toml, source="<recording design.toml>"))
+        model = cached_model(loads_design(toml, source="<recording design.toml>"))
         geometry = model.geometry()
     except Exception as exc:  # a view without the tube is still a view
         notes.append("no tube view or model spectra, the recording's design does not build "
@@ -266,7 +266,8 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
     """The main job: the model, Eq 16 for the paper's spectra, and a shaken virtual meter."""
     import time
 
-    from vmeter.model import build_model, default_design
+    from vmeter.model import default_design
+    from vmeter.model.cache import cached_model
 
     def say(*a):
         print(*a, file=file, flush=True)
@@ -284,7 +285,7 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
             raise VmeterError(f"{p} exists; choose another --out folder")
 
     design = default_design()
-    model = build_model(design)
+    model = cached_model(design)  # (bit for bit a fresh build; built and stored on a first run)
     S = analysis.sensitivity(model)
     f3 = analysis.actuation_frequency_hz(model)
     say(f"vmeter {__version__} — virtual Coriolis mass-flow meter: {design.name}, {design.fluid.name}-filled")

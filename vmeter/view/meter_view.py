@@ -309,7 +309,9 @@ class MeterView:
         for part, ex in zip(L.TUBE_PARTS, self._exaggeration, strict=True):
             pos = nodes[None] + ex * d[part] + self._offsets[part]      # (m, N, 3)
             self.rec.send_columns(L.tube_path(part, "line"), indexes=_time(t),
-                                  columns=rr.LineStrips3D.columns(strips=list(pos)))
+                                  columns=rr.LineStrips3D.columns(strips=pos))  # (m, N, 3):
+            # one strip per instant, through rerun's numpy path (a list of m arrays goes strip
+            # by strip through Python: ~0.5 s of a 60 s demo)
             pts = pos[:, np.concatenate([self._sensor_nodes, self._actuator_nodes]), :]
             self.rec.send_columns(
                 L.tube_path(part, "markers"), indexes=_time(t),
