@@ -249,6 +249,42 @@ def bench_warm_start(repeats: int = 5) -> dict:
             **_spread("warm_start_s_no_bytecode_cache", t["nobc"])}
 
 
+def bench_commands(repeats: int = 5) -> dict:
+    """Whole-process wall time of the commands users run on the virtual meter and its
+    recordings (warm caches, as :func:`bench_warm_start`), interleaved: ``vmeter demo`` (the
+    main job: a 60 s shaken run recorded to MCAP and .rrd), ``vmeter experiment table1
+    --no-record``, and ``vmeter replay`` / ``vmeter analyze`` of the shipped Table 1
+    experiment-4 recording.  Outputs go to a temporary folder."""
+    shipped = ROOT / "recordings" / "table1-exp4.mcap"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    with tempfile.TemporaryDirectory() as tmp:
+        env["VMETER_RECORDINGS_DIR"] = tmp  # (replay writes its run there)
+        count = iter(range(10**6))
+        cmds = {
+            "demo": lambda: ["demo", "--out", f"{tmp}/demo-{next(count)}"],
+            "table1": lambda: ["experiment", "table1", "--no-record", "--out", f"{tmp}/t1",
+                               "--force"],
+            "replay": lambda: ["replay", str(shipped), "--json"],
+            "analyze": lambda: ["analyze", str(shipped), "--json"],
+        }
+
+        def once(args):
+            t = time.perf_counter()
+            subprocess.run(_vmeter_cmd() + args, capture_output=True, check=True, env=env,
+                           cwd=tmp)
+            return time.perf_counter() - t
+
+        for make in cmds.values():  # warm the caches
+            once(make())
+        t = _interleaved_all({k: (lambda make=make: once(make())) for k, make in cmds.items()},
+                             repeats)
+    out: dict = {}
+    for k, v in t.items():
+        out.update(_spread(f"command_s_{k}", v))
+    return out
+
+
 def bench_cold_start() -> dict:
     """A fresh process building and running a meter with the numba cache and the model cache
     empty."""
@@ -342,6 +378,7 @@ def main(argv=None) -> int:
     step("read", lambda: bench_read(10.0 if q else 60.0, rep))
     step("rss", lambda: bench_rss((60.0, 120.0) if q else (60.0, 600.0), rep))
     step("warm start", lambda: bench_warm_start(rep))
+    step("commands", lambda: bench_commands(rep))
     step("cold start", bench_cold_start)
     from bench_import import bench_import, bench_import_hour
 
@@ -388,6 +425,10 @@ TARGETS = [
     ("cold_start_s", "fresh process, numba cache empty", "s", ""),
     ("warm_start_s", "vmeter run --duration 1 --no-record, whole process", "s", "<= 0.7"),
     ("warm_start_s_no_bytecode_cache", "the same with PYTHONDONTWRITEBYTECODE=1", "s", ""),
+    ("command_s_demo", "vmeter demo (the main job), whole process", "s", ""),
+    ("command_s_table1", "vmeter experiment table1 --no-record, whole process", "s", ""),
+    ("command_s_replay", "vmeter replay of a shipped Table 1 recording", "s", ""),
+    ("command_s_analyze", "vmeter analyze of the same recording", "s", ""),
     ("recording_slowdown", "full-rate MCAP recording slows a run by", "fraction", "<= 0.15"),
     ("write_samples_per_s", "MCAP write", "samples/s", ""),
     ("read_samples_per_s", "MCAP read back, synthetic 1000-sample blocks", "samples/s", ""),

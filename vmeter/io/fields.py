@@ -85,8 +85,9 @@ def block_sources(b) -> Iterator[tuple[TopicSpec, int, int, dict, list]]:
     consecutive fields of ``n`` values each, as views of the block's arrays (``a0.T``, the
     real and imaginary parts of ``y_act``); a casing with still axes gives a
     :class:`~vmeter.io._mcap.ZeroFilledRows` of its moving ones
-    (:meth:`~vmeter.instrument.block.MeterBlock.casing_chunk`).  ``ints`` holds the other fields but the header
-    (``n_modes``).  :func:`block_messages` gives the same as field dicts.
+    (:meth:`~vmeter.instrument.block.MeterBlock.casing_chunk`).  ``ints`` holds the other
+    fields but the header (``n_modes``).  :func:`block_messages` gives the same as field
+    dicts.
     """
     for spec, plan, full in _SOURCE_PLANS:
         src = b
