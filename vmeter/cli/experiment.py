@@ -95,9 +95,9 @@ def _run(args) -> int:
                                     amplitude_m_s2=args.amplitude, seed=args.seed),
                   periods=periods)
     opt.sweep.validate()
-    from vmeter.model.modal import build_model
+    from vmeter.model.cache import cached_model
 
-    model = build_model(design)
+    model = cached_model(design)  # (bit for bit a fresh build)
     res = run_experiment_named(args.name, design, model, opt)
     if args.name == "table1":
         rows = table1_json_rows(res["rows"])

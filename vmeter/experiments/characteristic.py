@@ -71,9 +71,9 @@ def table1_with_characteristic(design: Design, ch: Characteristic, experiments=(
     """
     d = ch.apply(design)
     if model is None:
-        from vmeter.model.modal import build_model
+        from vmeter.model.cache import cached_model
 
-        model = build_model(d)
+        model = cached_model(d)
     chosen = [dist for dist in table1_disturbances() if dist.experiment in experiments]
     prepare_multisines(chosen, float(d.electronics.fs_hz), analysis.actuation_frequency_hz(model))
     return [run_one(d, dist, model=model, periods=periods, no_range=False, progress=False)
@@ -135,9 +135,9 @@ def ycor_spectra(design: Design, ch: Characteristic, experiment: int = 5,
                  seconds: float | None = None, model=None) -> YcorSpectra:
     """Spectra of y_cor before demodulation, for the linear sensors of ``design`` and with ``ch``
     (same range), under one Table 1 disturbance."""
-    from vmeter.model.modal import build_model
+    from vmeter.model.cache import cached_model
 
-    model = build_model(design) if model is None else model
+    model = cached_model(design) if model is None else model
     dist = next(d for d in table1_disturbances() if d.experiment == experiment)
     f_drive = analysis.actuation_frequency_hz(model)
     if seconds is None:

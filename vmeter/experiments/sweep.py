@@ -158,9 +158,9 @@ def run_sweep(design: Design, config: SweepConfig = SweepConfig(), *, model=None
     """Run the sweep (after the settling time) and a still run for the noise floor."""
     config.validate()
     if model is None:
-        from vmeter.model.modal import build_model
+        from vmeter.model.cache import cached_model
 
-        model = build_model(design)
+        model = cached_model(design)
     amp = config.amplitude_m_s2 or default_amplitude_m_s2(model, config.f1_hz, config.f2_hz, config.axis)
     start = settle_time_s(design)
     fs = float(design.electronics.fs_hz)

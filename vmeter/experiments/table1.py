@@ -164,6 +164,6 @@ def table1_recording_name(experiment: int) -> str:
 
 
 def _model(design: Design):
-    from vmeter.model.modal import build_model
+    from vmeter.model.cache import cached_model
 
-    return build_model(design)
+    return cached_model(design)  # (bit for bit a fresh build)
