@@ -468,9 +468,9 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
         S = None
         if "reading" in mapping:
             from vmeter.analysis import sensitivity
-            from vmeter.model import build_model
+            from vmeter.model.cache import cached_model
 
-            S = float(sensitivity(build_model(design)))
+            S = float(sensitivity(cached_model(design)))  # (bit for bit a fresh build)
         chans = {n: _Chan(n, ch, factors[n], fs_hz) for n, ch in mapping.items()}
         by_channel = {ch: chans[n] for n, ch in mapping.items()}
         source_cfg = {
