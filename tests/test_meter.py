@@ -1,6 +1,7 @@
 """The virtual meter in the time domain against the frequency-domain model (issue 3)."""
 
 import dataclasses
+import pickle
 
 import numpy as np
 import pytest
@@ -183,6 +184,8 @@ def test_block_of_an_axis_chunk_builds_its_a0_only_when_read(air):
     chunk = AxisChunk((1, 4), vals)
     b = VirtualMeter(d, MeterConfig(seed=2), model=m).process(chunk, 1e-4)
     assert "a0" not in vars(b)  # not built by the meter
+    again = pickle.loads(pickle.dumps(b))  # (a lazy block survives a pickle, still lazy)
+    assert "a0" not in vars(again) and np.array_equal(again.a0[:, [1, 4]], vals)
     c = b.casing_chunk()
     assert c.axes == (1, 4) and np.array_equal(c.values, vals)
     a0 = b.a0
