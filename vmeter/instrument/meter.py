@@ -179,11 +179,16 @@ class VirtualMeter:
         What :meth:`start` would do first; the numbers are the same either way."""
         if self._sensor["noise_sigma_m"][0] > 0:
             self._noise.prefetch(2 * int(n))
-        plant = self.plant
         if flow_kg_s is not None and math.isfinite(flow_kg_s):
-            flow = float(flow_kg_s)
-            if flow != plant.flow_kg_s and abs(flow - plant.flow_kg_s) > plant.flow_tol_kg_s:
-                plant.set_flow(flow)
+            self._follow_flow(float(flow_kg_s))
+
+    def _follow_flow(self, flow_kg_s: float) -> None:
+        """The plant's discretisation for this flow, when it is beyond the tolerance of the one
+        in use (the kernel runs at one flow per segment)."""
+        plant = self.plant
+        if (flow_kg_s != plant.flow_kg_s
+                and abs(flow_kg_s - plant.flow_kg_s) > plant.flow_tol_kg_s):
+            plant.set_flow(flow_kg_s)
 
     def reset(self) -> None:
         """Back to the start: tube at rest, drive loop unlocked at the model's ω₃, demodulator
@@ -381,9 +386,7 @@ class VirtualMeter:
         else:
             segments = _flow_segments(flow, plant.flow_kg_s, plant.flow_tol_kg_s)
         for lo, hi in segments:
-            f_lo = flow_const if flow is None else flow[lo]
-            if f_lo != plant.flow_kg_s and abs(f_lo - plant.flow_kg_s) > plant.flow_tol_kg_s:
-                plant.set_flow(f_lo)
+            self._follow_flow(flow_const if flow is None else float(flow[lo]))
             if isinstance(a0, AxisChunk):  # the moving axes as given (rows of a C array)
                 axes, seg = a0.axes, a0.values[lo:hi]
             elif a0 is not None:
