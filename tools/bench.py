@@ -253,8 +253,9 @@ def bench_commands(repeats: int = 5) -> dict:
     """Whole-process wall time of the commands users run on the virtual meter and its
     recordings (warm caches, as :func:`bench_warm_start`), interleaved: ``vmeter demo`` (the
     main job: a 60 s shaken run recorded to MCAP and .rrd), ``vmeter experiment table1
-    --no-record``, and ``vmeter replay`` / ``vmeter analyze`` of the shipped Table 1
-    experiment-4 recording.  Outputs go to a temporary folder."""
+    --no-record``, ``vmeter replay`` / ``vmeter analyze`` of the shipped Table 1
+    experiment-4 recording, and ``vmeter estimate`` (Eq 16 for a flat floor spectrum).  Outputs
+    go to a temporary folder."""
     shipped = ROOT / "recordings" / "table1-exp4.mcap"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("PYTHONDONTWRITEBYTECODE", None)
@@ -267,6 +268,7 @@ def bench_commands(repeats: int = 5) -> dict:
                                "--force"],
             "replay": lambda: ["replay", str(shipped), "--json"],
             "analyze": lambda: ["analyze", str(shipped), "--json"],
+            "estimate": lambda: ["estimate", "--rms", "0.1492", "--json"],
         }
 
         def once(args):
@@ -429,6 +431,7 @@ TARGETS = [
     ("command_s_table1", "vmeter experiment table1 --no-record, whole process", "s", ""),
     ("command_s_replay", "vmeter replay of a shipped Table 1 recording", "s", ""),
     ("command_s_analyze", "vmeter analyze of the same recording", "s", ""),
+    ("command_s_estimate", "vmeter estimate --rms 0.1492 (Eq 16), whole process", "s", ""),
     ("recording_slowdown", "full-rate MCAP recording slows a run by", "fraction", "<= 0.15"),
     ("write_samples_per_s", "MCAP write", "samples/s", ""),
     ("read_samples_per_s", "MCAP read back, synthetic 1000-sample blocks", "samples/s", ""),

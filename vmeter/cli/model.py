@@ -64,7 +64,8 @@ def _common(p) -> None:
 
 
 def _model(args):
-    from vmeter.model import build_model, load_design  # (heavy: only when run)
+    from vmeter.model import load_design  # (heavy: only when run)
+    from vmeter.model.cache import cached_model
     design = load_design(args.design)
     if args.fluid is not None:
         design = design.with_fluid(args.fluid)
@@ -76,7 +77,7 @@ def _model(args):
     if flow != 0 and design.fluid.density_kg_m3 <= 0:
         raise VmeterError(f"--flow: a mass flow of {flow:g} kg/s needs a fluid with density > 0 (fluid is {design.fluid.name})")
     try:
-        model = build_model(design)
+        model = cached_model(design)  # (bit for bit a fresh build; built and stored on a miss)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise VmeterError(f"{args.design or 'default design'}: cannot build the model ({exc})") from None
     return model, flow
