@@ -76,7 +76,6 @@ def bench_demod(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int = 5,
     }
 
 
-
 def bench_psd_generator(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int = 5,
                         chunk_s: float = 4.0) -> dict:
     """The PSD casing generator as a run uses it (the flat 10–500 Hz PSD, 4 s chunks): drawn
@@ -117,4 +116,3 @@ if __name__ == "__main__":
     res = bench_demod(*args)
     for k, v in res.items():
         print(f"{k:26s} {v:.6g}")
-

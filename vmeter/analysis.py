@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsp import spectra
-from dsp.filters import lowpass_response
+from dsp.filters import lowpass_response, lowpass_sos
 from vmeter.model.modal import AXES, INPUTS, OUTPUTS, ReducedModel
 
 
@@ -129,6 +129,15 @@ def sensitivity(model: ReducedModel, mass_flow_kg_s: float | None = None) -> flo
         raise ValueError("sensitivity needs a non-zero mass flow")
     f3 = actuation_frequency_hz(model, phi)
     return dphi_at(model, f3, phi) / phi
+
+
+def lowpass_delay_s(design) -> float:
+    """Group delay at DC of the demodulator's low-pass (s): the reading lags its input by it
+    (the sweep estimates, live and offline, align with it)."""
+    from dsp.transmissibility import dc_group_delay_s  # (not on a meter run's import path)
+
+    e = design.electronics
+    return dc_group_delay_s(lowpass_sos(e.lpf_cutoff_hz, e.lpf_order, e.fs_hz), e.fs_hz)
 
 
 def transmissibility(model: ReducedModel, f_hz, axis: str = "ay", demod: bool = True,

@@ -35,16 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from dsp.filters import lowpass_sos
 from dsp.generators import ExpSweep
 from dsp.transmissibility import (
     AnalyticSampler,
     SweepEstimate,
     WindowMoments,
-    dc_group_delay_s,
     sweep_estimate,
 )
 from vmeter import analysis
+from vmeter.analysis import lowpass_delay_s
 from vmeter.errors import VmeterError
 from vmeter.experiments.runs import DelayedSource, run_experiment
 from vmeter.instrument.block import AXES
@@ -110,12 +109,6 @@ def default_amplitude_m_s2(model, f1_hz: float, f2_hz: float, axis: str = "ay",
                           "give --amplitude")
     a = head / float(np.max(ycor))
     return float(f"{a:.2g}")
-
-
-def lowpass_delay_s(design: Design) -> float:
-    """Group delay of the demodulator's low-pass at DC (s)."""
-    e = design.electronics
-    return dc_group_delay_s(lowpass_sos(e.lpf_cutoff_hz, e.lpf_order, e.fs_hz), e.fs_hz)
 
 
 @dataclass

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dsp.filters import lowpass_sos
-from dsp.transmissibility import AnalyticSampler, WindowMoments, dc_group_delay_s, sweep_estimate
+from dsp.transmissibility import AnalyticSampler, WindowMoments, sweep_estimate
+from vmeter.analysis import lowpass_delay_s  # noqa: F401  (re-exported)
 from vmeter.instrument.block import AXES
 
 __all__ = ["SweepLaw", "MeasuredSweep", "sweep_from_config", "WindowPeaks", "detect_sweep",
@@ -29,12 +29,6 @@ _TRANSLATIONS = AXES[:3]
 #: Lowest frequency the acceleration's analytic signal is exact for, when the law is not known
 #: before the data (a measured sweep).
 F_MIN_DEFAULT_HZ = 4.0
-
-
-def lowpass_delay_s(design) -> float:
-    """Group delay at DC of the demodulator's low-pass (the reading lags the input by it)."""
-    e = design.electronics
-    return dc_group_delay_s(lowpass_sos(e.lpf_cutoff_hz, e.lpf_order, e.fs_hz), e.fs_hz)
 
 
 @dataclass(frozen=True)
