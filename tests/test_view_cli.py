@@ -95,6 +95,17 @@ def test_bad_inputs_exit_2_one_line(tmp_path, mcap, capsys):
     _one_error_line(capsys, ".rrd")
 
 
+
+def test_bad_file_is_refused_before_a_live_viewer_starts(tmp_path, capsys):
+    """A file that cannot be shown is refused before the gRPC server and web viewer start:
+    the one line is the error, with no live-view address printed for nothing."""
+    fake = tmp_path / "fake.mcap"
+    fake.write_bytes(b"garbage, not an MCAP file")
+    for path in (fake, tmp_path / "missing.rrd", tmp_path):
+        assert main(["view", str(path), "--live", "--serve-s", "0"]) == 2
+        _one_error_line(capsys, str(path))
+
+
 def _shipped_recordings():
     import subprocess
     from pathlib import Path

@@ -39,7 +39,7 @@ def register(subparsers) -> None:
 def _run(args) -> int:
     from vmeter.app import recording_model_view
     from vmeter.view import open_view
-    from vmeter.view.replay import show_recording
+    from vmeter.view.replay import open_for_view, show_recording
 
     src = Path(args.recording)
     if args.save is not None and src.exists() and args.save.exists() \
@@ -47,13 +47,12 @@ def _run(args) -> int:
         raise VmeterError(f"--save {args.save}: is the recording being shown")
     if args.serve_s is not None and not args.serve_s >= 0:
         raise VmeterError(f"--serve-s {args.serve_s}: must be >= 0")
-    if not src.exists():
-        raise VmeterError(f"{src}: no such file")
+    opened = open_for_view(src)  # a bad file is refused before any viewer starts
     live = args.live or not (args.connect or args.spawn or args.save)
     sink = open_view(live=live, connect=args.connect, spawn=args.spawn, save=args.save,
                      bind=args.bind, force=args.force, app_id="vmeter")
     try:
-        n = show_recording(src, sink, model_view=recording_model_view)
+        n = show_recording(opened, sink, model_view=recording_model_view)
     except BaseException:
         sink.close(discard=True)
         raise

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import sys
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,38 @@ from vmeter.errors import RecordingError
 from vmeter.view.sink import ViewSink
 
 
-def show_recording(path: str | Path, sink: ViewSink, model_view=None) -> int:
+@dataclass(frozen=True)
+class ViewSource:
+    """A recording opened for showing (:func:`open_for_view`): its path and what was read of
+    it, the Rerun chunks of a ``.rrd`` or the :class:`~vmeter.io.Recording` of a ``.mcap``."""
+
+    path: Path
+    chunks: list | None = None
+    recording: object = None
+
+
+def open_for_view(path: str | Path) -> ViewSource:
+    """Open a ``.mcap`` or ``.rrd`` file to be shown, before any viewer starts.
+
+    Raises
+    ------
+    RecordingError
+        When the file is missing, not a regular file, of another kind, or unreadable (one
+        line naming it).
+    """
+    p = Path(path)
+    if not p.exists():
+        raise RecordingError(f"{p}: no such file")
+    if not p.is_file():
+        raise RecordingError(f"{p}: not a regular file")
+    if p.suffix == ".rrd":
+        return ViewSource(p, chunks=_read_rrd(p))
+    if p.suffix == ".mcap":
+        return ViewSource(p, recording=_open_mcap(p))
+    raise RecordingError(f"{p}: expected a .mcap or .rrd file")
+
+
+def show_recording(path, sink: ViewSink, model_view=None) -> int:
     """Log a recording into ``sink``, every sample at its own time.
 
     ``.mcap``: the vmeter recording reader rebuilds the blocks; ``model_view`` says what to show
@@ -23,8 +55,9 @@ def show_recording(path: str | Path, sink: ViewSink, model_view=None) -> int:
 
     Parameters
     ----------
-    path : str or Path
-        A ``.mcap`` or ``.rrd`` file.
+    path : str, Path or ViewSource
+        A ``.mcap`` or ``.rrd`` file, or one opened already by :func:`open_for_view` (so that a
+        bad file is refused before a viewer starts).
     sink : ViewSink
         Where to log.
     model_view : callable, optional
@@ -37,19 +70,14 @@ def show_recording(path: str | Path, sink: ViewSink, model_view=None) -> int:
     int
         Number of blocks (``.mcap``) or chunks (``.rrd``) forwarded.
     """
-    p = Path(path)
-    if not p.exists():
-        raise RecordingError(f"{p}: no such file")
-    if not p.is_file():
-        raise RecordingError(f"{p}: not a regular file")
-    if p.suffix == ".rrd":
-        return _show_rrd(p, sink)
-    if p.suffix == ".mcap":
-        return _show_mcap(p, sink, model_view)
-    raise RecordingError(f"{p}: expected a .mcap or .rrd file")
+    src = path if isinstance(path, ViewSource) else open_for_view(path)
+    if src.chunks is not None:
+        sink.send_chunks(src.chunks)
+        return len(src.chunks)
+    return _show_mcap(src.recording, sink, model_view)
 
 
-def _show_rrd(p: Path, sink: ViewSink) -> int:
+def _read_rrd(p: Path) -> list:
     from rerun.chunk import RrdReader
 
     try:
@@ -59,15 +87,14 @@ def _show_rrd(p: Path, sink: ViewSink) -> int:
         raise RecordingError(f"{p}: not a readable .rrd file ({msg})") from None
     if not chunks:
         raise RecordingError(f"{p}: no recording data in the file")
-    sink.send_chunks(chunks)
-    return len(chunks)
+    return chunks
 
 
 def _warn(msg: str) -> None:
     print(f"vmeter view: warning: {msg}", file=sys.stderr)
 
 
-def _show_mcap(p: Path, sink: ViewSink, model_view=None) -> int:
+def _open_mcap(p: Path):
     from vmeter.io import RecoveredRecordingWarning, open_recording
 
     with warnings.catch_warnings(record=True) as caught:
@@ -75,6 +102,10 @@ def _show_mcap(p: Path, sink: ViewSink, model_view=None) -> int:
         rec = open_recording(p)
     for w in caught:
         _warn(str(w.message))
+    return rec
+
+
+def _show_mcap(rec, sink: ViewSink, model_view=None) -> int:
     geometry, curves = None, {}
     if model_view is not None:
         geometry, curves, notes = model_view(rec)
