@@ -177,6 +177,12 @@ def test_bad_input_one_line_exit_2(tmp_path, capsys):
             assert _sha(p) == before
     assert cli_main(["analyze", str(tmp_path / "empty.mcap"), "--window", "0"]) == 2
     assert "--window" in capsys.readouterr().err
+    # a window that does not fit the recording (it once asked numpy for 14.6 TiB), or inf
+    shipped = ROOT / "recordings" / "table1-exp1.mcap"
+    for window, match in (("1e9", "longer than the recording"), ("inf", "--window")):
+        assert cli_main(["analyze", str(shipped), "--window", window]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and match in err and "Traceback" not in err, err
 
 
 @pytest.mark.parametrize("i", [1, 2, 3, 4, 5])

@@ -52,7 +52,7 @@ def _run(args) -> int:
     from vmeter.cli._output import warning_lines
     from vmeter.errors import VmeterError
 
-    if not (args.window > 0):
+    if not (args.window > 0 and math.isfinite(args.window)):
         raise VmeterError(f"--window {args.window}: must be a positive number of seconds")
     if args.sensitivity is not None and not (math.isfinite(args.sensitivity)
                                              and args.sensitivity != 0):

@@ -360,6 +360,12 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
     from vmeter.model.design import default_design
 
     rec = open_source(rec)
+    window_s = float(window_s)
+    if not (window_s > 0 and math.isfinite(window_s)):
+        raise InputDataError(f"window {window_s:g} s: must be a positive number of seconds")
+    if window_s > rec.duration_s() > 0:  # (a recording without data is refused below)
+        raise InputDataError(f"{rec.path}: a window of {window_s:g} s is longer than the "
+                             f"recording ({rec.duration_s():.4g} s)")
     notes: list[str] = []
     if design is None:
         design = recorded_design_or(rec, None)
