@@ -46,6 +46,9 @@ def test_run_json_keys_and_files(tmp_path):
 @pytest.mark.parametrize("argv,needle", [
     (["run", "--duration", "-1", "--no-record"], "--duration"),
     (["run", "--duration", "nan", "--no-record"], "--duration"),
+    # beyond the int64-nanosecond clock: refused, not started (it would never end)
+    (["run", "--duration", "1e30", "--no-record"], "292 years"),
+    (["run", "--duration", "1e10", "--seeds", "2", "--no-record"], "292 years"),
     (["run", "--design", "/nonexistent.toml", "--no-record"], "no such design file"),
     (["run", "--psd", "/nonexistent.csv", "--no-record"], "nonexistent.csv"),
     (["run", "--fluid", "mercuryish", "--no-record"], "fluid"),
@@ -184,3 +187,15 @@ def test_command_warnings_are_one_line_each(capsys):
     err = capsys.readouterr().err.splitlines()
     assert err == ["vmeter info: warning: a column of the file is empty",
                    "vmeter info: warning: chunk 3 is damaged; read up to it"]
+
+
+def test_library_runs_refuse_an_unrepresentable_duration():
+    """The time stamps are int64 nanoseconds: a run longer than they hold is refused before
+    it starts, by the library too (one line naming the duration)."""
+    from vmeter.errors import MAX_DURATION_S, InputDataError
+    from vmeter.instrument.run import simulate
+
+    for bad in (1e30, 2 * MAX_DURATION_S, 0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(InputDataError, match="duration"):
+            simulate(default_design(), bad)
+    assert MAX_DURATION_S * 1e9 < 2.0**63  # what the bound stands for

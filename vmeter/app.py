@@ -15,7 +15,7 @@ import numpy as np
 
 from vmeter import __version__, analysis
 from vmeter.analysis import flat_psd
-from vmeter.errors import VmeterError
+from vmeter.errors import VmeterError, check_duration_s
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import PsdCasing, RunResult
 from vmeter.model.design import Design
@@ -272,8 +272,7 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
     def say(*a):
         print(*a, file=file, flush=True)
 
-    if not (duration_s > 0 and np.isfinite(duration_s)):
-        raise VmeterError(f"--duration {duration_s}: must be a positive number of seconds")
+    check_duration_s(duration_s)
     if not (rms_m_s2 > 0 and np.isfinite(rms_m_s2)):
         raise VmeterError(f"--rms {rms_m_s2}: must be a positive acceleration in m/s2")
     if out_dir is None:

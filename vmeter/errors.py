@@ -50,3 +50,38 @@ def require(module: str, extra: str, what: str):
         dist = module.split(".")[0]
         raise VmeterError(f"{what} needs {dist}, which is not installed "
                           f"(pip install 'vmeter[{extra}]')") from None
+
+
+#: The longest duration a run may have: its time stamps are int64 nanoseconds (2⁶³ ns is
+#: 292 years), in the recordings and in every block.
+MAX_DURATION_S = 9.2e9
+
+
+def check_duration_s(value, what: str = "--duration") -> float:
+    """``value`` as a duration in seconds, or one line naming ``what`` is wrong with it.
+
+    Parameters
+    ----------
+    value : float
+        The duration asked for.
+    what : str
+        Its name in the message (a flag such as ``--duration``).
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InputDataError
+        When it is not a finite number > 0 s, or longer than :data:`MAX_DURATION_S`.
+    """
+    import math
+
+    v = float(value)
+    if not (v > 0 and math.isfinite(v)):
+        raise InputDataError(f"{what} {v:g}: must be a positive number of seconds")
+    if v > MAX_DURATION_S:
+        raise InputDataError(f"{what} {v:g}: longer than {MAX_DURATION_S:g} s (292 years: "
+                             "the int64-nanosecond time stamps)")
+    return v

@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from vmeter.errors import VmeterError
+from vmeter.errors import VmeterError, check_duration_s
 from vmeter.files import dumps_json
 
 NAMES = ("sweep", "table1", "fig6", "fig9", "all")
@@ -49,8 +49,8 @@ def register(subparsers) -> None:
 
 
 def _check(args) -> None:
-    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
-        raise VmeterError(f"--duration {args.duration:g}: must be a positive number of seconds")
+    if args.duration is not None:
+        check_duration_s(args.duration)
     for flag, v in (("--f1", args.f1), ("--f2", args.f2)):
         if not (v > 0 and math.isfinite(v)):
             raise VmeterError(f"{flag} {v:g}: must be a positive frequency in Hz")

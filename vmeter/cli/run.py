@@ -6,7 +6,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from vmeter.errors import VmeterError
+from vmeter.errors import VmeterError, check_duration_s
 from vmeter.files import dumps_json
 
 
@@ -101,8 +101,7 @@ def _run(args) -> int:
     from vmeter._startup import end_pause
     from vmeter.app import RunRequest, execute_run
 
-    if not (args.duration > 0 and math.isfinite(args.duration)):
-        raise VmeterError(f"--duration {args.duration}: must be a positive number of seconds")
+    check_duration_s(args.duration)
     if args.out is not None and args.out.exists() and not args.force:
         raise VmeterError(f"--out {args.out}: exists; refusing to overwrite it (use --force)")
     if args.seeds is not None:

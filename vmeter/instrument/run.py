@@ -18,7 +18,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from vmeter._startup import end_pause
-from vmeter.errors import InputDataError
+from vmeter.errors import InputDataError, check_duration_s
 from vmeter.instrument.block import AXES, AxisChunk, MeterBlock
 from vmeter.instrument.meter import MeterConfig, RunSummary, VirtualMeter, settle_time_s
 from vmeter.model.design import Design
@@ -224,8 +224,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         that way against 84 ms with both).  Ensembles, which fill the cores with runs, turn it
         off.  The numbers are the same either way.
     """
-    if not (duration_s > 0 and math.isfinite(duration_s)):
-        raise InputDataError(f"duration must be > 0 s, got {duration_s}")
+    check_duration_s(duration_s, "duration")
     casing = casing or StillCasing()
     fs = meter.fs_hz
     n_total = int(round(duration_s * fs))
