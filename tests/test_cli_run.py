@@ -49,13 +49,20 @@ def test_run_json_keys_and_files(tmp_path):
     # beyond the int64-nanosecond clock: refused, not started (it would never end)
     (["run", "--duration", "1e30", "--no-record"], "292 years"),
     (["run", "--duration", "1e10", "--seeds", "2", "--no-record"], "292 years"),
+    # numpy's seed sequences take no negative seed (it was a traceback)
+    (["run", "--duration", "1", "--seed", "-1", "--no-record"], "--seed"),
+    (["demo", "--duration", "1", "--seed", "-1"], "--seed"),
     (["run", "--design", "/nonexistent.toml", "--no-record"], "no such design file"),
     (["run", "--psd", "/nonexistent.csv", "--no-record"], "nonexistent.csv"),
     (["run", "--fluid", "mercuryish", "--no-record"], "fluid"),
     (["run", "--fluid", "none", "--flow", "1e-4", "--no-record"], "fluid"),
 ])
 def test_run_bad_input_is_one_line_exit_2(argv, needle, capsys):
-    assert main(argv) == 2
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse usage errors
+        rc = exc.code
+    assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
 
@@ -199,3 +206,14 @@ def test_library_runs_refuse_an_unrepresentable_duration():
         with pytest.raises(InputDataError, match="duration"):
             simulate(default_design(), bad)
     assert MAX_DURATION_S * 1e9 < 2.0**63  # what the bound stands for
+
+
+def test_meter_config_refuses_a_seed_numpy_cannot_take():
+    from vmeter.errors import InputDataError
+    from vmeter.instrument import MeterConfig
+
+    for bad in (-1, 1.5, "3", True, None):
+        with pytest.raises(InputDataError, match="seed"):
+            MeterConfig(seed=bad)
+    assert MeterConfig(seed=np.int64(7)).seed == 7
+    assert MeterConfig(seed=2**70).seed == 2**70  # any size numpy can take

@@ -313,6 +313,7 @@ def test_cli_sweep_records_and_reads_back(tmp_path, capsys):
 @pytest.mark.parametrize("argv,needle", [
     (["experiment", "sweep", "--duration", "-5"], "--duration"),
     (["experiment", "table1", "--duration", "1e12"], "292 years"),
+    (["experiment", "sweep", "--seed", "-5"], "--seed"),
     (["experiment", "sweep", "--f1", "50", "--f2", "20"], "--f2"),
     (["experiment", "sweep", "--amplitude", "0"], "--amplitude"),
     (["experiment", "table1", "--periods", "0"], "--periods"),

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from vmeter.cli import _args
+
 
 def register(subparsers) -> None:
     """Add ``vmeter demo`` to the command parsers."""
@@ -22,7 +24,7 @@ def register(subparsers) -> None:
                    help="folder for the recording and the .rrd (default: a new out/demo-<time>/)")
     p.add_argument("--live", action="store_true",
                    help="also serve the run live (web viewer on 127.0.0.1; runs at wall-clock pace)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_args.seed, default=0)
     p.set_defaults(func=_run)
 
 

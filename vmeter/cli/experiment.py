@@ -7,6 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from vmeter.cli import _args
 from vmeter.errors import VmeterError, check_duration_s
 from vmeter.files import dumps_json
 
@@ -40,7 +41,7 @@ def register(subparsers) -> None:
                    help="measurement periods (~20 s each) per Table 1 run (default 1; --full: 6)")
     p.add_argument("--full", action="store_true",
                    help="the paper's lengths: 600 s sweep, 6 periods per Table 1 run")
-    p.add_argument("--seed", type=int, default=1, help="seed of the sweep run's sensor noise")
+    p.add_argument("--seed", type=_args.seed, default=1, help="seed of the sweep run's sensor noise")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--no-record", action="store_true", help="do not record MCAP files")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")

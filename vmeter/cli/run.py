@@ -6,6 +6,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from vmeter.cli import _args
 from vmeter.errors import VmeterError, check_duration_s
 from vmeter.files import dumps_json
 
@@ -72,7 +73,7 @@ def register(subparsers) -> None:
                    help="casing acceleration PSD, CSV with header frequency_hz,psd ((m/s2)2/Hz)")
     p.add_argument("--axis", default="ay", choices=["ax", "ay", "az", "rx", "ry", "rz"],
                    help="casing direction of the --psd excitation (default ay)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (noise, excitation)")
+    p.add_argument("--seed", type=_args.seed, default=0, help="random seed (noise, excitation)")
     p.add_argument("--seeds", metavar="N", type=int, default=None,
                    help="run an ensemble of N seeds (--seed, --seed+1, ...) on all cores and print "
                         "the distribution of the RMS error (nothing is recorded)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from vmeter.cli import _args
 from vmeter.errors import VmeterError
 from vmeter.files import dumps_json
 
@@ -48,7 +49,7 @@ def register(sub) -> None:
                    help="upper bound on the actuation frequency (default 100 Hz: the flat part of the VC curves)")
     p.add_argument("--maxiter", type=int, default=15, help="generations (default 15)")
     p.add_argument("--popsize", type=int, default=8, help="population per variable (default 8)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_args.seed, default=0)
     p.add_argument("--check-duration", type=float, default=60.0, metavar="S",
                    help="time-domain check length, s (0: skip; default 60)")
     p.add_argument("--out", default="optimized.toml", help="design TOML to write (default optimized.toml)")

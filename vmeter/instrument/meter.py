@@ -71,6 +71,11 @@ class MeterConfig:
     #: Vibration compensation with the casing accelerometer (off by default).
     compensation: CompensationConfig = field(default_factory=CompensationConfig)
 
+    def __post_init__(self):
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
+                or self.seed < 0:
+            raise InputDataError(f"seed {self.seed!r}: must be an integer >= 0")
+
 
 def _drive_params(model: ReducedModel, design: Design, fs_hz: float, cfg: DriveConfig,
                   f0_hz: float, g_ref: float, decimation: int) -> np.ndarray:
