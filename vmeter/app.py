@@ -16,6 +16,7 @@ import numpy as np
 from vmeter import __version__, analysis
 from vmeter.analysis import flat_psd
 from vmeter.errors import VmeterError, check_duration_s
+from vmeter.files import write_npz_atomic
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import PsdCasing, RunResult
 from vmeter.model.design import Design
@@ -242,8 +243,7 @@ def save_npz(path: Path, result: RunResult, force: bool = False) -> None:
         raise VmeterError(f"{path} exists; refusing to overwrite it (use --force)")
     if path.suffix != ".npz":
         raise VmeterError(f"--out {path}: must end in .npz")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(
+    write_npz_atomic(
         path, t_s=result.t_s, reading_kg_s=result.reading_kg_s, dphi_rad=result.dphi_rad,
         flow_true_kg_s=result.flow_true_kg_s, locked=result.locked,
         drive_freq_hz=result.drive_freq_hz, y_act_abs_m=result.y_act_abs_m,

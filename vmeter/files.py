@@ -43,6 +43,31 @@ def _atomic(path: Path, write, suffix: str = ".tmp") -> Path:
     return path
 
 
+def make_dirs(path, what: str = "--out") -> Path:
+    """Create the folder ``path`` (and its parents) if it is missing; one line naming ``what``
+    when it cannot be (a file in the way, no permission, a read-only file system)."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise VmeterError(f"{what} {path}: exists and is not a folder") from None
+    except OSError as exc:
+        raise VmeterError(f"{what} {path}: cannot create the folder ({exc.strerror})") from None
+    return path
+
+
+def write_npz_atomic(path, **arrays) -> Path:
+    """Write ``arrays`` to ``path`` as a compressed ``.npz``, whole or not at all."""
+
+    def write(fd, _tmp):
+        import numpy as np
+
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+    return _atomic(path, write)
+
+
 def write_text_atomic(path, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` whole or not at all."""
 

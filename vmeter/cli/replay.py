@@ -62,7 +62,9 @@ def _run(args) -> int:
     doc = res.as_dict()
     written = [] if res.written is None else [res.written]
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
+        from vmeter.files import make_dirs
+
+        make_dirs(args.out)
         if res.sweep is not None:
             written.append(offline.sweep_figure(res.sweep, res.design, targets[1],
                                                 title=f"replay of {args.recording.name}"))

@@ -22,6 +22,7 @@ from vmeter.experiments.table1 import (
     run_table1,
     table1_recording_name,
 )
+from vmeter.files import make_dirs
 from vmeter.model.design import Design
 from vmeter.paper import FIT_BAND_HZ, SWEEP_DURATION_S, TABLE1
 
@@ -130,7 +131,7 @@ STEPS = {"sweep": do_sweep, "table1": do_table1, "fig6": do_fig6, "fig9": do_fig
 def run_experiment_named(name: str, design: Design, model, opt: Options) -> dict:
     """Run one experiment (or ``all``) into ``opt.out``; refuses to overwrite unless forced."""
     check_writable(planned_outputs(name, opt), opt.force)
-    opt.out.mkdir(parents=True, exist_ok=True)
+    make_dirs(opt.out)
     if name != "all":
         return STEPS[name](design, model, opt)
     res, times = {}, {}

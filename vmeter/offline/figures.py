@@ -9,6 +9,7 @@ import numpy as np
 
 from vmeter import analysis
 from vmeter.errors import VmeterError
+from vmeter.files import make_dirs
 from vmeter.instrument.block import AXES
 from vmeter.offline.loading import meter_model
 
@@ -42,7 +43,7 @@ def write_figures(result: dict, out_dir, stem: str | None = None, force: bool = 
         raise VmeterError(f"{clash[0]} exists; refusing to overwrite it (use --force)")
     if out_dir.exists() and not out_dir.is_dir():
         raise VmeterError(f"--out {out_dir}: not a folder")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_dirs(out_dir)
     written = []
     title = Path(result["path"]).name
     if "psd" in a:

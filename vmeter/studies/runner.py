@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from vmeter.errors import VmeterError, require
+from vmeter.files import make_dirs
 from vmeter.studies.evaluate import evaluate_point, result_columns
 from vmeter.studies.spec import StudySpec, point_key
 from vmeter.studies.spectra import Spectrum, load_spectra
@@ -75,7 +76,7 @@ class ResultsTable:
         if self.path.exists():
             self._load()
         else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            make_dirs(self.path.parent)
             with open(self.path, "w", newline="") as fh:
                 csv.writer(fh).writerow(self.columns)
 
@@ -202,7 +203,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise StudyRunError(f"--out {out}: exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     param_keys = [p.key for p in spec.parameters]
     table = ResultsTable(out / RESULTS_FILE, result_columns(param_keys, names))
     points = study_points(spec, spectra)
