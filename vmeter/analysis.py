@@ -20,6 +20,7 @@ import numpy as np
 
 from dsp import spectra
 from dsp.filters import lowpass_response, lowpass_sos
+from vmeter.errors import check_accel_m_s2
 from vmeter.model.modal import AXES, INPUTS, OUTPUTS, ReducedModel
 
 
@@ -242,6 +243,7 @@ def sigma_dphi(model: ReducedModel, f_hz, psd, axis: str = "ay", demod: bool = T
 
 def flat_psd(rms: float, f_lo_hz: float = 10.0, f_hi_hz: float = 500.0, n: int = 4000):
     """A flat acceleration PSD of the given RMS over [f_lo, f_hi] (the paper's multisine band)."""
+    rms = check_accel_m_s2(rms, "RMS acceleration", zero_ok=True)
     f = np.linspace(f_lo_hz, f_hi_hz, n)
     return f, np.full(n, rms**2 / (f_hi_hz - f_lo_hz))
 

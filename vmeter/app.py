@@ -15,7 +15,7 @@ import numpy as np
 
 from vmeter import __version__, analysis
 from vmeter.analysis import flat_psd
-from vmeter.errors import VmeterError, check_duration_s
+from vmeter.errors import VmeterError, check_accel_m_s2, check_duration_s
 from vmeter.files import write_npz_atomic
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
 from vmeter.instrument.run import PsdCasing, RunResult
@@ -273,8 +273,7 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
         print(*a, file=file, flush=True)
 
     check_duration_s(duration_s)
-    if not (rms_m_s2 > 0 and np.isfinite(rms_m_s2)):
-        raise VmeterError(f"--rms {rms_m_s2}: must be a positive acceleration in m/s2")
+    check_accel_m_s2(rms_m_s2, "--rms")
     if out_dir is None:
         out_dir = Path("out") / time.strftime("demo-%Y%m%d-%H%M%S")
     out_dir = Path(out_dir)

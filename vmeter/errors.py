@@ -85,3 +85,25 @@ def check_duration_s(value, what: str = "--duration") -> float:
         raise InputDataError(f"{what} {v:g}: longer than {MAX_DURATION_S:g} s (292 years: "
                              "the int64-nanosecond time stamps)")
     return v
+
+
+#: The largest acceleration (RMS or amplitude) an input may ask for: 1000 g, far beyond any
+#: floor or shaker (the paper's disturbances are 0.02-0.15 m/s² RMS); larger ones overflow
+#: the squares of the PSDs.
+MAX_ACCEL_M_S2 = 1e4
+
+
+def check_accel_m_s2(value, what: str, zero_ok: bool = False) -> float:
+    """``value`` as an acceleration in m/s², or one line naming ``what`` is wrong with it.
+
+    It must be finite, > 0 (>= 0 with ``zero_ok``) and at most :data:`MAX_ACCEL_M_S2`.
+    """
+    import math
+
+    v = float(value)
+    if not (math.isfinite(v) and (v >= 0 if zero_ok else v > 0)):
+        raise InputDataError(f"{what} {v:g}: must be a finite acceleration "
+                             f"{'>= 0' if zero_ok else '> 0'} m/s2")
+    if v > MAX_ACCEL_M_S2:
+        raise InputDataError(f"{what} {v:g}: more than {MAX_ACCEL_M_S2:g} m/s2 (1000 g)")
+    return v

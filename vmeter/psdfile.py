@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vmeter.errors import InputDataError
+from vmeter.errors import MAX_ACCEL_M_S2, InputDataError
 from vmeter.files import write_text_atomic  # noqa: F401  (re-exported)
 
 #: The header line of a PSD file.
@@ -86,7 +86,13 @@ def read_psd_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         s.append(sv)
     if len(f) < 2:
         raise InputDataError(f"{p}: needs at least 2 data rows of frequency_hz,psd, got {len(f)}")
-    return np.asarray(f), np.asarray(s)
+    f_hz, psd = np.asarray(f), np.asarray(s)
+    with np.errstate(over="ignore"):  # an overflow is an infinite RMS, refused here
+        rms = math.sqrt(float(np.sum(0.5 * (psd[1:] + psd[:-1]) * np.diff(f_hz))))
+    if not rms <= MAX_ACCEL_M_S2:
+        raise InputDataError(f"{p}: an RMS acceleration of {rms:g} m/s2, more than "
+                             f"{MAX_ACCEL_M_S2:g} m/s2 (1000 g): not a floor or shaker spectrum")
+    return f_hz, psd
 
 
 def write_psd_csv(path: str | Path, f_hz, psd) -> Path:

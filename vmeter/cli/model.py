@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vmeter.errors import InputDataError, VmeterError
+from vmeter.errors import InputDataError, VmeterError, check_accel_m_s2
 from vmeter.model.modal import AXES
 from vmeter.paper import TABLE1
 from vmeter.paper import TABLE1_BAND_HZ as FLAT_BAND_HZ
@@ -267,8 +267,8 @@ def cmd_estimate(args) -> int:
     """``vmeter estimate``: σ_Δφ of a PSD (Eq 16) and the flow error σ_Δφ / S."""
     from vmeter import analysis
     from vmeter.psdfile import read_psd_csv
-    if args.rms is not None and not (math.isfinite(args.rms) and args.rms >= 0):
-        raise VmeterError(f"--rms: must be a finite RMS acceleration >= 0, got {args.rms}")
+    if args.rms is not None:
+        check_accel_m_s2(args.rms, "--rms", zero_ok=True)
     psd_data = read_psd_csv(args.psd) if args.psd else None
     model, flow = _model(args)
     s = _sensitivity(model, flow)

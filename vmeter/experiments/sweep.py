@@ -44,7 +44,7 @@ from dsp.transmissibility import (
 )
 from vmeter import analysis
 from vmeter.analysis import lowpass_delay_s
-from vmeter.errors import VmeterError, check_duration_s
+from vmeter.errors import VmeterError, check_accel_m_s2, check_duration_s
 from vmeter.experiments.runs import DelayedSource, run_experiment
 from vmeter.instrument.block import AXES
 from vmeter.instrument.meter import settle_time_s
@@ -85,8 +85,8 @@ class SweepConfig:
         if not (self.f1_hz > 0 and self.f2_hz > self.f1_hz and math.isfinite(self.f2_hz)):
             raise VmeterError(f"sweep: need 0 < f1 < f2, got {self.f1_hz:g}, {self.f2_hz:g} Hz")
         check_duration_s(self.duration_s, "sweep: --duration")
-        if self.amplitude_m_s2 is not None and not (self.amplitude_m_s2 > 0 and math.isfinite(self.amplitude_m_s2)):
-            raise VmeterError(f"sweep: --amplitude {self.amplitude_m_s2:g}: must be > 0 m/s2")
+        if self.amplitude_m_s2 is not None:
+            check_accel_m_s2(self.amplitude_m_s2, "sweep: --amplitude")
         if self.axis not in AXES:
             raise VmeterError(f"sweep: unknown axis {self.axis!r} (use one of {', '.join(AXES)})")
         if not self.noise_s > 0:
