@@ -217,3 +217,21 @@ def test_meter_config_refuses_a_seed_numpy_cannot_take():
             MeterConfig(seed=bad)
     assert MeterConfig(seed=np.int64(7)).seed == 7
     assert MeterConfig(seed=2**70).seed == 2**70  # any size numpy can take
+
+
+def test_a_run_shorter_than_the_settling_says_so(capsys):
+    """Its statistics include the start-up; the summary (settle_s = 0) and the text say so
+    instead of claiming the usual settling."""
+    from vmeter.instrument.meter import settle_time_s
+
+    assert 2.0 < settle_time_s(default_design())
+    assert main(["run", "--duration", "2", "--no-record", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["settle_s"] == 0.0 and np.isfinite(d["reading_rms_error_kg_s"])
+    assert main(["run", "--duration", "2", "--no-record"]) == 0
+    assert "start-up included" in capsys.readouterr().out
+    assert main(["run", "--duration", "5", "--no-record", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["settle_s"] == settle_time_s(default_design())
+    # shorter than one output sample: nothing to read
+    assert main(["run", "--duration", "0.005", "--no-record"]) == 2
+    assert "output sample" in capsys.readouterr().err

@@ -110,6 +110,9 @@ def _run(args) -> int:
     elif args.workers is not None:
         raise VmeterError("--workers goes with --seeds")
     design = load_design_from_args(args)
+    if args.duration * design.electronics.output_rate_hz < 1:
+        raise VmeterError(f"--duration {args.duration:g}: shorter than one output sample "
+                          f"({1 / design.electronics.output_rate_hz:g} s): no reading")
     if not (math.isfinite(args.youngs_error) and -0.5 < args.youngs_error < 0.5):
         raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {args.youngs_error}")
     if args.youngs_error and args.compensate == "off":
@@ -144,6 +147,7 @@ def _run(args) -> int:
 
 def _report(args, design, result, meter, written) -> None:
     from vmeter.app import save_npz
+    from vmeter.instrument.meter import settle_time_s
 
     if args.out is not None:
         save_npz(args.out, result, force=args.force)
@@ -159,7 +163,10 @@ def _report(args, design, result, meter, written) -> None:
     print(f"virtual meter: {design.name}, {design.fluid.name}, {s.duration_s:g} s at "
           f"{meter.fs_hz:g} Hz, drive {meter.f_drive0_hz:.3f} Hz")
     print(f"  true flow        {s.flow_true_kg_s:.6g} kg/s")
-    print(f"  mean reading     {s.reading_mean_kg_s:.6g} kg/s  (after {s.settle_s:g} s settling)")
+    since = (f"after {s.settle_s:g} s settling" if s.settle_s > 0 else
+             f"whole run, start-up included: shorter than the {settle_time_s(design):g} s "
+             "settling")
+    print(f"  mean reading     {s.reading_mean_kg_s:.6g} kg/s  ({since})")
     print(f"  RMS error        {s.reading_rms_error_kg_s:.3g} kg/s  ({s.reading_rms_error_kg_s * 3.6e6:.3g} g/h)")
     print(f"  RMS dphi         {s.dphi_rms_rad * 1e3:.4g} mrad   (S = {S:.4g} rad s/kg)")
     print(f"  density          {s.density_reading_kg_m3:.6g} kg/m3  (drive frequency, air/water "
@@ -203,7 +210,9 @@ def _run_ensemble(args, design, psd) -> int:
     print(f"virtual meter ensemble: {design.name}, {design.fluid.name}, {n} seeds "
           f"({e.seeds[0]}..{e.seeds[-1]}) x {e.duration_s:g} s on {e.workers} "
           f"{'core' if e.workers == 1 else 'cores'}")
-    print(f"  true flow        {e.flow_true_kg_s:.6g} kg/s  (statistics after {e.settle_s:g} s)")
+    since = (f"statistics after {e.settle_s:g} s" if e.settle_s > 0 else
+             "statistics over the whole runs, start-up included: shorter than the settling")
+    print(f"  true flow        {e.flow_true_kg_s:.6g} kg/s  ({since})")
     print(f"  RMS error        mean {st['mean']:.4g} kg/s, std {st['std']:.3g} kg/s over seeds "
           f"({st['mean'] * 3.6e6:.4g} ± {st['std'] * 3.6e6:.3g} g/h)")
     print(f"                   median {st['median']:.4g}, min {st['min']:.4g}, max {st['max']:.4g} kg/s")

@@ -533,6 +533,8 @@ class RunSummary:
     saturated_samples: int
     realtime_factor: float
     duration_s: float
+    #: Start of the statistics, s: the settling time (:func:`settle_time_s`), or 0 when the
+    #: run is shorter than it (then its start-up is included).
     settle_s: float
     sensitivity_rad_s_kg: float
     #: Mean density read from the drive frequency after settling, kg/m³.

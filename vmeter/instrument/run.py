@@ -351,8 +351,9 @@ def _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
     cat = {key: (np.concatenate(v) if v else np.zeros(0)) for key, v in parts.items()}
     t = cat["t"]
     sel = t >= settle
-    if not np.any(sel):
+    if not np.any(sel):  # a run shorter than the settling: statistics from its start (say so)
         sel = np.ones_like(t, dtype=bool)
+        settle = 0.0
     flow_true = cat["f"]
     ft_sel = flow_true[sel]
     if ft_sel.size and np.all(ft_sel == ft_sel[0]):
