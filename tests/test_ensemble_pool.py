@@ -90,3 +90,16 @@ def test_forked_workers_output_is_flushed():
     said = r.stdout.split("; ")[:-1]
     assert said[-1] == "workers 2", said
     assert sorted(said[:-1]) == [f"item {x}" for x in range(6)]
+
+
+@pytest.mark.parametrize("pool,workers", [("process", 2), ("thread", 2), ("auto", 1)])
+def test_progress_bar_counts_every_seed_and_changes_nothing(air, pool, workers, capsys):
+    psd = analysis.flat_psd(0.05)
+    kw = dict(psd=psd, seeds=range(3), workers=workers, model=air, pool=pool)
+    d = air.design
+    quiet = simulate_ensemble(d, 1.0, 0.0, progress=False, **kw)
+    assert capsys.readouterr().err == ""
+    shown = simulate_ensemble(d, 1.0, 0.0, progress=True, **kw)
+    err = capsys.readouterr().err
+    assert "ensemble" in err and "3/3" in err, err
+    assert shown.rms_error_kg_s == quiet.rms_error_kg_s  # the same numbers, bit for bit

@@ -468,7 +468,7 @@ def _reap(block: bool = False) -> None:
             _UNREAPED.remove(pid)
 
 
-def _forked_map(fn, items, n_workers: int) -> list:
+def _forked_map(fn, items, n_workers: int, on_progress=None) -> list:
     """``[fn(x) for x in items]`` on ``n_workers`` cores: this process and ``n_workers − 1``
     children forked from it (:func:`os.fork`) take the items one at a time from a shared
     counter, so a worker slowed by the machine (a 2-core VM loses 5-15 % of a core to its
@@ -476,14 +476,18 @@ def _forked_map(fn, items, n_workers: int) -> list:
     and the loaded kernels; nothing is pickled but the results, sent back once per child
     through a pipe.  A child's exit (unmapping its copy of this process) is not waited for:
     it is reaped later.  An exception in any worker is raised here (the first one; the
-    workers take no more items after it).  Cheaper than :mod:`multiprocessing`'s processes (an empty map of 4
+    workers take no more items after it).  ``on_progress(n_done)``, if given, is called here
+    once the children are forked, after each item this process finishes, with the items all
+    workers have finished (a shared count), and once at the end.  Cheaper than :mod:`multiprocessing`'s processes (an empty map of 4
     items on 2 workers: ~19 → ~9 ms here) and far cheaper than a pool (~40 ms more)."""
     import multiprocessing
     import pickle
 
     _reap()
     n = len(items)
-    nxt = multiprocessing.get_context("fork").Value("q", 0)  # shared memory and a lock
+    ctx = multiprocessing.get_context("fork")
+    nxt = ctx.Value("q", 0)  # shared memory and a lock
+    finished = ctx.Value("q", 0)  # items done by all workers (for on_progress)
 
     def work() -> list:
         done = []
@@ -499,7 +503,12 @@ def _forked_map(fn, items, n_workers: int) -> list:
                 with nxt.get_lock():
                     nxt.value = n  # the others take no more
                 raise
+            with finished.get_lock():
+                finished.value += 1
+            if on_progress is not None and os.getpid() == parent:
+                on_progress(finished.value)
 
+    parent = os.getpid()
     children = []  # (pid, read end of its pipe)
     try:
         for _ in range(n_workers - 1):
@@ -529,6 +538,8 @@ def _forked_map(fn, items, n_workers: int) -> list:
                     os._exit(code)
             os.close(w)
             children.append((pid, r))
+        if on_progress is not None:
+            on_progress(0)
         out = [None] * n
         for i, v in work():
             out[i] = v
@@ -550,6 +561,8 @@ def _forked_map(fn, items, n_workers: int) -> list:
                 out[i] = v
         if error is not None:
             raise error
+        if on_progress is not None:
+            on_progress(n)
         _reap()
         return out
     finally:  # an error or an interrupt here: the children still working are stopped
@@ -580,7 +593,7 @@ def _can_fork() -> bool:
 def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None,
                       axis: str = "ay", seeds=(0, 1), workers: int | None = None,
                       config: MeterConfig | None = None, model=None,
-                      pool: str = "auto") -> EnsembleSummary:
+                      pool: str = "auto", progress: bool | None = None) -> EnsembleSummary:
     """The same run over several seeds (sensor noise and casing excitation), on several cores.
 
     Each seed is an independent :func:`simulate`; the runs share one model and go to a pool of
@@ -595,6 +608,9 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
         meter's set-up runs in parallel too).  'thread': threads (the kernels release the GIL, the Python part does
         not: with 20 s runs about 40 % of a run holds it).  'auto' is 'process' where ``fork``
         exists and this process runs no other thread, else 'thread'.
+    progress : bool, optional
+        Show a progress bar over the seeds (default: when stderr is a terminal and the
+        ensemble simulates 20 s or more).
     """
     import concurrent.futures
     import dataclasses
@@ -629,14 +645,40 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     n_pool = min(workers, len(seeds))
     if pool == "auto":
         pool = "process" if _can_fork() else "thread"
+    if progress is None:
+        progress = sys.stderr.isatty() and len(seeds) * float(duration_s) >= 20
+    bars = []  # the progress bar, once made
+
+    def bar():
+        if not bars:
+            from tqdm import tqdm
+
+            bars.append(tqdm(total=len(seeds), unit="seed", desc="ensemble", file=sys.stderr))
+        return bars[0]
+
+    def shown(n_done):  # forked workers: made once they are forked (tqdm may run a thread)
+        b = bar()
+        if n_done > b.n:
+            b.update(n_done - b.n)
+
+    def counted(seed):  # this process or threads: each finished seed shown as it ends
+        r = one(seed)
+        if progress:
+            bar().update(1)
+        return r
+
     t0 = time.perf_counter()
-    if n_pool == 1:
-        res = [one(s) for s in seeds]
-    elif pool == "process":
-        res = _forked_map(one, seeds, n_pool)
-    else:
-        with concurrent.futures.ThreadPoolExecutor(n_pool) as ex:
-            res = list(ex.map(one, seeds))
+    try:
+        if n_pool == 1:
+            res = [counted(s) for s in seeds]
+        elif pool == "process":
+            res = _forked_map(one, seeds, n_pool, on_progress=shown if progress else None)
+        else:
+            with concurrent.futures.ThreadPoolExecutor(n_pool) as ex:
+                res = list(ex.map(counted, seeds))
+    finally:
+        for b in bars:
+            b.close()
     wall = time.perf_counter() - t0
     r0 = res[0]
     return EnsembleSummary(
