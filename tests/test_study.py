@@ -60,6 +60,7 @@ def test_grid_and_random_points_and_keys():
     ({"parameters": {"tube.nope_m": {"min": 0.04, "max": 0.05}}}, "unknown design key"),
     ({"axis": "up"}, "axis"),
     ({"colour": 1}, "unknown key"),
+    ({"sampling": {"method": "random", "n": 3, "seed": -1}}, "sampling.seed"),  # was numpy's traceback
 ])
 def test_bad_specs_name_the_key(raw, match):
     with pytest.raises((StudySpecError, DesignError), match=match):
@@ -116,6 +117,15 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path):
     existing.write_text("keep me")
     r = _cli("optimize", "--out", str(existing))
     assert r.returncode == 2 and "exists" in r.stderr and existing.read_text() == "keep me"
+    # refused before the search starts (--max-f-act 0 was a ZeroDivisionError on every worker,
+    # the others ran the whole search first)
+    for flags, needle in ((["--max-f-act", "0"], "--max-f-act"),
+                          (["--min-separation", "nan"], "--min-separation"),
+                          (["--check-duration", "-1"], "--check-duration"),
+                          (["--check-duration", "1e30"], "--check-duration")):
+        r = _cli("optimize", "--out", str(tmp_path / "new.toml"), *flags)
+        assert r.returncode == 2 and needle in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "new.toml").exists()
 
 
 def test_example_specs_load():

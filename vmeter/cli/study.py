@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 
 from vmeter.cli import _args
-from vmeter.errors import VmeterError
+from vmeter.errors import VmeterError, check_duration_s
 from vmeter.files import dumps_json
 
 
@@ -167,6 +167,13 @@ def _optimize(args) -> int:
         raise VmeterError("--maxiter must be >= 1 and --popsize >= 2")
     if args.min_sensitivity is not None and not (math.isfinite(args.min_sensitivity) and args.min_sensitivity >= 0):
         raise VmeterError(f"--min-sensitivity: must be a number >= 0, got {args.min_sensitivity}")
+    # checked before the search (minutes of it), not after
+    if not (math.isfinite(args.min_separation) and args.min_separation >= 0):
+        raise VmeterError(f"--min-separation: must be a number of Hz >= 0, got {args.min_separation}")
+    if not (math.isfinite(args.max_f_act) and args.max_f_act > 0):
+        raise VmeterError(f"--max-f-act: must be a frequency > 0 Hz, got {args.max_f_act}")
+    if args.check_duration != 0:  # 0 skips the time-domain check
+        check_duration_s(args.check_duration, "--check-duration")
     base = load_design(args.base)
     comp, err = _compensation(args, base)
     sp = load_spectrum(args.spectrum)

@@ -157,8 +157,8 @@ def spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
     seed = sampling.get("seed", 0)
     if method == "random" and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
         raise StudySpecError(f"sampling.n: random sampling needs a whole number of points >= 1, got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise StudySpecError(f"sampling.seed: must be an integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise StudySpecError(f"sampling.seed: must be an integer >= 0, got {seed!r}")
     params_raw = raw.get("parameters", {})
     if not isinstance(params_raw, dict):
         raise StudySpecError("parameters: must be a table of tables")
