@@ -153,3 +153,19 @@ def test_dominant_frequencies_of_a_known_cumulative_curve():
     assert d["f95_hz"] == pytest.approx(100.0 + (0.95 - 0.75) * 40, abs=0.02)
     assert 80 <= d["peak_hz"] <= 90
     assert d["bands"][0]["centre_hz"] == 80.0  # the 80 Hz band holds 71–89 Hz
+
+
+def test_report_of_a_study_with_no_valid_design_warns_nothing(tmp_path):
+    """Every design refused (e.g. bounds beyond any plausible size): the plots say so, and
+    matplotlib is not left to warn about an empty legend."""
+    import warnings
+
+    from vmeter.studies.report import write_outputs
+
+    rows = [{"key": str(i), "valid": False, "reason": "design: not a plausible size",
+             "tube.wall_m": 1e-4, "sensitivity_rad_s_kg": math.nan,
+             "flow_error_kg_s:VC-C": math.nan} for i in range(3)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pngs = write_outputs(tmp_path, rows, [], ["tube.wall_m"], ["VC-C"], "VC-C")
+    assert [p.name for p in pngs][:1] == ["pareto.png"] and all(p.stat().st_size for p in pngs)

@@ -53,6 +53,7 @@ def write_outputs(out_dir: Path, rows: list[dict], front: list[dict], param_keys
     to_gh = 3.6e6  # kg/s → g/h at the edge
     paths = []
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    drawn = False
     for group, style in ((invalid, dict(color="0.75", marker="x", label="invalid")),
                          (valid, dict(color="C0", marker="o", label="valid")),
                          (front, dict(color="C3", marker="o", label="Pareto front"))):
@@ -60,13 +61,18 @@ def write_outputs(out_dir: Path, rows: list[dict], front: list[dict], param_keys
         e = [r[col] * to_gh for r in group if math.isfinite(r.get(col, math.nan))]
         if s:
             ax.scatter(s, e, s=14, **style)
+            drawn = True
     if front:
         ax.plot([r["sensitivity_rad_s_kg"] for r in front], [r[col] * to_gh for r in front], "C3-", lw=1)
     ax.set_xlabel("sensitivity S [rad·s/kg]")
     ax.set_ylabel(f"flow error σΔφ/S, {primary} [g/h RMS]")
     ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    if drawn:
+        ax.legend()
+    else:  # every design failed before its error was known: say so, not an empty frame
+        ax.text(0.5, 0.5, "no design has a flow error\n(all invalid: see results.csv)",
+                ha="center", va="center", transform=ax.transAxes)
     fig.tight_layout()
     p = out_dir / "pareto.png"
     fig.savefig(p, dpi=110)
