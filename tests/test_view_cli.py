@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from test_view_rrd import read_rrd, scal
@@ -104,6 +106,15 @@ def test_bad_file_is_refused_before_a_live_viewer_starts(tmp_path, capsys):
     for path in (fake, tmp_path / "missing.rrd", tmp_path):
         assert main(["view", str(path), "--live", "--serve-s", "0"]) == 2
         _one_error_line(capsys, str(path))
+
+
+
+@pytest.mark.skipif(not Path("/proc/self").exists(), reason="needs Linux's /proc")
+def test_unwritable_save_is_one_line(mcap, capsys):
+    """A --save file that cannot be created is refused before any Rerun stream exists (one
+    that fails to save also printed Rerun's own warning as it was dropped)."""
+    assert main(["view", str(mcap), "--save", "/proc/vmeter-cannot-write.rrd"]) == 2
+    _one_error_line(capsys, "cannot write")
 
 
 def _shipped_recordings():

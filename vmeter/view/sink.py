@@ -453,6 +453,11 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
         if not final.parent.exists():
             raise ViewError(f"--save {final}: directory {final.parent} does not exist")
         tmp = final.with_name(final.name + ".part")
+        try:  # before any Rerun stream exists (one that fails to save warns as it is dropped)
+            with open(tmp, "wb"):
+                pass
+        except OSError as exc:
+            raise ViewError(f"--save {final}: cannot write ({exc.strerror})") from None
         rec = stream()
         try:
             rec.save(tmp, default_blueprint=bp)
