@@ -15,7 +15,8 @@ from vmeter import analysis, offline
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
 from vmeter.errors import RecordingError
-from vmeter.io import open_recording, schema
+from vmeter.instrument.block import synthetic_blocks
+from vmeter.io import Recorder, open_recording, schema
 from vmeter.model.design import default_design
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,6 +157,10 @@ def test_replay_bad_input_one_line_exit_2_file_unchanged(tmp_path, shaken, capsy
     cut.write_bytes(path.read_bytes()[:300])  # header records only, no chunk
     bad_design = tmp_path / "bad.toml"
     bad_design.write_text("[tube]\nouter_diameter_m = -1\n")
+    neg_seed = tmp_path / "negseed.mcap"  # a seed numpy cannot take (was its traceback)
+    with Recorder(neg_seed, config={}, design_toml=default_design().to_toml(), seed=-5) as r:
+        for b in synthetic_blocks(n_blocks=2):
+            r.write(b)
     cases = [
         ([str(_only_reading(tmp_path / "noaccel.mcap"))], "no casing acceleration"),
         ([str(tmp_path / "empty.mcap")], "empty"),
@@ -165,6 +170,7 @@ def test_replay_bad_input_one_line_exit_2_file_unchanged(tmp_path, shaken, capsy
         ([str(cut)], ""),
         ([str(path), "--design", str(bad_design)], "bad.toml"),
         ([str(path), "--design", str(tmp_path / "nope.toml")], "no such design file"),
+        ([str(neg_seed)], "negseed.mcap: its seed -5"),
     ]
     for args, match in cases:  # in-process: an uncaught exception would fail the test
         target = Path(args[0])

@@ -229,6 +229,8 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
         seed = rec.seed if rec.seed is not None else int(run_cfg.get("seed", 0) or 0)
     except (TypeError, ValueError):
         seed = 0
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise RecordingError(f"{rec.path}: its seed {seed!r} is not an integer >= 0")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # modes above Nyquist: said by the meter's own model
         # the recorded run's vibration compensation (vmeter run --compensate), when the
