@@ -235,3 +235,15 @@ def test_a_run_shorter_than_the_settling_says_so(capsys):
     # shorter than one output sample: nothing to read
     assert main(["run", "--duration", "0.005", "--no-record"]) == 2
     assert "output sample" in capsys.readouterr().err
+
+
+def test_more_workers_than_cores_are_capped_with_a_note(capsys):
+    """--workers 1000 would fork 999 processes onto this machine's cores: capped, said once."""
+    from vmeter.instrument.run import default_workers
+
+    cores = default_workers()
+    assert main(["run", "--seeds", "3", "--workers", str(cores + 1000), "--duration", "0.5",
+                 "--no-record", "--json"]) == 0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["workers"] == min(cores, 3)
+    assert cap.err.count("\n") == 1 and f"may use {cores}" in cap.err
