@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,6 +42,8 @@ def test_run_json_keys_and_files(tmp_path):
     r2 = subprocess.run(VMETER + ["run", "--duration", "1", "--record", str(rec), "--no-record"],
                         capture_output=True, text=True, timeout=300)
     assert r2.returncode == 2 and "Traceback" not in r2.stderr
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -247,3 +250,18 @@ def test_more_workers_than_cores_are_capped_with_a_note(capsys):
     cap = capsys.readouterr()
     assert json.loads(cap.out)["workers"] == min(cores, 3)
     assert cap.err.count("\n") == 1 and f"may use {cores}" in cap.err
+
+
+@pytest.mark.parametrize("argv", [
+    ["analyze", "recordings/table1-exp1.mcap", "--json"],
+    ["optimize", "--max-f-act", "0"],  # refused after the workers are checked: no search
+])
+def test_dask_pools_are_capped_too(argv, capsys, monkeypatch):
+    """A local Dask cluster of --workers 1000 would start 1000 worker processes."""
+    from vmeter.instrument.run import default_workers
+
+    monkeypatch.chdir(ROOT)
+    rc = main([*argv, "--workers", "1000"])
+    err = capsys.readouterr().err
+    assert f"--workers 1000: this process may use {default_workers()}" in err
+    assert rc in (0, 2) and "Traceback" not in err

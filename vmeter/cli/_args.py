@@ -4,6 +4,7 @@ exit code 2)."""
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def seed(text: str) -> int:
@@ -15,3 +16,20 @@ def seed(text: str) -> int:
     if v < 0:
         raise argparse.ArgumentTypeError(f"invalid seed {v}: an integer >= 0")
     return v
+
+
+def local_workers(n: int, command: str, scheduler: str | None = None) -> int:
+    """``--workers n`` of a pool on this machine: refused below 1 and, without a
+    ``scheduler``, capped to the cores this process may use, with a one-line note (each
+    worker is a process: ``--workers 1000`` would start 1000 of them)."""
+    from vmeter.errors import VmeterError
+    from vmeter.instrument.run import default_workers
+
+    if n < 1:
+        raise VmeterError(f"--workers {n}: must be >= 1")
+    cores = default_workers()
+    if scheduler or n <= cores:
+        return n
+    print(f"vmeter {command}: note: --workers {n}: this process may use {cores} "
+          f"{'core' if cores == 1 else 'cores'}; {cores} workers", file=sys.stderr)
+    return cores

@@ -49,6 +49,7 @@ def _run(args) -> int:
 
     from vmeter import offline
     from vmeter.app import print_table
+    from vmeter.cli import _args
     from vmeter.cli._output import warning_lines
     from vmeter.errors import VmeterError
 
@@ -58,8 +59,7 @@ def _run(args) -> int:
                                              and args.sensitivity != 0):
         raise VmeterError(f"--sensitivity {args.sensitivity}: must be a finite, non-zero "
                           "number (rad s/kg)")
-    if args.workers < 1:
-        raise VmeterError(f"--workers: must be >= 1, got {args.workers}")
+    args.workers = _args.local_workers(args.workers, "analyze", args.scheduler)
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise VmeterError(f"--out {args.out}: exists and is not a folder")
     design = None

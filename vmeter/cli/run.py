@@ -186,15 +186,8 @@ def _report(args, design, result, meter, written) -> None:
 def _check_ensemble_args(args) -> None:
     if args.seeds < 1:
         raise VmeterError(f"--seeds {args.seeds}: must be >= 1")
-    if args.workers is not None and args.workers < 1:
-        raise VmeterError(f"--workers {args.workers}: must be >= 1")
-    from vmeter.instrument.run import default_workers
-
-    cores = default_workers()
-    if args.workers is not None and args.workers > cores:  # (each one a forked process)
-        print(f"vmeter run: note: --workers {args.workers}: this process may use {cores} "
-              f"{'core' if cores == 1 else 'cores'}; {cores} workers", file=sys.stderr)
-        args.workers = cores
+    if args.workers is not None:
+        args.workers = _args.local_workers(args.workers, "run")
     clash = [flag for flag, on in (("--record", args.record), ("--out", args.out),
                                    ("--realtime", args.realtime), ("--live", args.live),
                                    ("--connect", args.connect), ("--spawn", args.spawn),

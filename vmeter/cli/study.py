@@ -84,16 +84,15 @@ def _cluster_args(p) -> None:
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
 
 
-def _check_workers(args) -> None:
-    if args.workers < 1:
-        raise VmeterError(f"--workers: must be >= 1, got {args.workers}")
+def _check_workers(args, command: str) -> None:
+    args.workers = _args.local_workers(args.workers, command, args.scheduler)
 
 
 def _study(args) -> int:
     from vmeter.studies.runner import run_study
     from vmeter.studies.spec import load_spec
 
-    _check_workers(args)
+    _check_workers(args, "study")
     spec = load_spec(args.spec)
     comp, err = _compensation(args, spec.base)
     if comp is not None or err is not None:
@@ -157,7 +156,7 @@ def _optimize(args) -> int:
     from vmeter.studies.runner import dask_client
     from vmeter.studies.spectra import load_spectrum
 
-    _check_workers(args)
+    _check_workers(args, "optimize")
     out = Path(args.out)
     if out.exists() and not args.force:
         raise VmeterError(f"--out {out}: exists (use --force to overwrite)")
