@@ -137,6 +137,7 @@ def test_run_seeds_prints_the_distribution_over_seeds(tmp_path):
     (["run", "--seeds", "0"], "--seeds"),
     (["run", "--seeds", "2", "--record", "x.mcap"], "--record"),
     (["run", "--seeds", "2", "--workers", "0"], "--workers"),
+    (["run", "--seeds", "100000000", "--no-record"], "--seeds"),
     (["run", "--workers", "2", "--no-record"], "--workers"),
 ])
 def test_run_seeds_bad_input_is_one_line_exit_2(argv, needle, capsys):

@@ -183,9 +183,13 @@ def _report(args, design, result, meter, written) -> None:
     sys.stdout.flush()
 
 
+#: The most runs an ensemble may have (its summary holds a few numbers per seed).
+MAX_SEEDS = 1_000_000
+
+
 def _check_ensemble_args(args) -> None:
-    if args.seeds < 1:
-        raise VmeterError(f"--seeds {args.seeds}: must be >= 1")
+    if not 1 <= args.seeds <= MAX_SEEDS:
+        raise VmeterError(f"--seeds {args.seeds}: must be 1..{MAX_SEEDS}")
     if args.workers is not None:
         args.workers = _args.local_workers(args.workers, "run")
     clash = [flag for flag, on in (("--record", args.record), ("--out", args.out),
