@@ -614,6 +614,7 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     """
     import concurrent.futures
     import dataclasses
+    import threading
 
     if pool not in ("auto", "process", "thread"):
         raise ValueError(f"pool must be 'auto', 'process' or 'thread', got {pool!r}")
@@ -661,12 +662,17 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
         if n_done > b.n:
             b.update(n_done - b.n)
 
+    bar_lock = threading.Lock()
+
     def counted(seed):  # this process or threads: each finished seed shown as it ends
         r = one(seed)
         if progress:
-            bar().update(1)
+            with bar_lock:
+                bar().update(1)
         return r
 
+    if progress and (n_pool == 1 or pool != "process"):
+        bar()  # made before the threads start (they all update it)
     t0 = time.perf_counter()
     try:
         if n_pool == 1:
