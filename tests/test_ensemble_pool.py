@@ -1,9 +1,19 @@
 """Ensembles on forked processes and on threads give the single runs' numbers exactly."""
 
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
 import pytest
 
 from vmeter import analysis
 from vmeter.instrument.run import simulate, simulate_ensemble
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("pool", ["process", "thread"])
@@ -103,3 +113,49 @@ def test_progress_bar_counts_every_seed_and_changes_nothing(air, pool, workers, 
     err = capsys.readouterr().err
     assert "ensemble" in err and "3/3" in err, err
     assert shown.rms_error_kg_s == quiet.rms_error_kg_s  # the same numbers, bit for bit
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_a_killed_ensemble_leaves_no_worker_behind(tmp_path, sig):
+    """The forked workers end with the process that forked them, however it is killed (a
+    SIGTERM from a process manager or a CI timeout once left the child computing the rest of
+    the seeds, holding the parent's pipes)."""
+    script = tmp_path / "ens.py"
+    script.write_text(textwrap.dedent(f"""
+        import os, time
+        from vmeter.instrument.run import _forked_map
+
+        def fn(x):
+            with open({str(tmp_path)!r} + f"/pid-{{os.getpid()}}", "w"):
+                pass
+            time.sleep(120)
+
+        _forked_map(fn, list(range(4)), 2)
+    """))
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    deadline = time.monotonic() + 60
+    while len(list(tmp_path.glob("pid-*"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    pids = {int(p.name[4:]) for p in tmp_path.glob("pid-*")}
+    assert proc.pid in pids and len(pids) == 2, pids
+    (child,) = pids - {proc.pid}
+    os.kill(proc.pid, getattr(signal, sig))
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = _alive(child)
+    if left:  # not left running past the test either way
+        os.kill(child, signal.SIGKILL)
+    assert not left
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie does not: it waits only for its reaper)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

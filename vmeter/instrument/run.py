@@ -468,6 +468,19 @@ def _reap(block: bool = False) -> None:
             _UNREAPED.remove(pid)
 
 
+def _die_with_parent(parent_pid: int) -> None:
+    """In a forked worker: be killed when the process that forked it ends, however it ends
+    (SIGTERM and SIGKILL included: Linux's ``PR_SET_PDEATHSIG``), so that a killed ensemble
+    leaves no worker computing the rest of its seeds; leave now if it has ended already."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:  # (it ended before the line above)
+        os._exit(1)
+
+
 def _forked_map(fn, items, n_workers: int, on_progress=None) -> list:
     """``[fn(x) for x in items]`` on ``n_workers`` cores: this process and ``n_workers − 1``
     children forked from it (:func:`os.fork`) take the items one at a time from a shared
@@ -517,6 +530,7 @@ def _forked_map(fn, items, n_workers: int, on_progress=None) -> list:
             if pid == 0:  # the child: work, send, leave without any of the parent's exit code
                 code = 1
                 try:
+                    _die_with_parent(parent)
                     os.close(r)
                     try:
                         payload = pickle.dumps(("ok", work()))
