@@ -98,6 +98,9 @@ BAD = [
     (["estimate", "--psd", "/no/such.csv"], "no such PSD file"),
     (["estimate", "--rms", "-1"], "--rms"),
     (["estimate", "--rms", "inf"], "--rms"),
+    # flags of --compensate model alone were ignored without it
+    (["estimate", "--rms", "0.1", "--accel-noise", "1e-4"], "--accel-noise: needs --compensate"),
+    (["estimate", "--rms", "0.1", "--youngs-error", "0.01"], "--youngs-error: needs --compensate"),
 ]
 
 

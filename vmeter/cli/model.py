@@ -269,6 +269,11 @@ def cmd_estimate(args) -> int:
     from vmeter.psdfile import read_psd_csv
     if args.rms is not None:
         check_accel_m_s2(args.rms, "--rms", zero_ok=True)
+    if args.compensate == "off":  # (they would be ignored)
+        if args.accel_noise is not None:
+            raise VmeterError("--accel-noise: needs --compensate model")
+        if args.youngs_error:
+            raise VmeterError("--youngs-error: needs --compensate model")
     psd_data = read_psd_csv(args.psd) if args.psd else None
     model, flow = _model(args)
     s = _sensitivity(model, flow)
