@@ -101,6 +101,9 @@ BAD = [
     # flags of --compensate model alone were ignored without it
     (["estimate", "--rms", "0.1", "--accel-noise", "1e-4"], "--accel-noise: needs --compensate"),
     (["estimate", "--rms", "0.1", "--youngs-error", "0.01"], "--youngs-error: needs --compensate"),
+    (["site", "VC-C", "--youngs-error", "0.01"], "--youngs-error: needs --compensate"),
+    (["optimize", "--youngs-error", "0.01", "--out", "/nonexistent-dir/x.toml"],
+     "--youngs-error: needs --compensate"),
 ]
 
 
