@@ -117,6 +117,22 @@ def test_unwritable_save_is_one_line(mcap, capsys):
     _one_error_line(capsys, "cannot write")
 
 
+
+def test_unusable_bind_or_connect_is_one_line(mcap, capsys):
+    """--bind that cannot be listened on was a socket.gaierror traceback; --connect where no
+    viewer listens ended as if shown, under Rerun's own error lines."""
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on once it is closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    assert main(["view", str(mcap), "--live", "--bind", "999.1.1.1", "--serve-s", "0"]) == 2
+    _one_error_line(capsys, "--bind 999.1.1.1")
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    assert main(["view", str(mcap), "--connect", url]) == 2
+    _one_error_line(capsys, "no viewer listens")
+
+
 def _shipped_recordings():
     import subprocess
     from pathlib import Path

@@ -9,7 +9,6 @@ import pytest
 
 from vmeter.instrument.block import synthetic_blocks
 from vmeter.view import open_view
-from vmeter.view.sink import free_port
 
 pytestmark = pytest.mark.slow
 
@@ -42,9 +41,13 @@ def test_live_server_dies_mid_run_warns_once_and_run_goes_on(tmp_path):
     assert out.exists() and out.stat().st_size > 0   # the file got everything regardless
 
 
-def test_connect_to_nothing_warns_once(tmp_path):
+def test_viewer_gone_after_connect_warns_once(tmp_path):
+    """A viewer that goes away once connected costs one warning, not one per block (a URL where
+    nothing listens at all is refused up front: test_view_cli)."""
     warnings = []
-    sink = open_view(connect=f"rerun+http://127.0.0.1:{free_port()}/proxy")
+    viewer = open_view(live=True, quiet=True)  # a real viewer to connect to, then stopped
+    sink = open_view(connect=f"rerun+http://127.0.0.1:{viewer.servers[0].grpc_port}/proxy")
+    viewer.close()
     sink._warn = warnings.append
     for b in synthetic_blocks(n_blocks=3, n=1000):
         sink.log_block(b)

@@ -33,6 +33,17 @@ def run(tmp_path_factory):
     d = tmp_path_factory.mktemp("meter_view")
     psd_csv = write_psd_csv(d / "flat.csv", *flat_psd(0.149, 10.0, 500.0, 50))
     rrd, npz = d / "run.rrd", d / "run.npz"
+    # the same run, independently, in this process: its blocks are the reference.  It goes
+    # first, so that a cold numba cache is compiled here and not inside the CLI run's
+    # realtime factor (test_summary_reports_lag_and_cpu failed when this file ran alone)
+    design = default_design()
+    f, p = read_psd_csv(psd_csv)
+    meter = VirtualMeter(design, MeterConfig(seed=SEED))
+    blocks = []
+    run_meter(meter, DURATION_S, flow_kg_s=design.flow.mass_flow_kg_s,
+              casing=PsdCasing(f, p, meter.fs_hz, axis="ay", seed=SEED),
+              on_block=blocks.append)
+
     import contextlib
     import io
 
@@ -42,15 +53,6 @@ def run(tmp_path_factory):
                    "--seed", str(SEED), "--save", str(rrd), "--out", str(npz), "--json"])
     assert rc == 0
     summary = json.loads(out.getvalue())
-
-    # the same run, independently, in this process: its blocks are the reference
-    design = default_design()
-    f, p = read_psd_csv(psd_csv)
-    meter = VirtualMeter(design, MeterConfig(seed=SEED))
-    blocks = []
-    run_meter(meter, DURATION_S, flow_kg_s=design.flow.mass_flow_kg_s,
-              casing=PsdCasing(f, p, meter.fs_hz, axis="ay", seed=SEED),
-              on_block=blocks.append)
     data, static = read_rrd(rrd)
     return {"data": data, "static": static, "blocks": blocks, "meter": meter, "psd": (f, p),
             "npz": dict(np.load(npz)), "summary": summary, "rrd": rrd}

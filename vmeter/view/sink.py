@@ -54,6 +54,26 @@ def free_port(bind: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+def _check_listening(url: str, timeout_s: float = 3.0) -> None:
+    """Refuse a ``--connect`` URL where nothing listens (Rerun would connect lazily, log its
+    failures on the console, and the run would end as if it had been shown)."""
+    from urllib.parse import urlsplit
+
+    u = urlsplit(url.replace("rerun+", "", 1).replace("rerun://", "http://", 1))
+    try:
+        host, port = u.hostname, u.port or (443 if u.scheme == "https" else 80)
+    except ValueError:  # a port that is not a number
+        raise ViewError(f"--connect {url}: not a valid URL") from None
+    if not host:
+        raise ViewError(f"--connect {url}: no host in the URL")
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise ViewError(f"--connect {url}: no viewer listens at {host}:{port} "
+                        f"({exc.strerror or exc}); start one (rerun), or use --live") from None
+
+
 def _wait_listening(host: str, port: int, proc: subprocess.Popen, timeout_s: float) -> bool:
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
@@ -131,8 +151,11 @@ def serve_web(bind: str = "127.0.0.1", grpc_port: int | None = None, web_port: i
     The Python ``rr.serve_web_viewer`` of rerun 0.41 always listens on all interfaces; the CLI
     honours ``--bind`` for both servers, so the live view uses it.
     """
-    grpc_port = grpc_port or free_port(bind)
-    web_port = web_port or free_port(bind)
+    try:
+        grpc_port = grpc_port or free_port(bind)
+        web_port = web_port or free_port(bind)
+    except OSError as exc:  # a name that does not resolve, an address not on this machine
+        raise ViewError(f"--bind {bind}: cannot listen there ({exc.strerror or exc})") from None
     cmd = rerun_cli() + ["--serve-web", "--bind", bind, "--port", str(grpc_port),
                          "--web-viewer-port", str(web_port),
                          "--server-memory-limit", memory_limit]
@@ -481,6 +504,7 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
         if not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
             raise ViewError(f"--connect {connect}: expected a URL like "
                             "rerun+http://127.0.0.1:9876/proxy")
+        _check_listening(connect)
         rec = stream()
         try:
             rec.connect_grpc(connect, default_blueprint=bp)
