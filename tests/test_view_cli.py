@@ -120,7 +120,8 @@ def test_unwritable_save_is_one_line(mcap, capsys):
 
 def test_unusable_bind_or_connect_is_one_line(mcap, capsys):
     """--bind that cannot be listened on was a socket.gaierror traceback; --connect where no
-    viewer listens ended as if shown, under Rerun's own error lines."""
+    viewer listens ended as if shown, under Rerun's own error lines; --connect to a port where
+    another service listens hung in rerun's connect_grpc."""
     import socket
 
     with socket.socket() as s:  # a port nothing listens on once it is closed
@@ -131,6 +132,12 @@ def test_unusable_bind_or_connect_is_one_line(mcap, capsys):
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     assert main(["view", str(mcap), "--connect", url]) == 2
     _one_error_line(capsys, "no viewer listens")
+    with socket.socket() as other:  # a service that is not a viewer: connect_grpc hung
+        other.bind(("127.0.0.1", 0))
+        other.listen()
+        url = f"rerun+http://127.0.0.1:{other.getsockname()[1]}/proxy"
+        assert main(["view", str(mcap), "--connect", url]) == 2
+    _one_error_line(capsys, "not a Rerun viewer")
 
 
 def _shipped_recordings():

@@ -67,11 +67,28 @@ def _check_listening(url: str, timeout_s: float = 3.0) -> None:
     if not host:
         raise ViewError(f"--connect {url}: no host in the URL")
     try:
-        with socket.create_connection((host, port), timeout=timeout_s):
-            pass
+        conn = socket.create_connection((host, port), timeout=timeout_s)
     except OSError as exc:
         raise ViewError(f"--connect {url}: no viewer listens at {host}:{port} "
                         f"({exc.strerror or exc}); start one (rerun), or use --live") from None
+    with conn:
+        if u.scheme == "https":  # TLS: the HTTP/2 greeting below is not spoken in clear
+            return
+        # a Rerun viewer's gRPC server speaks HTTP/2: given the client preface and an empty
+        # SETTINGS frame it answers with its own SETTINGS frame (type 4).  Anything else there
+        # (another service) would leave rerun's connect_grpc waiting for ever.
+        try:
+            conn.sendall(_H2_PREFACE)
+            head = conn.recv(9)
+        except OSError:
+            head = b""
+        if len(head) < 4 or head[3] != 4:
+            raise ViewError(f"--connect {url}: something listens at {host}:{port} but it is "
+                            f"not a Rerun viewer (no gRPC answer in {timeout_s:g} s)")
+
+
+#: HTTP/2 client connection preface and an empty SETTINGS frame (RFC 9113, 3.4 and 6.5).
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
 
 
 def _wait_listening(host: str, port: int, proc: subprocess.Popen, timeout_s: float) -> bool:
