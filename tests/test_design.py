@@ -133,6 +133,8 @@ def test_load_design_files(tmp_path):
     assert load_design(p) == loads_design(STRAIGHT)
     with pytest.raises(DesignError, match="no such design file"):
         load_design(tmp_path / "missing.toml")
+    with pytest.raises(DesignError, match="not a regular file"):  # said "no such design file"
+        load_design(tmp_path)
     bad = tmp_path / "bad.toml"
     bad.write_text(_patched("tube", "wall_m", "0.0"))
     with pytest.raises(DesignError, match=r"bad\.toml: tube\.wall_m"):

@@ -109,6 +109,8 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path):
     assert r.returncode == 2 and "VC-Q" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     r = _cli("study", str(tmp_path / "missing.toml"))
     assert r.returncode == 2 and "no such study spec" in r.stderr
+    r = _cli("study", "/dev/null")  # it exists: said "no such study spec"
+    assert r.returncode == 2 and "not a regular file" in r.stderr
     csv = tmp_path / "floor.csv"
     csv.write_text("frequency_hz,psd\n10,1e-6\n5,1e-6\n")
     r = _cli("site", str(csv))

@@ -308,7 +308,7 @@ def load_design(path: str | Path | None) -> Design:
         return default_design()
     p = Path(path)
     if not p.is_file():
-        raise DesignError(f"{p}: no such design file")
+        raise DesignError(f"{p}: " + ("not a regular file" if p.exists() else "no such design file"))
     try:
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as exc:

@@ -110,7 +110,7 @@ def load_spec(path: str | Path) -> StudySpec:
     """Read and check a study spec TOML; raise :class:`StudySpecError` with one clear line."""
     p = Path(path)
     if not p.is_file():
-        raise StudySpecError(f"{p}: no such study spec")
+        raise StudySpecError(f"{p}: " + ("not a regular file" if p.exists() else "no such study spec"))
     try:
         raw = tomllib.loads(p.read_text())
     except (OSError, UnicodeDecodeError) as exc:
