@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dsp.spectra import rms_from_psd
 from vmeter.errors import MAX_ACCEL_M_S2, InputDataError
 from vmeter.files import write_text_atomic  # noqa: F401  (re-exported)
 
@@ -88,7 +89,7 @@ def read_psd_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise InputDataError(f"{p}: needs at least 2 data rows of frequency_hz,psd, got {len(f)}")
     f_hz, psd = np.asarray(f), np.asarray(s)
     with np.errstate(over="ignore"):  # an overflow is an infinite RMS, refused here
-        rms = math.sqrt(float(np.sum(0.5 * (psd[1:] + psd[:-1]) * np.diff(f_hz))))
+        rms = float(rms_from_psd(f_hz, psd))
     if not rms <= MAX_ACCEL_M_S2:
         raise InputDataError(f"{p}: an RMS acceleration of {rms:g} m/s2, more than "
                              f"{MAX_ACCEL_M_S2:g} m/s2 (1000 g): not a floor or shaker spectrum")

@@ -4,6 +4,7 @@ exit code 2)."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 
@@ -16,6 +17,20 @@ def seed(text: str) -> int:
     if v < 0:
         raise argparse.ArgumentTypeError(f"invalid seed {v}: an integer >= 0")
     return v
+
+
+def youngs_error(value, compensate: str, needs: str = "--compensate model"):
+    """``--youngs-error``: a relative error in (-0.5, 0.5), and only with a compensation that
+    uses it (``compensate`` not "off": it would be ignored); ``None`` (not given) passes."""
+    from vmeter.errors import VmeterError
+
+    if value is None:
+        return None
+    if not (math.isfinite(value) and -0.5 < value < 0.5):
+        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {value}")
+    if value and compensate == "off":
+        raise VmeterError(f"--youngs-error: needs {needs}")
+    return value
 
 
 def local_workers(n: int, command: str, scheduler: str | None = None) -> int:

@@ -51,10 +51,9 @@ def _run(args) -> int:
     from vmeter.app import print_table
     from vmeter.cli import _args
     from vmeter.cli._output import warning_lines
-    from vmeter.errors import VmeterError
+    from vmeter.errors import VmeterError, check_duration_s
 
-    if not (args.window > 0 and math.isfinite(args.window)):
-        raise VmeterError(f"--window {args.window}: must be a positive number of seconds")
+    check_duration_s(args.window, "--window")
     if args.sensitivity is not None and not (math.isfinite(args.sensitivity)
                                              and args.sensitivity != 0):
         raise VmeterError(f"--sensitivity {args.sensitivity}: must be a finite, non-zero "

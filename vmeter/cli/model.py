@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vmeter.cli import _args
 from vmeter.errors import InputDataError, VmeterError, check_accel_m_s2
 from vmeter.model.modal import AXES
 from vmeter.paper import TABLE1
@@ -269,11 +270,9 @@ def cmd_estimate(args) -> int:
     from vmeter.psdfile import read_psd_csv
     if args.rms is not None:
         check_accel_m_s2(args.rms, "--rms", zero_ok=True)
-    if args.compensate == "off":  # (they would be ignored)
-        if args.accel_noise is not None:
-            raise VmeterError("--accel-noise: needs --compensate model")
-        if args.youngs_error:
-            raise VmeterError("--youngs-error: needs --compensate model")
+    if args.compensate == "off" and args.accel_noise is not None:  # (it would be ignored)
+        raise VmeterError("--accel-noise: needs --compensate model")
+    _args.youngs_error(args.youngs_error, args.compensate)
     psd_data = read_psd_csv(args.psd) if args.psd else None
     model, flow = _model(args)
     s = _sensitivity(model, flow)
@@ -370,8 +369,6 @@ def _compensation(args, model):
     design = model.design
     if design.accelerometer is None:
         raise VmeterError(f"--compensate: design {design.name!r} has no [accelerometer]")
-    if not (math.isfinite(args.youngs_error) and -0.5 < args.youngs_error < 0.5):
-        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {args.youngs_error}")
     acc = design.accelerometer
     if args.accel_noise is not None:
         if not (math.isfinite(args.accel_noise) and args.accel_noise >= 0):

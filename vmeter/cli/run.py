@@ -97,7 +97,6 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-    import math
 
     from vmeter._startup import end_pause
     from vmeter.app import RunRequest, execute_run
@@ -113,10 +112,7 @@ def _run(args) -> int:
     if args.duration * design.electronics.output_rate_hz < 1:
         raise VmeterError(f"--duration {args.duration:g}: shorter than one output sample "
                           f"({1 / design.electronics.output_rate_hz:g} s): no reading")
-    if not (math.isfinite(args.youngs_error) and -0.5 < args.youngs_error < 0.5):
-        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {args.youngs_error}")
-    if args.youngs_error and args.compensate == "off":
-        raise VmeterError("--youngs-error: needs --compensate model or adaptive")
+    _args.youngs_error(args.youngs_error, args.compensate, "--compensate model or adaptive")
     psd = None
     if args.psd is not None:
         from vmeter.psdfile import read_psd_csv

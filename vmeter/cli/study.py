@@ -71,11 +71,7 @@ def _compensate_args(p, default="off") -> None:
 
 
 def _compensation(args, base=None) -> tuple[str | None, float | None]:
-    e = args.youngs_error
-    if e is not None and not (math.isfinite(e) and -0.5 < e < 0.5):
-        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {e}")
-    if args.compensate == "off" and e:  # (it would be ignored)
-        raise VmeterError("--youngs-error: needs --compensate model")
+    e = _args.youngs_error(args.youngs_error, args.compensate)
     if args.compensate == "model" and base is not None and base.accelerometer is None:
         raise VmeterError(f"--compensate: design {base.name!r} has no [accelerometer]")
     return args.compensate, e

@@ -500,7 +500,7 @@ def _forked_map(fn, items, n_workers: int, on_progress=None) -> list:
     n = len(items)
     ctx = multiprocessing.get_context("fork")
     nxt = ctx.Value("q", 0)  # shared memory and a lock
-    finished = ctx.Value("q", 0)  # items done by all workers (for on_progress)
+    finished = ctx.Value("q", 0) if on_progress is not None else None  # items all have done
 
     def work() -> list:
         done = []
@@ -516,10 +516,11 @@ def _forked_map(fn, items, n_workers: int, on_progress=None) -> list:
                 with nxt.get_lock():
                     nxt.value = n  # the others take no more
                 raise
-            with finished.get_lock():
-                finished.value += 1
-            if on_progress is not None and os.getpid() == parent:
-                on_progress(finished.value)
+            if finished is not None:
+                with finished.get_lock():
+                    finished.value += 1
+                if os.getpid() == parent:
+                    on_progress(finished.value)
 
     parent = os.getpid()
     children = []  # (pid, read end of its pipe)

@@ -28,7 +28,7 @@ from dsp.accumulate import RunningMoments, StreamingWelch
 from dsp.demod import PhaseDemodulator
 from dsp.spectra import cumulative_rms, rms_from_psd, welch_psd
 from vmeter import analysis
-from vmeter.errors import InputDataError, RecordingError, VmeterError
+from vmeter.errors import InputDataError, RecordingError, VmeterError, check_duration_s
 from vmeter.instrument.block import AXES
 from vmeter.offline.loading import (
     FlowAtInstants,
@@ -360,9 +360,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
     from vmeter.model.design import default_design
 
     rec = open_source(rec)
-    window_s = float(window_s)
-    if not (window_s > 0 and math.isfinite(window_s)):
-        raise InputDataError(f"window {window_s:g} s: must be a positive number of seconds")
+    window_s = check_duration_s(window_s, "window")
     if window_s > rec.duration_s() > 0:  # (a recording without data is refused below)
         raise InputDataError(f"{rec.path}: a window of {window_s:g} s is longer than the "
                              f"recording ({rec.duration_s():.4g} s)")
