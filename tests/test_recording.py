@@ -453,6 +453,50 @@ def test_bench_reports_medians(tmp_path):
     assert r["samples"] == 2000 and r["write_samples_per_s"] > 0 and r["read_samples_per_s"] > 0
 
 
+def test_bench_raw_sink_writes_the_four_streams(tmp_path):
+    """The recording floor of tools/bench (RawSink) writes what it says, and no less: per block
+    s1, s2, M_act and the moving casing axis as float64, padded to 4 KiB, read back here by
+    numpy and compared with the blocks of the same run kept by a plain list sink."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    try:
+        from bench_recording import RawSink
+    finally:
+        sys.path.pop(0)
+    from vmeter import analysis
+    from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
+    from vmeter.instrument.run import PsdCasing
+    from vmeter.model import default_design
+
+    class Keep:
+        def __init__(self):
+            self.blocks = []
+
+        def write(self, b):
+            self.blocks.append(b)
+
+        def close(self):
+            pass
+
+    d = default_design()
+    meter = VirtualMeter(d, MeterConfig(seed=3))
+    f, p = analysis.flat_psd(0.1)
+    keep, raw = Keep(), RawSink(tmp_path / "x.raw")
+    run_meter(meter, 0.75, flow_kg_s=1e-4, casing=PsdCasing(f, p, meter.fs_hz, seed=3),
+              sinks=(keep, raw), chunk_s=0.3, progress=False)
+    raw.close()
+    assert raw.mode in ("direct", "page cache")
+    got = np.fromfile(tmp_path / "x.raw", "<f8")
+    off = 0
+    for b in keep.blocks:
+        n = b.n_samples
+        c = b.casing_chunk()
+        assert len(c.axes) >= 1
+        want = np.concatenate([b.s1_m, b.s2_m, b.m_act_nm, c.values[:, 0]])
+        np.testing.assert_array_equal(got[off:off + 4 * n], want)
+        off += -(-4 * n * 8 // 4096) * 4096 // 8
+    assert off == got.size and len(keep.blocks) == 3
+
+
 def _by_topic(path):
     """Message bytes per topic, read by the mcap package's own reader."""
     out: dict = {}

@@ -86,13 +86,14 @@ def bench_plant(seconds: float = 10.0, repeats: int = 5) -> dict:
 _MODEL = {}
 
 
-def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True):
+def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True, raw_path=None):
     """Wall time of a whole run (meter and casing source built before the clock starts).
 
     With ``pregenerate`` the casing acceleration is generated before the clock starts (the meter
     alone is timed) and handed over by its moving axis, as the PSD casing itself does
     (``SignalCasing`` of the one-axis signal); otherwise the PSD-shaped noise generator runs
-    inside the timed loop.
+    inside the timed loop.  ``record_path`` records the run with a :class:`~vmeter.io.Recorder`;
+    ``raw_path`` gives it a :class:`bench_recording.RawSink` instead (the floor of a recording).
     """
     from vmeter import analysis
     from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
@@ -116,6 +117,11 @@ def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True):
 
         rec = Recorder(record_path, config={"bench": True}, design_toml=d.to_toml(), seed=1,
                        force=True)
+        sinks = (rec,)
+    elif raw_path is not None:
+        from bench_recording import RawSink
+
+        rec = RawSink(raw_path)
         sinks = (rec,)
     t = time.perf_counter()
     run_meter(meter, seconds, flow_kg_s=1e-4, casing=casing, sinks=sinks, progress=False)
@@ -169,15 +175,20 @@ def bench_meter(seconds: float = 60.0, repeats: int = 5) -> dict:
     probe = []
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
+        raw = Path(tmp) / "bench.raw"
         _meter_run(1.0, path)
+        _meter_run(1.0, raw_path=raw)
         t = _interleaved_all({
             "still": lambda: _meter_run(seconds, psd_rms=0.0),
             "shaken": lambda: _meter_run(seconds),
             "shaken_generated": lambda: _meter_run(seconds, pregenerate=False),
             "shaken_recorded": lambda: _meter_run(seconds, path),
+            "shaken_raw": lambda: _meter_run(seconds, raw_path=raw),
             "host": lambda: probe.append(host_probe_ns()),
         }, repeats)
         size = path.stat().st_size
+        raw_size = raw.stat().st_size  # (a fresh RawSink truncates it)
+        raw_mode = _raw_mode(raw)
     return {
         **_spread("meter_realtime_factor", [seconds / x for x in t["shaken"]]),
         **_spread("meter_realtime_factor_still_casing", [seconds / x for x in t["still"]]),
@@ -187,9 +198,22 @@ def bench_meter(seconds: float = 60.0, repeats: int = 5) -> dict:
         # per repeat: the recorded run against the same run unrecorded, timed next to it
         **_spread("recording_slowdown",
                   [r / b - 1.0 for r, b in zip(t["shaken_recorded"], t["shaken"])]),
+        # the floor: the same run with only its four informative full-rate streams written raw
+        **_spread("recording_floor_slowdown",
+                  [r / b - 1.0 for r, b in zip(t["shaken_raw"], t["shaken"])]),
+        "recording_floor_mode": raw_mode,
+        "recording_floor_mb_per_s_of_data": raw_size / seconds / 1e6,
         "recording_mb_per_s_of_data": size / seconds / 1e6,
         **_spread("host_probe_ns_meter", probe),
     }
+
+
+def _raw_mode(path) -> str:
+    from bench_recording import RawSink
+
+    s = RawSink(path)
+    s.close()
+    return s.mode
 
 
 # VmHWM (peak RSS of this process image) resets at exec; ru_maxrss does not, and a child forked
@@ -433,6 +457,7 @@ TARGETS = [
     ("command_s_analyze", "vmeter analyze of the same recording", "s", ""),
     ("command_s_estimate", "vmeter estimate --rms 0.1492 (Eq 16), whole process", "s", ""),
     ("recording_slowdown", "full-rate MCAP recording slows a run by", "fraction", "<= 0.15"),
+    ("recording_floor_slowdown", "its floor: 4 full-rate streams written raw, no container", "fraction", ""),
     ("write_samples_per_s", "MCAP write", "samples/s", ""),
     ("read_samples_per_s", "MCAP read back, synthetic 1000-sample blocks", "samples/s", ""),
     ("read_samples_per_s_real", "MCAP read back, a real 60 s recording (all topics, one pass)", "samples/s", ">= 5e6"),

@@ -23,6 +23,84 @@ from vmeter.io import Recorder, open_recording
 from vmeter.io.schema import STREAMS
 
 
+class RawSink:
+    """The floor of any full-rate recording, for comparison with :class:`Recorder`: a sink
+    whose own thread writes only the four full-rate streams that carry information in a shaken
+    run (s1, s2, M_act and the first moving casing axis), as raw float64, with no container,
+    framing, index, checksum or compression, and nothing of the output-rate streams.  The
+    file cannot be read back as a recording; it is the bytes a complete recording would have
+    to write at the least.
+
+    With ``O_DIRECT`` (where the file system takes it) the operating system copies nothing:
+    the disk reads the bytes from a page-aligned buffer, and the one copy is numpy's into it.
+    Otherwise the writes go through the page cache (``direct`` in :attr:`mode` tells which).
+    ``runs_a_thread`` is false, so a run keeps its own background thread beside this one
+    (cheaper here than giving this thread the second core).
+    """
+
+    runs_a_thread = False
+    _ALIGN = 4096
+
+    def __init__(self, path, direct: bool = True):
+        import mmap
+        import os
+        import queue
+        import threading
+
+        self._os = os
+        self._fd = None
+        if direct and hasattr(os, "O_DIRECT"):
+            try:
+                self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_DIRECT)
+            except OSError:
+                self._fd = None
+        self.mode = "direct" if self._fd is not None else "page cache"
+        if self._fd is None:
+            self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+        self._buf = mmap.mmap(-1, 1 << 20)  # page-aligned; grown on demand
+        self._q: queue.Queue = queue.Queue(maxsize=16)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def write(self, block) -> None:
+        self._q.put(block)
+
+    def close(self) -> None:
+        self._q.put(None)
+        self._thread.join()
+        self._os.close(self._fd)
+        if self._error is not None:
+            raise self._error
+
+    def _loop(self) -> None:
+        import mmap
+
+        while True:
+            b = self._q.get()
+            if b is None:
+                return
+            if self._error is not None:
+                continue
+            try:
+                cols = [b.s1_m, b.s2_m, b.m_act_nm]
+                c = b.casing_chunk()
+                if len(c.axes):
+                    cols.append(c.values[:, 0])
+                need = sum(8 * a.shape[0] for a in cols)
+                size = -(-need // self._ALIGN) * self._ALIGN
+                if size > len(self._buf):
+                    self._buf = mmap.mmap(-1, size)
+                flat = np.frombuffer(self._buf, np.uint8)
+                off = 0
+                for a in cols:
+                    flat[off:off + 8 * a.shape[0]].view("<f8")[:] = a
+                    off += 8 * a.shape[0]
+                self._os.write(self._fd, memoryview(self._buf)[:size])
+            except BaseException as exc:  # noqa: BLE001 - raised by close
+                self._error = exc
+
+
 def bench_read_write(data_s: float = 2.0, block_samples: int = 1000, fs_hz: float = 10_000.0,
                      repeats: int = 3, folder=None) -> dict:
     """Median write and read throughput, full-rate samples per second of wall clock.
