@@ -324,12 +324,14 @@ def bench_cold_start() -> dict:
     return {"cold_start_s": cold}
 
 
-def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5) -> dict:
+def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5,
+                   suffix: str = "") -> dict:
     """Throughput of an ensemble (``vmeter run --seeds``) on 2 workers against 1, the two timed
     in turn; PSD casing generated in the loop, as users run it.  The workers are what
     ``simulate_ensemble`` picks (forked processes on Linux); 1 worker runs the seeds in turn in
     this process.  4 seeds × 120 s is ~0.4 s of work on one core: a pool's start (~15 ms) and
-    each meter's set-up (~4 ms) weigh on it as on a short user ensemble."""
+    each meter's set-up (~4 ms) weigh on it as on a short user ensemble.  ``suffix`` is
+    appended to the keys (a second, longer ensemble beside it)."""
     from vmeter import analysis
     from vmeter.instrument.run import simulate_ensemble
     from vmeter.model import default_design
@@ -344,10 +346,11 @@ def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5) -
 
     run(2)  # warm-up
     t = _interleaved_all({1: lambda: run(1), 2: lambda: run(2)}, repeats)
-    return {**_spread("ensemble_speedup_2_workers", [a / b for a, b in zip(t[1], t[2])]),
-            **_spread("ensemble_realtime_factor_2_workers",
+    return {**_spread("ensemble_speedup_2_workers" + suffix,
+                      [a / b for a, b in zip(t[1], t[2])]),
+            **_spread("ensemble_realtime_factor_2_workers" + suffix,
                       [n_seeds * seconds / b for b in t[2]]),
-            "ensemble_seeds": n_seeds, "ensemble_seconds_per_seed": seconds}
+            "ensemble_seeds" + suffix: n_seeds, "ensemble_seconds_per_seed" + suffix: seconds}
 
 
 def _model():
@@ -398,6 +401,8 @@ def main(argv=None) -> int:
     # the two shortest and noisiest comparisons (a few seconds each): more rounds
     step("meter", lambda: bench_meter(10.0 if q else 60.0, 2 * rep + 1))
     step("ensemble", lambda: bench_ensemble(20.0 if q else 120.0, 4, 2 * rep + 1))
+    # the same per-worker costs (the fork, copy-on-write) spread over a longer ensemble
+    step("ensemble long", lambda: bench_ensemble(60.0 if q else 300.0, 8, rep, "_long"))
     from bench_compensation import bench_compensation
 
     step("compensation", lambda: bench_compensation(5.0 if q else 20.0, rep))
@@ -445,6 +450,7 @@ TARGETS = [
     ("psd_generator_full_rate_ns_per_sample", "the same drawn at fs (before)", "ns/sample", ""),
     ("psd_generator_speedup_interpolated", "PSD generator, interpolated vs full rate", "x", ""),
     ("ensemble_speedup_2_workers", "ensemble (--seeds), 2 workers vs 1", "x", ">= 1.8"),
+    ("ensemble_speedup_2_workers_long", "the same, 8 seeds x 300 s", "x", ""),
     ("peak_rss_mb_60s", "peak RSS, 60 s run", "MB", ""),
     ("peak_rss_mb_600s", "peak RSS, 600 s run", "MB", "< 300, flat"),
     ("peak_rss_mb_120s", "peak RSS, 120 s run", "MB", ""),
