@@ -450,7 +450,7 @@ TARGETS = [
     ("psd_generator_full_rate_ns_per_sample", "the same drawn at fs (before)", "ns/sample", ""),
     ("psd_generator_speedup_interpolated", "PSD generator, interpolated vs full rate", "x", ""),
     ("ensemble_speedup_2_workers", "ensemble (--seeds), 2 workers vs 1", "x", ">= 1.8"),
-    ("ensemble_speedup_2_workers_long", "the same, 8 seeds x 300 s", "x", ""),
+    ("ensemble_speedup_2_workers_long", "the same, 8 seeds x 300 s (--quick: x 60 s)", "x", ""),
     ("peak_rss_mb_60s", "peak RSS, 60 s run", "MB", ""),
     ("peak_rss_mb_600s", "peak RSS, 600 s run", "MB", "< 300, flat"),
     ("peak_rss_mb_120s", "peak RSS, 120 s run", "MB", ""),
