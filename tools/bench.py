@@ -344,9 +344,14 @@ def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5,
         return simulate_ensemble(d, seconds, 0.0, psd=psd, seeds=range(n_seeds),
                                  workers=workers, model=m).wall_s
 
+    from bench_host import two_core_efficiency
+
     run(2)  # warm-up
-    t = _interleaved_all({1: lambda: run(1), 2: lambda: run(2)}, repeats)
-    return {**_spread("ensemble_speedup_2_workers" + suffix,
+    eff: list = []
+    t = _interleaved_all({1: lambda: run(1), 2: lambda: run(2),
+                          "probe": lambda: eff.append(two_core_efficiency())}, repeats)
+    return {**_spread("host_two_core_efficiency" + suffix, eff),
+            **_spread("ensemble_speedup_2_workers" + suffix,
                       [a / b for a, b in zip(t[1], t[2])]),
             **_spread("ensemble_realtime_factor_2_workers" + suffix,
                       [n_seeds * seconds / b for b in t[2]]),
@@ -451,6 +456,7 @@ TARGETS = [
     ("psd_generator_speedup_interpolated", "PSD generator, interpolated vs full rate", "x", ""),
     ("ensemble_speedup_2_workers", "ensemble (--seeds), 2 workers vs 1", "x", ">= 1.8"),
     ("ensemble_speedup_2_workers_long", "the same, 8 seeds x 300 s (--quick: x 60 s)", "x", ""),
+    ("host_two_core_efficiency", "host probe on 2 cores at once vs alone, per core (1 = ideal)", "", ""),
     ("peak_rss_mb_60s", "peak RSS, 60 s run", "MB", ""),
     ("peak_rss_mb_600s", "peak RSS, 600 s run", "MB", "< 300, flat"),
     ("peak_rss_mb_120s", "peak RSS, 120 s run", "MB", ""),

@@ -73,3 +73,43 @@ def steal_fraction(before: tuple[int, int], after: tuple[int, int]) -> float:
     """Share of all CPU time between two :func:`cpu_ticks` readings that was stolen."""
     total = after[1] - before[1]
     return (after[0] - before[0]) / total if total > 0 else 0.0
+
+
+def two_core_efficiency(bursts: int = 20) -> float:
+    """The probe on both cores at once against it alone: (median ns/step alone) / (median
+    ns/step of the slower of two processes running it together, a forked child and this one,
+    started together).  1.0 means the second core adds a full core of this kind of work; what
+    an ensemble of two workers can gain at most, before its own costs (the fork, the
+    copy-on-write faults, the Python in each seed)."""
+    import os
+    import statistics
+
+    host_probe_ns()  # compiled and warm before the fork
+
+    def burst() -> float:
+        return statistics.median(host_probe_ns() for _ in range(bursts))
+
+    alone = burst()
+    go_r, go_w = os.pipe()
+    back_r, back_w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: wait for the start, run, report, leave
+        code = 1
+        try:
+            os.close(go_w)
+            os.read(go_r, 1)
+            os.write(back_w, repr(burst()).encode())
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(go_r)
+    os.close(back_w)
+    os.write(go_w, b"x")
+    mine = burst()
+    _, status = os.waitpid(pid, 0)
+    with os.fdopen(back_r, "rb") as f:
+        got = f.read()
+    os.close(go_w)
+    if status != 0 or not got:
+        raise RuntimeError("the two-core probe's child failed")
+    return 0.5 * (alone + burst()) / max(mine, float(got))
