@@ -167,3 +167,126 @@ def test_compression_is_checked(tmp_path):
         Recorder(tmp_path / "x.mcap", config={}, design_toml=None, seed=None,
                  compression="lz4")
     assert not (tmp_path / "x.mcap").exists()
+
+
+def _messages(path):
+    """(topic, log_time, sequence, data) of every message, by the mcap package's reader."""
+    with open(path, "rb") as f:
+        return [(ch.topic, m.log_time, m.sequence, bytes(m.data))
+                for _s, ch, m in make_reader(f).iter_messages()]
+
+
+def test_recording_stops_before_the_disk_reserve_with_a_complete_file(tmp_path):
+    """A recorder that may use only about three chunks' worth of the disk (its reserve set
+    just below the free space) stops there: a DiskSpaceError names the data it kept, and the
+    file is a complete recording (summary and footer: the mcap package's summary agrees with
+    its messages) whose messages are exactly those of the first blocks of a whole recording."""
+    import shutil
+
+    from vmeter.errors import DiskSpaceError
+
+    blocks = synthetic_blocks(n_blocks=20, n=20_000, decim=100, seed=5)  # ~1.6 MB each, raw
+    whole = _messages(_record(tmp_path / "whole.mcap", blocks, min_free_bytes=0))
+    raw_block = 80 * 20_000
+    path = tmp_path / "stopped.mcap"
+    free = shutil.disk_usage(tmp_path).free
+    with pytest.raises(DiskSpaceError, match="recording stopped after .* the file is complete"
+                       ) as err:
+        _record(path, blocks, min_free_bytes=free - 3 * raw_block)
+    got = _messages(path)
+    assert 0 < len(got) < len(whole)
+    assert got == whole[:len(got)]  # whole blocks, in order: the file's first k blocks
+    n_blocks = len({m[2] for m in got})
+    assert len(got) == sum(1 for m in whole if m[2] < n_blocks)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.message_count == len(got)
+    assert err.value.data_s == pytest.approx(n_blocks * 20_000 / 10_000.0)
+    r = open_recording(path)  # vmeter's reader: complete, no recovery needed
+    assert r.stream("sensors")["t_ns"].size == n_blocks * 20_000
+
+
+def test_recording_reserve_when_nothing_fits(tmp_path):
+    """A reserve above the free space: no data is written and the file is still a valid empty
+    recording; a negative reserve is refused."""
+    import shutil
+
+    from vmeter.errors import DiskSpaceError
+
+    blocks = synthetic_blocks(n_blocks=3, n=2000, decim=100, seed=6)
+    path = tmp_path / "none.mcap"
+    with pytest.raises(DiskSpaceError, match=r"after 0\.000 s of data"):
+        _record(path, blocks, min_free_bytes=shutil.disk_usage(tmp_path).free + (1 << 40))
+    assert _messages(path) == []
+    assert open_recording(path).stream("sensors")["t_ns"].size == 0
+    with pytest.raises(ValueError, match="min_free_bytes"):
+        _record(tmp_path / "neg.mcap", blocks, min_free_bytes=-1)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 24 MiB file system of its own (tmpfs), where this process may mount one."""
+    import os
+    import subprocess
+
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if os.geteuid() != 0 or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)],
+            capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small file system here")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_run_on_a_small_disk_stops_with_one_line_and_a_complete_file(small_disk):
+    """``vmeter run --duration 600`` recording to a 24 MiB disk (the run needs ~200 MB): one
+    line and exit code 2 once the recording reaches the disk's reserve (half of it here), the
+    disk is not filled, and the file reads back whole: the mcap package's summary agrees
+    with its messages and ``vmeter info`` calls it complete."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).with_name("vmeter")
+    path = small_disk / "run.mcap"
+    p = subprocess.run([str(exe), "run", "--duration", "600", "--record", str(path)],
+                       capture_output=True, text=True, timeout=300)
+    err = p.stderr.strip()
+    assert p.returncode == 2 and "Traceback" not in err and err.count("\n") == 0, err
+    assert "recording stopped after" in err and "the file is complete up to there" in err
+    assert shutil.disk_usage(small_disk).free > 8 << 20  # about half kept free
+    got = _messages(path)
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == len(got) > 0
+    info = subprocess.run([str(exe), "info", str(path)], capture_output=True, text=True,
+                          timeout=120)
+    assert info.returncode == 0 and "complete" in info.stdout.splitlines()[0]
+
+
+def test_import_on_a_small_disk_writes_nothing(small_disk, tmp_path):
+    """``vmeter import`` of a log bigger than the disk's room (a 300 s, 3-axis WAV written by
+    soundfile, ~100 MB as a recording): one line naming the output and the disk space, exit
+    code 2, and no file (not even the part file) left on the disk."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import soundfile as sf
+
+    src = tmp_path / "big.wav"
+    x = np.random.default_rng(0).standard_normal((300 * 10_000, 3)).astype(np.float32) * 0.1
+    sf.write(src, x, 10_000, subtype="FLOAT")
+    exe = Path(sys.executable).with_name("vmeter")
+    out = small_disk / "imp.mcap"
+    p = subprocess.run([str(exe), "import", str(src), "--map", "ax=1", "--map", "ay=2",
+                        "--map", "az=3", "--unit", "ax=m/s2", "--unit", "ay=m/s2",
+                        "--unit", "az=m/s2", "--record", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    err = p.stderr.strip()
+    assert p.returncode == 2 and "Traceback" not in err and err.count("\n") == 0, err
+    assert f"{out}: not enough disk space" in err and "nothing was written" in err
+    assert list(small_disk.iterdir()) == []

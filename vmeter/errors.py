@@ -20,6 +20,11 @@ class RecordingError(VmeterError):
     """A recording that cannot be read: empty, garbage, foreign, wrong schema, missing topic."""
 
 
+class DiskSpaceError(RecordingError):
+    """A recording stopped before its disk filled (:class:`vmeter.io.Recorder`'s reserve): the
+    file is complete up to there."""
+
+
 def require(module: str, extra: str, what: str):
     """Import an optional dependency, or fail with one line that names the extra to install.
 

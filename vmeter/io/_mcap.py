@@ -334,6 +334,15 @@ class McapFileWriter:
         self._t_start = pc.start if self._t_start is None else min(self._t_start, pc.start)
         self._t_end = max(self._t_end, pc.end)
 
+    def drop_chunk(self, pc: PendingChunk) -> None:
+        """Forget a taken chunk that will not be written: its messages leave the counts that
+        :meth:`finish` writes into the summary."""
+        for cid, recs in pc.index.items():
+            self._counts[cid] -= len(recs)
+            self._n_messages -= len(recs)
+            if not self._counts[cid]:
+                del self._counts[cid]
+
     def flush_chunk(self) -> None:
         """Take and write the open chunk now (single-threaded use)."""
         pc = self.take_chunk()

@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from vmeter import __version__
-from vmeter.errors import InputDataError, RecordingError
+from vmeter.errors import DiskSpaceError, InputDataError, RecordingError
 from vmeter.io.foreign import ChannelInfo, detect_format, open_source
 
 __all__ = ["NAMES", "UNITS", "ImportResult", "import_file", "list_channels", "parse_pairs"]
@@ -494,8 +494,15 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
             return rec
 
         try:
-            res = _convert(source, chans, by_channel, start, block_s, S, note)
-            rec.close()
+            try:
+                res = _convert(source, chans, by_channel, start, block_s, S, note)
+                rec.close()
+            except DiskSpaceError as exc:  # the part file goes (below): nothing is written
+                raise DiskSpaceError(
+                    f"{out}: not enough disk space: the import stopped after {exc.data_s:.3f} s "
+                    f"of the log with {exc.free_bytes / 2**20:.1f} MiB free on the disk, of "
+                    f"which vmeter keeps {exc.reserve_bytes / 2**20:.1f} MiB; nothing was "
+                    "written") from None
             rec = None
             if (out.exists() or out.is_symlink()) and not force:
                 raise RecordingError(f"{out} exists; refusing to overwrite it (use --force)")

@@ -26,6 +26,14 @@ kill.  Schema, Channel, Metadata and Attachment records are written unchunked be
 they describe.  An existing file is never overwritten unless ``force=True``; then it is deleted
 before the new one is created (a temporary file renamed at close would lose everything on a
 kill).
+
+Disk space.  The recorder keeps some of the disk free (``min_free_bytes``: by default 64 MiB,
+or half of what is free when it starts if that is less).  Before each chunk it looks at the
+free space; when writing the chunk would leave less than that, it stops: that chunk and what
+follows are not written, the file is finished (summary and footer) and is a complete recording
+of the run up to there, and the next :meth:`Recorder.write` or :meth:`Recorder.close` raises a
+:class:`~vmeter.errors.DiskSpaceError` (a :class:`~vmeter.errors.RecordingError`) that says
+so.  A slip such as a duration of ``1e9`` s then ends with a clear line, not a full disk.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ import json
 import os
 import re
 import secrets
+import shutil
 import threading
 import time
 import zlib
@@ -45,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from vmeter import __version__
-from vmeter.errors import RecordingError
+from vmeter.errors import DiskSpaceError, RecordingError
 from vmeter.instrument.block import MeterBlock
 from vmeter.io import schema as _schema
 from vmeter.io._mcap import McapFileWriter
@@ -173,6 +182,10 @@ class Recorder:
     kernel_target : str, optional
         :func:`vmeter.instrument.kernel_target` of the meter that made the data, stored in the
         metadata (a replay on the same kind of CPU reproduces it bit for bit).
+    min_free_bytes : int, optional
+        Free space the recording leaves on its disk (see the module notes): by default
+        :data:`DISK_RESERVE_BYTES`, or half of the free space at the start if that is less;
+        0 writes until the disk is full.
 
     Raises
     ------
@@ -183,11 +196,14 @@ class Recorder:
     def __init__(self, path, *, config: dict, design_toml: str | None, seed: int | None,
                  command: str = "", force: bool = False, flush_interval_s: float = 0.5,
                  flush_data_s: float = 0.5, zstd_level: int = -100, compression: str = "zstd",
-                 streams: Iterable[str] | None = None, kernel_target: str | None = None):
+                 streams: Iterable[str] | None = None, kernel_target: str | None = None,
+                 min_free_bytes: int | None = None):
         if not flush_interval_s > 0 or not flush_data_s > 0:
             raise ValueError("flush_interval_s and flush_data_s must be > 0")
         if compression not in ("zstd", ""):
             raise ValueError(f"compression must be 'zstd' or '', not {compression!r}")
+        if min_free_bytes is not None and not int(min_free_bytes) >= 0:
+            raise ValueError(f"min_free_bytes must be >= 0, not {min_free_bytes!r}")
         self.path = Path(path)
         self._flush_interval_s = float(flush_interval_s)
         self._flush_data_ns = int(flush_data_s * 1e9)
@@ -208,6 +224,8 @@ class Recorder:
             self._file = open(self.path, "xb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
             raise RecordingError(f"cannot create {self.path}: {exc.strerror}") from None
+        self._reserve = (min(DISK_RESERVE_BYTES, _free_bytes(self.path) // 2)
+                         if min_free_bytes is None else int(min_free_bytes))
         self._w = McapFileWriter(self._file, zstd_level=zstd_level, compression=compression,
                                  library=f"vmeter {__version__}")
         meta = {
@@ -230,6 +248,8 @@ class Recorder:
             self._channel(name)
         self._file.flush()
         self._n_blocks = 0
+        self._span_open = None  # data time (t0, t_end) of the open chunk, writer thread
+        self._span_written = None  # of what the file holds
         self._chunk_t0_ns = None  # data time of the open chunk's first block
         self._pending_since = None  # wall-clock time of the open chunk's first block
         self._queue: collections.deque = collections.deque()  # blocks and chunk ends, in order
@@ -360,7 +380,8 @@ class Recorder:
             raise ValueError(f"write_stream({stream!r}): arrays of unequal length {lengths}")
         n = next(iter(lengths.values()), 0)
         parts = _schema.encode(spec, values)
-        self._enqueue(("msg", stream, seq, t0_ns, parts), t0_ns, t0_ns + n * dt_ns)
+        self._enqueue(("msg", stream, seq, t0_ns, parts, t0_ns + n * dt_ns), t0_ns,
+                      t0_ns + n * dt_ns)
 
     def flush(self) -> None:
         """Close the open chunk and hand everything to the operating system; wait for it."""
@@ -382,22 +403,55 @@ class Recorder:
             self._cv.notify_all()
         self._thread.join()
         try:
-            if self._error is None:
-                self._w.finish()
+            if self._error is None or isinstance(self._error, _DiskReserve):
+                self._w.finish()  # (stopped for the disk: a complete file up to there)
         except OSError as exc:
             self._error = exc
         finally:
             self._w = None
             self._file.close()
         if self._error is not None:
-            raise RecordingError(f"writing {self.path} failed: {self._error}")
+            raise self._failure()
 
     # -- internals ---------------------------------------------------------------------------
     def _check_usable(self):
         if self._w is None:
             raise ValueError(f"recorder for {self.path} is closed")
         if self._error is not None:
-            raise RecordingError(f"writing {self.path} failed: {self._error}")
+            raise self._failure()
+
+    def _failure(self) -> RecordingError:
+        e = self._error
+        if isinstance(e, _DiskReserve):
+            err = DiskSpaceError(
+                f"{self.path}: recording stopped after {e.data_s:.3f} s of data: its next chunk "
+                f"({_mib(e.chunk_bytes)}) would leave less than the {_mib(e.reserve_bytes)} it "
+                f"keeps free on its disk ({_mib(e.free_bytes)} free); the file is complete up "
+                "to there")
+            err.data_s, err.free_bytes, err.reserve_bytes = e.data_s, e.free_bytes, e.reserve_bytes
+            return err
+        return RecordingError(f"writing {self.path} failed: {e}")
+
+    def _open_span(self, t0_ns: int, t_end_ns: int) -> None:
+        a = self._span_open
+        self._span_open = (t0_ns, t_end_ns) if a is None else (min(a[0], t0_ns),
+                                                               max(a[1], t_end_ns))
+
+    def _write_chunk(self, pc) -> None:
+        """Write a taken chunk unless that would leave less than the reserve free (writer
+        thread): then drop it and stop (:class:`_DiskReserve`)."""
+        if self._reserve:
+            free = _free_bytes(self.path)
+            if free - pc.data.size < self._reserve:
+                self._w.drop_chunk(pc)
+                w = self._span_written
+                raise _DiskReserve((w[1] - w[0]) / 1e9 if w else 0.0, free, self._reserve,
+                                   pc.data.size)
+        self._w.write_chunk(pc)
+        a, w = self._span_open, self._span_written
+        if a is not None:
+            self._span_written = a if w is None else (min(a[0], w[0]), max(a[1], w[1]))
+        self._span_open = None
 
     def _take_locked(self):
         """Queue the end of the open chunk (the writer thread takes and writes it)."""
@@ -463,12 +517,14 @@ class Recorder:
                 if item is _TAKE:
                     pc = self._w.take_chunk()
                     if pc is not None:
-                        self._w.write_chunk(pc)
+                        self._write_chunk(pc)
                 elif isinstance(item, tuple):
-                    _, stream, seq, log_time, parts = item
+                    _, stream, seq, log_time, parts, t_end = item
                     self._w.add_message(self._channel(stream), log_time, parts, seq)
+                    self._open_span(log_time, t_end)
                 else:
                     self._add_block(item)
+                    self._open_span(item.t0_ns, item.t0_ns + item.n_samples * item.dt_ns)
             except BaseException as exc:  # noqa: BLE001 - reported by the next write/close
                 with self._cv:
                     self._error = exc
@@ -483,6 +539,30 @@ class Recorder:
 
 #: Marks the end of a chunk in the writer thread's queue.
 _TAKE = object()
+#: Free space a recording leaves on its disk by default (at most half of what is free).
+DISK_RESERVE_BYTES = 64 << 20
+
+
+class _DiskReserve(Exception):
+    """The writer thread stopped before the disk's reserve (the file is finished)."""
+
+    def __init__(self, data_s: float, free_bytes: int, reserve_bytes: int, chunk_bytes: int):
+        super().__init__(data_s, free_bytes, reserve_bytes, chunk_bytes)
+        self.data_s, self.free_bytes, self.reserve_bytes = data_s, free_bytes, reserve_bytes
+        self.chunk_bytes = chunk_bytes
+
+
+def _mib(n: int) -> str:
+    return f"{n / 2**20:.1f} MiB"
+
+
+def _free_bytes(path: Path) -> int:
+    """Free bytes for this user on the file system of ``path`` (or of its nearest existing
+    folder)."""
+    p = path
+    while not p.exists() and p.parent != p:
+        p = p.parent
+    return shutil.disk_usage(p).free
 #: Queued blocks and chunk ends before :meth:`Recorder.write` blocks (a few seconds of data).
 _MAX_QUEUED = 16
 
