@@ -76,3 +76,21 @@ def record_sweep(path, seed: int):
     with Recorder(path, config=cfg, design_toml=d.to_toml(), seed=seed) as rec:
         run_meter(meter, start + 30.5, casing=casing, sinks=(rec,))
     return path
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 24 MiB file system of its own (tmpfs), where this process may mount one."""
+    import os
+    import subprocess
+
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if os.geteuid() != 0 or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)],
+            capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small file system here")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)

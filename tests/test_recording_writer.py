@@ -223,24 +223,6 @@ def test_recording_reserve_when_nothing_fits(tmp_path):
         _record(tmp_path / "neg.mcap", blocks, min_free_bytes=-1)
 
 
-@pytest.fixture
-def small_disk(tmp_path):
-    """A 24 MiB file system of its own (tmpfs), where this process may mount one."""
-    import os
-    import subprocess
-
-    mnt = tmp_path / "small"
-    mnt.mkdir()
-    if os.geteuid() != 0 or subprocess.run(
-            ["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)],
-            capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a small file system here")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", str(mnt)], capture_output=True)
-
-
 def test_run_on_a_small_disk_stops_with_one_line_and_a_complete_file(small_disk):
     """``vmeter run --duration 600`` recording to a 24 MiB disk (the run needs ~200 MB): one
     line and exit code 2 once the recording reaches the disk's reserve (half of it here), the

@@ -185,3 +185,20 @@ def test_view_shipped_recording_fills_every_panel(rec, tmp_path):
     t, v = scal(data, L.RAW_S1)
     np.testing.assert_array_equal(t, np.concatenate([b.t_ns() for b in blocks]))
     np.testing.assert_array_equal(v[:, 0], np.concatenate([b.s1_m for b in blocks]) * L.UM_PER_M)
+
+
+def test_save_on_a_full_disk_leaves_no_part_file(mcap, small_disk, capsys, tmp_path):
+    """--save onto a disk that fills: Rerun's file sink only says "File-writer thread shut down
+    prematurely"; vmeter's one error line adds the disk's free space, and the half-written
+    ``.part`` file is removed (it used to stay, filling the disk)."""
+    import shutil
+
+    filler = small_disk / "filler"
+    with open(filler, "wb") as f:  # leave ~0.2 MiB: less than the recording's .rrd
+        f.write(b"\0" * (shutil.disk_usage(small_disk).free - (200 << 10)))
+    out = small_disk / "x.rrd"
+    assert main(["view", str(mcap), "--save", str(out)]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "vmeter view: error" in ln]
+    assert len(err) == 1 and f"file {out}" in err[0] and "MiB free" in err[0], err
+    assert "nothing was saved" in err[0]
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]

@@ -380,8 +380,12 @@ class ViewSink:
                 try:
                     t.rec.flush(timeout_sec=3.0 if t.is_viewer else 1e9)
                 except Exception as exc:
-                    if not t.is_viewer:
-                        raise ViewError(f"{t.name}: {exc}") from exc
+                    if not t.is_viewer:  # (e.g. the disk is full): no half-written file stays
+                        note = _disk_note(self._final_paths)
+                        self._closed = False
+                        self.close(stop_servers=stop_servers, discard=True)
+                        raise ViewError(f"{t.name}: {str(exc).splitlines()[0]}{note}; "
+                                        "nothing was saved") from None
                     self._drop(t, str(exc).splitlines()[0])
             if not t.is_viewer or t.alive:
                 t.rec.disconnect()
@@ -403,6 +407,21 @@ class ViewSink:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _disk_note(final_paths: dict) -> str:
+    """`` (its disk had N MiB free)`` for the first file of ``final_paths`` whose disk has less
+    than 64 MiB free (why Rerun's file sink fails without saying so), else ``""``."""
+    import shutil
+
+    for _tmp, final in final_paths.values():
+        try:
+            free = shutil.disk_usage(final.parent).free
+        except OSError:
+            continue
+        if free < 64 << 20:
+            return f" (its disk had {free / 2**20:.1f} MiB free)"
+    return ""
 
 
 def serve_held(serve_s: float | None = None, file=None) -> None:
