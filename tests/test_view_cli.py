@@ -187,18 +187,39 @@ def test_view_shipped_recording_fills_every_panel(rec, tmp_path):
     np.testing.assert_array_equal(v[:, 0], np.concatenate([b.s1_m for b in blocks]) * L.UM_PER_M)
 
 
-def test_save_on_a_full_disk_leaves_no_part_file(mcap, small_disk, capsys, tmp_path):
-    """--save onto a disk that fills: Rerun's file sink only says "File-writer thread shut down
+def test_save_on_a_full_disk_leaves_no_part_file(small_disk, capsys):
+    """--save of a shipped Table 1 recording (a 10 MB .rrd) onto a disk with 6 MiB left: it
+    fills while Rerun writes, and Rerun's file sink only says "File-writer thread shut down
     prematurely"; vmeter's one error line adds the disk's free space, and the half-written
     ``.part`` file is removed (it used to stay, filling the disk)."""
     import shutil
 
-    filler = small_disk / "filler"
-    with open(filler, "wb") as f:  # leave ~0.2 MiB: less than the recording's .rrd
-        f.write(b"\0" * (shutil.disk_usage(small_disk).free - (200 << 10)))
+    rec = Path(__file__).resolve().parents[1] / "recordings" / "table1-exp4.mcap"
+    with open(small_disk / "filler", "wb") as f:
+        f.write(b"\0" * (shutil.disk_usage(small_disk).free - (6 << 20)))
     out = small_disk / "x.rrd"
-    assert main(["view", str(mcap), "--save", str(out)]) == 2
+    assert main(["view", str(rec), "--save", str(out)]) == 2
     err = [ln for ln in capsys.readouterr().err.splitlines() if "vmeter view: error" in ln]
     assert len(err) == 1 and f"file {out}" in err[0] and "MiB free" in err[0], err
     assert "nothing was saved" in err[0]
     assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]
+
+
+def test_demo_on_a_nearly_full_disk_is_one_line_not_a_hang(small_disk):
+    """``vmeter demo --out`` where the disk has ~1 MiB left: Rerun's ``save`` never returned
+    when its first write failed (the demo hung for ever); now the .rrd is refused before
+    Rerun's sink starts, in one line with exit code 2, and the recording made for the run
+    that never started is removed."""
+    import shutil
+    import subprocess
+    import sys
+
+    with open(small_disk / "filler", "wb") as f:
+        f.write(b"\0" * (shutil.disk_usage(small_disk).free - (1 << 20)))
+    exe = Path(sys.executable).with_name("vmeter")
+    p = subprocess.run([str(exe), "demo", "--out", str(small_disk / "demo")],
+                       capture_output=True, text=True, timeout=180)
+    err = p.stderr.strip()
+    assert p.returncode == 2 and "Traceback" not in err and err.count("\n") == 0, err
+    assert "demo.rrd: its disk has only" in err
+    assert list((small_disk / "demo").iterdir()) == []

@@ -409,16 +409,23 @@ class ViewSink:
         self.close()
 
 
+#: Free space a ``.rrd`` file needs on its disk before Rerun's file sink is started: when its
+#: first write (the blueprint) fails, ``RecordingStream.save`` never returns (rerun 0.41).
+RRD_MIN_FREE_BYTES = 4 << 20
+
+
+def _free_bytes(folder: Path) -> int:
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return RRD_MIN_FREE_BYTES  # (the file's creation, next, says what is wrong)
+
+
 def _disk_note(final_paths: dict) -> str:
     """`` (its disk had N MiB free)`` for the first file of ``final_paths`` whose disk has less
     than 64 MiB free (why Rerun's file sink fails without saying so), else ``""``."""
-    import shutil
-
     for _tmp, final in final_paths.values():
-        try:
-            free = shutil.disk_usage(final.parent).free
-        except OSError:
-            continue
+        free = _free_bytes(final.parent)
         if free < 64 << 20:
             return f" (its disk had {free / 2**20:.1f} MiB free)"
     return ""
@@ -511,6 +518,10 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
             raise ViewError(f"--save {final}: exists; refusing to overwrite it (use --force)")
         if not final.parent.exists():
             raise ViewError(f"--save {final}: directory {final.parent} does not exist")
+        free = _free_bytes(final.parent)
+        if free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for ever when its first write fails
+            raise ViewError(f"{final}: its disk has only {free / 2**20:.1f} MiB free (a .rrd "
+                            f"needs {RRD_MIN_FREE_BYTES / 2**20:.0f} MiB to start)")
         tmp = final.with_name(final.name + ".part")
         try:  # before any Rerun stream exists (one that fails to save warns as it is dropped)
             with open(tmp, "wb"):
