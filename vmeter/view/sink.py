@@ -518,16 +518,17 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
             raise ViewError(f"--save {final}: exists; refusing to overwrite it (use --force)")
         if not final.parent.exists():
             raise ViewError(f"--save {final}: directory {final.parent} does not exist")
-        free = _free_bytes(final.parent)
-        if free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for ever when its first write fails
-            raise ViewError(f"{final}: its disk has only {free / 2**20:.1f} MiB free (a .rrd "
-                            f"needs {RRD_MIN_FREE_BYTES / 2**20:.0f} MiB to start)")
         tmp = final.with_name(final.name + ".part")
         try:  # before any Rerun stream exists (one that fails to save warns as it is dropped)
             with open(tmp, "wb"):
                 pass
         except OSError as exc:
             raise ViewError(f"--save {final}: cannot write ({exc.strerror})") from None
+        free = _free_bytes(final.parent)
+        if free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for ever when its first write fails
+            tmp.unlink()
+            raise ViewError(f"{final}: its disk has only {free / 2**20:.1f} MiB free (a .rrd "
+                            f"needs {RRD_MIN_FREE_BYTES / 2**20:.0f} MiB to start)")
         rec = stream()
         try:
             rec.save(tmp, default_blueprint=bp)
