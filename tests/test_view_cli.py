@@ -187,12 +187,17 @@ def test_view_shipped_recording_fills_every_panel(rec, tmp_path):
     np.testing.assert_array_equal(v[:, 0], np.concatenate([b.s1_m for b in blocks]) * L.UM_PER_M)
 
 
-def test_save_on_a_full_disk_leaves_no_part_file(small_disk, capsys):
-    """--save of a shipped Table 1 recording (a 10 MB .rrd) onto a disk with 6 MiB left: it
-    fills while Rerun writes, and Rerun's file sink only says "File-writer thread shut down
-    prematurely"; vmeter's one error line adds the disk's free space, and the half-written
-    ``.part`` file is removed (it used to stay, filling the disk)."""
+def test_save_on_a_full_disk_leaves_no_part_file(small_disk, capsys, monkeypatch):
+    """--save of a shipped Table 1 recording (a 10 MB .rrd) onto a disk with 6 MiB left and
+    no reserve kept (as when another program fills the disk meanwhile): it fills while Rerun
+    writes, and Rerun's file sink only says "File-writer thread shut down prematurely";
+    vmeter's one error line adds the disk's free space, and the half-written ``.part`` file is
+    removed (it used to stay, filling the disk)."""
     import shutil
+
+    from vmeter.view import sink
+
+    monkeypatch.setattr(sink, "RRD_RESERVE_BYTES", 0)
 
     rec = Path(__file__).resolve().parents[1] / "recordings" / "table1-exp4.mcap"
     with open(small_disk / "filler", "wb") as f:
@@ -223,3 +228,29 @@ def test_demo_on_a_nearly_full_disk_is_one_line_not_a_hang(small_disk):
     assert p.returncode == 2 and "Traceback" not in err and err.count("\n") == 0, err
     assert "demo.rrd: its disk has only" in err
     assert list((small_disk / "demo").iterdir()) == []
+
+
+def test_rrd_that_reaches_its_disk_reserve_is_finished_and_the_run_stops(small_disk):
+    """``vmeter run --duration 300 --save`` onto the 24 MiB disk (a .rrd grows ~1 MB per second
+    of data): once the disk is down to the reserve (half of it), the .rrd is finished and the
+    run stops with one line, exit code 2, that names the data time kept; Rerun's own reader
+    reads the file, whose raw s1 samples end where the line says, and no .part is left."""
+    import re
+    import shutil
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).with_name("vmeter")
+    out = small_disk / "run.rrd"
+    p = subprocess.run([str(exe), "run", "--duration", "300", "--no-record", "--save", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    err = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 2 and not any("Traceback" in ln for ln in err), p.stderr
+    assert len(err) == 1 and "the file is complete up to there" in err[0], err
+    kept_s = float(re.search(r"stopped after ([0-9.]+) s of data", err[0]).group(1))
+    assert 0 < kept_s < 300
+    assert shutil.disk_usage(small_disk).free > 8 << 20
+    assert sorted(q.name for q in small_disk.iterdir()) == ["run.rrd"]
+    data, _ = read_rrd(out)
+    t, _s1 = scal(data, L.RAW_S1)
+    assert t.size and abs(t[-1] / 1e9 - kept_s) < 0.01

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from vmeter.errors import VmeterError
+from vmeter.errors import DiskSpaceError, VmeterError
 from vmeter.instrument.block import MeterBlock
 from vmeter.model.geometry import TubeGeometry
 from vmeter.view.layout import default_blueprint
@@ -236,6 +236,11 @@ class ViewSink:
         self._warn = warn or (lambda msg: print(f"vmeter view: warning: {msg}", file=sys.stderr))
         self._closed = False
         self._hold = hold
+        # each file's disk keeps a reserve free (as a recording's: vmeter.io.writer); by target
+        self._room = {f"file {final}": (tmp, final, min(RRD_RESERVE_BYTES,
+                                                        _free_bytes(final.parent) // 2))
+                      for tmp, final in self._final_paths.values()}
+        self._span_ns = None  # data time of the blocks logged so far
 
     @property
     def urls(self) -> list[str]:
@@ -306,8 +311,48 @@ class ViewSink:
         self._each(one)
 
     def log_block(self, block: MeterBlock) -> None:
-        """One block to every destination (thinned and batched for viewers)."""
+        """One block to every destination (thinned and batched for viewers).
+
+        Raises
+        ------
+        DiskSpaceError
+            When a file's disk is down to its reserve: the file is finished first (complete
+            up to the blocks before this one) and stays.
+        """
+        self._check_room(block.n_samples * block.dt_ns / 1e9)
         self._each(lambda t: t.add(block))
+        t0, t1 = block.t0_ns, block.t0_ns + block.n_samples * block.dt_ns
+        a = self._span_ns
+        self._span_ns = (t0, t1) if a is None else (min(a[0], t0), max(a[1], t1))
+
+    def _check_room(self, block_s: float) -> None:
+        """Finish any file whose next block would take its disk below the reserve, and raise."""
+        a = self._span_ns
+        logged_s = (a[1] - a[0]) / 1e9 if a else 0.0
+        for t in self._targets:
+            room = self._room.get(t.name)
+            if room is None or not t.alive:
+                continue
+            tmp, final, reserve = room
+            if not reserve:
+                continue  # (0: written until the disk is full, as a Recorder's min_free_bytes)
+            free = _free_bytes(final.parent)
+            if free - 4 * _RRD_BYTES_PER_S_GUESS * block_s >= reserve:
+                continue  # far from it (a .rrd takes ~1 MB per second of data)
+            t.rec.flush(timeout_sec=1e9)  # near it: what is on the disk, and at what rate
+            size = tmp.stat().st_size if tmp.exists() else 0
+            rate = size / logged_s if logged_s > 0 and size else _RRD_BYTES_PER_S_GUESS
+            free = _free_bytes(final.parent)
+            if free - 1.5 * rate * block_s >= reserve:
+                continue
+            t.rec.disconnect()  # (the footer)
+            t.alive = False
+            os.replace(tmp, final)
+            self._final_paths.pop(str(final), None)
+            raise DiskSpaceError(
+                f"{final}: the .rrd stopped after {logged_s:.3f} s of data: its next block "
+                f"would leave less than the {reserve / 2**20:.1f} MiB vmeter keeps free on its "
+                f"disk ({free / 2**20:.1f} MiB free); the file is complete up to there")
 
     def send_chunks(self, chunks) -> None:
         """Forward already-logged chunks (e.g. from an .rrd file) to every destination."""
@@ -412,6 +457,10 @@ class ViewSink:
 #: Free space a ``.rrd`` file needs on its disk before Rerun's file sink is started: when its
 #: first write (the blueprint) fails, ``RecordingStream.save`` never returns (rerun 0.41).
 RRD_MIN_FREE_BYTES = 4 << 20
+#: Free space a ``.rrd`` leaves on its disk (at most half of what was free at its start): a
+#: file that would go below it is finished and the run stops (a 60 s run's .rrd is ~60 MB).
+RRD_RESERVE_BYTES = 64 << 20
+_RRD_BYTES_PER_S_GUESS = 2e6  # above what a default run's .rrd takes (~1 MB/s)
 
 
 def _free_bytes(folder: Path) -> int:
