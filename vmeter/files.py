@@ -8,10 +8,35 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
 from vmeter.errors import VmeterError, require
+
+#: Free space an output that grows with its run (a recording, a ``.rrd``) leaves on its disk by
+#: default: this, or half of what is free when it starts if that is less.
+DISK_RESERVE_BYTES = 64 << 20
+
+
+def free_bytes(path) -> int | None:
+    """Free bytes for this user on the file system of ``path`` (or of its nearest existing
+    folder); None when that cannot be told."""
+    p = Path(path)
+    while not p.exists() and p.parent != p:
+        p = p.parent
+    try:
+        return shutil.disk_usage(p).free
+    except OSError:
+        return None
+
+
+def disk_reserve_bytes(path, cap: int = DISK_RESERVE_BYTES) -> int:
+    """The free space a growing output at ``path`` keeps: ``cap``, or half of what is free now
+    if that is less (a nearly full disk can still take a small file); 0 (no reserve) when the
+    free space cannot be told."""
+    free = free_bytes(path)
+    return 0 if free is None else min(int(cap), free // 2)
 
 
 def _mode() -> int:

@@ -43,7 +43,6 @@ import json
 import os
 import re
 import secrets
-import shutil
 import threading
 import time
 import zlib
@@ -55,6 +54,7 @@ import numpy as np
 
 from vmeter import __version__
 from vmeter.errors import DiskSpaceError, RecordingError
+from vmeter.files import disk_reserve_bytes, free_bytes
 from vmeter.instrument.block import MeterBlock
 from vmeter.io import schema as _schema
 from vmeter.io._mcap import McapFileWriter
@@ -184,8 +184,8 @@ class Recorder:
         metadata (a replay on the same kind of CPU reproduces it bit for bit).
     min_free_bytes : int, optional
         Free space the recording leaves on its disk (see the module notes): by default
-        :data:`DISK_RESERVE_BYTES`, or half of the free space at the start if that is less;
-        0 writes until the disk is full.
+        :func:`vmeter.files.disk_reserve_bytes` (64 MiB, or half of the free space at the
+        start if that is less); 0 writes until the disk is full.
 
     Raises
     ------
@@ -224,8 +224,8 @@ class Recorder:
             self._file = open(self.path, "xb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
             raise RecordingError(f"cannot create {self.path}: {exc.strerror}") from None
-        self._reserve = (min(DISK_RESERVE_BYTES, _free_bytes(self.path) // 2)
-                         if min_free_bytes is None else int(min_free_bytes))
+        self._reserve = (disk_reserve_bytes(self.path) if min_free_bytes is None
+                         else int(min_free_bytes))
         self._w = McapFileWriter(self._file, zstd_level=zstd_level, compression=compression,
                                  library=f"vmeter {__version__}")
         meta = {
@@ -441,8 +441,8 @@ class Recorder:
         """Write a taken chunk unless that would leave less than the reserve free (writer
         thread): then drop it and stop (:class:`_DiskReserve`)."""
         if self._reserve:
-            free = _free_bytes(self.path)
-            if free - pc.data.size < self._reserve:
+            free = free_bytes(self.path)
+            if free is not None and free - pc.data.size < self._reserve:
                 self._w.drop_chunk(pc)
                 w = self._span_written
                 raise _DiskReserve((w[1] - w[0]) / 1e9 if w else 0.0, free, self._reserve,
@@ -539,8 +539,6 @@ class Recorder:
 
 #: Marks the end of a chunk in the writer thread's queue.
 _TAKE = object()
-#: Free space a recording leaves on its disk by default (at most half of what is free).
-DISK_RESERVE_BYTES = 64 << 20
 
 
 class _DiskReserve(Exception):
@@ -555,14 +553,6 @@ class _DiskReserve(Exception):
 def _mib(n: int) -> str:
     return f"{n / 2**20:.1f} MiB"
 
-
-def _free_bytes(path: Path) -> int:
-    """Free bytes for this user on the file system of ``path`` (or of its nearest existing
-    folder)."""
-    p = path
-    while not p.exists() and p.parent != p:
-        p = p.parent
-    return shutil.disk_usage(p).free
 #: Queued blocks and chunk ends before :meth:`Recorder.write` blocks (a few seconds of data).
 _MAX_QUEUED = 16
 

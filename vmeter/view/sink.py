@@ -23,6 +23,7 @@ from pathlib import Path
 import rerun as rr
 
 from vmeter.errors import DiskSpaceError, VmeterError
+from vmeter.files import DISK_RESERVE_BYTES, disk_reserve_bytes, free_bytes
 from vmeter.instrument.block import MeterBlock
 from vmeter.model.geometry import TubeGeometry
 from vmeter.view.layout import default_blueprint
@@ -237,8 +238,8 @@ class ViewSink:
         self._closed = False
         self._hold = hold
         # each file's disk keeps a reserve free (as a recording's: vmeter.io.writer); by target
-        self._room = {f"file {final}": (tmp, final, min(RRD_RESERVE_BYTES,
-                                                        _free_bytes(final.parent) // 2))
+        self._room = {f"file {final}": (tmp, final,
+                                        disk_reserve_bytes(final, cap=RRD_RESERVE_BYTES))
                       for tmp, final in self._final_paths.values()}
         self._span_ns = None  # data time of the blocks logged so far
 
@@ -336,14 +337,14 @@ class ViewSink:
             tmp, final, reserve = room
             if not reserve:
                 continue  # (0: written until the disk is full, as a Recorder's min_free_bytes)
-            free = _free_bytes(final.parent)
-            if free - 4 * _RRD_BYTES_PER_S_GUESS * block_s >= reserve:
+            free = free_bytes(final.parent)
+            if free is None or free - 4 * _RRD_BYTES_PER_S_GUESS * block_s >= reserve:
                 continue  # far from it (a .rrd takes ~1 MB per second of data)
             t.rec.flush(timeout_sec=1e9)  # near it: what is on the disk, and at what rate
             size = tmp.stat().st_size if tmp.exists() else 0
             rate = size / logged_s if logged_s > 0 and size else _RRD_BYTES_PER_S_GUESS
-            free = _free_bytes(final.parent)
-            if free - 1.5 * rate * block_s >= reserve:
+            free = free_bytes(final.parent)
+            if free is None or free - 1.5 * rate * block_s >= reserve:
                 continue
             t.rec.disconnect()  # (the footer)
             t.alive = False
@@ -457,25 +458,19 @@ class ViewSink:
 #: Free space a ``.rrd`` file needs on its disk before Rerun's file sink is started: when its
 #: first write (the blueprint) fails, ``RecordingStream.save`` never returns (rerun 0.41).
 RRD_MIN_FREE_BYTES = 4 << 20
-#: Free space a ``.rrd`` leaves on its disk (at most half of what was free at its start): a
-#: file that would go below it is finished and the run stops (a 60 s run's .rrd is ~60 MB).
-RRD_RESERVE_BYTES = 64 << 20
+#: Free space a ``.rrd`` leaves on its disk (at most half of what was free at its start;
+#: :func:`vmeter.files.disk_reserve_bytes`): a file that would go below it is finished and the
+#: run stops (a 60 s run's .rrd is ~60 MB).
+RRD_RESERVE_BYTES = DISK_RESERVE_BYTES
 _RRD_BYTES_PER_S_GUESS = 2e6  # above what a default run's .rrd takes (~1 MB/s)
-
-
-def _free_bytes(folder: Path) -> int:
-    try:
-        return shutil.disk_usage(folder).free
-    except OSError:
-        return RRD_MIN_FREE_BYTES  # (the file's creation, next, says what is wrong)
 
 
 def _disk_note(final_paths: dict) -> str:
     """`` (its disk had N MiB free)`` for the first file of ``final_paths`` whose disk has less
     than 64 MiB free (why Rerun's file sink fails without saying so), else ``""``."""
     for _tmp, final in final_paths.values():
-        free = _free_bytes(final.parent)
-        if free < 64 << 20:
+        free = free_bytes(final.parent)
+        if free is not None and free < 64 << 20:
             return f" (its disk had {free / 2**20:.1f} MiB free)"
     return ""
 
@@ -573,8 +568,9 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
                 pass
         except OSError as exc:
             raise ViewError(f"--save {final}: cannot write ({exc.strerror})") from None
-        free = _free_bytes(final.parent)
-        if free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for ever when its first write fails
+        free = free_bytes(final.parent)
+        if free is not None and free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for ever
+            # when its first write fails
             tmp.unlink()
             raise ViewError(f"{final}: its disk has only {free / 2**20:.1f} MiB free (a .rrd "
                             f"needs {RRD_MIN_FREE_BYTES / 2**20:.0f} MiB to start)")
