@@ -22,7 +22,13 @@ class RecordingError(VmeterError):
 
 class DiskSpaceError(RecordingError):
     """A recording stopped before its disk filled (:class:`vmeter.io.Recorder`'s reserve): the
-    file is complete up to there."""
+    file is complete up to there.  ``data_s`` (data time kept), ``free_bytes`` and
+    ``reserve_bytes`` say how far it got."""
+
+    def __init__(self, message: str, *, data_s: float = 0.0, free_bytes: int = 0,
+                 reserve_bytes: int = 0):
+        super().__init__(message)
+        self.data_s, self.free_bytes, self.reserve_bytes = data_s, free_bytes, reserve_bytes
 
 
 def require(module: str, extra: str, what: str):

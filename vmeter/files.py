@@ -31,6 +31,11 @@ def free_bytes(path) -> int | None:
         return None
 
 
+def mib(n: float) -> str:
+    """``n`` bytes as ``"12.3 MiB"`` (the disk-space messages)."""
+    return f"{n / 2**20:.1f} MiB"
+
+
 def disk_reserve_bytes(path, cap: int = DISK_RESERVE_BYTES) -> int:
     """The free space a growing output at ``path`` keeps: ``cap``, or half of what is free now
     if that is less (a nearly full disk can still take a small file); 0 (no reserve) when the

@@ -55,6 +55,7 @@ import numpy as np
 
 from vmeter import __version__
 from vmeter.errors import DiskSpaceError, InputDataError, RecordingError
+from vmeter.files import mib
 from vmeter.io.foreign import ChannelInfo, detect_format, open_source
 
 __all__ = ["NAMES", "UNITS", "ImportResult", "import_file", "list_channels", "parse_pairs"]
@@ -500,9 +501,9 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
             except DiskSpaceError as exc:  # the part file goes (below): nothing is written
                 raise DiskSpaceError(
                     f"{out}: not enough disk space: the import stopped after {exc.data_s:.3f} s "
-                    f"of the log with {exc.free_bytes / 2**20:.1f} MiB free on the disk, of "
-                    f"which vmeter keeps {exc.reserve_bytes / 2**20:.1f} MiB; nothing was "
-                    "written") from None
+                    f"of the log with {mib(exc.free_bytes)} free on the disk, of which vmeter "
+                    f"keeps {mib(exc.reserve_bytes)}; nothing was written", data_s=exc.data_s,
+                    free_bytes=exc.free_bytes, reserve_bytes=exc.reserve_bytes) from None
             rec = None
             if (out.exists() or out.is_symlink()) and not force:
                 raise RecordingError(f"{out} exists; refusing to overwrite it (use --force)")

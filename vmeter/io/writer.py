@@ -54,7 +54,7 @@ import numpy as np
 
 from vmeter import __version__
 from vmeter.errors import DiskSpaceError, RecordingError
-from vmeter.files import disk_reserve_bytes, free_bytes
+from vmeter.files import disk_reserve_bytes, free_bytes, mib
 from vmeter.instrument.block import MeterBlock
 from vmeter.io import schema as _schema
 from vmeter.io._mcap import McapFileWriter
@@ -248,8 +248,9 @@ class Recorder:
             self._channel(name)
         self._file.flush()
         self._n_blocks = 0
-        self._span_open = None  # data time (t0, t_end) of the open chunk, writer thread
-        self._span_written = None  # of what the file holds
+        # data time (writer thread): of the first item, the open chunk's end, the file's end
+        self._t0_ns = None
+        self._open_end_ns = self._written_end_ns = 0
         self._chunk_t0_ns = None  # data time of the open chunk's first block
         self._pending_since = None  # wall-clock time of the open chunk's first block
         self._queue: collections.deque = collections.deque()  # blocks and chunk ends, in order
@@ -403,7 +404,7 @@ class Recorder:
             self._cv.notify_all()
         self._thread.join()
         try:
-            if self._error is None or isinstance(self._error, _DiskReserve):
+            if self._error is None or isinstance(self._error, DiskSpaceError):
                 self._w.finish()  # (stopped for the disk: a complete file up to there)
         except OSError as exc:
             self._error = exc
@@ -422,36 +423,32 @@ class Recorder:
 
     def _failure(self) -> RecordingError:
         e = self._error
-        if isinstance(e, _DiskReserve):
-            err = DiskSpaceError(
-                f"{self.path}: recording stopped after {e.data_s:.3f} s of data: its next chunk "
-                f"({_mib(e.chunk_bytes)}) would leave less than the {_mib(e.reserve_bytes)} it "
-                f"keeps free on its disk ({_mib(e.free_bytes)} free); the file is complete up "
-                "to there")
-            err.data_s, err.free_bytes, err.reserve_bytes = e.data_s, e.free_bytes, e.reserve_bytes
-            return err
+        if isinstance(e, DiskSpaceError):
+            return e
         return RecordingError(f"writing {self.path} failed: {e}")
 
-    def _open_span(self, t0_ns: int, t_end_ns: int) -> None:
-        a = self._span_open
-        self._span_open = (t0_ns, t_end_ns) if a is None else (min(a[0], t0_ns),
-                                                               max(a[1], t_end_ns))
+    def _added(self, t0_ns: int, t_end_ns: int) -> None:
+        """Data time of an item added to the open chunk (writer thread)."""
+        if self._t0_ns is None:
+            self._t0_ns = t0_ns
+        self._open_end_ns = max(self._open_end_ns, t_end_ns)
 
     def _write_chunk(self, pc) -> None:
         """Write a taken chunk unless that would leave less than the reserve free (writer
-        thread): then drop it and stop (:class:`_DiskReserve`)."""
+        thread): then drop it and stop with a :class:`~vmeter.errors.DiskSpaceError`."""
         if self._reserve:
             free = free_bytes(self.path)
             if free is not None and free - pc.data.size < self._reserve:
                 self._w.drop_chunk(pc)
-                w = self._span_written
-                raise _DiskReserve((w[1] - w[0]) / 1e9 if w else 0.0, free, self._reserve,
-                                   pc.data.size)
+                kept_s = (self._written_end_ns - self._t0_ns) / 1e9 if self._written_end_ns else 0.0
+                raise DiskSpaceError(
+                    f"{self.path}: recording stopped after {kept_s:.3f} s of data: its next "
+                    f"chunk ({mib(pc.data.size)}) would leave less than the "
+                    f"{mib(self._reserve)} it keeps free on its disk ({mib(free)} free); the "
+                    "file is complete up to there",
+                    data_s=kept_s, free_bytes=free, reserve_bytes=self._reserve)
         self._w.write_chunk(pc)
-        a, w = self._span_open, self._span_written
-        if a is not None:
-            self._span_written = a if w is None else (min(a[0], w[0]), max(a[1], w[1]))
-        self._span_open = None
+        self._written_end_ns = self._open_end_ns
 
     def _take_locked(self):
         """Queue the end of the open chunk (the writer thread takes and writes it)."""
@@ -521,10 +518,10 @@ class Recorder:
                 elif isinstance(item, tuple):
                     _, stream, seq, log_time, parts, t_end = item
                     self._w.add_message(self._channel(stream), log_time, parts, seq)
-                    self._open_span(log_time, t_end)
+                    self._added(log_time, t_end)
                 else:
                     self._add_block(item)
-                    self._open_span(item.t0_ns, item.t0_ns + item.n_samples * item.dt_ns)
+                    self._added(item.t0_ns, item.t0_ns + item.n_samples * item.dt_ns)
             except BaseException as exc:  # noqa: BLE001 - reported by the next write/close
                 with self._cv:
                     self._error = exc
@@ -540,18 +537,6 @@ class Recorder:
 #: Marks the end of a chunk in the writer thread's queue.
 _TAKE = object()
 
-
-class _DiskReserve(Exception):
-    """The writer thread stopped before the disk's reserve (the file is finished)."""
-
-    def __init__(self, data_s: float, free_bytes: int, reserve_bytes: int, chunk_bytes: int):
-        super().__init__(data_s, free_bytes, reserve_bytes, chunk_bytes)
-        self.data_s, self.free_bytes, self.reserve_bytes = data_s, free_bytes, reserve_bytes
-        self.chunk_bytes = chunk_bytes
-
-
-def _mib(n: int) -> str:
-    return f"{n / 2**20:.1f} MiB"
 
 #: Queued blocks and chunk ends before :meth:`Recorder.write` blocks (a few seconds of data).
 _MAX_QUEUED = 16

@@ -23,7 +23,7 @@ from pathlib import Path
 import rerun as rr
 
 from vmeter.errors import DiskSpaceError, VmeterError
-from vmeter.files import DISK_RESERVE_BYTES, disk_reserve_bytes, free_bytes
+from vmeter.files import DISK_RESERVE_BYTES, disk_reserve_bytes, free_bytes, mib
 from vmeter.instrument.block import MeterBlock
 from vmeter.model.geometry import TubeGeometry
 from vmeter.view.layout import default_blueprint
@@ -241,7 +241,8 @@ class ViewSink:
         self._room = {f"file {final}": (tmp, final,
                                         disk_reserve_bytes(final, cap=RRD_RESERVE_BYTES))
                       for tmp, final in self._final_paths.values()}
-        self._span_ns = None  # data time of the blocks logged so far
+        self._t0_ns = None  # data time: of the first block logged, of the last one's end
+        self._t_end_ns = 0
 
     @property
     def urls(self) -> list[str]:
@@ -322,14 +323,13 @@ class ViewSink:
         """
         self._check_room(block.n_samples * block.dt_ns / 1e9)
         self._each(lambda t: t.add(block))
-        t0, t1 = block.t0_ns, block.t0_ns + block.n_samples * block.dt_ns
-        a = self._span_ns
-        self._span_ns = (t0, t1) if a is None else (min(a[0], t0), max(a[1], t1))
+        if self._t0_ns is None:
+            self._t0_ns = block.t0_ns
+        self._t_end_ns = max(self._t_end_ns, block.t0_ns + block.n_samples * block.dt_ns)
 
     def _check_room(self, block_s: float) -> None:
         """Finish any file whose next block would take its disk below the reserve, and raise."""
-        a = self._span_ns
-        logged_s = (a[1] - a[0]) / 1e9 if a else 0.0
+        logged_s = (self._t_end_ns - self._t0_ns) / 1e9 if self._t0_ns is not None else 0.0
         for t in self._targets:
             room = self._room.get(t.name)
             if room is None or not t.alive:
@@ -352,8 +352,9 @@ class ViewSink:
             self._final_paths.pop(str(final), None)
             raise DiskSpaceError(
                 f"{final}: the .rrd stopped after {logged_s:.3f} s of data: its next block "
-                f"would leave less than the {reserve / 2**20:.1f} MiB vmeter keeps free on its "
-                f"disk ({free / 2**20:.1f} MiB free); the file is complete up to there")
+                f"would leave less than the {mib(reserve)} vmeter keeps free on its disk "
+                f"({mib(free)} free); the file is complete up to there", data_s=logged_s,
+                free_bytes=free, reserve_bytes=reserve)
 
     def send_chunks(self, chunks) -> None:
         """Forward already-logged chunks (e.g. from an .rrd file) to every destination."""
@@ -418,27 +419,28 @@ class ViewSink:
         self._closed = True
         if not discard:
             self._send_pending()
+        failed = None  # a file that could not be finished (e.g. the disk is full)
         for t in self._targets:
-            if discard and not t.is_viewer:
+            if (discard or failed) and not t.is_viewer:
                 t.rec.disconnect()
                 continue
             if t.alive:
                 try:
                     t.rec.flush(timeout_sec=3.0 if t.is_viewer else 1e9)
                 except Exception as exc:
-                    if not t.is_viewer:  # (e.g. the disk is full): no half-written file stays
-                        note = _disk_note(self._final_paths)
-                        self._closed = False
-                        self.close(stop_servers=stop_servers, discard=True)
-                        raise ViewError(f"{t.name}: {str(exc).splitlines()[0]}{note}; "
-                                        "nothing was saved") from None
-                    self._drop(t, str(exc).splitlines()[0])
+                    if not t.is_viewer:
+                        failed = (f"{t.name}: {str(exc).splitlines()[0]}"
+                                  f"{_disk_note(self._final_paths)}; nothing was saved")
+                    else:
+                        self._drop(t, str(exc).splitlines()[0])
             if not t.is_viewer or t.alive:
                 t.rec.disconnect()
-        self._rename_files(discard)
+        self._rename_files(discard or failed is not None)  # (no half-written file stays)
         if stop_servers:
             for srv in self.servers:
                 srv.stop()
+        if failed is not None:
+            raise ViewError(failed)
 
     def _rename_files(self, discard: bool = False) -> None:
         for tmp, final in self._final_paths.values():
@@ -466,12 +468,12 @@ _RRD_BYTES_PER_S_GUESS = 2e6  # above what a default run's .rrd takes (~1 MB/s)
 
 
 def _disk_note(final_paths: dict) -> str:
-    """`` (its disk had N MiB free)`` for the first file of ``final_paths`` whose disk has less
-    than 64 MiB free (why Rerun's file sink fails without saying so), else ``""``."""
+    """`` (its disk had N MiB free)`` for the first file of ``final_paths`` whose disk is below
+    the reserve (why Rerun's file sink fails without saying so), else ``""``."""
     for _tmp, final in final_paths.values():
         free = free_bytes(final.parent)
-        if free is not None and free < 64 << 20:
-            return f" (its disk had {free / 2**20:.1f} MiB free)"
+        if free is not None and free < DISK_RESERVE_BYTES:
+            return f" (its disk had {mib(free)} free)"
     return ""
 
 
@@ -572,8 +574,8 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
         if free is not None and free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for ever
             # when its first write fails
             tmp.unlink()
-            raise ViewError(f"{final}: its disk has only {free / 2**20:.1f} MiB free (a .rrd "
-                            f"needs {RRD_MIN_FREE_BYTES / 2**20:.0f} MiB to start)")
+            raise ViewError(f"{final}: its disk has only {mib(free)} free (a .rrd needs "
+                            f"{mib(RRD_MIN_FREE_BYTES)} to start)")
         rec = stream()
         try:
             rec.save(tmp, default_blueprint=bp)
