@@ -59,9 +59,9 @@ def record_sweep(path, seed: int):
     (:func:`design_2k`), the sweep law in the configuration the way tools/make_recordings.py
     writes it.  Returns ``path``."""
     from dsp.generators import ExpSweep
-    from vmeter.experiments.runs import DelayedSource
+    from vmeter.experiments.experiment_run import DelayedSource
     from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
-    from vmeter.instrument.run import run_meter
+    from vmeter.instrument.simulation import run_meter
     from vmeter.io import Recorder
 
     d = design_2k()

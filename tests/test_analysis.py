@@ -8,7 +8,7 @@ import scipy.integrate
 import scipy.signal
 
 from dsp.filters import lowpass_response
-from vmeter import analysis as an
+from vmeter.frequency import transfer as an
 from vmeter.paper import TABLE1 as PAPER_TABLE1
 
 #: Table 1 of the paper: disturbance RMS (m/s²) and the model's σ_Δφ (mrad) of the flat

@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from dsp.generators import BandlimitedWhiteNoise, ExpSweep
-from vmeter import analysis, offline
+from vmeter import offline
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
 from vmeter.floor import classify_psd
+from vmeter.frequency import transfer
 from vmeter.io import RecoveredRecordingWarning
 from vmeter.model.design import default_design
 
@@ -35,7 +36,7 @@ def table1_like(tmp_path_factory):
     d = dataclasses.replace(d, electronics=dataclasses.replace(d.electronics, fs_hz=2000.0),
                             model=dataclasses.replace(d.model, n_modes=11))
     path = tmp_path_factory.mktemp("analyze") / "exp.mcap"
-    req = RunRequest(design=d, duration_s=20.0, psd=analysis.flat_psd(RMS), seed=11,
+    req = RunRequest(design=d, duration_s=20.0, psd=transfer.flat_psd(RMS), seed=11,
                      record=path, progress=False)
     result, meter, _ = execute_run(req)
     return path, result, meter
@@ -62,7 +63,7 @@ def test_psd_and_vc_class_against_the_input_spectrum(analysed):
     assert acc["axes_excited"] == ["ay"] and acc["dominant_axis"] == "ay"
     assert acc["psd_rms_m_s2"] == pytest.approx(RMS, rel=0.05)
     assert acc["rms"]["ay"] == pytest.approx(RMS, rel=0.05)
-    f, p = analysis.flat_psd(RMS)
+    f, p = transfer.flat_psd(RMS)
     assert acc["vc_class"] == classify_psd(np.concatenate([[1.0, 9.99], f]),
                                            np.concatenate([[0.0, 0.0], p]))[0]
 
@@ -76,8 +77,8 @@ def test_measured_error_beside_eq16(analysed, table1_like):
     assert er["dphi_rms_rad"] == pytest.approx(result.summary.dphi_rms_rad, rel=1e-9)
     assert er["rms_error_kg_s"] == pytest.approx(result.summary.reading_rms_error_kg_s,
                                                  rel=1e-9)
-    f, p = analysis.flat_psd(RMS)
-    truth = analysis.sigma_dphi(meter.model, f, p, "ay")
+    f, p = transfer.flat_psd(RMS)
+    truth = transfer.sigma_dphi(meter.model, f, p, "ay")
     assert est["sigma_dphi_rad"] == pytest.approx(truth, rel=0.1)
     assert est["measured_over_estimate"] == pytest.approx(1.0, abs=0.15)
     assert est["sigma_flow_kg_s"] == pytest.approx(

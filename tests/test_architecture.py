@@ -28,7 +28,7 @@ def test_layers_hold():
 @pytest.mark.parametrize("module,line", [
     ("dsp/spectra.py", "import vmeter.errors\n"),                      # dsp knows no vmeter
     ("vmeter/model/modal.py", "import vmeter.view.layout\n"),          # the model knows no view
-    ("vmeter/analysis.py", "from vmeter.instrument import block\n"),   # analysis is below it
+    ("vmeter/frequency/transfer.py", "from vmeter.instrument import block\n"),   # analysis is below it
     ("vmeter/instrument/plant.py", "from dsp._kernels import onepole_step\n"),  # private kernels
 ])
 def test_an_import_up_breaks_the_contract(tmp_path, module, line):

@@ -14,9 +14,9 @@ import pytest
 from dsp._kernels import normal_fill
 from dsp.blocks import gaussian_state
 from dsp.generators import NormalStream
-from vmeter import analysis
+from vmeter.frequency import transfer
 from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
-from vmeter.instrument.run import PsdCasing, _chunk_plan
+from vmeter.instrument.simulation import PsdCasing, _chunk_plan
 from vmeter.model import build_model, default_design
 
 
@@ -56,7 +56,7 @@ def water():
 @pytest.mark.parametrize("changes", [(), ((0.25005, "air"), (0.6, "water"))])
 def test_run_in_background_is_bit_identical(water, changes):
     d, m = water
-    f, p = analysis.flat_psd(0.15)
+    f, p = transfer.flat_psd(0.15)
     out = {}
     for bg in (False, True):
         meter = VirtualMeter(d, MeterConfig(seed=4), model=m)

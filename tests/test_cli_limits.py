@@ -63,12 +63,12 @@ def test_accelerations_beyond_1000_g_are_refused(argv, needle, tmp_path, capsys)
 
 def test_the_bound_is_far_above_any_floor():
     """The paper's disturbances pass (Table 1: 0.02-0.15 m/s2 RMS), and so do 1000 g."""
-    from vmeter import analysis
     from vmeter.errors import MAX_ACCEL_M_S2, InputDataError, check_accel_m_s2
+    from vmeter.frequency import transfer
     from vmeter.paper import TABLE1
 
     for row in TABLE1:
-        f, p = analysis.flat_psd(row.disturbance_rms_m_s2)
+        f, p = transfer.flat_psd(row.disturbance_rms_m_s2)
         assert np.sqrt(np.trapezoid(p, f)) == pytest.approx(row.disturbance_rms_m_s2, rel=1e-12)
     assert check_accel_m_s2(MAX_ACCEL_M_S2, "x") == MAX_ACCEL_M_S2
     assert check_accel_m_s2(0.0, "x", zero_ok=True) == 0.0

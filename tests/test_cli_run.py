@@ -204,7 +204,7 @@ def test_library_runs_refuse_an_unrepresentable_duration():
     """The time stamps are int64 nanoseconds: a run longer than they hold is refused before
     it starts, by the library too (one line naming the duration)."""
     from vmeter.errors import MAX_DURATION_S, InputDataError
-    from vmeter.instrument.run import simulate
+    from vmeter.instrument.simulation import simulate
 
     for bad in (1e30, 2 * MAX_DURATION_S, 0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(InputDataError, match="duration"):
@@ -243,7 +243,7 @@ def test_a_run_shorter_than_the_settling_says_so(capsys):
 
 def test_more_workers_than_cores_are_capped_with_a_note(capsys):
     """--workers 1000 would fork 999 processes onto this machine's cores: capped, said once."""
-    from vmeter.instrument.run import default_workers
+    from vmeter.instrument.simulation import default_workers
 
     cores = default_workers()
     assert main(["run", "--seeds", "3", "--workers", str(cores + 1000), "--duration", "0.5",
@@ -259,7 +259,7 @@ def test_more_workers_than_cores_are_capped_with_a_note(capsys):
 ])
 def test_dask_pools_are_capped_too(argv, capsys, monkeypatch):
     """A local Dask cluster of --workers 1000 would start 1000 worker processes."""
-    from vmeter.instrument.run import default_workers
+    from vmeter.instrument.simulation import default_workers
 
     monkeypatch.chdir(ROOT)
     rc = main([*argv, "--workers", "1000"])

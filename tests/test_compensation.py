@@ -15,20 +15,20 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from vmeter import analysis
 from vmeter.cli import main
-from vmeter.comp_analysis import (
-    compensated_sigma_dphi,
-    noise_sigma_dphi,
-    residual_transmissibility,
-    sigma_dphi_with,
-)
 from vmeter.errors import DesignError, VmeterError
-from vmeter.experiments.compensation import (
+from vmeter.experiments.compensation_trial import (
     exp4_estimate,
     run_exp4,
     unlimited_range,
     with_accelerometer_noise,
+)
+from vmeter.frequency import transfer
+from vmeter.frequency.compensated import (
+    compensated_sigma_dphi,
+    noise_sigma_dphi,
+    residual_transmissibility,
+    sigma_dphi_with,
 )
 from vmeter.instrument.block import AXES
 from vmeter.instrument.compensation import (
@@ -38,7 +38,7 @@ from vmeter.instrument.compensation import (
     mismatched_design,
 )
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import PsdCasing, run_meter
+from vmeter.instrument.simulation import PsdCasing, run_meter
 from vmeter.model import build_model, default_design
 from vmeter.model.design import CASING_AXES, Accelerometer, loads_design
 
@@ -161,7 +161,7 @@ def test_residual_transmissibility_by_direct_solves(air, wrong):
     _, h_acc = scipy.signal.sosfreqz(scipy.signal.butter(2, 400.0, fs=FS, output="sos"),
                                      worN=f, fs=FS)
     e = air.design.electronics
-    f3 = analysis.actuation_frequency_hz(air)
+    f3 = transfer.actuation_frequency_hz(air)
     _, h_lp = scipy.signal.sosfreqz(scipy.signal.butter(e.lpf_order, e.lpf_cutoff_hz, fs=FS,
                                                         output="sos"), worN=np.abs(f - f3), fs=FS)
     h_lp = np.where(f - f3 >= 0, h_lp, np.conj(h_lp))
@@ -170,16 +170,16 @@ def test_residual_transmissibility_by_direct_solves(air, wrong):
     np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
     # an axis the accelerometer does not measure keeps its whole transmissibility
     np.testing.assert_allclose(residual_transmissibility(air, wrong, acc, f, "ax"),
-                               analysis.transmissibility(air, f, "ax"), rtol=1e-12)
+                               transfer.transmissibility(air, f, "ax"), rtol=1e-12)
 
 
 def test_noise_term_by_direct_solves(air, wrong):
     acc = Accelerometer(axes=("ay",), noise_density_m_s2_rthz=1e-4)
-    f3 = analysis.actuation_frequency_hz(air)
+    f3 = transfer.actuation_frequency_hz(air)
     f = np.arange(f3 - 60.0, f3 + 60.0, 0.01)
     e = air.design.electronics
     h = _direct_ycor(wrong, f, "ay")
-    lp = np.abs(analysis.lowpass_response(f - f3, e.lpf_cutoff_hz, e.lpf_order, FS))
+    lp = np.abs(transfer.lowpass_response(f - f3, e.lpf_cutoff_hz, e.lpf_order, FS))
     ref = 1e-4 * np.sqrt(np.trapezoid(np.abs(2 / 70e-6 * h * lp) ** 2, f))
     assert abs(noise_sigma_dphi(air, wrong, acc) / ref - 1) < 0.01
 
@@ -187,7 +187,7 @@ def test_noise_term_by_direct_solves(air, wrong):
 # --- the meter ------------------------------------------------------------------------------------
 
 def _shaken(design, air, compensation, duration=6.0, sensor_noise=False):
-    f, p = analysis.flat_psd(0.1492)
+    f, p = transfer.flat_psd(0.1492)
     cfg = MeterConfig(seed=1, sensor_noise=sensor_noise, compensation=compensation)
     meter = VirtualMeter(design, cfg, model=air)
     res = run_meter(meter, duration, casing=PsdCasing(f, p, meter.fs_hz, seed=1), progress=False)
@@ -301,7 +301,7 @@ def test_study_ranks_with_compensation(air):
     from vmeter.studies.evaluate import evaluate_design
     from vmeter.studies.spec import point_key
 
-    f, p = analysis.flat_psd(0.0377)
+    f, p = transfer.flat_psd(0.0377)
     noisy = with_accelerometer_noise(air.design, 1e-4)
     off = evaluate_design(noisy, [("flat", f, p)])
     on = evaluate_design(noisy, [("flat", f, p)], compensate="model", youngs_error_rel=0.01)
@@ -344,7 +344,7 @@ def test_exp4_ideal_exact_floor_and_adaptive_from_zero(air):
     assert 20 * np.log10(off / exact) >= 40
     # learning the paths online from no model weights at all still removes most of it
     assert 20 * np.log10(off / zero) >= 20
-    assert compensated_sigma_dphi(air, air, d.accelerometer, *analysis.flat_psd(0.1492))[
+    assert compensated_sigma_dphi(air, air, d.accelerometer, *transfer.flat_psd(0.1492))[
         "sigma_compensated_rad"] == 0.0
 
 
@@ -378,7 +378,7 @@ def test_compensation_keeps_the_flow_signal(air, kind):
     test)."""
     d = unlimited_range(air.design.with_fluid("water").with_flow(2e-4))
     water = build_model(d)
-    f, p = analysis.flat_psd(0.1492)
+    f, p = transfer.flat_psd(0.1492)
 
     def run(comp):
         meter = VirtualMeter(d, MeterConfig(seed=3, compensation=comp), model=water)
@@ -396,7 +396,7 @@ def test_compensation_follows_a_fluid_change(air):
     """Air → water mid-run: the filter is rebuilt for the new fluid (as S is) and keeps
     removing the vibration after the change (against the uncompensated run)."""
     d = unlimited_range(air.design)
-    f, p = analysis.flat_psd(0.1492)
+    f, p = transfer.flat_psd(0.1492)
 
     def run(comp):
         meter = VirtualMeter(d, MeterConfig(seed=2, sensor_noise=False, compensation=comp),

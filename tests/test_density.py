@@ -12,10 +12,10 @@ import re
 import numpy as np
 import pytest
 
-from vmeter import analysis
+from vmeter.frequency import transfer
 from vmeter.instrument.density import DensityCalibration, DriveGainAlarm, calibrate_density
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import run_meter
+from vmeter.instrument.simulation import run_meter
 from vmeter.model import build_model, default_design
 from vmeter.model.design import Damping
 
@@ -34,7 +34,7 @@ def test_two_point_line_reads_its_calibration_points_and_a_model_third(design, c
     assert cal.density_kg_m3(cal.f_lo_hz) == pytest.approx(1.2, abs=1e-9)
     assert cal.density_kg_m3(cal.f_hi_hz) == pytest.approx(998.0, rel=1e-12)
     # a third density, from the model's f₃ alone: 1/f² is linear in ρ (to the torsional inertia)
-    f = analysis.actuation_frequency_hz(build_model(design.with_fluid(1500.0)))
+    f = transfer.actuation_frequency_hz(build_model(design.with_fluid(1500.0)))
     assert cal.density_kg_m3(f) == pytest.approx(1500.0, rel=1e-5)
     assert cal.f_hi_hz < cal.f_lo_hz  # water is heavier
     with pytest.raises(ValueError, match="method"):
@@ -62,7 +62,7 @@ def test_meter_calibration_agrees_with_model_calibration(design, cal):
     cm = calibrate_density(design, method="meter", duration_s=6.0)
     assert cm.method == "meter"
     for rho in (500.0, 1500.0):
-        f = analysis.actuation_frequency_hz(build_model(design.with_fluid(rho)))
+        f = transfer.actuation_frequency_hz(build_model(design.with_fluid(rho)))
         assert cm.density_kg_m3(f) == pytest.approx(cal.density_kg_m3(f), rel=5e-4)
     assert cm.gain_hi_nm == pytest.approx(cal.gain_hi_nm, rel=0.01)
 

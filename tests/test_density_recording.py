@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import run_meter
+from vmeter.instrument.simulation import run_meter
 from vmeter.io import Recorder, open_recording
 from vmeter.model import default_design
 

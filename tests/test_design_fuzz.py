@@ -23,8 +23,8 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from vmeter import analysis  # noqa: E402
 from vmeter.errors import DesignError  # noqa: E402
+from vmeter.frequency import transfer  # noqa: E402
 from vmeter.model import build_model, loads_design  # noqa: E402
 from vmeter.model.design import dumps_toml  # noqa: E402
 
@@ -132,7 +132,7 @@ def _check(text: str) -> str:
         for name in ("omega_rad_s", "V", "G_red", "N_red", "B_act", "B_a0", "C_s"):
             assert np.all(np.isfinite(getattr(model, name))), name
         if design.fluid.density_kg_m3 > 0:
-            s = analysis.sensitivity(model)
+            s = transfer.sensitivity(model)
             assert math.isfinite(s) and s != 0.0
     return "built"
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from vmeter import analysis
-from vmeter.instrument.run import simulate, simulate_ensemble
+from vmeter.frequency import transfer
+from vmeter.instrument.simulation import simulate, simulate_ensemble
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("pool", ["process", "thread"])
 def test_pool_gives_the_single_runs(air, pool):
     d = air.design
-    psd = analysis.flat_psd(0.1)
+    psd = transfer.flat_psd(0.1)
     seeds = (7, 8, 9)
     e = simulate_ensemble(d, 3.0, 0.0, psd=psd, seeds=seeds, workers=2, model=air, pool=pool)
     alone = [simulate(d, 3.0, 0.0, psd=psd, seed=s, model=air) for s in seeds]
@@ -36,7 +36,7 @@ def test_bad_pool(air):
 def test_forked_map_order_and_errors():
     import os
 
-    from vmeter.instrument.run import _forked_map
+    from vmeter.instrument.simulation import _forked_map
 
     assert _forked_map(lambda x: x * x, list(range(7)), 3) == [x * x for x in range(7)]
     assert _forked_map(lambda x: x, [], 2) == []
@@ -68,7 +68,7 @@ def test_forked_workers_are_reaped():
     """A child's exit is not waited for in the map; it is reaped later (no zombie stays)."""
     from pathlib import Path
 
-    from vmeter.instrument.run import _UNREAPED, _forked_map, _reap
+    from vmeter.instrument.simulation import _UNREAPED, _forked_map, _reap
 
     for _ in range(3):
         assert _forked_map(lambda x: x, list(range(4)), 3) == [0, 1, 2, 3]
@@ -86,7 +86,7 @@ def test_forked_workers_output_is_flushed():
     import sys
 
     code = ("import os, time\n"
-            "from vmeter.instrument.run import _forked_map\n"
+            "from vmeter.instrument.simulation import _forked_map\n"
             "def say(x):\n"
             "    time.sleep(0.05)  # slow enough for both workers to take items\n"
             "    print(f'item {x}', end='; ')\n"
@@ -104,7 +104,7 @@ def test_forked_workers_output_is_flushed():
 
 @pytest.mark.parametrize("pool,workers", [("process", 2), ("thread", 2), ("auto", 1)])
 def test_progress_bar_counts_every_seed_and_changes_nothing(air, pool, workers, capsys):
-    psd = analysis.flat_psd(0.05)
+    psd = transfer.flat_psd(0.05)
     kw = dict(psd=psd, seeds=range(3), workers=workers, model=air, pool=pool)
     d = air.design
     quiet = simulate_ensemble(d, 1.0, 0.0, progress=False, **kw)
@@ -124,7 +124,7 @@ def test_a_killed_ensemble_leaves_no_worker_behind(tmp_path, sig):
     script = tmp_path / "ens.py"
     script.write_text(textwrap.dedent(f"""
         import os, time
-        from vmeter.instrument.run import _forked_map
+        from vmeter.instrument.simulation import _forked_map
 
         def fn(x):
             with open({str(tmp_path)!r} + f"/pid-{{os.getpid()}}", "w"):

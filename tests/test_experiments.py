@@ -9,13 +9,12 @@ import pytest
 
 from dsp.generators import ExpSweep
 from dsp.spectra import welch_psd
-from vmeter import analysis
 from vmeter.cli import main
 from vmeter.experiments.disturbances import (
     table1_disturbances,
     tone_spacing_hz,
 )
-from vmeter.experiments.sweep import (
+from vmeter.experiments.shaker_sweep import (
     SweepConfig,
     analyse_sweep,
     default_amplitude_m_s2,
@@ -23,6 +22,7 @@ from vmeter.experiments.sweep import (
     sweep_summary,
 )
 from vmeter.experiments.table1 import run_one
+from vmeter.frequency import transfer
 from vmeter.model.design import load_design
 from vmeter.model.modal import build_model
 from vmeter.paper import FIT_BAND_HZ, TABLE1
@@ -42,7 +42,7 @@ def test_multisine_psd_equals_target_at_every_tone(air):
     PSD at the tones is the target PSD (to 0.1 dB), RMS exact, crest factor low."""
     d, m = air
     fs = d.electronics.fs_hz
-    f3 = analysis.actuation_frequency_hz(m)
+    f3 = transfer.actuation_frequency_hz(m)
     for dist in table1_disturbances()[::3]:  # exps 1 (with the 25 Hz peak) and 4 (flat)
         g = dist.multisine(fs, f3)
         x = g.generate(g.period_samples)
@@ -170,7 +170,7 @@ def test_default_sweep_amplitude_keeps_sensors_in_range(air):
     d, m = air
     a = default_amplitude_m_s2(m, 10.0, 200.0)
     f = np.linspace(41.5, 42.5, 2001)
-    peak = np.max(np.abs(analysis.transmissibility(m, f, "ay", demod=False))) * d.actuator.amplitude_m / 2
+    peak = np.max(np.abs(transfer.transmissibility(m, f, "ay", demod=False))) * d.actuator.amplitude_m / 2
     assert d.actuator.amplitude_m + a * peak < d.sensors.range_m
     assert d.actuator.amplitude_m + a * peak > d.actuator.amplitude_m + 0.7 * (d.sensors.range_m - d.actuator.amplitude_m)
 
@@ -194,7 +194,7 @@ def test_sweep_matches_model_83_93_hz_and_shows_42_hz_peak(air):
     assert s["coriolis_peak_above_floor"]
     # the model's peak is where the estimate's is (independent check of the model curve)
     fm = np.linspace(36, 48, 4001)
-    f_model_peak = fm[np.argmax(np.abs(analysis.transmissibility(m, fm, "ay")))]
+    f_model_peak = fm[np.argmax(np.abs(transfer.transmissibility(m, fm, "ay")))]
     assert abs(peak_hz - f_model_peak) < 1.0
 
 
@@ -252,7 +252,7 @@ def test_disturbance_shapes_reproduce_the_papers_ratio(air):
     for dist, row in zip(table1_disturbances(), TABLE1):
         f, p = dist.psd()
         assert abs(np.sqrt(np.trapezoid(p, f)) / row.disturbance_rms_m_s2 - 1) < 1e-9
-        ours = analysis.sigma_dphi(m, f, p)
+        ours = transfer.sigma_dphi(m, f, p)
         if row.experiment >= 3:
             assert dist.band_fraction == 1.0
             assert abs(ours / row.model_rad - 1) < 0.30, dist.experiment
@@ -260,8 +260,8 @@ def test_disturbance_shapes_reproduce_the_papers_ratio(air):
             assert 0.05 < dist.band_fraction < 0.95
             assert np.trapezoid(p[f > 40.0], f[f > 40.0]) < 1.05 * (
                 dist.band_fraction * row.disturbance_rms_m_s2) ** 2
-            fl, pl = analysis.flat_psd(dist.band_fraction * row.disturbance_rms_m_s2)
-            flat_only = analysis.sigma_dphi(m, fl, pl)
+            fl, pl = transfer.flat_psd(dist.band_fraction * row.disturbance_rms_m_s2)
+            flat_only = transfer.sigma_dphi(m, fl, pl)
             assert abs(ours / flat_only - 1) < 0.02, (dist.experiment, ours / flat_only)
 
 

@@ -15,9 +15,9 @@ import json
 import numpy as np
 import pytest
 
-from vmeter import analysis
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
+from vmeter.frequency import transfer
 from vmeter.io import Recorder, open_recording
 from vmeter.model.design import default_design
 
@@ -32,7 +32,7 @@ def native(tmp_path_factory):
     d = default_design()
     path = tmp_path_factory.mktemp("native") / "native.mcap"
     execute_run(RunRequest(design=d, duration_s=DURATION_S, flow_kg_s=5e-4,
-                           psd=analysis.flat_psd(0.05), seed=4, record=path, progress=False))
+                           psd=transfer.flat_psd(0.05), seed=4, record=path, progress=False))
     rec = open_recording(path)
     s = rec.stream("sensors")
     acc = rec.stream("accel")

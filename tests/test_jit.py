@@ -84,7 +84,7 @@ def test_kernels_need_no_blas():
 
     from dsp import _kernels as dk
     from vmeter.instrument import _comp_kernels as ck
-    from vmeter.instrument import _kernels as ik
+    from vmeter.instrument import _meter_kernels as ik
 
     blas = re.compile(r"np\.(dot|vdot|matmul|linalg|inner|kron)\b|[\w\])]\s*@\s*[\w(\[]")
     n = 0
@@ -207,14 +207,14 @@ def test_kernels_of_a_run_need_only_the_runtimes_c_functions():
     from numba.core.runtime import nrtdynmod
 
     from dsp import generators
-    from vmeter import analysis
+    from vmeter.frequency import transfer
     from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
-    from vmeter.instrument.run import PsdCasing
+    from vmeter.instrument.simulation import PsdCasing
     from vmeter.model import default_design
 
     d = default_design()
     meter = VirtualMeter(d, MeterConfig(seed=1))
-    f, p = analysis.flat_psd(0.1)
+    f, p = transfer.flat_psd(0.1)
     run_meter(meter, 2.0, flow_kg_s=1e-4, casing=PsdCasing(f, p, meter.fs_hz, seed=1),
               progress=False)
     generators.NormalStream(3).take(10)
@@ -222,11 +222,11 @@ def test_kernels_of_a_run_need_only_the_runtimes_c_functions():
     runtime_library = {fn.name for fn in ir_mod.functions if not fn.is_declaration}
     assert {"NRT_incref", "NRT_decref", "NRT_MemInfo_data_fast"} <= runtime_library
     import dsp._kernels
-    import vmeter.instrument._kernels
+    import vmeter.instrument._meter_kernels
 
     checked = 0
     seen = set()
-    for mod in (dsp._kernels, vmeter.instrument._kernels):
+    for mod in (dsp._kernels, vmeter.instrument._meter_kernels):
         for name, obj in vars(mod).items():
             if not isinstance(obj, CPUDispatcher):
                 continue
@@ -325,7 +325,7 @@ def test_scan_casing_against_numpy():
     NaN, one column or several moving)."""
     import numpy as np
 
-    from vmeter.instrument._kernels import scan_casing
+    from vmeter.instrument._meter_kernels import scan_casing
 
     rng = np.random.default_rng(5)
     specials = np.array([0.0, -0.0, 5e-324, -5e-324, 1e-300, np.inf, -np.inf, np.nan, 1.0])

@@ -8,10 +8,10 @@ import pytest
 from conftest import plant_vs_dlsim
 
 from dsp.filters import lowpass_sos, step_rise_time_10_90
-from vmeter import analysis
 from vmeter.errors import InputDataError
+from vmeter.frequency import transfer
 from vmeter.instrument import MeterConfig, VirtualMeter, run_meter, simulate
-from vmeter.instrument.run import PsdCasing
+from vmeter.instrument.simulation import PsdCasing
 from vmeter.model import build_model, default_design
 
 
@@ -69,7 +69,7 @@ def test_drive_locks_and_holds_amplitude(air):
     assert abs(np.mean(amp) / d.actuator.amplitude_m - 1) < 1e-3
     assert np.max(np.abs(amp / d.actuator.amplitude_m - 1)) < 1e-3
     # it locks where the model says y_act lags by 90°
-    f3 = analysis.actuation_frequency_hz(m)
+    f3 = transfer.actuation_frequency_hz(m)
     assert abs(np.mean(r.drive_freq_hz[sel]) - f3) < 0.01 * f3 * d.damping.ratio[0]
 
 
@@ -81,7 +81,7 @@ def test_relocks_after_air_to_water(air):
     kinds = [(e.kind, e.t_ns * 1e-9) for e in r.events]
     relock = [t for k, t in kinds if k == "lock_acquired" and t > t_change]
     assert relock and relock[0] - t_change < 2.0, kinds
-    f_water = analysis.actuation_frequency_hz(build_model(d.with_fluid("water")))
+    f_water = transfer.actuation_frequency_hz(build_model(d.with_fluid("water")))
     assert abs(r.drive_freq_hz[-1] - f_water) < 0.05
     assert abs(np.mean(r.reading_kg_s[r.t_s > 8.0]) / 1e-4 - 1) < 1e-2
 
@@ -110,9 +110,9 @@ def test_flow_step_rise_time_matches_lowpass(water):
 def test_random_vibration_error_matches_eq16(air, rms, band, seed):
     """The paper's central validation against our own model: RMS reading error vs Eq 16."""
     d, m = air
-    f, p = analysis.flat_psd(rms, *band, n=4000)
+    f, p = transfer.flat_psd(rms, *band, n=4000)
     s = simulate(d, 60.0, 0.0, psd=(f, p), seed=seed, model=m)
-    est = analysis.sigma_dphi(m, f, p)
+    est = transfer.sigma_dphi(m, f, p)
     noise = simulate(d, 60.0, 0.0, seed=seed + 100, model=m).dphi_rms_rad  # sensor-noise floor
     measured = np.sqrt(max(s.dphi_rms_rad**2 - noise**2, 0.0))
     assert abs(measured / est - 1) < 0.10, (measured, est)
@@ -121,7 +121,7 @@ def test_random_vibration_error_matches_eq16(air, rms, band, seed):
 
 def test_any_chunk_split_gives_identical_output(air):
     d, m = air
-    f, p = analysis.flat_psd(0.1)
+    f, p = transfer.flat_psd(0.1)
 
     def run(splits):
         meter = VirtualMeter(d, MeterConfig(seed=7), model=m)
@@ -202,10 +202,10 @@ def test_run_with_the_psd_casing_drawn_by_axes_equals_the_pregenerated_run(air):
     """run_meter takes the PSD casing by its moving axis (PsdCasing.next_axes), on the
     background thread and in line; the readings are those of the same samples given as an
     (N, 6) array (SignalCasing), bit for bit."""
-    from vmeter.instrument.run import SignalCasing
+    from vmeter.instrument.simulation import SignalCasing
 
     d, m = air
-    f, p = analysis.flat_psd(0.12)
+    f, p = transfer.flat_psd(0.12)
     fs = d.electronics.fs_hz
     whole = PsdCasing(f, p, fs, seed=3).next(int(2.5 * fs))
     assert np.count_nonzero(whole[:, [0, 2, 3, 4, 5]]) == 0
@@ -224,7 +224,7 @@ def test_run_with_the_psd_casing_drawn_by_axes_equals_the_pregenerated_run(air):
 def test_finite_check_on_the_bits_agrees_with_numpy():
     """The meter's finite check of a casing chunk (on the float bits, vectorised) against
     numpy's isfinite, on random bit patterns (NaNs of every payload, ±Inf, subnormals, -0)."""
-    from vmeter.instrument._kernels import all_finite_c
+    from vmeter.instrument._meter_kernels import all_finite_c
 
     rng = np.random.default_rng(8)
     for n in (0, 1, 7, 1000):
@@ -308,7 +308,7 @@ def test_ensemble_is_the_single_runs_in_parallel(air):
     from vmeter.instrument import simulate_ensemble
 
     d, m = air
-    f, p = analysis.flat_psd(0.1)
+    f, p = transfer.flat_psd(0.1)
     seeds = (3, 4, 5)
     e2 = simulate_ensemble(d, 4.0, 0.0, psd=(f, p), seeds=seeds, workers=2, model=m)
     e1 = simulate_ensemble(d, 4.0, 0.0, psd=(f, p), seeds=seeds, workers=1, model=m)

@@ -17,8 +17,8 @@ import pytest
 import scipy.sparse.linalg
 from test_model_fe import L_M, _first_root, _flow_for_u, section, straight_design
 
-from vmeter import analysis
 from vmeter.cli import main
+from vmeter.frequency import transfer
 from vmeter.model import build_model, default_design
 from vmeter.model.design import Damping, Model
 
@@ -42,7 +42,7 @@ def _exact_f1_hz(d, u):
 @pytest.mark.parametrize("u", [2.0, 4.0, 5.5, 6.0])
 def test_straight_pipe_first_frequency_follows_exact_solution(pipe, u):
     d, model = pipe
-    at = analysis.modes_at_flow(model, _flow_for_u(d, u))
+    at = transfer.modes_at_flow(model, _flow_for_u(d, u))
     assert at.onset is None
     # modes 1 and 2: the first bending mode in the two planes (degenerate on a straight pipe)
     np.testing.assert_allclose(at.frequency_hz[:2], _exact_f1_hz(d, u), rtol=1e-4)
@@ -55,21 +55,21 @@ def test_straight_pipe_first_frequency_follows_exact_solution(pipe, u):
 
 def test_straight_pipe_diverges_at_u_2pi(pipe):
     d, model = pipe
-    at = analysis.modes_at_flow(model, _flow_for_u(d, 6.6))
+    at = transfer.modes_at_flow(model, _flow_for_u(d, 6.6))
     o = at.onset
     assert o is not None and o.kind == "divergence" and o.mode in (1, 2)
     assert o.velocity_u == pytest.approx(2 * np.pi, rel=1e-5)
     assert o.mass_flow_kg_s == pytest.approx(_flow_for_u(d, 2 * np.pi), rel=1e-5)
     assert np.min(at.damping_ratio) < 0  # a growing (real) eigenvalue beyond the onset
     # just below it the pipe is still stable
-    assert analysis.modes_at_flow(model, _flow_for_u(d, 6.2)).onset is None
+    assert transfer.modes_at_flow(model, _flow_for_u(d, 6.2)).onset is None
 
 
 def test_default_loop_shift_matches_full_fe():
     d = default_design().with_fluid("water")
     model = build_model(d)
     phi = d.flow.nominal_max_kg_s
-    at = analysis.modes_at_flow(model, phi)
+    at = transfer.modes_at_flow(model, phi)
     assert at.onset is None
     np.testing.assert_array_equal(at.frequency_zero_flow_hz, model.frequencies_hz)
     shift = at.frequency_hz / at.frequency_zero_flow_hz - 1

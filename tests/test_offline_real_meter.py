@@ -16,9 +16,10 @@ import scipy.signal as ss
 from _strip import strip_recording
 from conftest import design_2k, record_sweep
 
-from vmeter import analysis, offline
+from vmeter import offline
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
+from vmeter.frequency import transfer
 from vmeter.instrument.meter import settle_time_s
 from vmeter.io import open_recording
 from vmeter.model.design import default_design
@@ -32,7 +33,7 @@ def shaken(tmp_path_factory):
     """A 2 kHz run shaken by a flat 10-500 Hz a_y PSD, recorded; and its stripped logs."""
     tmp = tmp_path_factory.mktemp("realmeter")
     path = tmp / "native.mcap"
-    req = RunRequest(design=design_2k(), duration_s=20.0, psd=analysis.flat_psd(0.03),
+    req = RunRequest(design=design_2k(), duration_s=20.0, psd=transfer.flat_psd(0.03),
                      seed=21, record=path, progress=False)
     result, meter, _ = execute_run(req)
     log = strip_recording(path, tmp / "lab-log.mcap", LOG_TOPICS)

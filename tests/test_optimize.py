@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from vmeter import analysis
 from vmeter.floor import floor_curve
+from vmeter.frequency import transfer
 from vmeter.model import build_model, default_design, load_design
 
 
@@ -34,7 +34,7 @@ def test_optimize_halves_the_vibration_error_and_the_time_domain_agrees(tmp_path
 
     def error(design):
         m = build_model(design)
-        return analysis.sigma_dphi(m, f, psd) / analysis.sensitivity(m), analysis.sensitivity(m)
+        return transfer.sigma_dphi(m, f, psd) / transfer.sensitivity(m), transfer.sensitivity(m)
 
     e_best, s_best = error(load_design(out))
     e_base, s_base = error(default_design())

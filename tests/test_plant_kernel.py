@@ -47,7 +47,7 @@ def test_control_tick_series_match_libm():
 
     from numba import njit
 
-    from vmeter.instrument._kernels import _angle, _rotation
+    from vmeter.instrument._meter_kernels import _angle, _rotation
 
     angle = njit(lambda x, y: _angle(x, y))
     rot = njit(lambda c0, s0, d, phi: _rotation(c0, s0, d, phi))

@@ -462,9 +462,9 @@ def test_bench_raw_sink_writes_the_four_streams(tmp_path):
         from bench_recording import RawSink
     finally:
         sys.path.pop(0)
-    from vmeter import analysis
+    from vmeter.frequency import transfer
     from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
-    from vmeter.instrument.run import PsdCasing
+    from vmeter.instrument.simulation import PsdCasing
     from vmeter.model import default_design
 
     class Keep:
@@ -479,7 +479,7 @@ def test_bench_raw_sink_writes_the_four_streams(tmp_path):
 
     d = default_design()
     meter = VirtualMeter(d, MeterConfig(seed=3))
-    f, p = analysis.flat_psd(0.1)
+    f, p = transfer.flat_psd(0.1)
     keep, raw = Keep(), RawSink(tmp_path / "x.raw")
     run_meter(meter, 0.75, flow_kg_s=1e-4, casing=PsdCasing(f, p, meter.fs_hz, seed=3),
               sinks=(keep, raw), chunk_s=0.3, progress=False)

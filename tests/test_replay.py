@@ -11,10 +11,11 @@ import pytest
 from conftest import design_2k, record_sweep
 from mcap.writer import Writer
 
-from vmeter import analysis, offline
+from vmeter import offline
 from vmeter.app import RunRequest, execute_run
 from vmeter.cli import main as cli_main
 from vmeter.errors import RecordingError
+from vmeter.frequency import transfer
 from vmeter.instrument.block import synthetic_blocks
 from vmeter.io import Recorder, open_recording, schema
 from vmeter.model.design import default_design
@@ -32,7 +33,7 @@ def _sha(path) -> str:
 def shaken(tmp_path_factory):
     """A 2 kHz run shaken by a flat 10-500 Hz a_y PSD (the Table 1 kind), recorded."""
     path = tmp_path_factory.mktemp("replay") / "shaken.mcap"
-    req = RunRequest(design=design_2k(), duration_s=12.0, psd=analysis.flat_psd(0.03),
+    req = RunRequest(design=design_2k(), duration_s=12.0, psd=transfer.flat_psd(0.03),
                      seed=7, record=path, progress=False)
     result, meter, _ = execute_run(req)
     return path, result

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from vmeter import analysis
+from vmeter.frequency import transfer
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import PsdCasing, run_meter
+from vmeter.instrument.simulation import PsdCasing, run_meter
 from vmeter.model import default_design
 
 
 def expected_saturated_fraction(model, rms_m_s2: float) -> tuple[float, float]:
     f = np.linspace(10.0, 500.0, 200_001)
-    h = analysis.frequency_response(model, f, 0.0, output="y_cor", input="ay")
+    h = transfer.frequency_response(model, f, 0.0, output="y_cor", input="ay")
     sigma = float(np.sqrt(np.trapezoid(np.abs(h) ** 2 * rms_m_s2**2 / 490.0, f)))
     a, r = model.design.actuator.amplitude_m, model.design.sensors.range_m
     phi = np.linspace(0.0, np.pi, 100_001)
@@ -30,7 +30,7 @@ def test_experiment_4_saturation_count_follows_the_42_hz_response(air):
     frac, sigma = expected_saturated_fraction(air, 0.1492)
     assert 9e-6 < sigma < 12e-6  # ≈ 10.7 µm of y_cor against 15 µm of headroom
     d = default_design()
-    f, p = analysis.flat_psd(0.1492)
+    f, p = transfer.flat_psd(0.1492)
     counts = []
     for seed in (0, 1, 2):
         meter = VirtualMeter(d, MeterConfig(seed=seed))

@@ -15,7 +15,7 @@ from vmeter.cli import main
 _SPY = """
 import gc, json, sys
 from vmeter.cli import main
-from vmeter.instrument import run as R
+from vmeter.instrument import simulation as R
 seen = []
 end = R.end_pause
 def spy():

@@ -9,7 +9,7 @@ import pytest
 
 from vmeter.errors import DesignError
 from vmeter.model.design import default_design
-from vmeter.studies.report import pareto_front
+from vmeter.studies.pareto import pareto_front
 from vmeter.studies.runner import ResultsTable, StudyRunError
 from vmeter.studies.spec import StudySpecError, apply_overrides, point_key, spec_from_dict
 
@@ -162,7 +162,7 @@ def test_report_of_a_study_with_no_valid_design_warns_nothing(tmp_path):
     matplotlib is not left to warn about an empty legend."""
     import warnings
 
-    from vmeter.studies.report import write_outputs
+    from vmeter.studies.pareto import write_outputs
 
     rows = [{"key": str(i), "valid": False, "reason": "design: not a plausible size",
              "tube.wall_m": 1e-4, "sensitivity_rad_s_kg": math.nan,

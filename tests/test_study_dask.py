@@ -146,8 +146,8 @@ def test_killed_study_resumes_without_recomputing(tmp_path):
 
 
 def test_study_values_equal_direct_analysis_calls(tmp_path):
-    from vmeter.analysis import sensitivity, sigma_dphi
     from vmeter.floor import floor_curve
+    from vmeter.frequency.transfer import sensitivity, sigma_dphi
     from vmeter.model import build_model, default_design
     from vmeter.studies.runner import run_study
     from vmeter.studies.spec import apply_overrides, spec_from_dict

@@ -305,7 +305,7 @@ def _listening(port: int) -> bool:
 @pytest.fixture(scope="module")
 def shaker_psd(tmp_path_factory):
     """The paper's flat 10–500 Hz, 0.149 m/s² RMS case as a PSD file."""
-    from vmeter.analysis import flat_psd
+    from vmeter.frequency.transfer import flat_psd
     from vmeter.psdfile import write_psd_csv
 
     path = tmp_path_factory.mktemp("psd") / "flat_0149.csv"

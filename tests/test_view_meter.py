@@ -3,7 +3,7 @@
 The ``.rrd`` is read back with ``rerun.chunk.RrdReader`` and compared with the blocks of an
 independent in-process run of the same design, seed and casing PSD (``run_meter`` with an
 ``on_block`` hook), and with the ``--out F.npz`` the same command wrote.  The model spectra in
-the file are mapped back from plot coordinates and compared with ``vmeter.analysis``.
+the file are mapped back from plot coordinates and compared with ``vmeter.frequency.transfer``.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from test_view_rrd import read_rrd, scal
 
-from vmeter import analysis
-from vmeter.analysis import flat_psd
 from vmeter.cli import main
+from vmeter.frequency import transfer
+from vmeter.frequency.transfer import flat_psd
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import PsdCasing, run_meter
+from vmeter.instrument.simulation import PsdCasing, run_meter
 from vmeter.model.design import default_design
 from vmeter.psdfile import read_psd_csv, write_psd_csv
 from vmeter.view import layout as L
@@ -131,7 +131,7 @@ def test_model_spectra_in_the_file_are_the_models(run):
     static, meter = run["static"], run["meter"]
     model = meter.model
     f, p = run["psd"]
-    sigma = analysis.cumulative_sigma_dphi(model, f, p, "ay", demod=True) * L.MRAD_PER_RAD
+    sigma = transfer.cumulative_sigma_dphi(model, f, p, "ay", demod=True) * L.MRAD_PER_RAD
     pts = np.array(static["/" + L.CUM_RMS + "/0_cumulative_RMS_of"]["LineStrips2D:strips"][0][0],
                    dtype=float)
     (lx0, lx1), (ybot, ytop) = plot_ranges([("", f, sigma, None)], "linear")
@@ -142,7 +142,7 @@ def test_model_spectra_in_the_file_are_the_models(run):
     # Eq 16 for the paper's flat 0.149 m/s² case: a few mrad (the paper: 3.5 mrad)
     assert 1.0 < sigma[-1] < 10.0
     fg = np.geomspace(5, 1000, 1500)
-    t_dem = np.abs(analysis.transmissibility(model, fg, "ay")) * L.MRAD_PER_RAD
+    t_dem = np.abs(transfer.transmissibility(model, fg, "ay")) * L.MRAD_PER_RAD
     pts = np.array(static["/" + L.TRANSMISSIBILITY + "/1_with_demodulation___LPF"]
                    ["LineStrips2D:strips"][0][0], dtype=float)
     # the drawn curve peaks where the model's |T_demod| does

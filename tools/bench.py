@@ -95,17 +95,17 @@ def _meter_run(seconds, record_path=None, psd_rms=0.1492, pregenerate=True, raw_
     inside the timed loop.  ``record_path`` records the run with a :class:`~vmeter.io.Recorder`;
     ``raw_path`` gives it a :class:`bench_recording.RawSink` instead (the floor of a recording).
     """
-    from vmeter import analysis
+    from vmeter.frequency import transfer
     from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
     from vmeter.instrument.block import AXES
-    from vmeter.instrument.run import PsdCasing, SignalCasing
+    from vmeter.instrument.simulation import PsdCasing, SignalCasing
     from vmeter.model import default_design
 
     d = default_design()
     meter = VirtualMeter(d, MeterConfig(seed=1), model=_model())
     casing = None
     if psd_rms:
-        f, p = analysis.flat_psd(psd_rms)
+        f, p = transfer.flat_psd(psd_rms)
         casing = PsdCasing(f, p, meter.fs_hz, seed=1)
         if pregenerate:
             whole = casing.next_axes(int(round(seconds * meter.fs_hz)))  # the "ay" axis
@@ -332,13 +332,13 @@ def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5,
     this process.  4 seeds × 120 s is ~0.4 s of work on one core: a pool's start (~15 ms) and
     each meter's set-up (~4 ms) weigh on it as on a short user ensemble.  ``suffix`` is
     appended to the keys (a second, longer ensemble beside it)."""
-    from vmeter import analysis
-    from vmeter.instrument.run import simulate_ensemble
+    from vmeter.frequency import transfer
+    from vmeter.instrument.simulation import simulate_ensemble
     from vmeter.model import default_design
 
     d = default_design()
     m = _model()
-    psd = analysis.flat_psd(0.1492)
+    psd = transfer.flat_psd(0.1492)
 
     def run(workers):
         return simulate_ensemble(d, seconds, 0.0, psd=psd, seeds=range(n_seeds),

@@ -16,10 +16,10 @@ from pathlib import Path
 if __package__ in (None, ""):  # run as a script from a checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from vmeter import analysis  # noqa: E402
+from vmeter.frequency import transfer  # noqa: E402
 from vmeter.instrument.compensation import CompensationConfig  # noqa: E402
 from vmeter.instrument.meter import MeterConfig, VirtualMeter  # noqa: E402
-from vmeter.instrument.run import PsdCasing, SignalCasing, run_meter  # noqa: E402
+from vmeter.instrument.simulation import PsdCasing, SignalCasing, run_meter  # noqa: E402
 from vmeter.model import build_model, default_design  # noqa: E402
 
 KINDS = ("off", "model", "adaptive")
@@ -30,7 +30,7 @@ def bench_compensation(seconds: float = 20.0, repeats: int = 5) -> dict:
     with each compensation kind; the kinds are run in turn, ``repeats`` times."""
     d = default_design()
     model = build_model(d)
-    f, p = analysis.flat_psd(0.1492)
+    f, p = transfer.flat_psd(0.1492)
     a0 = PsdCasing(f, p, d.electronics.fs_hz, seed=1).next(int(round(seconds * d.electronics.fs_hz)))
 
     def one(kind: str) -> float:

@@ -82,9 +82,9 @@ def bench_psd_generator(seconds: float = 60.0, fs_hz: float = 1e4, repeats: int 
     at fs/8 and interpolated (the default) against the full-rate blocks (``nfft`` given, as
     before the interpolation), interleaved; ns per sample and the ratio per repeat."""
     from dsp.generators import PsdNoise
-    from vmeter import analysis
+    from vmeter.frequency import transfer
 
-    f, p = analysis.flat_psd(0.1492)
+    f, p = transfer.flat_psd(0.1492)
     n = int(round(seconds * fs_hz))
     chunk = int(round(chunk_s * fs_hz))
     gens = {"interpolated": PsdNoise(f, p, fs_hz, seed=1),

@@ -15,7 +15,7 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script from a checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from vmeter import analysis  # noqa: E402
+from vmeter.frequency import transfer  # noqa: E402
 from vmeter.model import build_model, default_design  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -34,7 +34,7 @@ def bench_model(repeats: int = 5) -> dict:
     dict
         ``build_model_s``: :func:`vmeter.model.build_model` of the default design (FE assembly,
         flow pre-stress solve, eigen-solve, reduction, mode classification);
-        ``eq16_10k_s``: :func:`vmeter.analysis.sigma_dphi` (with demodulation) of a flat
+        ``eq16_10k_s``: :func:`vmeter.frequency.transfer.sigma_dphi` (with demodulation) of a flat
         10–500 Hz PSD given on 10⁴ frequencies, the model already built;
         ``n_dof``, ``n_modes``, ``eq16_grid_points`` and the ``targets``.
     """
@@ -43,14 +43,14 @@ def bench_model(repeats: int = 5) -> dict:
     build_s = times(lambda: build_model(design), repeats)
     f = np.linspace(10.0, 500.0, 10_000)
     psd = np.full(f.size, 0.1492**2 / 490.0)
-    analysis.sigma_dphi(model, f, psd)  # warm-up
-    eq16_s = times(lambda: analysis.sigma_dphi(model, f, psd), max(repeats, 11))
+    transfer.sigma_dphi(model, f, psd)  # warm-up
+    eq16_s = times(lambda: transfer.sigma_dphi(model, f, psd), max(repeats, 11))
     return {
         **spread("build_model_s", build_s),
         **spread("eq16_10k_s", eq16_s),
         "n_dof": int(model.fe.M.shape[0]),
         "n_modes": model.n_modes,
-        "eq16_grid_points": int(analysis.integration_grid(model, f).size),
+        "eq16_grid_points": int(transfer.integration_grid(model, f).size),
         "targets": dict(TARGETS),
     }
 

@@ -250,14 +250,14 @@ def bench_real_meter_cost(data_s: float = 60.0, repeats: int = 5, folder=None) -
         ``cpu_extra`` (median process-CPU ratio - 1, all threads, with min and max) and
         ``realtime_factor`` (median, no recording).
     """
-    from vmeter import analysis
+    from vmeter.frequency import transfer
     from vmeter.instrument import MeterConfig, VirtualMeter, run_meter
-    from vmeter.instrument.run import PsdCasing, SignalCasing
+    from vmeter.instrument.simulation import PsdCasing, SignalCasing
     from vmeter.model import build_model, default_design
 
     d = default_design()
     model = build_model(d)
-    f, p = analysis.flat_psd(0.1492)
+    f, p = transfer.flat_psd(0.1492)
 
     def run(path):
         meter = VirtualMeter(d, MeterConfig(seed=1), model=model)

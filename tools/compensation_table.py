@@ -29,7 +29,7 @@ import dataclasses  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from vmeter.experiments.compensation import (  # noqa: E402
+from vmeter.experiments.compensation_trial import (  # noqa: E402
     compensation_table,
     exp4_estimate,
     run_exp4,

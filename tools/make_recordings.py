@@ -40,9 +40,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dsp.generators import ExpSweep  # noqa: E402
-from vmeter import __version__, analysis  # noqa: E402
+from vmeter import __version__  # noqa: E402
+from vmeter.frequency import transfer  # noqa: E402
 from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s  # noqa: E402
-from vmeter.instrument.run import PsdCasing, run_meter  # noqa: E402
+from vmeter.instrument.simulation import PsdCasing, run_meter  # noqa: E402
 from vmeter.io import Recorder  # noqa: E402
 from vmeter.model.design import default_design  # noqa: E402
 
@@ -99,12 +100,12 @@ def _record(path: Path, design, casing_of, run: dict, seed: int, force: bool, co
 
 
 def make_sweep(out: Path, force: bool, command: str, seed: int = 1) -> Path:
-    """The sweep, with :func:`vmeter.experiments.sweep.run_sweep` when it is there (the
+    """The sweep, with :func:`vmeter.experiments.shaker_sweep.run_sweep` when it is there (the
     amplitude then keeps the sensors in range at the 42 Hz resonance), else directly."""
     design = shipped_design()
     path = out / "sweep-35-100hz.mcap"
     try:
-        from vmeter.experiments.sweep import SweepConfig, run_sweep
+        from vmeter.experiments.shaker_sweep import SweepConfig, run_sweep
     except ImportError:
         run_sweep = None
     if run_sweep is not None:
@@ -161,7 +162,7 @@ def make_table1(out: Path, force: bool, command: str) -> list[Path]:
         return paths
     paths = []
     for i, rms in enumerate(TABLE1_RMS_M_S2, start=1):
-        f, p = analysis.flat_psd(rms, 10.0, 500.0)
+        f, p = transfer.flat_psd(rms, 10.0, 500.0)
         exc = {"kind": "psd", "shape": "flat", "f_lo_hz": 10.0, "f_hi_hz": 500.0,
                "rms_m_s2": rms, "axis": "ay", "table1_experiment": i}
         run = {"duration_s": TABLE1_DURATION_S, "flow_kg_s": 0.0, "axis": "ay", "seed": i,

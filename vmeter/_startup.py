@@ -8,7 +8,7 @@ when it owns the process (:func:`vmeter.cli.main` called without arguments), pau
 collector while it starts up and ends the pause when the work begins: :func:`end_pause` moves
 every object alive at that moment into the collector's permanent generation
 (:func:`gc.freeze`) — they are never scanned again — and switches collection back on for what
-the work allocates.  A run loop (:func:`vmeter.instrument.run.run_meter`) ends it after its first
+the work allocates.  A run loop (:func:`vmeter.instrument.simulation.run_meter`) ends it after its first
 chunk, when numba has loaded its cached kernels; every other command ends it before it starts.
 
 Nothing here changes a result: garbage collection only decides when unreachable reference

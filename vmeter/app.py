@@ -13,12 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from vmeter import __version__, analysis
-from vmeter.analysis import flat_psd
+from vmeter import __version__
 from vmeter.errors import VmeterError, check_accel_m_s2, check_duration_s
 from vmeter.files import write_npz_atomic
+from vmeter.frequency import transfer
+from vmeter.frequency.transfer import flat_psd
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import PsdCasing, RunResult
+from vmeter.instrument.simulation import PsdCasing, RunResult
 from vmeter.model.design import Design
 from vmeter.paper import TABLE1
 
@@ -73,7 +74,7 @@ class RunRequest:
 
     def config(self, meter: VirtualMeter) -> dict:
         """The full resolved configuration that goes into the recording."""
-        from vmeter.io.runs import run_config
+        from vmeter.io.record_run import run_config
 
         return run_config(self.design, meter, self.run_params())
 
@@ -112,14 +113,14 @@ def model_curves(model, psd=None, axis: str = "ay", f_max_hz: float = 1000.0):
         the raw panel's range).
     """
     f = np.geomspace(5.0, f_max_hz, 1500)
-    t_abs = np.abs(analysis.transmissibility(model, f, axis, demod=False))
-    t_dem = np.abs(analysis.transmissibility(model, f, axis, demod=True))
+    t_abs = np.abs(transfer.transmissibility(model, f, axis, demod=False))
+    t_dem = np.abs(transfer.transmissibility(model, f, axis, demod=True))
     out = {"freq_hz": f, "t_abs": t_abs, "t_demod_abs": t_dem, "axis": axis,
            "raw_amplitude_m": float(model.design.actuator.amplitude_m)}
     if psd is not None:
         fp, pp = (np.asarray(a, dtype=float) for a in psd)
         # Eq 16 over the whole PSD; shown up to f_max_hz (beyond it the demodulated T is ~0)
-        cum = analysis.cumulative_sigma_dphi(model, fp, pp, axis, demod=True)
+        cum = transfer.cumulative_sigma_dphi(model, fp, pp, axis, demod=True)
         keep = fp <= f_max_hz
         out.update(psd_freq_hz=fp[keep], psd=pp[keep], cum_rms=cum[keep])
     return out
@@ -194,7 +195,7 @@ def execute_run(req: RunRequest) -> tuple[RunResult, VirtualMeter, dict]:
     if req.psd is not None:
         casing = PsdCasing(req.psd[0], req.psd[1], meter.fs_hz, axis=req.axis, seed=req.seed)
     written: dict[str, Path] = {}
-    from vmeter.io.runs import record_run
+    from vmeter.io.record_run import record_run
 
     def open_sinks(stack):
         if not (req.view and any(req.view.get(k) for k in ("live", "connect", "spawn", "save"))):
@@ -228,8 +229,8 @@ def execute_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0, 
                      axis: str = "ay", first_seed: int = 0, n_seeds: int = 4,
                      workers: int | None = None):
     """``vmeter run --seeds N``: the run over seeds first_seed … first_seed + N − 1 on all
-    cores (:func:`vmeter.instrument.run.simulate_ensemble`); returns its EnsembleSummary."""
-    from vmeter.instrument.run import simulate_ensemble
+    cores (:func:`vmeter.instrument.simulation.simulate_ensemble`); returns its EnsembleSummary."""
+    from vmeter.instrument.simulation import simulate_ensemble
 
     seeds = range(int(first_seed), int(first_seed) + int(n_seeds))
     return simulate_ensemble(design, duration_s, flow_kg_s, psd=psd, axis=axis, seeds=seeds,
@@ -284,8 +285,8 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
 
     design = default_design()
     model = cached_model(design)  # (bit for bit a fresh build; built and stored on a first run)
-    S = analysis.sensitivity(model)
-    f3 = analysis.actuation_frequency_hz(model)
+    S = transfer.sensitivity(model)
+    f3 = transfer.actuation_frequency_hz(model)
     say(f"vmeter {__version__} — virtual Coriolis mass-flow meter: {design.name}, {design.fluid.name}-filled")
     say("\nModes of the tube (FE model reduced to its first modes, Eq 5-6):")
     print_table([(m.index, f"{m.frequency_hz:.2f}", m.plane, m.symmetry, m.role)
@@ -297,7 +298,7 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
     for row in TABLE1:
         rms, meas, mod = row.disturbance_rms_m_s2, row.measured_rad, row.model_rad
         f, p = flat_psd(rms)
-        sig = analysis.sigma_dphi(model, f, p)
+        sig = transfer.sigma_dphi(model, f, p)
         rows.append((f"{rms:.4f}", f"{sig * 1e3:.3f}", f"{mod * 1e3:.3f}", f"{meas * 1e3:.3f}",
                      f"{sig / S * 3.6e6:.3g}"))
     print_table(rows, ["RMS [m/s2]", "ours [mrad]", "paper model", "paper measured",
@@ -305,7 +306,7 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
     say("(experiments 1-2 of the paper were not flat spectra; see `vmeter experiment table1`)")
 
     f, p = flat_psd(rms_m_s2)
-    est = analysis.sigma_dphi(model, f, p)
+    est = transfer.sigma_dphi(model, f, p)
     say(f"\nRunning the virtual meter for {duration_s:g} s, casing shaken along a_y with "
         f"{rms_m_s2:g} m/s2 RMS (10-500 Hz)" + (" — live, at wall-clock pace" if live else "") + " ...")
     view = {"save": rrd}

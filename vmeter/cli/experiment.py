@@ -68,13 +68,13 @@ def _check(args) -> None:
 def _run(args) -> int:
     _check(args)
     from vmeter.cli.run import load_design_from_args
-    from vmeter.experiments.report import (
+    from vmeter.experiments.report_steps import (
         ALL_SWEEP_S,
         Options,
         run_experiment_named,
         table1_json_rows,
     )
-    from vmeter.experiments.sweep import SweepConfig
+    from vmeter.experiments.shaker_sweep import SweepConfig
     from vmeter.experiments.table1 import DEFAULT_PERIODS, FULL_PERIODS
     from vmeter.paper import SWEEP_DURATION_S
 

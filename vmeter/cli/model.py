@@ -86,11 +86,11 @@ def _model(args):
 
 def _sensitivity(model, flow):
     """S at the given flow (or 1 % of full scale); None when the tube holds no fluid."""
-    from vmeter import analysis
+    from vmeter.frequency import transfer
     if model.fe.fluid_mass_per_m <= 0:
         return None
     try:
-        return analysis.sensitivity(model, flow if flow else None)
+        return transfer.sensitivity(model, flow if flow else None)
     except ValueError as exc:
         raise VmeterError(f"sensitivity: {exc}") from None
 
@@ -135,12 +135,12 @@ def _check_output(path: str | None, flag: str, inputs) -> Path | None:
 
 def cmd_modes(args) -> int:
     """``vmeter modes``: natural frequencies, mode roles and S (Eq 12)."""
-    from vmeter import analysis
+    from vmeter.frequency import transfer
     model, flow = _model(args)
-    at = analysis.modes_at_flow(model, flow)  # eigenvalues of Eq 10 at Φ, followed from Φ = 0
+    at = transfer.modes_at_flow(model, flow)  # eigenvalues of Eq 10 at Φ, followed from Φ = 0
     onset = at.onset
     s = None if onset is not None else _sensitivity(model, flow)
-    f_act = None if onset is not None else analysis.actuation_frequency_hz(model, flow)
+    f_act = None if onset is not None else transfer.actuation_frequency_hz(model, flow)
     modes = []
     for m, f, f0, z in zip(model.modes, at.frequency_hz, at.frequency_zero_flow_hz, at.damping_ratio):
         modes.append(m.as_dict() | {"frequency_hz": float(f), "frequency_zero_flow_hz": float(f0),
@@ -190,15 +190,15 @@ def _frequencies(args) -> np.ndarray:
 
 def cmd_response(args) -> int:
     """``vmeter response``: T_Δφ,a0 with and without demodulation (Eq 14)."""
-    from vmeter import analysis
+    from vmeter.frequency import transfer
     from vmeter.psdfile import write_text_atomic
     csv_path = _check_output(args.csv, "--csv", [args.design])
     png_path = _check_output(args.png, "--png", [args.design, args.csv])
     f = _frequencies(args)
     model, flow = _model(args)
-    f3 = analysis.actuation_frequency_hz(model, flow)
-    t = np.abs(analysis.transmissibility(model, f, args.axis, demod=False, mass_flow_kg_s=flow)) * 1e3
-    td = np.abs(analysis.transmissibility(model, f, args.axis, demod=True, mass_flow_kg_s=flow,
+    f3 = transfer.actuation_frequency_hz(model, flow)
+    t = np.abs(transfer.transmissibility(model, f, args.axis, demod=False, mass_flow_kg_s=flow)) * 1e3
+    td = np.abs(transfer.transmissibility(model, f, args.axis, demod=True, mass_flow_kg_s=flow,
                                           f_drive_hz=f3)) * 1e3
     unit = _unit(args.axis)
     col = f"mrad_per_{unit.replace('/', '_')}"
@@ -266,7 +266,7 @@ def _plot(path: Path, model, f, t, td, axis, unit, f3) -> None:
 
 def cmd_estimate(args) -> int:
     """``vmeter estimate``: σ_Δφ of a PSD (Eq 16) and the flow error σ_Δφ / S."""
-    from vmeter import analysis
+    from vmeter.frequency import transfer
     from vmeter.psdfile import read_psd_csv
     if args.rms is not None:
         check_accel_m_s2(args.rms, "--rms", zero_ok=True)
@@ -280,9 +280,9 @@ def cmd_estimate(args) -> int:
 
     def one(f_hz, psd):
         try:
-            sig = analysis.sigma_dphi(model, f_hz, psd, args.axis, True, flow)
+            sig = transfer.sigma_dphi(model, f_hz, psd, args.axis, True, flow)
             if comp is not None:
-                from vmeter.comp_analysis import compensated_sigma_dphi
+                from vmeter.frequency.compensated import compensated_sigma_dphi
 
                 c = compensated_sigma_dphi(model, comp[0], comp[1], f_hz, psd, args.axis, flow)
                 comp_rows.append(c)
@@ -306,7 +306,7 @@ def cmd_estimate(args) -> int:
                 psd = psd * (args.rms / rms_in) ** 2
             source = args.psd
         else:
-            f_hz, psd = analysis.flat_psd(args.rms, *FLAT_BAND_HZ)
+            f_hz, psd = transfer.flat_psd(args.rms, *FLAT_BAND_HZ)
             source = f"flat {FLAT_BAND_HZ[0]:g}-{FLAT_BAND_HZ[1]:g} Hz"
         rms = float(np.sqrt(np.trapezoid(psd, f_hz)))
         sig, sflow = one(f_hz, psd)
@@ -330,7 +330,7 @@ def cmd_estimate(args) -> int:
     cases = []
     for row in TABLE1:
         rms = row.disturbance_rms_m_s2
-        sig, sflow = one(*analysis.flat_psd(rms, *FLAT_BAND_HZ))
+        sig, sflow = one(*transfer.flat_psd(rms, *FLAT_BAND_HZ))
         cases.append({"experiment": row.experiment, "rms_m_s2": rms, "sigma_dphi_rad": sig,
                       "sigma_flow_kg_s": sflow, "paper_measured_mrad": row.measured_rad * 1e3,
                       "paper_model_mrad": row.model_rad * 1e3}

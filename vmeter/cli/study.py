@@ -119,8 +119,8 @@ def _study(args) -> int:
 def _site(args) -> int:
     from vmeter.model.design import load_design
     from vmeter.model.modal import AXES
+    from vmeter.studies.floor_spectra import load_spectrum
     from vmeter.studies.site import assess_site
-    from vmeter.studies.spectra import load_spectrum
 
     if args.axis not in AXES:
         raise VmeterError(f"--axis: unknown casing axis {args.axis!r} (use one of {', '.join(AXES)})")
@@ -147,12 +147,12 @@ def _site(args) -> int:
 
 
 def _optimize(args) -> int:
-    from vmeter.analysis import sensitivity
+    from vmeter.frequency.transfer import sensitivity
     from vmeter.model import build_model
     from vmeter.model.design import load_design
+    from vmeter.studies.floor_spectra import load_spectrum
     from vmeter.studies.optimize import DEFAULT_BOUNDS, Problem, optimize_design, time_domain_check
     from vmeter.studies.runner import dask_client
-    from vmeter.studies.spectra import load_spectrum
 
     _check_workers(args, "optimize")
     out = Path(args.out)

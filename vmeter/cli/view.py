@@ -39,7 +39,7 @@ def register(subparsers) -> None:
 def _run(args) -> int:
     from vmeter.app import recording_model_view
     from vmeter.view import open_view
-    from vmeter.view.replay import open_for_view, show_recording
+    from vmeter.view.show_recording import open_for_view, show_recording
 
     src = Path(args.recording)
     if args.save is not None and src.exists() and args.save.exists() \

@@ -21,15 +21,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsp.spectra import band_integral, welch_psd
-from vmeter import analysis
 from vmeter.experiments.disturbances import (
     Disturbance,
     measurement_period_s,
     prepare_multisines,
     table1_disturbances,
 )
-from vmeter.experiments.runs import DelayedSource, run_experiment
+from vmeter.experiments.experiment_run import DelayedSource, run_experiment
 from vmeter.experiments.table1 import Table1Result, run_one
+from vmeter.frequency import transfer
 from vmeter.instrument.meter import settle_time_s
 from vmeter.model.design import Design, validate
 
@@ -75,7 +75,7 @@ def table1_with_characteristic(design: Design, ch: Characteristic, experiments=(
 
         model = cached_model(d)
     chosen = [dist for dist in table1_disturbances() if dist.experiment in experiments]
-    prepare_multisines(chosen, float(d.electronics.fs_hz), analysis.actuation_frequency_hz(model))
+    prepare_multisines(chosen, float(d.electronics.fs_hz), transfer.actuation_frequency_hz(model))
     return [run_one(d, dist, model=model, periods=periods, no_range=False, progress=False)
             for dist in chosen]
 
@@ -110,7 +110,7 @@ class YcorSpectra:
 
 def _signals(design: Design, dist: Disturbance, model, seconds: float):
     """Measured s1, s2 over ``seconds`` after settling (the same multisine as Table 1)."""
-    f_drive = analysis.actuation_frequency_hz(model)
+    f_drive = transfer.actuation_frequency_hz(model)
     fs = float(design.electronics.fs_hz)
     settle = settle_time_s(design)
     seed = dist.experiment
@@ -139,7 +139,7 @@ def ycor_spectra(design: Design, ch: Characteristic, experiment: int = 5,
 
     model = cached_model(design) if model is None else model
     dist = next(d for d in table1_disturbances() if d.experiment == experiment)
-    f_drive = analysis.actuation_frequency_hz(model)
+    f_drive = transfer.actuation_frequency_hz(model)
     if seconds is None:
         seconds = measurement_period_s(float(design.electronics.fs_hz), f_drive)
     linear = dataclasses.replace(ch, quadratic_per_m=0.0, cubic_per_m2=0.0)

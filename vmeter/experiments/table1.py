@@ -16,7 +16,6 @@ from typing import Callable
 
 import numpy as np
 
-from vmeter import analysis
 from vmeter.errors import VmeterError
 from vmeter.experiments.disturbances import (
     Disturbance,
@@ -24,7 +23,8 @@ from vmeter.experiments.disturbances import (
     prepare_multisines,
     table1_disturbances,
 )
-from vmeter.experiments.runs import DelayedSource, run_experiment
+from vmeter.experiments.experiment_run import DelayedSource, run_experiment
+from vmeter.frequency import transfer
 from vmeter.instrument.meter import settle_time_s
 from vmeter.model.design import Design
 from vmeter.paper import TABLE1
@@ -90,7 +90,7 @@ def run_one(design: Design, dist: Disturbance, *, model=None, periods: int = DEF
     seed = dist.experiment if seed is None else int(seed)
     settle = settle_time_s(design)
     model = model if model is not None else _model(design)
-    f_drive = analysis.actuation_frequency_hz(model)
+    f_drive = transfer.actuation_frequency_hz(model)
     fs = float(design.electronics.fs_hz)
     period = measurement_period_s(fs, f_drive)
     measure = periods * period
@@ -133,7 +133,7 @@ def run_one(design: Design, dist: Disturbance, *, model=None, periods: int = DEF
     paper = next(r for r in TABLE1 if r.experiment == dist.experiment)
     return Table1Result(
         experiment=dist.experiment, disturbance_rms_m_s2=float(np.sqrt(np.trapezoid(p, f))),
-        measured_rms_rad=measured, model_rad=analysis.sigma_dphi(model, f, p),
+        measured_rms_rad=measured, model_rad=transfer.sigma_dphi(model, f, p),
         paper_measured_rad=paper.measured_rad, paper_model_rad=paper.model_rad,
         measured_no_range_rad=free, saturated_fraction=acc[0] / max(acc[1], 1),
         band_fraction=dist.band_fraction, shape=dist.shape, measure_s=measure,
@@ -149,7 +149,7 @@ def run_table1(design: Design, *, model=None, periods: int = DEFAULT_PERIODS,
     chosen = [d for d in table1_disturbances() if d.experiment in experiments]
     # the multisines' phases, made on all cores before the runs (run_one finds them made)
     prepare_multisines(chosen, float(design.electronics.fs_hz),
-                       analysis.actuation_frequency_hz(model))
+                       transfer.actuation_frequency_hz(model))
     rows = []
     for dist in chosen:
         rec = None if record_dir is None else Path(record_dir) / table1_recording_name(dist.experiment)

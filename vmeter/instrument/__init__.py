@@ -11,10 +11,10 @@ _WHERE = {
     "MeterConfig": "vmeter.instrument.meter",
     "RunSummary": "vmeter.instrument.meter",
     "VirtualMeter": "vmeter.instrument.meter",
-    "run_meter": "vmeter.instrument.run",
-    "simulate": "vmeter.instrument.run",
-    "simulate_ensemble": "vmeter.instrument.run",
-    "EnsembleSummary": "vmeter.instrument.run",
+    "run_meter": "vmeter.instrument.simulation",
+    "simulate": "vmeter.instrument.simulation",
+    "simulate_ensemble": "vmeter.instrument.simulation",
+    "EnsembleSummary": "vmeter.instrument.simulation",
     "kernel_target": "vmeter.instrument.meter",
 }
 

@@ -2,7 +2,7 @@
 
 State lives in arrays owned by :mod:`vmeter.instrument.compensation`; these functions update
 them in place.  The compensation filter is the modal (complex-diagonal) ZOH form of the plant
-restricted to the casing inputs (see :mod:`vmeter.instrument._kernels`): per mode a complex
+restricted to the casing inputs (see :mod:`vmeter.instrument._meter_kernels`): per mode a complex
 state ``ξ_i`` driven by the measured casing acceleration, and per output channel (y_act, y_cor)
 a real weight on ``Re ξ_i`` and one on ``Im ξ_i`` (both quadrature components).  With the
 weights ``2·Re c``, ``−2·Im c`` of the model's output matrix this *is* the model's prediction

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vmeter import analysis
 from vmeter.errors import InputDataError
+from vmeter.frequency import transfer
 from vmeter.model import cache
 from vmeter.model.design import FLUIDS, Design, parse_fluid
 from vmeter.model.modal import build_model
@@ -87,8 +87,8 @@ class DensityCalibration:
 def _point_model(design: Design) -> tuple[float, float]:
     """(drive frequency, drive gain) of the model: the −90° point and the moment it needs there."""
     model = build_model(design)
-    f = analysis.actuation_frequency_hz(model)
-    h = analysis.frequency_response(model, f, 0.0, "y_act", "M_act")[0]
+    f = transfer.actuation_frequency_hz(model)
+    h = transfer.frequency_response(model, f, 0.0, "y_act", "M_act")[0]
     return float(f), float(design.actuator.amplitude_m / abs(h))
 
 

@@ -20,42 +20,21 @@ import numpy as np
 
 from dsp.demod import PhaseDemodulator
 from dsp.generators import NormalStream
-from vmeter import analysis
 from vmeter.errors import InputDataError
-from vmeter.instrument import _kernels as K
-from vmeter.instrument._kernels import kernel_target
+from vmeter.frequency import transfer
+from vmeter.instrument import _meter_kernels as K
+from vmeter.instrument._meter_kernels import kernel_target
 from vmeter.instrument.block import AxisChunk, MeterBlock, MeterEvent
 from vmeter.instrument.compensation import CompensationConfig, build_compensator
+from vmeter.instrument.drive_loop import DriveConfig, drive_params, init_drive_state
 from vmeter.instrument.plant import DiscretePlant
+from vmeter.instrument.sensors import sensor_params
 from vmeter.model.cache import cached_model
 from vmeter.model.design import Design
 from vmeter.model.modal import ReducedModel
 
 __all__ = ["DriveConfig", "MeterConfig", "VirtualMeter", "RunSummary", "settle_time_s",
            "kernel_target"]
-
-
-@dataclass(frozen=True)
-class DriveConfig:
-    """Tuning of the gain-controlled drive loop (PLL-style NCO + PI amplitude loop).
-
-    Both loops (phase → frequency, amplitude → gain) act on the actuation mode's envelope, a
-    first-order lag of time constant τ = 1/(ζ₃ω₃); the PI gains place each closed loop at
-    natural frequency ``loop_bandwidth_rad_s`` with damping ``loop_damping``.
-    """
-
-    control_rate_hz: float = 1000.0
-    detector_cutoff_hz: float = 6.0
-    loop_bandwidth_rad_s: float = 8.0
-    loop_damping: float = 1.0
-    freq_span_rel: float = 0.15
-    gain_max_rel: float = 200.0
-    lock_phase_rad: float = 0.02
-    lock_amplitude_rel: float = 0.005
-    lock_hold_s: float = 0.05
-    #: Lock is lost only when an error exceeds this multiple of its lock tolerance for
-    #: ``lock_hold_s`` (hysteresis).
-    lock_loss_factor: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -75,58 +54,6 @@ class MeterConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
                 or self.seed < 0:
             raise InputDataError(f"seed {self.seed!r}: must be an integer >= 0")
-
-
-def _drive_params(model: ReducedModel, design: Design, fs_hz: float, cfg: DriveConfig,
-                  f0_hz: float, g_ref: float, decimation: int) -> np.ndarray:
-    """The drive loop's tuning as a :data:`~vmeter.instrument._kernels.DRIVE_PARAMS` record."""
-    p = np.zeros(1, dtype=K.DRIVE_PARAMS)
-    zeta = float(model.zeta[model.act_mode])
-    tau = 1.0 / (zeta * 2 * math.pi * f0_hz)
-    p["f0_hz"] = f0_hz
-    p["fspan_hz"] = cfg.freq_span_rel * f0_hz
-    p["amp_set_m"] = design.actuator.amplitude_m
-    p["gain_ref_nm"] = g_ref
-    p["gain_max"] = cfg.gain_max_rel
-    # Both loops see a first-order envelope of time constant τ; a PI closes each into a
-    # second-order loop τs² + (1 + k·kp)s + k·ki with natural frequency ω_n and damping ζ_c
-    # (no pole-zero cancellation: a wound-up integrator then decays at ω_n, not at 1/τ).
-    wn, zc = cfg.loop_bandwidth_rad_s, cfg.loop_damping
-    # phase loop: e ≈ −τ·Δω/(τs+1), Δω = 2π(kp·e + ki∫e)  (k = 2πτ)
-    p["kp_phase"] = max(0.0, 2 * zc * wn * tau - 1) / (2 * math.pi * tau)
-    p["ki_phase"] = wn**2 / (2 * math.pi)
-    # amplitude loop: A/g = A_set/(τs+1) in normalised units (k = 1)
-    kp_amp = max(0.0, 2 * zc * wn * tau - 1)
-    ki_amp = tau * wn**2
-    p["kp_amp"] = kp_amp
-    p["ki_amp"] = ki_amp
-    t_zero = kp_amp / ki_amp
-    p["amp_ref_coef"] = (1.0 - math.exp(-1.0 / (cfg.control_rate_hz * t_zero))
-                         if t_zero > 0 else 1.0)
-    p["alpha"] = 1.0 - math.exp(-2 * math.pi * cfg.detector_cutoff_hz / fs_hz)
-    p["ctrl_samples"] = max(1, int(round(fs_hz / cfg.control_rate_hz)))
-    p["lock_phase_rad"] = cfg.lock_phase_rad
-    p["lock_amp_rel"] = cfg.lock_amplitude_rel
-    p["lock_ticks"] = max(1, int(round(cfg.lock_hold_s * cfg.control_rate_hz)))
-    p["lock_loose"] = cfg.lock_loss_factor
-    # The ZOH holds M_act for one sample: it acts half a sample late, so y_act seen against the
-    # sampled drive phase lags by an extra ω·T/2; the lock point is the continuous plant's −90°.
-    p["phase_comp_rad_per_hz"] = math.pi / fs_hz
-    p["dt_s"] = 1.0 / fs_hz
-    p["decimation"] = decimation
-    return p
-
-
-def _sensor_params(design: Design, fs_hz: float, noise: bool) -> np.ndarray:
-    """The sensor model as a :data:`~vmeter.instrument._kernels.SENSOR_PARAMS` record."""
-    s = design.sensors
-    p = np.zeros(1, dtype=K.SENSOR_PARAMS)
-    p["noise_sigma_m"] = s.noise_density_m_rthz * math.sqrt(fs_hz / 2) if noise else 0.0
-    p["range_m"] = s.range_m
-    # the characteristic s = x + k2·x² + k3·x³ (design fields of the physics stream; 0 = linear)
-    p["quadratic_per_m"] = float(s.quadratic_per_m)
-    p["cubic_per_m2"] = float(s.cubic_per_m2)
-    return p
 
 
 class VirtualMeter:
@@ -173,7 +100,7 @@ class VirtualMeter:
 
     def background(self, executor) -> None:
         """Draw the next chunk's sensor noise on ``executor`` (one thread, e.g. from
-        :func:`vmeter.instrument.run.run_meter`) while a chunk runs; None stops it.  The
+        :func:`vmeter.instrument.simulation.run_meter`) while a chunk runs; None stops it.  The
         numbers are the same either way."""
         self._noise.executor = executor
 
@@ -204,7 +131,7 @@ class VirtualMeter:
         self._pending_events = []
         self._noise.reset()
         self.plant.state[...] = 0.0
-        self.drive_state = K.init_drive_state(self.f_drive0_hz, 1.0 / self.fs_hz)
+        self.drive_state = init_drive_state(self.f_drive0_hz, self.fs_hz)
         self._demod.reset()
         self._gain_alarm.reset()
         if self._comp is not None:
@@ -225,13 +152,13 @@ class VirtualMeter:
         self.model = cached_model(design) if model is None else model
         self.plant = DiscretePlant(self.model, self.fs_hz)
         self.model = self.plant.model  # modes above Nyquist dropped
-        self.sensitivity_rad_s_kg = analysis.sensitivity(self.model)
-        self.f_drive0_hz = analysis.actuation_frequency_hz(self.model)
-        h = analysis.frequency_response(self.model, self.f_drive0_hz, 0.0, "y_act", "M_act")[0]
+        self.sensitivity_rad_s_kg = transfer.sensitivity(self.model)
+        self.f_drive0_hz = transfer.actuation_frequency_hz(self.model)
+        h = transfer.frequency_response(self.model, self.f_drive0_hz, 0.0, "y_act", "M_act")[0]
         self.g_ref_nm = design.actuator.amplitude_m / abs(h)
-        self._params = _drive_params(self.model, design, self.fs_hz, self.config.drive,
+        self._params = drive_params(self.model, design, self.fs_hz, self.config.drive,
                                      self.f_drive0_hz, self.g_ref_nm, self.decimation)
-        self._sensor = _sensor_params(design, self.fs_hz, self.config.sensor_noise)
+        self._sensor = sensor_params(design, self.fs_hz, self.config.sensor_noise)
 
     def _init_density(self, calibration) -> None:
         """Density from the drive frequency (two-point calibration) and the drive-gain alarm;
@@ -371,7 +298,7 @@ class VirtualMeter:
     def _run_plant(self, a0, flow, n, flow_const):
         """Plant + sensors + drive loop over one chunk (the meter kernel, per flow segment).
 
-        Returns the kernel's outputs (:class:`~vmeter.instrument._kernels.MeterOutputs`), the
+        Returns the kernel's outputs (:class:`~vmeter.instrument._meter_kernels.MeterOutputs`), the
         number of output-rate samples, of saturated samples, and the events as
         ``(sample index in the chunk, kind, detail)``.
         """

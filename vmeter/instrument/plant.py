@@ -14,7 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
-from vmeter.instrument import _kernels
+from vmeter.instrument import _meter_kernels
 from vmeter.model.modal import ReducedModel
 
 
@@ -34,8 +34,8 @@ class DiscreteModal:
     @cached_property
     def _parts(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Real and imaginary parts for the kernels, modes padded with zeros to a multiple of
-        :data:`~vmeter.instrument._kernels.LANES` (made once per discretisation)."""
-        n_pad = _kernels.padded(self.lam_d.shape[0])
+        :data:`~vmeter.instrument._meter_kernels.LANES` (made once per discretisation)."""
+        n_pad = _meter_kernels.padded(self.lam_d.shape[0])
 
         def ri(x):  # x (..., n) → padded (Re, Im), contiguous
             x = np.atleast_1d(x)
@@ -48,7 +48,7 @@ class DiscreteModal:
         return {"lam": ri(self.lam_d), "gam": ri(self.gam.T), "c": ri(self.c),
                 "c_z": ri(self.c_z)}
 
-    def meter_plant(self, axes=()) -> _kernels.MeterPlant:
+    def meter_plant(self, axes=()) -> _meter_kernels.MeterPlant:
         """The coefficients the meter kernel needs, with the casing rows of ``axes`` only
         (indices into [ax, ay, az, rx, ry, rz]; default none)."""
         key = tuple(int(a) for a in axes)
@@ -58,7 +58,7 @@ class DiscreteModal:
             mp = cache[key] = self._meter_plant(key)
         return mp
 
-    def _meter_plant(self, axes) -> _kernels.MeterPlant:
+    def _meter_plant(self, axes) -> _meter_kernels.MeterPlant:
         p = self._parts
         g_re, g_im = p["gam"]  # rows: inputs [M_act, a0(6)]
         c_re, c_im = p["c"]  # rows: outputs [y_act, y_cor, s1, s2]
@@ -66,7 +66,7 @@ class DiscreteModal:
         cas_re, cas_im = np.ascontiguousarray(g_re[rows]), np.ascontiguousarray(g_im[rows])
         if not len(axes):  # no moving axis: one zero row (see MeterPlant)
             cas_re, cas_im = np.zeros((1, g_re.shape[1])), np.zeros((1, g_im.shape[1]))
-        return _kernels.MeterPlant(
+        return _meter_kernels.MeterPlant(
             *p["lam"], g_re[0], g_im[0], c_re[0], c_im[0], c_re[1], c_im[1],
             cas_re, cas_im, *p["c_z"])
 
@@ -133,7 +133,7 @@ class DiscretePlant:
         self.d = self._get(0.0)
         #: complex modal state ξ as rows [Re ξ, Im ξ] (contiguous rows for the kernels), padded
         #: with zeros (modes that never move) to a multiple of the kernels' vector width
-        self.state = np.zeros((2, _kernels.padded(self.model.n_modes)))
+        self.state = np.zeros((2, _meter_kernels.padded(self.model.n_modes)))
 
     def _get(self, flow: float) -> DiscreteModal:
         d = self._cache.get(flow)
@@ -178,10 +178,10 @@ class DiscretePlant:
     def run_open_loop(self, u: np.ndarray) -> np.ndarray:
         """Outputs [y_act, y_cor, s1, s2] for inputs u (N, 7) at the current flow."""
         u = np.ascontiguousarray(u, dtype=float)
-        if u.ndim != 2 or u.shape[1] != _kernels.PLANT_INPUTS:
-            raise ValueError(f"u must have shape (N, {_kernels.PLANT_INPUTS}), got {u.shape}")
-        y = np.empty((u.shape[0], _kernels.PLANT_OUTPUTS))
+        if u.ndim != 2 or u.shape[1] != _meter_kernels.PLANT_INPUTS:
+            raise ValueError(f"u must have shape (N, {_meter_kernels.PLANT_INPUTS}), got {u.shape}")
+        y = np.empty((u.shape[0], _meter_kernels.PLANT_OUTPUTS))
         p = self.d._parts
-        _kernels.plant_open_loop(*p["lam"], *p["gam"], *p["c"], self.state[0], self.state[1],
-                                 u, y, _kernels.mode_width(self.state.shape[1]))
+        _meter_kernels.plant_open_loop(*p["lam"], *p["gam"], *p["c"], self.state[0], self.state[1],
+                                 u, y, _meter_kernels.mode_width(self.state.shape[1]))
         return y

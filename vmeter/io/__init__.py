@@ -15,7 +15,7 @@ from vmeter.errors import RecordingError
 __all__ = ["Recorder", "Recording", "RecordingError", "RecoveredRecordingWarning",
            "default_recording_path", "info", "open_recording"]
 
-# loaded on first use: ``vmeter.io.runs`` (the run path, also for ``run --no-record``) need not
+# loaded on first use: ``vmeter.io.record_run`` (the run path, also for ``run --no-record``) need not
 # import the reader, the writer and the MCAP/protobuf parts
 _WHERE = {
     "Recording": "vmeter.io.reader",

@@ -468,7 +468,7 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
         digest = sha256_file(src)
         S = None
         if "reading" in mapping:
-            from vmeter.analysis import sensitivity
+            from vmeter.frequency.transfer import sensitivity
             from vmeter.model.cache import cached_model
 
             S = float(sensitivity(cached_model(design)))  # (bit for bit a fresh build)

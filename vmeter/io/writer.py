@@ -143,7 +143,7 @@ class Recorder:
     """Record meter blocks to an MCAP file; a context manager.
 
     It encodes, compresses and writes on a thread of its own (``runs_a_thread``: a run
-    leaves it the second core, see :func:`vmeter.instrument.run.run_meter`).
+    leaves it the second core, see :func:`vmeter.instrument.simulation.run_meter`).
 
     Parameters
     ----------

@@ -54,7 +54,7 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
         Acceleration PSDs along ``axis``.
     compensate : str
         ``"model"``: σ_Δφ is what the model compensation filter leaves with the design's casing
-        accelerometer (:func:`vmeter.comp_analysis.sigma_dphi_with`), its model off by
+        accelerometer (:func:`vmeter.frequency.compensated.sigma_dphi_with`), its model off by
         ``youngs_error_rel`` in Young's modulus.
 
     Returns
@@ -64,8 +64,8 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
         ``sensitivity_rad_s_kg``, ``f1_hz``…, ``sigma_dphi_rad:<name>``,
         ``flow_error_kg_s:<name>``.
     """
-    from vmeter.analysis import sensitivity
-    from vmeter.comp_analysis import sigma_dphi_with
+    from vmeter.frequency.compensated import sigma_dphi_with
+    from vmeter.frequency.transfer import sensitivity
     from vmeter.model import build_model
 
     row: dict = {}

@@ -25,8 +25,8 @@ from pathlib import Path
 from vmeter.errors import VmeterError, require
 from vmeter.files import make_dirs
 from vmeter.studies.evaluate import evaluate_point, result_columns
+from vmeter.studies.floor_spectra import Spectrum, load_spectra
 from vmeter.studies.spec import StudySpec, point_key
-from vmeter.studies.spectra import Spectrum, load_spectra
 
 #: How often one point may fail (worker lost, …) before the study gives up.
 MAX_ATTEMPTS = 5
@@ -196,7 +196,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
     client : distributed.Client, optional
         Use this client; otherwise :func:`dask_client` (``scheduler`` / ``workers``).
     """
-    from vmeter.studies.report import pareto_front, write_outputs
+    from vmeter.studies.pareto import pareto_front, write_outputs
 
     spectra = load_spectra(spec.spectra, spec.axis)
     names = [s.name for s in spectra]

@@ -15,7 +15,7 @@ import numpy as np
 from dsp.octave import third_octave_bands
 from vmeter.errors import InputDataError
 from vmeter.floor import classify_psd
-from vmeter.studies.spectra import Spectrum
+from vmeter.studies.floor_spectra import Spectrum
 
 
 def dominant_frequencies(f_hz, cumulative_rms, n_bands: int = 3) -> dict:
@@ -67,7 +67,7 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
         accelerometer, its model off by ``youngs_error_rel`` in Young's modulus); the dominant
         frequencies are then those of the disturbance's part (the accelerometer noise is white).
     """
-    from vmeter.analysis import cumulative_sigma_dphi, sensitivity
+    from vmeter.frequency.transfer import cumulative_sigma_dphi, sensitivity
     from vmeter.model import build_model
 
     try:
@@ -84,7 +84,7 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
             cum = cumulative_sigma_dphi(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
             sig = float(cum[-1])
         else:
-            from vmeter.comp_analysis import compensated_cumulative_rms
+            from vmeter.frequency.compensated import compensated_cumulative_rms
 
             cum, noise = compensated_cumulative_rms(model, spectrum.f_hz, spectrum.psd, axis,
                                                     youngs_error_rel)

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vmeter import analysis
 from vmeter.errors import VmeterError
 from vmeter.files import make_dirs
+from vmeter.frequency import transfer
 from vmeter.instrument.block import AXES
 from vmeter.offline.loading import meter_model
 
@@ -104,10 +104,10 @@ def sweep_figure(sw, design, path, title: str = "") -> Path:
     fig, ax = plt.subplots(figsize=(7, 4.5))
     fm = np.geomspace(max(1.0, sw.freq_hz.min() * 0.8), sw.freq_hz.max() * 1.25, 800)
     model = meter_model(design)
-    ax.semilogy(fm, np.abs(analysis.transmissibility(model, fm, axis, True,
+    ax.semilogy(fm, np.abs(transfer.transmissibility(model, fm, axis, True,
                                                      f_drive_hz=sw.f_centre_hz)),
                 color="k", lw=1.5, label="model, with demodulation (Eq 14)")
-    ax.semilogy(fm, np.abs(analysis.transmissibility(model, fm, axis, False)),
+    ax.semilogy(fm, np.abs(transfer.transmissibility(model, fm, axis, False)),
                 color="0.6", lw=0.8, ls="--", label="model, without demodulation")
     if sw.rms is not None and sw.rms.freq_hz.size:
         ax.semilogy(sw.rms.freq_hz, sw.rms.magnitude, ".", ms=3, alpha=0.6,

@@ -42,10 +42,10 @@ from dsp.transmissibility import (
     WindowMoments,
     sweep_estimate,
 )
-from vmeter import analysis
-from vmeter.analysis import lowpass_delay_s
 from vmeter.errors import VmeterError, check_accel_m_s2, check_duration_s
-from vmeter.experiments.runs import DelayedSource, run_experiment
+from vmeter.experiments.experiment_run import DelayedSource, run_experiment
+from vmeter.frequency import transfer
+from vmeter.frequency.transfer import lowpass_delay_s
 from vmeter.instrument.block import AXES
 from vmeter.instrument.meter import settle_time_s
 from vmeter.model.design import Design
@@ -101,7 +101,7 @@ def default_amplitude_m_s2(model, f1_hz: float, f2_hz: float, axis: str = "ay",
     d = model.design
     f = np.unique(np.concatenate([np.geomspace(f1_hz, f2_hz, 4000), model.frequencies_hz]))
     f = f[(f >= f1_hz) & (f <= f2_hz)]
-    ycor = np.abs(analysis.transmissibility(model, f, axis, demod=False)) * d.actuator.amplitude_m / 2
+    ycor = np.abs(transfer.transmissibility(model, f, axis, demod=False)) * d.actuator.amplitude_m / 2
     head = margin * (d.sensors.range_m - d.actuator.amplitude_m)
     if head <= 0:
         raise VmeterError("sweep: the actuation amplitude leaves no sensor range for a sweep; "
@@ -228,7 +228,7 @@ def analyse_sweep(run: SweepRun, model) -> SweepEstimate:
         return run.start_s + sw.time_of_frequency(np.asarray(f, dtype=float))
 
     def model_of_f(f):
-        return np.abs(analysis.transmissibility(model, np.asarray(f, float), c.axis, demod=True,
+        return np.abs(transfer.transmissibility(model, np.asarray(f, float), c.axis, demod=True,
                                                 f_drive_hz=f_drive))
 
     rms = run.rms_moments.ratio(run.dphi_rad, fs_out, float(run.t_out_s[0]) - run.delay_s,

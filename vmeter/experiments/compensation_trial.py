@@ -1,5 +1,5 @@
 """Vibration compensation under Table 1 experiment 4's disturbance: the time-domain reduction of
-the RMS Δφ beside the frequency-domain estimate (:mod:`vmeter.comp_analysis`).
+the RMS Δφ beside the frequency-domain estimate (:mod:`vmeter.frequency.compensated`).
 
 Four cases (issue 13): an ideal accelerometer with the exact model; accelerometer noise of
 1e-4 m/s²/√Hz; a compensation model with 1 % error in the tube's Young's modulus; both.  Each is
@@ -15,13 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vmeter import analysis
-from vmeter.comp_analysis import compensated_sigma_dphi
 from vmeter.experiments.disturbances import measurement_period_s, table1_disturbances
-from vmeter.experiments.runs import DelayedSource
+from vmeter.experiments.experiment_run import DelayedSource
+from vmeter.frequency import transfer
+from vmeter.frequency.compensated import compensated_sigma_dphi
 from vmeter.instrument.compensation import CompensationConfig, accelerometer_of, mismatched_design
 from vmeter.instrument.meter import MeterConfig, VirtualMeter, settle_time_s
-from vmeter.instrument.run import run_meter
+from vmeter.instrument.simulation import run_meter
 from vmeter.model.design import Design
 
 #: The four cases: (name, accelerometer noise m/s²/√Hz, relative Young's modulus error).
@@ -120,7 +120,7 @@ def run_exp4(design: Design, compensation: CompensationConfig | None = None, *, 
     cfg = MeterConfig(seed=seed, sensor_noise=sensor_noise,
                       compensation=compensation or CompensationConfig())
     meter = VirtualMeter(design, cfg, model=model)
-    f_drive = analysis.actuation_frequency_hz(meter.model)
+    f_drive = transfer.actuation_frequency_hz(meter.model)
     fs = meter.fs_hz
     settle = settle_time_s(design)
     measure = periods * measurement_period_s(fs, f_drive)

@@ -2,7 +2,7 @@
 configuration built in one place.
 
 ``vmeter run`` / ``demo`` (:mod:`vmeter.app`), the paper's experiments
-(:mod:`vmeter.experiments.runs`) and ``vmeter replay`` (:mod:`vmeter.offline.replay`) all run
+(:mod:`vmeter.experiments.experiment_run`) and ``vmeter replay`` (:mod:`vmeter.offline.replay_meter`) all run
 through :func:`record_run`; each gives only its ``run`` parameters (and, for a replay, what it
 replays).  The configuration a recording holds is :func:`run_config`: ``design`` (the resolved
 design), ``run`` (duration, flow, axis, seed, …), ``meter`` (S, the drive's start frequency and
@@ -61,7 +61,7 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
                command: str = "", force: bool = False, base: dict | None = None,
                extra: dict | None = None, sinks: tuple = (), refuse: Path | None = None,
                open_sinks=None, **run_meter_kw):
-    """Run ``meter`` for ``duration_s`` (:func:`vmeter.instrument.run.run_meter`) and record it.
+    """Run ``meter`` for ``duration_s`` (:func:`vmeter.instrument.simulation.run_meter`) and record it.
 
     Parameters
     ----------
@@ -88,7 +88,7 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
     """
     from vmeter.errors import RecordingError
     from vmeter.instrument.meter import kernel_target
-    from vmeter.instrument.run import run_meter
+    from vmeter.instrument.simulation import run_meter
 
     seed = int(run.get("seed", 0) or 0)
     cfg = run_config(meter.design, meter, run, base=base, extra=extra)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsp.transmissibility import AnalyticSampler, WindowMoments, sweep_estimate
-from vmeter.analysis import lowpass_delay_s  # noqa: F401  (re-exported)
+from vmeter.frequency.transfer import lowpass_delay_s  # noqa: F401  (re-exported)
 from vmeter.instrument.block import AXES
 
 __all__ = ["SweepLaw", "MeasuredSweep", "sweep_from_config", "WindowPeaks", "detect_sweep",

@@ -5,7 +5,7 @@ The acceleration streams from the recording into the meter block by block, resam
 way by a rational factor when the rates differ (:class:`dsp.resample.StreamingResampler`, the
 same filter and alignment as ``scipy.signal.resample_poly`` on the whole record).  The true flow comes from the recording
 (``/flow/true``, the configuration, else zero), the run goes through the one run-and-record
-path (:func:`vmeter.io.runs.record_run`), and only output-rate series are kept.  A recording
+path (:func:`vmeter.io.record_run.record_run`), and only output-rate series are kept.  A recording
 holding only the casing acceleration (an imported floor log) replays like any other.
 """
 
@@ -20,9 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from dsp.resample import StreamingResampler
-from vmeter import analysis
 from vmeter.errors import InputDataError, RecordingError
-from vmeter.offline.analysis import error_stats, recorded_output, sweep_dict, to_json
+from vmeter.frequency import transfer
 from vmeter.offline.loading import (
     has_stream,
     iter_stream,
@@ -32,7 +31,8 @@ from vmeter.offline.loading import (
     recorded_design_or,
     stream_info,
 )
-from vmeter.offline.sweep import SweepCollector, lowpass_delay_s, sweep_from_config
+from vmeter.offline.recording_analysis import error_stats, recorded_output, sweep_dict, to_json
+from vmeter.offline.sweep_analysis import SweepCollector, lowpass_delay_s, sweep_from_config
 
 __all__ = ["ReplayResult", "replay", "resample_accel"]
 
@@ -70,7 +70,7 @@ class ReplayResult:
 
 
 def _drive_config(config: dict):
-    from vmeter.instrument.meter import DriveConfig
+    from vmeter.instrument.drive_loop import DriveConfig
 
     raw = (config.get("meter") or {}).get("drive") if isinstance(config.get("meter"),
                                                                   dict) else None
@@ -206,7 +206,7 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
         The recording holds no casing acceleration (or no usable design when none is given).
     """
     from vmeter.instrument.meter import MeterConfig, VirtualMeter, kernel_target, settle_time_s
-    from vmeter.io.runs import record_run
+    from vmeter.io.record_run import record_run
 
     rec = open_source(source)
     info = stream_info(rec, "accel") if has_stream(rec, "accel") else None
@@ -311,7 +311,7 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
     if has_stream(rec, "reading"):
         od = rec_design or recorded_design_or(rec, design)
         S_old = float((cfg.get("meter") or {}).get("sensitivity_rad_s_kg")
-                      or analysis.sensitivity(meter_model(od)))
+                      or transfer.sensitivity(meter_model(od)))
         o = recorded_output(rec, od, S_old)
         t_o = o.t_s - t0_s
         orig = _stats(t_o, o.dphi_rad, o.reading_kg_s, o.flow_true_kg_s, S_old, settle)
@@ -332,7 +332,7 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
         model = meter.model
 
         def model_of_f(f):
-            return np.abs(analysis.transmissibility(model, np.asarray(f, float), axis, True,
+            return np.abs(transfer.transmissibility(model, np.asarray(f, float), axis, True,
                                                     f_drive_hz=f_drive))
 
         sweep = coll.estimate(law, src, t_out_s=t_out, y=cat["d"] - S_new * cat["ft"],

@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 
 from dsp.spectra import welch_psd
-from vmeter import analysis, floor
+from vmeter import floor
 from vmeter.experiments.disturbances import Disturbance, measurement_period_s, prepare_multisines
-from vmeter.experiments.runs import save_figure, write_csv
+from vmeter.experiments.experiment_run import save_figure, write_csv
+from vmeter.frequency import transfer
 from vmeter.paper import FIT_BAND_HZ
 
 VC_CURVES = ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E")
@@ -29,8 +30,8 @@ def fig6_data(model, axis: str = "ay") -> dict[str, np.ndarray]:
                                     for fm, z in zip(model.frequencies_hz, model.zeta))]))
     f = f[(f >= 5.0) & (f <= 1000.0)]
     return {"frequency_hz": f,
-            "t_no_demod_rad_per_m_s2": np.abs(analysis.transmissibility(model, f, axis, demod=False)),
-            "t_demod_rad_per_m_s2": np.abs(analysis.transmissibility(model, f, axis, demod=True))}
+            "t_no_demod_rad_per_m_s2": np.abs(transfer.transmissibility(model, f, axis, demod=False)),
+            "t_demod_rad_per_m_s2": np.abs(transfer.transmissibility(model, f, axis, demod=True))}
 
 
 def write_fig6(model, out: Path) -> dict[str, Path]:
@@ -108,7 +109,7 @@ def write_fig9(disturbances: tuple[Disturbance, ...], fs_hz: float, f_drive_hz: 
 
 
 def write_fig8(result, out: Path, title_extra: str = "") -> dict[str, Path]:
-    """Fig 8 from a :class:`dsp.transmissibility.SweepEstimate` (:func:`vmeter.experiments.sweep.analyse_sweep`)."""
+    """Fig 8 from a :class:`dsp.transmissibility.SweepEstimate` (:func:`vmeter.experiments.shaker_sweep.analyse_sweep`)."""
     a = result
     csv, csv_h1, png = Path(out) / "fig8.csv", Path(out) / "fig8_h1.csv", Path(out) / "fig8.png"
     write_csv(csv, {"frequency_hz": a.freq_hz, "sweep_rad_per_m_s2": a.magnitude,

@@ -10,7 +10,7 @@ accumulators, so an hour-long file costs what a minute does.  It reports
 * the Eq 16 estimate σ_Δφ from the *recorded* PSD with the model rebuilt from the recorded
   design (or ``design``), beside the measured error (Table 1);
 * the reading error: RMS, Δφ RMS and mean, the measured cumulative RMS;
-* the Fig 8 transmissibility when the acceleration is a sweep (:mod:`vmeter.offline.sweep`).
+* the Fig 8 transmissibility when the acceleration is a sweep (:mod:`vmeter.offline.sweep_analysis`).
 
 A real meter's log (``s1``, ``s2`` but no demodulated stream) is demodulated here with the
 same block the virtual meter runs (:class:`dsp.demod.PhaseDemodulator`: I/Q mixing, the
@@ -27,8 +27,8 @@ import numpy as np
 from dsp.accumulate import RunningMoments, StreamingWelch
 from dsp.demod import PhaseDemodulator
 from dsp.spectra import cumulative_rms, rms_from_psd, welch_psd
-from vmeter import analysis
 from vmeter.errors import InputDataError, RecordingError, VmeterError, check_duration_s
+from vmeter.frequency import transfer
 from vmeter.instrument.block import AXES
 from vmeter.offline.loading import (
     FlowAtInstants,
@@ -39,7 +39,7 @@ from vmeter.offline.loading import (
     recorded_design_or,
     stream_info,
 )
-from vmeter.offline.sweep import (
+from vmeter.offline.sweep_analysis import (
     MeasuredSweep,
     SweepCollector,
     WindowPeaks,
@@ -372,7 +372,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
             notes.append("the recording holds no design: using the default design "
                          "(give --design)")
     model = meter_model(design)
-    S = float(sensitivity_rad_s_kg) if sensitivity_rad_s_kg else analysis.sensitivity(model)
+    S = float(sensitivity_rad_s_kg) if sensitivity_rad_s_kg else transfer.sensitivity(model)
     if not (math.isfinite(S) and S != 0):
         raise InputDataError(f"sensitivity {S!r}: must be a finite, non-zero number (rad s/kg)")
     settle = _settle_s(design)
@@ -420,7 +420,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
             # -- Eq 16 from the recorded PSD, per excited axis; axes taken as uncorrelated
             per, cum = {}, {}
             for ax in nonzero:
-                c = analysis.cumulative_sigma_dphi(model, f, p[AXES.index(ax)], ax, demod=True)
+                c = transfer.cumulative_sigma_dphi(model, f, p[AXES.index(ax)], ax, demod=True)
                 per[ax] = float(c[-1])
                 cum[ax] = c
             arrays["eq16_cum"] = cum
@@ -473,7 +473,7 @@ def _sweep(rec, law, source, series, model, S, settle, delay, window_s):
     t_out = series.t_s - t0_a  # on the acceleration's time axis
     f_drive = series.drive_frequency_hz
     if f_drive is None:
-        f_drive = analysis.actuation_frequency_hz(model)
+        f_drive = transfer.actuation_frequency_hz(model)
     flow = series.flow_true_kg_s
     with np.errstate(divide="ignore", invalid="ignore"):
         z = (2 * series.y_cor / series.y_act - 1j * S * flow
@@ -489,7 +489,7 @@ def _sweep(rec, law, source, series, model, S, settle, delay, window_s):
         coll.add_accel(b["a0"])
 
     def model_of_f(f):
-        return np.abs(analysis.transmissibility(model, np.asarray(f, float), axis, True,
+        return np.abs(transfer.transmissibility(model, np.asarray(f, float), axis, True,
                                                 f_drive_hz=f_drive))
 
     return coll.estimate(law, source, t_out_s=t_out, y=series.dphi_rad - S * flow,

@@ -1,5 +1,5 @@
 """Frequency-domain estimate of what vibration compensation leaves (Eq 14 and 16 with a casing
-accelerometer).  Layer: frequency-domain analysis (imports model, dsp, and :mod:`vmeter.analysis`).
+accelerometer).  Layer: frequency-domain analysis (imports model, dsp, and :mod:`vmeter.frequency.transfer`).
 
 The compensation subtracts the model's prediction of y_cor, made from the measured casing
 acceleration, before demodulation.  Per casing axis the transmissibility of what remains is
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal
 
-from vmeter import analysis
+from vmeter.frequency import transfer
 from vmeter.model.design import Accelerometer
 from vmeter.model.modal import ReducedModel
 
@@ -43,8 +43,8 @@ def accelerometer_response(acc: Accelerometer, f_hz, fs_hz: float) -> np.ndarray
 
 def _demod_weight(model: ReducedModel, f, mass_flow_kg_s: float) -> np.ndarray:
     e = model.design.electronics
-    f3 = analysis.actuation_frequency_hz(model, mass_flow_kg_s)
-    return analysis.lowpass_response(f - f3, e.lpf_cutoff_hz, e.lpf_order, e.fs_hz)
+    f3 = transfer.actuation_frequency_hz(model, mass_flow_kg_s)
+    return transfer.lowpass_response(f - f3, e.lpf_cutoff_hz, e.lpf_order, e.fs_hz)
 
 
 def residual_transmissibility(model: ReducedModel, comp_model: ReducedModel, acc: Accelerometer,
@@ -52,9 +52,9 @@ def residual_transmissibility(model: ReducedModel, comp_model: ReducedModel, acc
                               demod: bool = True) -> np.ndarray:
     """T_res of one casing axis after compensation, rad per unit acceleration (see the module)."""
     f = np.atleast_1d(np.asarray(f_hz, dtype=float))
-    h = analysis.frequency_response(model, f, mass_flow_kg_s, "y_cor", axis)
+    h = transfer.frequency_response(model, f, mass_flow_kg_s, "y_cor", axis)
     if axis in acc.axes:
-        hm = analysis.frequency_response(comp_model, f, mass_flow_kg_s, "y_cor", axis)
+        hm = transfer.frequency_response(comp_model, f, mass_flow_kg_s, "y_cor", axis)
         h = h - hm * accelerometer_response(acc, f, model.design.electronics.fs_hz)
     t = 2.0 / model.design.actuator.amplitude_m * h
     if demod:
@@ -68,14 +68,14 @@ def noise_sigma_dphi(model: ReducedModel, comp_model: ReducedModel, acc: Acceler
     n_a = acc.noise_density_m_s2_rthz
     if n_a == 0:
         return 0.0
-    f3 = analysis.actuation_frequency_hz(model, mass_flow_kg_s)
+    f3 = transfer.actuation_frequency_hz(model, mass_flow_kg_s)
     fs = model.design.electronics.fs_hz
     f = np.linspace(max(f3 - NOISE_BAND_HZ, 0.0), min(f3 + NOISE_BAND_HZ, fs / 2), 4001)
-    grid = analysis.integration_grid(comp_model, f, demod=True)
+    grid = transfer.integration_grid(comp_model, f, demod=True)
     w = _demod_weight(model, grid, mass_flow_kg_s)
     total = 0.0
     for axis in acc.axes:
-        hm = analysis.frequency_response(comp_model, grid, mass_flow_kg_s, "y_cor", axis)
+        hm = transfer.frequency_response(comp_model, grid, mass_flow_kg_s, "y_cor", axis)
         g = np.abs(2.0 / model.design.actuator.amplitude_m * hm * w) ** 2
         total += n_a**2 * float(np.trapezoid(g, grid))
     return float(np.sqrt(total))
@@ -94,12 +94,12 @@ def compensated_sigma_dphi(model: ReducedModel, comp_model: ReducedModel, acc: A
     """
     f = np.asarray(f_hz, dtype=float)
     p = np.asarray(psd, dtype=float)
-    grid = analysis.integration_grid(model, f, demod=True)
+    grid = transfer.integration_grid(model, f, demod=True)
     pg = np.interp(grid, f, p)
     t_res = residual_transmissibility(model, comp_model, acc, grid, axis, mass_flow_kg_s)
     path = float(np.sqrt(np.trapezoid(np.abs(t_res) ** 2 * pg, grid)))
     noise = noise_sigma_dphi(model, comp_model, acc, mass_flow_kg_s)
-    unc = analysis.sigma_dphi(model, f, p, axis, True, mass_flow_kg_s)
+    unc = transfer.sigma_dphi(model, f, p, axis, True, mass_flow_kg_s)
     total = float(np.hypot(path, noise))
     return {"sigma_uncompensated_rad": unc, "sigma_path_rad": path, "sigma_noise_rad": noise,
             "sigma_compensated_rad": total,
@@ -129,12 +129,12 @@ def compensated_cumulative_rms(model: ReducedModel, f_hz, psd, axis: str = "ay",
                                youngs_error_rel: float = 0.0,
                                mass_flow_kg_s: float = 0.0) -> tuple[np.ndarray, float]:
     """With model compensation: the running σ_Δφ(f) of the disturbance through T_res at the
-    PSD's frequencies (as :func:`vmeter.analysis.cumulative_sigma_dphi`), and the accelerometer
+    PSD's frequencies (as :func:`vmeter.frequency.transfer.cumulative_sigma_dphi`), and the accelerometer
     noise's σ_Δφ (white: not a function of the disturbance's frequency), rad."""
     comp_model, acc = compensation_models(model, youngs_error_rel)
     f = np.asarray(f_hz, dtype=float)
     p = np.asarray(psd, dtype=float)
-    grid = analysis.integration_grid(model, f, demod=True)
+    grid = transfer.integration_grid(model, f, demod=True)
     t2 = np.abs(residual_transmissibility(model, comp_model, acc, grid, axis, mass_flow_kg_s)) ** 2
     g = t2 * np.interp(grid, f, p)
     cum = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(grid))])
@@ -147,7 +147,7 @@ def sigma_dphi_with(model: ReducedModel, f_hz, psd, axis: str = "ay", compensate
     """σ_Δφ (Eq 16) of a design, without (``"off"``) or with ``"model"`` compensation: the one
     call the studies rank designs with."""
     if compensate == "off":
-        return analysis.sigma_dphi(model, f_hz, psd, axis, True, mass_flow_kg_s)
+        return transfer.sigma_dphi(model, f_hz, psd, axis, True, mass_flow_kg_s)
     if compensate != "model":
         raise ValueError(f"compensate must be 'off' or 'model' in the frequency domain, got {compensate!r}")
     cum, noise = compensated_cumulative_rms(model, f_hz, psd, axis, youngs_error_rel, mass_flow_kg_s)

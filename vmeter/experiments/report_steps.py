@@ -11,11 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vmeter import analysis
-from vmeter.experiments import figures
+from vmeter.experiments import paper_figures
 from vmeter.experiments.disturbances import table1_disturbances
-from vmeter.experiments.runs import check_writable, write_csv, write_text_atomic
-from vmeter.experiments.sweep import SweepConfig, analyse_sweep, run_sweep, sweep_summary
+from vmeter.experiments.experiment_run import check_writable, write_csv, write_text_atomic
+from vmeter.experiments.shaker_sweep import SweepConfig, analyse_sweep, run_sweep, sweep_summary
 from vmeter.experiments.table1 import (
     DEFAULT_PERIODS,
     FULL_PERIODS,
@@ -23,6 +22,7 @@ from vmeter.experiments.table1 import (
     table1_recording_name,
 )
 from vmeter.files import make_dirs
+from vmeter.frequency import transfer
 from vmeter.model.design import Design
 from vmeter.paper import FIT_BAND_HZ, SWEEP_DURATION_S, TABLE1
 
@@ -75,13 +75,13 @@ def _log(msg: str) -> None:
 
 def do_fig6(design: Design, model, opt: Options) -> dict:
     """The Fig 6 step of the report."""
-    return {"files": {k: str(v) for k, v in figures.write_fig6(model, opt.out).items()}}
+    return {"files": {k: str(v) for k, v in paper_figures.write_fig6(model, opt.out).items()}}
 
 
 def do_fig9(design: Design, model, opt: Options) -> dict:
     """The Fig 9 step of the report."""
-    f_drive = analysis.actuation_frequency_hz(model)
-    paths = figures.write_fig9(table1_disturbances(), design.electronics.fs_hz, f_drive, opt.out)
+    f_drive = transfer.actuation_frequency_hz(model)
+    paths = paper_figures.write_fig9(table1_disturbances(), design.electronics.fs_hz, f_drive, opt.out)
     return {"files": {k: str(v) for k, v in paths.items()}}
 
 
@@ -98,7 +98,7 @@ def do_sweep(design: Design, model, opt: Options) -> dict:
     s.update(f1_hz=c.f1_hz, f2_hz=c.f2_hz, duration_s=c.duration_s,
              saturated_samples=run.saturated_samples, wall_s=time.perf_counter() - t0,
              recordings=run.recordings)
-    paths = figures.write_fig8(a, opt.out, f" ({c.f1_hz:g}→{c.f2_hz:g} Hz in {c.duration_s:g} s, "
+    paths = paper_figures.write_fig8(a, opt.out, f" ({c.f1_hz:g}→{c.f2_hz:g} Hz in {c.duration_s:g} s, "
                                            f"{run.amplitude_m_s2:g} m/s²)")
     s["files"] = {k: str(v) for k, v in paths.items()}
     f, e = a.error_db(FIT_BAND_HZ)
@@ -119,7 +119,7 @@ def do_table1(design: Design, model, opt: Options) -> dict:
             for k in d[0] if k not in ("shape",)}
     write_csv(opt.out / "table1.csv", cols, "Table 1 on the virtual meter (rad, m/s2)")
     write_text_atomic(opt.out / "table1.json", json.dumps(d, indent=2) + "\n")
-    paths = figures.write_table1_figure(rows, opt.out)
+    paths = paper_figures.write_table1_figure(rows, opt.out)
     return {"rows": rows, "wall_s": time.perf_counter() - t0,
             "files": {"csv": str(opt.out / "table1.csv"), "json": str(opt.out / "table1.json"),
                       "png": str(paths["png"])}}
@@ -208,7 +208,7 @@ def report_markdown(design: Design, model, opt: Options, res: dict, times: dict)
           "noise floor measured on a still run.", "", "![Fig 8](fig8.png)", ""]
     L += ["## Fig 6: casing a_y to Δφ, with and without demodulation", "",
           "| | ours | paper |", "|---|---|---|"]
-    t = analysis.transmissibility(model, np.array([model.frequencies_hz[0], model.frequencies_hz[2]]),
+    t = transfer.transmissibility(model, np.array([model.frequencies_hz[0], model.frequencies_hz[2]]),
                                   "ay", demod=False)
     L += [f"| Coriolis-mode resonances | {model.frequencies_hz[0]:.1f}, {model.frequencies_hz[3]:.1f} Hz | 42, 210 Hz |",
           f"| actuation mode | {model.frequencies_hz[2]:.1f} Hz | 88 Hz |",

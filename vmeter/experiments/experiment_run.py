@@ -12,8 +12,8 @@ from vmeter.errors import VmeterError
 from vmeter.files import save_figure, write_text_atomic  # noqa: F401  (re-exported)
 from vmeter.instrument.block import AXES, AxisChunk, MeterBlock
 from vmeter.instrument.meter import MeterConfig, VirtualMeter
-from vmeter.instrument.run import RunResult
-from vmeter.io.runs import record_run
+from vmeter.instrument.simulation import RunResult
+from vmeter.io.record_run import record_run
 from vmeter.model.design import Design
 
 
@@ -49,7 +49,7 @@ def run_experiment(design: Design, duration_s: float, source_of: Callable[[Virtu
                    on_block: Callable[[MeterBlock], None] | None = None,
                    ) -> tuple[RunResult, VirtualMeter]:
     """Run a fresh meter of ``design`` for ``duration_s`` with the casing ``source_of(meter)``
-    (through the one run-and-record path, :func:`vmeter.io.runs.record_run`).
+    (through the one run-and-record path, :func:`vmeter.io.record_run.record_run`).
 
     Parameters
     ----------
