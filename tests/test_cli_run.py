@@ -147,20 +147,26 @@ def test_run_seeds_bad_input_is_one_line_exit_2(argv, needle, capsys):
 
 
 def test_command_table_matches_the_modules():
-    """vmeter.cli.COMMANDS (the lazy parser's table) names each command's own module."""
+    """vmeter.cli.COMMANDS (the lazy parser's table) names each command's own module: one
+    module per command, named after it, registering that command and no other."""
     import argparse
     import importlib
+    import keyword
+    import pkgutil
 
     import vmeter.cli as cli
 
     full = cli.build_parser()
     sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
     assert set(sub.choices) == set(cli.COMMANDS)
+    public = {m.name for m in pkgutil.iter_modules(cli.__path__) if not m.name.startswith("_")}
+    assert public == set(cli.COMMANDS.values())
     for command, module in cli.COMMANDS.items():
+        assert module == (command + "_" if keyword.iskeyword(command) else command)
         p = argparse.ArgumentParser()
         s = p.add_subparsers()
         importlib.import_module(f"vmeter.cli.{module}").register(s)
-        assert command in s.choices, (command, module)
+        assert set(s.choices) == {command}, (command, module)
         lazy = cli.build_parser(command)
         lsub = next(a for a in lazy._actions if isinstance(a, argparse._SubParsersAction))
         assert command in lsub.choices

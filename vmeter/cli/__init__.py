@@ -38,13 +38,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-#: The module of each command (``vmeter <command>``): a command line that names one imports and
-#: registers only its module (the others' imports cost a start-up ~30 ms); help, a bad command
+#: The module of each command (``vmeter <command>``, one module per command, named after it;
+#: ``import`` is a keyword, hence ``import_``): a command line that names one imports and
+#: registers only its module (the others' imports would slow its start); help, a bad command
 #: and ``--version`` get the full parser.  tests/test_cli_run.py checks it against the modules.
 COMMANDS = {
     "analyze": "analyze", "demo": "demo", "experiment": "experiment", "import": "import_",
-    "info": "info", "modes": "model", "response": "model", "estimate": "model",
-    "replay": "replay", "run": "run", "study": "study", "site": "study", "optimize": "study",
+    "info": "info", "modes": "modes", "response": "response", "estimate": "estimate",
+    "replay": "replay", "run": "run", "study": "study", "site": "site", "optimize": "optimize",
     "view": "view",
 }
 
@@ -63,8 +64,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     if command in COMMANDS:
         names = [COMMANDS[command]]
-    else:
-        names = sorted(m.name for m in pkgutil.iter_modules(__path__))
+    else:  # help lists the commands in the table's order
+        names = list(dict.fromkeys([*COMMANDS.values(),
+                                    *sorted(m.name for m in pkgutil.iter_modules(__path__))]))
     for name in names:
         if name.startswith("_"):
             continue
