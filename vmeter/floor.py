@@ -168,12 +168,16 @@ def classify_psd(f_hz, psd_accel, f_lo_hz: float = 1.0, f_hi_hz: float = 80.0,
     f = np.asarray(f_hz, dtype=float)
     if f.ndim != 1 or f.size < 2:
         raise InputDataError("classify_psd: need a PSD with at least two frequencies")
-    b = third_octave_bands(max(f_lo_hz, f[f > 0].min() if np.any(f > 0) else f_lo_hz), f_hi_hz)
+    no_band = InputDataError(
+        f"classify_psd: the spectrum ({f[0]:g}-{f[-1]:g} Hz) covers no whole band in {f_lo_hz:g}-{f_hi_hz:g} Hz"
+    )
+    lo = max(f_lo_hz, f[f > 0].min() if np.any(f > 0) else f_lo_hz)
+    if lo > f_hi_hz:  # the spectrum starts above the criteria's range
+        raise no_band
+    b = third_octave_bands(lo, f_hi_hz)
     inside = (b.lower_hz >= f[0] * (1 - 1e-9)) & (b.upper_hz <= f[-1] * (1 + 1e-9))
     if not np.any(inside):
-        raise InputDataError(
-            f"classify_psd: the spectrum ({f[0]:g}-{f[-1]:g} Hz) covers no whole band in {f_lo_hz:g}-{f_hi_hz:g} Hz"
-        )
+        raise no_band
     b = bands_from_index(b.index[inside])
     _, measured = psd_to_velocity_levels(f, psd_accel, b)
     best, best_margin = "none", None

@@ -131,6 +131,17 @@ def compensated_cumulative_rms(model: ReducedModel, f_hz, psd, axis: str = "ay",
     """With model compensation: the running σ_Δφ(f) of the disturbance through T_res at the
     PSD's frequencies (as :func:`vmeter.frequency.transfer.cumulative_sigma_dphi`), and the accelerometer
     noise's σ_Δφ (white: not a function of the disturbance's frequency), rad."""
+    grid, cum, noise = compensated_cumulative_rms_on_grid(model, f_hz, psd, axis,
+                                                          youngs_error_rel, mass_flow_kg_s)
+    return cum[np.searchsorted(grid, np.asarray(f_hz, dtype=float))], noise
+
+
+def compensated_cumulative_rms_on_grid(model: ReducedModel, f_hz, psd, axis: str = "ay",
+                                       youngs_error_rel: float = 0.0,
+                                       mass_flow_kg_s: float = 0.0):
+    """:func:`compensated_cumulative_rms` on the fine grid it is integrated on
+    (:func:`vmeter.frequency.transfer.integration_grid`): ``(grid_hz, cumulative_rad,
+    noise_rad)``."""
     comp_model, acc = compensation_models(model, youngs_error_rel)
     f = np.asarray(f_hz, dtype=float)
     p = np.asarray(psd, dtype=float)
@@ -138,8 +149,7 @@ def compensated_cumulative_rms(model: ReducedModel, f_hz, psd, axis: str = "ay",
     t2 = np.abs(residual_transmissibility(model, comp_model, acc, grid, axis, mass_flow_kg_s)) ** 2
     g = t2 * np.interp(grid, f, p)
     cum = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(grid))])
-    return (np.sqrt(cum[np.searchsorted(grid, f)]),
-            noise_sigma_dphi(model, comp_model, acc, mass_flow_kg_s))
+    return grid, np.sqrt(cum), noise_sigma_dphi(model, comp_model, acc, mass_flow_kg_s)
 
 
 def sigma_dphi_with(model: ReducedModel, f_hz, psd, axis: str = "ay", compensate: str = "off",

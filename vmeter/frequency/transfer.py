@@ -5,7 +5,8 @@
 * :func:`frequency_response` — every output × input of Eq 10 at any frequencies.
 * :func:`transmissibility` — T_Δφ,a0 (Eq 14) for one casing axis, with or without the phase
   demodulation and its low-pass (Fig 6).
-* :func:`sigma_dphi`, :func:`cumulative_sigma_dphi` — Eq 16 and its running value over frequency.
+* :func:`sigma_dphi`, :func:`cumulative_sigma_dphi` (:func:`cumulative_sigma_dphi_on_grid`) — Eq 16
+  and its running value over frequency.
 
 Responses are evaluated from one eigendecomposition of A, so 10⁴ frequencies cost a few
 hundred microseconds.
@@ -227,12 +228,27 @@ def cumulative_sigma_dphi(model: ReducedModel, f_hz, psd, axis: str = "ay", demo
     integral is evaluated on :func:`integration_grid`, so a coarse PSD does not miss the narrow
     peaks of |T|².
     """
+    f, _ = _check_psd(f_hz, psd)
+    grid, cum = cumulative_sigma_dphi_on_grid(model, f_hz, psd, axis, demod, mass_flow_kg_s)
+    return cum[np.searchsorted(grid, f)]
+
+
+def cumulative_sigma_dphi_on_grid(model: ReducedModel, f_hz, psd, axis: str = "ay",
+                                  demod: bool = True, mass_flow_kg_s: float = 0.0):
+    """Running σ_Δφ(f) (Eq 16) on :func:`integration_grid`, the fine grid it is integrated on.
+
+    Where the error builds up (its quantiles, its densest frequency) is read off this curve: at
+    the PSD's own points alone it would depend on how many points the PSD was given.
+
+    Returns
+    -------
+    grid_hz, cumulative_rad : ndarray
+        The grid (it holds the PSD's frequencies) and σ_Δφ from ``f_hz[0]`` up to each point.
+    """
     f, p = _check_psd(f_hz, psd)
     grid = integration_grid(model, f, demod)
     t2 = np.abs(transmissibility(model, grid, axis, demod, mass_flow_kg_s)) ** 2
-    cum = spectra.cumulative_rms(grid, t2 * np.interp(grid, f, p))
-    return cum[np.searchsorted(grid, f)]
-
+    return grid, spectra.cumulative_rms(grid, t2 * np.interp(grid, f, p))
 
 
 def sigma_dphi(model: ReducedModel, f_hz, psd, axis: str = "ay", demod: bool = True,

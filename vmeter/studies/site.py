@@ -67,7 +67,7 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
         accelerometer, its model off by ``youngs_error_rel`` in Young's modulus); the dominant
         frequencies are then those of the disturbance's part (the accelerometer noise is white).
     """
-    from vmeter.frequency.transfer import cumulative_sigma_dphi, sensitivity
+    from vmeter.frequency.transfer import cumulative_sigma_dphi_on_grid, sensitivity
     from vmeter.model import build_model
 
     try:
@@ -80,14 +80,17 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
     for label, design in designs:
         model = build_model(design)
         s = float(sensitivity(model))
+        # the running σ on Eq 16's fine grid: where the error builds up does not depend on
+        # how many points the PSD was given
         if compensate == "off":
-            cum = cumulative_sigma_dphi(model, spectrum.f_hz, spectrum.psd, axis=axis, demod=True)
+            grid, cum = cumulative_sigma_dphi_on_grid(model, spectrum.f_hz, spectrum.psd,
+                                                      axis=axis, demod=True)
             sig = float(cum[-1])
         else:
-            from vmeter.frequency.compensated import compensated_cumulative_rms
+            from vmeter.frequency.compensated import compensated_cumulative_rms_on_grid
 
-            cum, noise = compensated_cumulative_rms(model, spectrum.f_hz, spectrum.psd, axis,
-                                                    youngs_error_rel)
+            grid, cum, noise = compensated_cumulative_rms_on_grid(
+                model, spectrum.f_hz, spectrum.psd, axis, youngs_error_rel)
             sig = float(np.hypot(cum[-1], noise))
         out["designs"].append({
             "design": label,
@@ -97,6 +100,6 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
             "flow_error_kg_s": sig / s,
             "flow_error_g_h": sig / s * 3.6e6,
             "full_scale_fraction": sig / s / design.flow.nominal_max_kg_s,
-            **dominant_frequencies(spectrum.f_hz, cum),
+            **dominant_frequencies(grid, cum),
         })
     return out
