@@ -241,9 +241,9 @@ def save_npz(path: Path, result: RunResult, force: bool = False) -> None:
     """Output-rate series of a run as ``.npz``."""
     path = Path(path)
     if path.exists() and not force:
-        raise VmeterError(f"{path} exists; refusing to overwrite it (use --force)")
+        raise VmeterError(f"{path} exists; refusing to overwrite it (use `force=True`)")
     if path.suffix != ".npz":
-        raise VmeterError(f"--out {path}: must end in .npz")
+        raise VmeterError(f"`path` {path}: must end in .npz")
     write_npz_atomic(
         path, t_s=result.t_s, reading_kg_s=result.reading_kg_s, dphi_rad=result.dphi_rad,
         flow_true_kg_s=result.flow_true_kg_s, locked=result.locked,
@@ -274,14 +274,14 @@ def run_demo(duration_s: float = 60.0, rms_m_s2: float = 0.1492, out_dir: Path |
         print(*a, file=file, flush=True)
 
     check_duration_s(duration_s)
-    check_accel_m_s2(rms_m_s2, "--rms")
+    check_accel_m_s2(rms_m_s2, "`rms_m_s2`")
     if out_dir is None:
         out_dir = Path("out") / time.strftime("demo-%Y%m%d-%H%M%S")
     out_dir = Path(out_dir)
     mcap, rrd = out_dir / "demo.mcap", out_dir / "demo.rrd"
     for p in (mcap, rrd):
         if p.exists():
-            raise VmeterError(f"{p} exists; choose another --out folder")
+            raise VmeterError(f"{p} exists; choose another `out_dir`")
 
     design = default_design()
     model = cached_model(design)  # (bit for bit a fresh build; built and stored on a first run)

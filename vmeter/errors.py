@@ -1,11 +1,39 @@
-"""Errors that the command line turns into one clear line and exit code 2."""
+"""Errors that the command line turns into one clear line and exit code 2.
+
+A message names a parameter of the library call that failed as Python spells it, in
+backquotes: `` `fs_hz` ``, or for a switch `` `force=True` `` (:data:`PARAMETER`).  The names
+are data (:attr:`VmeterError.params`, :func:`params_in`): the command line prints each as its
+flag (``--fs``, ``--force``), a script sees the name it passed.
+"""
+
+import re
+
+#: A parameter named in a message or note: `` `name` `` or `` `name=True` ``.
+PARAMETER = re.compile(r"`([A-Za-z_][A-Za-z0-9_]*)(=True)?`")
+
+
+def params_in(text: str) -> tuple[str, ...]:
+    """The parameters a message names (:data:`PARAMETER`), each once, in order.
+
+    Examples
+    --------
+    >>> params_in("`fs_hz` 0: must be a positive number of Hz; or use `force=True`")
+    ('fs_hz', 'force')
+    """
+    return tuple(dict.fromkeys(m.group(1) for m in PARAMETER.finditer(text)))
 
 
 class VmeterError(Exception):
-    """Bad input or usage: a design file, a CSV, a recording, a flag.
+    """Bad input or usage: a design file, a CSV, a recording, a parameter.
 
-    The message is one line that names what is wrong (the key, the file, the column).
+    The message is one line that names what is wrong (the key, the file, the column, the
+    parameter in backquotes: :attr:`params`).
     """
+
+    @property
+    def params(self) -> tuple[str, ...]:
+        """The parameters the message names, in order (:func:`params_in`)."""
+        return params_in(str(self))
 
 
 class DesignError(VmeterError):
@@ -41,7 +69,7 @@ def require(module: str, extra: str, what: str):
     extra : str
         The ``vmeter[...]`` extra that brings it (``plots``, ``dask``, ``formats``).
     what : str
-        What needs it, for the message (e.g. ``"--plot"``).
+        What needs it, for the message (e.g. ``"the experiment figures"``).
 
     Returns
     -------
@@ -68,7 +96,7 @@ def require(module: str, extra: str, what: str):
 MAX_DURATION_S = 9.2e9
 
 
-def check_duration_s(value, what: str = "--duration") -> float:
+def check_duration_s(value, what: str = "`duration_s`") -> float:
     """``value`` as a duration in seconds, or one line naming ``what`` is wrong with it.
 
     Parameters
@@ -76,7 +104,8 @@ def check_duration_s(value, what: str = "--duration") -> float:
     value : float
         The duration asked for.
     what : str
-        Its name in the message (a flag such as ``--duration``).
+        Its name in the message: a parameter in backquotes (module docstring), or the
+        command line's flag.
 
     Returns
     -------
@@ -105,7 +134,8 @@ MAX_ACCEL_M_S2 = 1e4
 
 
 def check_accel_m_s2(value, what: str, zero_ok: bool = False) -> float:
-    """``value`` as an acceleration in m/s², or one line naming ``what`` is wrong with it.
+    """``value`` as an acceleration in m/s², or one line naming ``what`` (as in
+    :func:`check_duration_s`) is wrong with it.
 
     It must be finite, > 0 (>= 0 with ``zero_ok``) and at most :data:`MAX_ACCEL_M_S2`.
     """

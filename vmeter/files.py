@@ -73,9 +73,10 @@ def _atomic(path: Path, write, suffix: str = ".tmp") -> Path:
     return path
 
 
-def make_dirs(path, what: str = "--out") -> Path:
+def make_dirs(path, what: str = "`out_dir`") -> Path:
     """Create the folder ``path`` (and its parents) if it is missing; one line naming ``what``
-    when it cannot be (a file in the way, no permission, a read-only file system)."""
+    (as in :func:`vmeter.errors.check_duration_s`) when it cannot be (a file in the way, no
+    permission, a read-only file system)."""
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,8 @@
 
 Each module in this package registers its sub-commands with ``register(subparsers)``; the
 handler it sets (``set_defaults(func=...)``) parses nothing more and calls library functions.
-Any :class:`vmeter.errors.VmeterError` becomes one line on stderr and exit code 2.
+Any :class:`vmeter.errors.VmeterError` becomes one line on stderr and exit code 2, the
+parameters it names shown as the flags that set them (:mod:`vmeter.cli._flags`).
 
 When :func:`main` owns the process (the ``vmeter`` script, ``python -m vmeter.cli``: called
 without ``argv``) it pauses the cyclic garbage collector while the process starts up
@@ -114,7 +115,9 @@ def _main(argv) -> int:
     try:
         rc = args.func(args)
     except VmeterError as exc:
-        print(f"vmeter {args.command}: error: {exc}", file=sys.stderr)
+        from vmeter.cli._flags import flagged
+
+        print(f"vmeter {args.command}: error: {flagged(str(exc), args.command)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"vmeter {args.command}: interrupted", file=sys.stderr)

@@ -14,8 +14,10 @@ def warning_lines(command: str):
     Every :class:`~vmeter.io.RecoveredRecordingWarning` is shown (a damaged file that was read
     up to its damage); other warnings pass Python's usual filters (library deprecations stay
     hidden) and are shown once each; the meter's "dropping modes above 0.45·fs" is left out
-    (a replay or analysis rebuilds the recording's meter, which warned when it was made).
+    (a replay or analysis rebuilds the recording's meter, which warned when it was made).  The
+    parameters a warning names are shown as flags (:func:`vmeter.cli._flags.flagged`).
     """
+    from vmeter.cli._flags import flagged
     from vmeter.io import RecoveredRecordingWarning
 
     with warnings.catch_warnings(record=True) as caught:
@@ -29,4 +31,4 @@ def warning_lines(command: str):
                 text = " ".join(str(w.message).split())
                 if issubclass(w.category, RecoveredRecordingWarning) or text not in shown:
                     shown.add(text)
-                    print(f"vmeter {command}: warning: {text}", file=sys.stderr)
+                    print(f"vmeter {command}: warning: {flagged(text, command)}", file=sys.stderr)

@@ -50,6 +50,7 @@ def _run(args) -> int:
     from vmeter import offline
     from vmeter.app import print_table
     from vmeter.cli import _args
+    from vmeter.cli._flags import flagged
     from vmeter.cli._output import warning_lines
     from vmeter.errors import VmeterError, check_duration_s
 
@@ -80,6 +81,8 @@ def _run(args) -> int:
         for path in args.recordings:
             with warning_lines("analyze"):
                 results.append(offline.analyze(path, **kw))
+    for r in results:  # the notes name parameters: shown as flags
+        r["notes"] = [flagged(n, "analyze") for n in r["notes"]]
     written = []
     if args.out is not None:
         for r in results:  # check every target first: nothing is half-written

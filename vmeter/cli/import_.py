@@ -44,6 +44,7 @@ def register(sub) -> None:
 
 
 def _run(args) -> int:
+    from vmeter.cli._flags import flagged
     from vmeter.errors import VmeterError
     from vmeter.io.importer import import_file, list_channels, parse_pairs
 
@@ -51,11 +52,13 @@ def _run(args) -> int:
         fmt, chans = list_channels(args.src, args.format, time_column=args.time)
         if args.json:
             print(dumps_json({"path": str(args.src), "format": fmt,
-                              "channels": [c.as_dict() for c in chans]}))
+                              "channels": [c.as_dict() | {"note": flagged(c.note, "import")}
+                                           for c in chans]}))
             return 0
         print(f"{args.src}: {fmt}, {len(chans)} channels")
         rows = [(c.name, "?" if c.samples is None else str(c.samples),
-                 "-" if c.fs_hz is None else f"{c.fs_hz:.9g}", c.unit_str or "-", c.note)
+                 "-" if c.fs_hz is None else f"{c.fs_hz:.9g}", c.unit_str or "-",
+                 flagged(c.note, "import"))
                 for c in chans]
         widths = [max([len(h)] + [len(r[i]) for r in rows])
                   for i, h in enumerate(("channel", "samples", "rate_hz", "unit"))]
@@ -71,9 +74,11 @@ def _run(args) -> int:
         units=parse_pairs(args.unit, "unit"), scales=parse_pairs(args.scale, "scale", numbers=True),
         fs_hz=args.fs, fmt=args.format, time_column=args.time, design_path=args.design,
         force=args.force, command="vmeter " + " ".join(sys.argv[1:]),
-        say=None if args.json else (lambda s: print(f"vmeter import: {s}", file=sys.stderr)))
+        say=None if args.json else (lambda s: print(f"vmeter import: {flagged(s, 'import')}",
+                                                     file=sys.stderr)))
     if args.json:
-        print(dumps_json(res.as_dict()))
+        d = res.as_dict()
+        print(dumps_json(d | {"notes": [flagged(n, "import") for n in d["notes"]]}))
         return 0
     src = res.source
     print(f"{args.src} ({src['format']}, sha256 {src['sha256'][:12]}…) -> {res.out}: "

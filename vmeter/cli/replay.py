@@ -64,7 +64,7 @@ def _run(args) -> int:
     if args.out is not None:
         from vmeter.files import make_dirs
 
-        make_dirs(args.out)
+        make_dirs(args.out, "--out")
         if res.sweep is not None:
             written.append(offline.sweep_figure(res.sweep, res.design, targets[1],
                                                 title=f"replay of {args.recording.name}"))

@@ -52,8 +52,10 @@ def record_target(args):
 def view_options(args) -> dict:
     """Keyword arguments of :func:`vmeter.view.open_view` from the view flags."""
     # hold: when the run ends its live viewer keeps serving it (vmeter.view.serve_held)
+    from vmeter.cli._flags import warner
+
     return dict(live=args.live, connect=args.connect, spawn=args.spawn, save=args.save,
-                bind=args.bind, force=args.force, hold=args.live)
+                bind=args.bind, force=args.force, hold=args.live, warn=warner("run"))
 
 
 def register(subparsers) -> None:

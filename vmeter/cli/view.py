@@ -38,6 +38,7 @@ def register(subparsers) -> None:
 
 def _run(args) -> int:
     from vmeter.app import recording_model_view
+    from vmeter.cli._flags import warner
     from vmeter.view import open_view
     from vmeter.view.show_recording import open_for_view, show_recording
 
@@ -50,7 +51,8 @@ def _run(args) -> int:
     opened = open_for_view(src)  # a bad file is refused before any viewer starts
     live = args.live or not (args.connect or args.spawn or args.save)
     sink = open_view(live=live, connect=args.connect, spawn=args.spawn, save=args.save,
-                     bind=args.bind, force=args.force, app_id="vmeter")
+                     bind=args.bind, force=args.force, app_id="vmeter",
+                     warn=warner("view"))
     try:
         n = show_recording(opened, sink, model_view=recording_model_view)
     except BaseException:

@@ -77,7 +77,7 @@ def check_writable(paths, force: bool) -> None:
         if p.is_dir():
             raise VmeterError(f"{p} is a folder, not a file")
         if p.exists() and not force:
-            raise VmeterError(f"{p} exists; refusing to overwrite it (use --force or another --out)")
+            raise VmeterError(f"{p} exists; refusing to overwrite it (use `force=True` or another `out`)")
 
 
 def write_csv(path: Path, columns: dict[str, np.ndarray], comment: str = "") -> None:

@@ -131,7 +131,7 @@ STEPS = {"sweep": do_sweep, "table1": do_table1, "fig6": do_fig6, "fig9": do_fig
 def run_experiment_named(name: str, design: Design, model, opt: Options) -> dict:
     """Run one experiment (or ``all``) into ``opt.out``; refuses to overwrite unless forced."""
     check_writable(planned_outputs(name, opt), opt.force)
-    make_dirs(opt.out)
+    make_dirs(opt.out, "`out`")
     if name != "all":
         return STEPS[name](design, model, opt)
     res, times = {}, {}
@@ -229,7 +229,7 @@ def report_markdown(design: Design, model, opt: Options, res: dict, times: dict)
           "over each ≈ 20 s measurement period the reading's mean square is exactly Eq 16 for the "
           "tones; with random noise a run of this length scatters by several per cent.",
           f"* Lengths: table runs {rows[0].measure_s:.0f} s each, sweep {sw['duration_s']:g} s "
-          f"(`--full`: {FULL_PERIODS} periods per table run, {SWEEP_DURATION_S:g} s sweep).",
+          f"(full length: {FULL_PERIODS} periods per table run, {SWEEP_DURATION_S:g} s sweep).",
           ""]
     if opt.record:
         L += ["Recordings (full-rate MCAP): `recordings/` in this folder.", ""]

@@ -84,9 +84,9 @@ class SweepConfig:
         """Raise :class:`~vmeter.errors.VmeterError` (one line) if a setting is out of range."""
         if not (self.f1_hz > 0 and self.f2_hz > self.f1_hz and math.isfinite(self.f2_hz)):
             raise VmeterError(f"sweep: need 0 < f1 < f2, got {self.f1_hz:g}, {self.f2_hz:g} Hz")
-        check_duration_s(self.duration_s, "sweep: --duration")
+        check_duration_s(self.duration_s, "sweep: `duration_s`")
         if self.amplitude_m_s2 is not None:
-            check_accel_m_s2(self.amplitude_m_s2, "sweep: --amplitude")
+            check_accel_m_s2(self.amplitude_m_s2, "sweep: `amplitude_m_s2`")
         if self.axis not in AXES:
             raise VmeterError(f"sweep: unknown axis {self.axis!r} (use one of {', '.join(AXES)})")
         if not self.noise_s > 0:
@@ -105,7 +105,7 @@ def default_amplitude_m_s2(model, f1_hz: float, f2_hz: float, axis: str = "ay",
     head = margin * (d.sensors.range_m - d.actuator.amplitude_m)
     if head <= 0:
         raise VmeterError("sweep: the actuation amplitude leaves no sensor range for a sweep; "
-                          "give --amplitude")
+                          "give `amplitude_m_s2`")
     a = head / float(np.max(ycor))
     return float(f"{a:.2g}")
 

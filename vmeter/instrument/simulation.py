@@ -224,7 +224,7 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         that way against 84 ms with both).  Ensembles, which fill the cores with runs, turn it
         off.  The numbers are the same either way.
     """
-    check_duration_s(duration_s, "duration")
+    check_duration_s(duration_s)
     casing = casing or StillCasing()
     fs = meter.fs_hz
     n_total = int(round(duration_s * fs))

@@ -194,9 +194,9 @@ class _Chan:
                 fs = self.fs_option
                 if fs is None:
                     raise err(f"channel {self.channel!r}: the file gives no sample rate; give "
-                              "--fs HZ")
+                              "`fs_hz`")
             elif self.fs_option is not None and abs(fs - self.fs_option) > 1e-9 * fs:
-                raise err(f"--fs {self.fs_option:g}: the file gives {fs:g} Hz for "
+                raise err(f"`fs_hz` {self.fs_option:g}: the file gives {fs:g} Hz for "
                           f"{self.channel!r}")
             fs = float(fs)
             if not (math.isfinite(fs) and fs > 0):
@@ -249,7 +249,7 @@ class _Chan:
                 self.fs = self.fs_option or _snap(float(f"{1.0 / dt:.3g}"))
                 self.resampled_why = (f"its times stray from a uniform grid by up to "
                                       f"{dev / dt:.3g} intervals" if dev > UNIFORM_TOL * dt
-                                      else f"--fs {self.fs_option:g}")
+                                      else f"`fs_hz` {self.fs_option:g}")
                 self.t0 = float(t[0])
         dt = 1.0 / self.fs
         if d.size:
@@ -266,7 +266,7 @@ class _Chan:
             if dev.max() > 0.5 * dt:
                 i = int(np.argmax(dev > 0.5 * dt))
                 raise err(f"channel {self.channel!r}: its time drifts from the uniform rate "
-                          f"{self.fs:g} Hz by {dev[i]:.3g} s at t = {t[i]:.9g} s; give --fs to "
+                          f"{self.fs:g} Hz by {dev[i]:.3g} s at t = {t[i]:.9g} s; give `fs_hz` to "
                           "resample it")
             self.x = np.concatenate((self.x, x)) if self.x.size else x
         else:
@@ -392,24 +392,24 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
             say(s)
 
     if fs_hz is not None and not (math.isfinite(fs_hz) and fs_hz > 0):
-        raise InputDataError(f"--fs {fs_hz}: must be a positive number of Hz")
+        raise InputDataError(f"`fs_hz` {fs_hz}: must be a positive number of Hz")
     if out.suffix.lower() != ".mcap":
-        raise InputDataError(f"--record {out}: must end in .mcap")
+        raise InputDataError(f"`out` {out}: must end in .mcap")
     if out.is_dir():
-        raise InputDataError(f"--record {out}: is a folder")
+        raise InputDataError(f"`out` {out}: is a folder")
     if (out.exists() or out.is_symlink()) and not force:
-        raise RecordingError(f"{out} exists; refusing to overwrite it (use --force)")
+        raise RecordingError(f"{out} exists; refusing to overwrite it (use `force=True`)")
     try:
         if out.resolve() == src.resolve():
-            raise InputDataError(f"--record {out}: is the source file")
+            raise InputDataError(f"`out` {out}: is the source file")
     except OSError:
         pass
     units, scales = dict(units or {}), dict(scales or {})
     for name, u in units.items():
         if unit_factor(name, u) is None:
             raise InputDataError(
-                f"--unit {name}={u}: unknown unit for {NAMES[name]} (use one of "
-                f"{', '.join(UNITS[NAMES[name]])}, or --scale for anything else)")
+                f"`units` {name}={u}: unknown unit for {NAMES[name]} (use one of "
+                f"{', '.join(UNITS[NAMES[name]])}, or `scales` for anything else)")
     design = load_design(design_path)
     fmt_name = detect_format(src, fmt)
     with open_source(src, fmt_name, time_column=time_column) as source:
@@ -421,17 +421,17 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
                 note("mapped by name: " + ", ".join(f"{k}={v}" for k, v in mapping.items()))
         if not mapping:
             shown = ", ".join(c.name for c in channels[:20]) or "(none)"
-            raise InputDataError(f"{src}: nothing to import; map channels with --map "
+            raise InputDataError(f"{src}: nothing to import; map channels with `mapping` "
                                  f"NAME=CHANNEL (the file has: {shown})")
-        for what, d in (("unit", units), ("scale", scales)):
+        for what, d in (("units", units), ("scales", scales)):
             extra = sorted(set(d) - set(mapping))
             if extra:
-                raise InputDataError(f"--{what} {extra[0]}: {extra[0]} is not mapped (--map)")
+                raise InputDataError(f"`{what}` {extra[0]}: {extra[0]} is not mapped (`mapping`)")
         if ("s1" in mapping) != ("s2" in mapping):
             raise InputDataError("s1 and s2 go together: map both sensor signals")
         if len(set(mapping.values())) != len(mapping):
             dup = [v for v in mapping.values() if list(mapping.values()).count(v) > 1][0]
-            raise InputDataError(f"--map: channel {dup!r} is mapped twice")
+            raise InputDataError(f"`mapping`: channel {dup!r} is mapped twice")
         info = {c.name: c for c in channels}
         for name, ch in list(mapping.items()):
             canon = source.canonical(ch)
@@ -452,17 +452,17 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
                     if name not in scales:
                         raise InputDataError(
                             f"{name}: the file's unit {file_unit!r} of {ch!r} is not a unit of "
-                            f"{NAMES[name]} ({', '.join(UNITS[NAMES[name]])}); give --unit "
-                            f"{name}=UNIT or --scale {name}=FACTOR")
-                    u, f = f"{file_unit} (by --scale)", 1.0
-                    note(f"{name}: file unit {file_unit!r} converted by --scale {scale:g}")
+                            f"{NAMES[name]} ({', '.join(UNITS[NAMES[name]])}); give `units` "
+                            f"{name}=UNIT or `scales` {name}=FACTOR")
+                    u, f = f"{file_unit} (by scale)", 1.0
+                    note(f"{name}: file unit {file_unit!r} converted by `scales` {scale:g}")
                 else:
                     u = file_unit
                     note(f"{name}: unit {file_unit!r} from the file")
             else:
                 u, f = si, 1.0
                 if name not in scales:
-                    note(f"{name}: no unit in the file or --unit; taken as {si}")
+                    note(f"{name}: no unit in the file or `units`; taken as {si}")
             factors[name] = f * scale
             unit_used[name] = u
         digest = sha256_file(src)
@@ -506,7 +506,7 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
                     free_bytes=exc.free_bytes, reserve_bytes=exc.reserve_bytes) from None
             rec = None
             if (out.exists() or out.is_symlink()) and not force:
-                raise RecordingError(f"{out} exists; refusing to overwrite it (use --force)")
+                raise RecordingError(f"{out} exists; refusing to overwrite it (use `force=True`)")
             os.replace(tmp, out)
         finally:
             if rec is not None:

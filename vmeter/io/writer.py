@@ -217,7 +217,7 @@ class Recorder:
         if self.path.exists() or self.path.is_symlink():
             if not force:
                 raise RecordingError(f"{self.path} exists; refusing to overwrite it "
-                                     "(use --force / force=True)")
+                                     "(use `force=True`)")
             self.path.unlink()
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)

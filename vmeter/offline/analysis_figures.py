@@ -40,9 +40,9 @@ def write_figures(result: dict, out_dir, stem: str | None = None, force: bool = 
     paths = [out_dir / f"{stem}-{p}.png" for p in planned]
     clash = [p for p in paths if p.exists()]
     if clash and not force:
-        raise VmeterError(f"{clash[0]} exists; refusing to overwrite it (use --force)")
+        raise VmeterError(f"{clash[0]} exists; refusing to overwrite it (use `force=True`)")
     if out_dir.exists() and not out_dir.is_dir():
-        raise VmeterError(f"--out {out_dir}: not a folder")
+        raise VmeterError(f"`out_dir` {out_dir}: not a folder")
     make_dirs(out_dir)
     written = []
     title = Path(result["path"]).name

@@ -66,7 +66,7 @@ def recorded_design(rec):
     except (TypeError, ValueError) as exc:
         raise RecordingError(f"{rec.path}: the recorded design does not load ({exc})") from None
     raise RecordingError(f"{rec.path}: holds no design (no design.toml attachment, no design "
-                         "in its configuration); give one with --design")
+                         "in its configuration); give one with `design`")
 
 
 def recorded_design_or(rec, fallback):

@@ -360,7 +360,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
     from vmeter.model.design import default_design
 
     rec = open_source(rec)
-    window_s = check_duration_s(window_s, "window")
+    window_s = check_duration_s(window_s, "`window_s`")
     if window_s > rec.duration_s() > 0:  # (a recording without data is refused below)
         raise InputDataError(f"{rec.path}: a window of {window_s:g} s is longer than the "
                              f"recording ({rec.duration_s():.4g} s)")
@@ -370,7 +370,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
         if design is None:
             design = default_design()
             notes.append("the recording holds no design: using the default design "
-                         "(give --design)")
+                         "(give `design`)")
     model = meter_model(design)
     S = float(sensitivity_rad_s_kg) if sensitivity_rad_s_kg else transfer.sensitivity(model)
     if not (math.isfinite(S) and S != 0):

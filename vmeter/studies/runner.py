@@ -52,14 +52,14 @@ def dask_client(scheduler: str | None = None, workers: int = 2):
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
-            raise StudyRunError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            raise StudyRunError(f"`scheduler` {scheduler}: cannot connect ({exc})") from None
         try:
             yield client
         finally:
             client.close()
         return
     if workers < 1:
-        raise StudyRunError(f"--workers: must be >= 1, got {workers}")
+        raise StudyRunError(f"`workers`: must be >= 1, got {workers}")
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                       dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
@@ -88,15 +88,15 @@ class ResultsTable:
         reader = csv.reader(io.StringIO(lines))
         header = next(reader, None)
         if header is None:
-            raise StudyRunError(f"{self.path}: empty results file (delete it or use another --out)")
+            raise StudyRunError(f"{self.path}: empty results file (delete it or use another `out_dir`)")
         if header != self.columns:
             raise StudyRunError(
-                f"{self.path}: results of a different study (other columns); use another --out"
+                f"{self.path}: results of a different study (other columns); use another `out_dir`"
             )
         good = len(lines.encode("utf-8"))
         for r in reader:
             if len(r) != len(self.columns):
-                raise StudyRunError(f"{self.path}: damaged row {r[:1]}; use another --out")
+                raise StudyRunError(f"{self.path}: damaged row {r[:1]}; use another `out_dir`")
             row = dict(zip(self.columns, r, strict=True))
             self.rows[row["key"]] = parse_row(row)
         if good < len(raw):
@@ -202,7 +202,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
     names = [s.name for s in spectra]
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise StudyRunError(f"--out {out}: exists and is not a directory")
+        raise StudyRunError(f"`out_dir` {out}: exists and is not a directory")
     make_dirs(out)
     param_keys = [p.key for p in spec.parameters]
     table = ResultsTable(out / RESULTS_FILE, result_columns(param_keys, names))

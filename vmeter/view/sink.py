@@ -17,6 +17,8 @@ import sys
 import time
 import urllib.parse
 import uuid
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -64,14 +66,14 @@ def _check_listening(url: str, timeout_s: float = 3.0) -> None:
     try:
         host, port = u.hostname, u.port or (443 if u.scheme == "https" else 80)
     except ValueError:  # a port that is not a number
-        raise ViewError(f"--connect {url}: not a valid URL") from None
+        raise ViewError(f"`connect` {url}: not a valid URL") from None
     if not host:
-        raise ViewError(f"--connect {url}: no host in the URL")
+        raise ViewError(f"`connect` {url}: no host in the URL")
     try:
         conn = socket.create_connection((host, port), timeout=timeout_s)
     except OSError as exc:
-        raise ViewError(f"--connect {url}: no viewer listens at {host}:{port} "
-                        f"({exc.strerror or exc}); start one (rerun), or use --live") from None
+        raise ViewError(f"`connect` {url}: no viewer listens at {host}:{port} "
+                        f"({exc.strerror or exc}); start one (rerun), or use `live=True`") from None
     with conn:
         if u.scheme == "https":  # TLS: the HTTP/2 greeting below is not spoken in clear
             return
@@ -84,7 +86,7 @@ def _check_listening(url: str, timeout_s: float = 3.0) -> None:
         except OSError:
             head = b""
         if len(head) < 4 or head[3] != 4:
-            raise ViewError(f"--connect {url}: something listens at {host}:{port} but it is "
+            raise ViewError(f"`connect` {url}: something listens at {host}:{port} but it is "
                             f"not a Rerun viewer (no gRPC answer in {timeout_s:g} s)")
 
 
@@ -173,7 +175,7 @@ def serve_web(bind: str = "127.0.0.1", grpc_port: int | None = None, web_port: i
         grpc_port = grpc_port or free_port(bind)
         web_port = web_port or free_port(bind)
     except OSError as exc:  # a name that does not resolve, an address not on this machine
-        raise ViewError(f"--bind {bind}: cannot listen there ({exc.strerror or exc})") from None
+        raise ViewError(f"`bind` {bind}: cannot listen there ({exc.strerror or exc})") from None
     cmd = rerun_cli() + ["--serve-web", "--bind", bind, "--port", str(grpc_port),
                          "--web-viewer-port", str(web_port),
                          "--server-memory-limit", memory_limit]
@@ -506,7 +508,7 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
               save: Path | str | None = None, bind: str = "127.0.0.1", app_id: str = "vmeter",
               recording_id: str | None = None, grpc_port: int | None = None,
               web_port: int | None = None, quiet: bool = False, force: bool = False,
-              hold: bool = False) -> ViewSink:
+              hold: bool = False, warn: Callable[[str], None] | None = None) -> ViewSink:
     """Open the view destinations of a run.
 
     Parameters
@@ -533,14 +535,18 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
         With ``live``: :meth:`ViewSink.close` keeps the viewer serving the finished run until
         :func:`serve_held` (instead of stopping the server, which leaves the page with "Data
         source failed").
+    warn : callable, optional
+        Called with each warning, one line that names parameters as :mod:`vmeter.errors`
+        says (default: :func:`warnings.warn`).
 
     Returns
     -------
     ViewSink
         With no destination at all it logs nothing (a run without a view).
     """
-    def warn(msg):
-        print(f"vmeter view: warning: {msg}", file=sys.stderr)
+    if warn is None:
+        def warn(msg):
+            warnings.warn(msg, stacklevel=3)
 
     rid = recording_id or str(uuid.uuid4())
     bp = default_blueprint()
@@ -557,19 +563,19 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
     if save is not None:
         final = Path(save)
         if final.suffix != ".rrd":
-            raise ViewError(f"--save {final}: the file name must end in .rrd")
+            raise ViewError(f"`save` {final}: the file name must end in .rrd")
         if final.is_dir():
-            raise ViewError(f"--save {final}: is a directory")
+            raise ViewError(f"`save` {final}: is a directory")
         if final.exists() and not force:
-            raise ViewError(f"--save {final}: exists; refusing to overwrite it (use --force)")
+            raise ViewError(f"`save` {final}: exists; refusing to overwrite it (use `force=True`)")
         if not final.parent.exists():
-            raise ViewError(f"--save {final}: directory {final.parent} does not exist")
+            raise ViewError(f"`save` {final}: directory {final.parent} does not exist")
         tmp = final.with_name(final.name + ".part")
         try:  # before any Rerun stream exists (one that fails to save warns as it is dropped)
             with open(tmp, "wb"):
                 pass
         except OSError as exc:
-            raise ViewError(f"--save {final}: cannot write ({exc.strerror})") from None
+            raise ViewError(f"`save` {final}: cannot write ({exc.strerror})") from None
         free = free_bytes(final.parent)
         if free is not None and free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for ever
             # when its first write fails
@@ -580,7 +586,7 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
         try:
             rec.save(tmp, default_blueprint=bp)
         except Exception as exc:
-            raise ViewError(f"--save {final}: {exc}") from exc
+            raise ViewError(f"`save` {final}: {exc}") from exc
         targets.append(_Target(f"file {final}", rec, MeterView(rec), is_viewer=False))
         finals[str(final)] = (tmp, final)
     if live:
@@ -597,20 +603,20 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
             print(f"vmeter: live view at {server.viewer_url}", file=sys.stderr)
     if connect is not None:
         if not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-            raise ViewError(f"--connect {connect}: expected a URL like "
+            raise ViewError(f"`connect` {connect}: expected a URL like "
                             "rerun+http://127.0.0.1:9876/proxy")
         _check_listening(connect)
         rec = stream()
         try:
             rec.connect_grpc(connect, default_blueprint=bp)
         except Exception as exc:
-            raise ViewError(f"--connect {connect}: {exc}") from exc
+            raise ViewError(f"`connect` {connect}: {exc}") from exc
         targets.append(_Target(f"viewer at {connect}", rec, viewer_view(rec), is_viewer=True,
                                batch_s=LIVE_BATCH_S))
     if spawn:
         if not _has_display():
-            warn("--spawn needs a display (no DISPLAY/WAYLAND_DISPLAY); no native viewer, "
-                 "use --live for the web viewer")
+            warn("`spawn=True` needs a display (no DISPLAY/WAYLAND_DISPLAY); no native viewer, "
+                 "use `live=True` for the web viewer")
         else:
             rec = stream()
             try:
@@ -618,5 +624,5 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
                 targets.append(_Target("native viewer", rec, viewer_view(rec), is_viewer=True,
                                        batch_s=LIVE_BATCH_S))
             except Exception as exc:
-                warn(f"--spawn: could not start the native viewer ({exc})")
+                warn(f"`spawn=True`: could not start the native viewer ({exc})")
     return ViewSink(targets, final_paths=finals, hold=hold and live)

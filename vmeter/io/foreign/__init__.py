@@ -132,14 +132,14 @@ def detect_format(path: Path, fmt: str | None = None) -> str:
         if f in ("unv", "uff58", "58"):
             f = "uff"
         if f not in FORMATS:
-            raise InputDataError(f"--format {fmt}: unknown format (one of {', '.join(FORMATS)})")
+            raise InputDataError(f"`fmt` {fmt}: unknown format (one of {', '.join(FORMATS)})")
         return f
     suffix = Path(path).suffix.lower()
     for name, (_, exts) in FORMATS.items():
         if suffix in exts:
             return name
     raise InputDataError(f"{path}: cannot tell the format from the extension {suffix!r}; give "
-                         f"--format ({', '.join(FORMATS)})")
+                         f"`fmt` ({', '.join(FORMATS)})")
 
 
 def open_source(path, fmt: str | None = None, *, time_column: str | None = None) -> Source:
@@ -153,6 +153,6 @@ def open_source(path, fmt: str | None = None, *, time_column: str | None = None)
         raise InputDataError(f"{p}: empty file")
     name = detect_format(p, fmt)
     if time_column is not None and name != "csv":
-        raise InputDataError(f"--time {time_column}: only CSV/TSV files have a time column")
+        raise InputDataError(f"`time_column` {time_column}: only CSV/TSV files have a time column")
     module = importlib.import_module(f"{__name__}.{FORMATS[name][0]}")
     return module.open(p, time_column=time_column)

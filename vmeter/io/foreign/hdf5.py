@@ -109,7 +109,7 @@ class Hdf5Source(Source):
         for name, ds in self._ds.items():
             fs, unit = self._meta(ds)
             out.append(ChannelInfo(name, int(ds.shape[0]), fs, unit,
-                                   "" if fs else "no fs attribute: needs --fs"))
+                                   "" if fs else "no fs attribute: needs `fs_hz`"))
         return out
 
     def blocks(self, names, block_samples):

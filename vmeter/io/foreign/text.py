@@ -107,7 +107,7 @@ class TextSource(Source):
         self.time_factor = 1.0
         if self.time_column is not None:
             if self.time_column not in names:
-                raise self.error(f"--time {self.time_column}: no such column; the file has: "
+                raise self.error(f"`time_column` {self.time_column}: no such column; the file has: "
                                  f"{', '.join(names)}")
             self.time_index = names.index(self.time_column)
         else:
@@ -129,7 +129,7 @@ class TextSource(Source):
     def channels(self):
         """The columns other than the time column (length unknown until read)."""
         rate_note = ("timed by column " + repr(self.names[self.time_index])
-                     if self.time_index is not None else "no time column: needs --fs")
+                     if self.time_index is not None else "no time column: needs `fs_hz`")
         return [ChannelInfo(n, None, None, u, rate_note)
                 for i, (n, u) in enumerate(zip(self.names, self.units)) if i != self.time_index]
 

@@ -76,7 +76,7 @@ class WavSource(Source):
 
     def channels(self):
         """The channels ``1`` … ``n`` with the header's rate and sample format."""
-        note = (f"{self.subtype}: full scale 1, use --scale" if self.subtype.startswith("PCM")
+        note = (f"{self.subtype}: full scale 1, use `scales`" if self.subtype.startswith("PCM")
                 else self.subtype)
         return [ChannelInfo(str(i + 1), self.n, self.fs_hz, "", note)
                 for i in range(self._f.channels)]
