@@ -100,6 +100,11 @@ class StreamingWelch:
         """Samples fed so far."""
         return self._n_total
 
+    @property
+    def segments(self) -> int:
+        """Complete segments averaged so far (0 while fewer than ``nperseg`` samples came)."""
+        return self._count
+
     def update(self, x) -> None:
         """Feed the next block, shape ``(n_channels, n)`` or ``(n,)``."""
         x = np.asarray(x)

@@ -66,13 +66,14 @@ def test_dominant_band_with_compensation_is_read_on_the_fine_grid():
 
 
 def test_site_of_a_psd_above_80_hz_answers(tmp_path, air):
-    """A floor measured from 100 Hz up has no VC class (the criteria stop at 80 Hz) but a flow
-    error all the same: a one-line 'unknown' class and Eq 16's σ, exit 0."""
+    """A floor measured from 100 Hz up has no VC class (the criteria stop at 80 Hz), and it
+    misses the design's error band (80–95 Hz): one-line warnings and no number, exit 0."""
     f = np.array([100.0, 300.0])
     rep = _site_json(tmp_path, f, np.full(2, 1e-6))
-    assert rep["vc_class"].startswith("unknown") and "no whole band" in rep["vc_class"]
-    assert "\n" not in rep["vc_class"]
+    assert rep["vc_class"] is None
+    msgs = [w["message"] for w in rep["warnings"] if w["code"] == "bandwidth"]
+    assert msgs and "no whole band" in msgs[0] and "\n" not in msgs[0]
     d = rep["designs"][0]
-    _, _, sigma = _brute_force(air, 100.0, 300.0, 1e-6)
-    assert d["sigma_dphi_rad"] == pytest.approx(sigma, rel=1e-3)
-    assert 100.0 <= d["f05_hz"] < d["f95_hz"] <= 300.0
+    assert d["sigma_dphi_rad"] is None and d["flow_error_g_h"] is None
+    w = [x["message"] for x in d["warnings"] if x["code"] == "bandwidth"]
+    assert w and "100–300 Hz" in w[0] and "80.1–94.8 Hz" in w[0]

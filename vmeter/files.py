@@ -137,7 +137,8 @@ def save_figure(fig, path, dpi: int = 120) -> Path:
 
 
 def _plain(x):
-    """JSON-ready plain data: numpy scalars and arrays unpacked, non-finite floats as None."""
+    """JSON-ready plain data: numpy scalars and arrays unpacked, non-finite floats as None,
+    objects with an ``as_dict()`` as that dict."""
     import math
 
     import numpy as np
@@ -154,6 +155,8 @@ def _plain(x):
         return x if math.isfinite(x) else None
     if isinstance(x, (str, int, bool)) or x is None:
         return x
+    if callable(getattr(x, "as_dict", None)):  # e.g. a finding: {"code", "message"}
+        return _plain(x.as_dict())
     return str(x)
 
 

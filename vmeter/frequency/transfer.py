@@ -257,6 +257,29 @@ def sigma_dphi(model: ReducedModel, f_hz, psd, axis: str = "ay", demod: bool = T
     return float(cumulative_sigma_dphi(model, f_hz, psd, axis, demod, mass_flow_kg_s)[-1])
 
 
+def eq16_bin_weights(model: ReducedModel, f_hz, axis: str = "ay", demod: bool = True,
+                     mass_flow_kg_s: float = 0.0) -> np.ndarray:
+    """Weights ``W`` with ``σ²_Δφ = Σ W_k·PSD_k`` for a PSD given on ``f_hz`` (Eq 16).
+
+    :func:`cumulative_sigma_dphi` integrates |T|² times the PSD taken as linear between its
+    points, by trapezoids on :func:`integration_grid`; that integral is linear in the PSD's
+    values, and ``W_k`` is the share of bin k: the same sum, weight by weight.
+    """
+    f = np.asarray(f_hz, dtype=float)
+    _check_psd(f, np.zeros_like(f))
+    grid = integration_grid(model, f, demod)
+    t2 = np.abs(transmissibility(model, grid, axis, demod, mass_flow_kg_s)) ** 2
+    tw = np.zeros(grid.size)  # trapezoid weights of the grid
+    dg = np.diff(grid)
+    tw[:-1] += 0.5 * dg
+    tw[1:] += 0.5 * dg
+    seg = np.clip(np.searchsorted(f, grid, side="right") - 1, 0, f.size - 2)
+    lam = np.clip((grid - f[seg]) / (f[seg + 1] - f[seg]), 0.0, 1.0)
+    a = tw * t2
+    return (np.bincount(seg, a * (1.0 - lam), minlength=f.size)
+            + np.bincount(seg + 1, a * lam, minlength=f.size))
+
+
 def flat_psd(rms: float, f_lo_hz: float = 10.0, f_hi_hz: float = 500.0, n: int = 4000):
     """A flat acceleration PSD of the given RMS over [f_lo, f_hi] (the paper's multisine band)."""
     rms = check_accel_m_s2(rms, "RMS acceleration", zero_ok=True)

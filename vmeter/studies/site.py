@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from dsp.octave import third_octave_bands
+from vmeter.assessment.findings import Finding
 from vmeter.errors import InputDataError
 from vmeter.floor import classify_psd
 from vmeter.studies.floor_spectra import Spectrum
@@ -57,6 +58,11 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
                 youngs_error_rel: float = 0.0) -> dict:
     """The floor's class and, per design, the predicted flow error and its dominant frequencies.
 
+    A recording's spectrum (``spectrum.log``) goes through the one floor-log assessment
+    (:func:`vmeter.assessment.floor_log.assess_design`): σ_Δφ and the flow error with their
+    95 % intervals, or None with the reason when the log cannot tell; a PSD file or a
+    criterion curve is taken as exact (no interval) but must cover each design's error band.
+
     Parameters
     ----------
     spectrum : Spectrum
@@ -66,40 +72,64 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
         ``"model"``: what the model compensation filter leaves (each design's own casing
         accelerometer, its model off by ``youngs_error_rel`` in Young's modulus); the dominant
         frequencies are then those of the disturbance's part (the accelerometer noise is white).
+
+    Returns
+    -------
+    dict
+        ``spectrum``, ``rms_m_s2`` (about the mean) and ``rms_ci95_m_s2``, ``mean_m_s2``,
+        ``vc_class``, ``vc_margin``, ``designs`` (one dict each) and ``warnings`` (of the
+        floor; each design has its own), findings as :class:`~vmeter.assessment.findings.Finding`.
     """
-    from vmeter.frequency.transfer import cumulative_sigma_dphi_on_grid, sensitivity
+    from vmeter.assessment.floor_log import assess_design, assess_psd, floor_summary
     from vmeter.model import build_model
 
-    try:
-        vc, margin = classify_psd(spectrum.f_hz, spectrum.psd)
-    except InputDataError as exc:  # a spectrum covering no whole 1–80 Hz band
-        vc, margin = f"unknown ({exc})", float("nan")
-    out = {"spectrum": spectrum.name, "rms_m_s2": spectrum.rms, "vc_class": vc,
-           "vc_margin": margin, "compensate": compensate,
-           "compensate_youngs_error": youngs_error_rel, "designs": []}
+    warnings: list = []
+    if spectrum.log is not None:
+        fl = floor_summary(spectrum.log)
+        warnings += fl["warnings"]
+        vc, margin = fl["vc_class"], fl["vc_margin"]
+        rms_ci, mean = fl["rms_ci95_m_s2"], fl["mean_m_s2"]
+    else:
+        rms_ci, mean = None, None
+        try:
+            vc, margin = classify_psd(spectrum.f_hz, spectrum.psd)
+        except InputDataError as exc:  # a spectrum covering no whole 1–80 Hz band
+            vc, margin = None, None
+            warnings.append(Finding("bandwidth", f"no VC class: {exc}", ("vc_class",)))
+    out = {"spectrum": spectrum.name, "axis": axis, "rms_m_s2": spectrum.rms,
+           "rms_ci95_m_s2": rms_ci, "mean_m_s2": mean, "vc_class": vc,
+           "vc_margin": margin if margin is None or np.isfinite(margin) else None,
+           "compensate": compensate, "compensate_youngs_error": youngs_error_rel,
+           "designs": [], "warnings": warnings}
     for label, design in designs:
         model = build_model(design)
-        s = float(sensitivity(model))
-        # the running σ on Eq 16's fine grid: where the error builds up does not depend on
-        # how many points the PSD was given
-        if compensate == "off":
-            grid, cum = cumulative_sigma_dphi_on_grid(model, spectrum.f_hz, spectrum.psd,
-                                                      axis=axis, demod=True)
-            sig = float(cum[-1])
+        if spectrum.log is not None:
+            r = assess_design(spectrum.log, model, label=label)
         else:
+            r = assess_psd(spectrum.f_hz, spectrum.psd, axis, model, label=label,
+                           source=f"the spectrum {spectrum.name}")
+        r.pop("cumulative")
+        grid_cum = r.pop("cumulative_grid")
+        if compensate != "off" and r["sigma_dphi_rad"] is not None:
             from vmeter.frequency.compensated import compensated_cumulative_rms_on_grid
 
             grid, cum, noise = compensated_cumulative_rms_on_grid(
                 model, spectrum.f_hz, spectrum.psd, axis, youngs_error_rel)
+            grid_cum = (grid, cum)
             sig = float(np.hypot(cum[-1], noise))
-        out["designs"].append({
-            "design": label,
-            "f_act_hz": float(model.f_act_hz),
-            "sensitivity_rad_s_kg": s,
-            "sigma_dphi_rad": sig,
-            "flow_error_kg_s": sig / s,
-            "flow_error_g_h": sig / s * 3.6e6,
-            "full_scale_fraction": sig / s / design.flow.nominal_max_kg_s,
-            **dominant_frequencies(grid, cum),
-        })
+            s = r["sensitivity_rad_s_kg"]
+            r.update(sigma_dphi_rad=sig, sigma_dphi_ci95_rad=None, flow_error_kg_s=sig / s,
+                     flow_error_g_h=sig / s * 3.6e6, flow_error_kg_s_ci95=None,
+                     flow_error_g_h_ci95=None)
+        r["f_act_hz"] = float(model.f_act_hz)
+        fe = r["flow_error_kg_s"]
+        r["full_scale_fraction"] = None if fe is None else fe / design.flow.nominal_max_kg_s
+        if grid_cum is not None:
+            # read off Eq 16's fine grid: where the error builds up does not depend on how
+            # many points the PSD was given
+            r.update(dominant_frequencies(*grid_cum))
+        else:
+            r.update({"f05_hz": None, "f50_hz": None, "f95_hz": None, "peak_hz": None,
+                      "bands": []})
+        out["designs"].append(r)
     return out
