@@ -83,9 +83,15 @@ class LogSpectrum:
         return self.fs_hz / self.nperseg
 
 
-def segment_samples(fs_hz: float, models, axis: str) -> int:
-    """Welch segment length that resolves the error band of every model along ``axis``."""
-    seg_s = max((error_band(m, axis).segment_s for m in models), default=4.0)
+def segment_samples(fs_hz: float, models) -> int:
+    """Welch segment length that resolves the error band of every model along every axis.
+
+    One rule for every axis, so that one axis of a log has the same PSD whichever other axes
+    are read with it (``site`` reads one, ``analyze`` all).
+    """
+    from vmeter.model.modal import AXES
+
+    seg_s = max((error_band(m, ax).segment_s for m in models for ax in AXES), default=4.0)
     return max(16, int(math.ceil(seg_s * fs_hz)))
 
 

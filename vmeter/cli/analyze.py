@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from vmeter.cli import _verdicts
+
 
 def register(subparsers) -> None:
     """Add the ``analyze`` subcommand and its options to ``subparsers``."""
@@ -41,6 +43,7 @@ def register(subparsers) -> None:
                    help="analyse several recordings on this Dask scheduler")
     p.add_argument("--workers", type=int, default=2,
                    help="local Dask worker processes for several recordings (default 2)")
+    _verdicts.strict_flag(p)
     p.set_defaults(func=_run)
 
 
@@ -102,7 +105,7 @@ def _run(args) -> int:
         docs = [offline.to_json(r) for r in results]
         json.dump(docs[0] if len(docs) == 1 else docs, sys.stdout, indent=2)
         sys.stdout.write("\n")
-        return 0
+        return _verdicts.exit_code(args, [w for r in results for w in r.get("warnings") or []])
     for r in results:
         _print_one(r)
     if len(results) > 1:
@@ -111,7 +114,7 @@ def _run(args) -> int:
         print_table(rows, headers)
     for p in written:
         print(f"wrote {p}")
-    return 0
+    return _verdicts.exit_code(args, [w for r in results for w in r.get("warnings") or []])
 
 
 def _print_one(r: dict) -> None:
@@ -130,17 +133,22 @@ def _print_one(r: dict) -> None:
         print(f"  {topic:<22}{c['samples']:>10}{rate:>12}")
     acc = r["accel"]
     if acc and acc["dominant_axis"]:
+        dom = acc["dominant_axis"]
         margin = "" if acc["vc_margin"] is None else f" (margin {acc['vc_margin']:.3g})"
-        print(f"  casing acceleration: {acc['dominant_axis']} RMS {acc['psd_rms_m_s2']:.4g} "
-              f"m/s2 (PSD), class {acc['vc_class']}{margin}; excited axes "
-              f"{', '.join(acc['axes_excited'])}")
+        vc = "cannot be told" if acc["vc_class"] is None else acc["vc_class"]
+        rms = _verdicts.with_ci(acc["rms"][dom], acc["rms_ci95"][dom], unit="m/s2", digits=4)
+        print(f"  casing acceleration: {dom} RMS {rms} about its mean "
+              f"{acc['mean'][dom]:.4g} m/s2, class {vc}{margin}; excited axes "
+              f"{', '.join(acc['axes_excited'])} (recorded: {', '.join(acc['axes_recorded'])})")
     elif acc:
         print("  casing acceleration: none (still casing)")
     er = r["error"]
     if er:
+        g_h = _verdicts.with_ci(er["rms_error_g_h"], er.get("rms_error_g_h_ci95"), unit="g/h",
+                                digits=4)
+        dphi = _verdicts.with_ci(er["dphi_rms_rad"], er.get("dphi_rms_ci95_rad"), 1e3, "mrad", 4)
         print(f"  reading error after {r['settle_s']:g} s: RMS {er['rms_error_kg_s']:.4g} kg/s "
-              f"({er['rms_error_g_h']:.4g} g/h), Δφ RMS {er['dphi_rms_rad'] * 1e3:.4g} mrad, "
-              f"mean Δφ {er['dphi_mean_rad'] * 1e3:.4g} mrad (reading "
+              f"({g_h}), Δφ RMS {dphi}, mean Δφ {er['dphi_mean_rad'] * 1e3:.4g} mrad (reading "
               f"{er['mean_reading_kg_s']:.4g} kg/s)")
         cum = er.get("cumulative_rms_rad_at_hz")
         if cum:
@@ -148,17 +156,30 @@ def _print_one(r: dict) -> None:
                 f"{k} Hz: {v * 1e3:.3g}" for k, v in cum.items()) + " mrad")
     est = r["estimate"]
     if est:
-        ratio = est.get("measured_over_estimate")
-        tail = "" if ratio is None else f"; measured / estimate = {ratio:.3g}"
-        print(f"  Eq 16 from the recorded PSD: σ_Δφ = {est['sigma_dphi_rad'] * 1e3:.4g} mrad "
-              f"({est['sigma_flow_kg_s']:.4g} kg/s){tail}")
+        if est["sigma_dphi_rad"] is None:
+            why = _verdicts.reason_for(est["warnings"])
+            print(f"  Eq 16 from the recorded PSD: cannot be told from this log: {why}")
+        else:
+            ratio = est.get("measured_over_estimate")
+            tail = ""
+            if ratio is not None:
+                ci = est.get("measured_over_estimate_ci95")
+                tail = f"; measured / estimate = {_verdicts.with_ci(ratio, ci)}"
+                if est.get("agree") is not None:
+                    tail += (", agree within their intervals" if est["agree"] else
+                             ", do NOT agree within their intervals")
+            sig = _verdicts.with_ci(est["sigma_dphi_rad"], est["sigma_dphi_ci95_rad"], 1e3,
+                                    "mrad", 4)
+            print(f"  Eq 16 from the recorded PSD: σ_Δφ = {sig} "
+                  f"({est['sigma_flow_kg_s']:.4g} kg/s){tail}")
+    _verdicts.print_findings(r.get("warnings") or [])
     sw = r["sweep"]
     if sw:
         dev = sw["max_deviation_db_83_93_hz"]
         print(f"  sweep ({sw['frequency_source']} law, {len(sw['freq_hz'])} lock-in points, "
               f"f_drive {sw['f_drive_hz']:.3f} Hz): largest deviation from the model over "
               f"83-93 Hz: {_db(dev['lockin'])} (lock-in), {_db(dev['h1'])} (H1), "
-              f"{_db(dev['rms'])} (RMS Δφ in {sw['window_s']:g} s windows; "
+              f"{_db(dev['rms'])} (RMS Δφ in {r['window_s']:g} s windows; "
               f"{_db(dev['rms_beyond_1hz_of_f_drive'])} beyond ±1 Hz of f_drive)")
     for n in r["notes"]:
         print(f"  note: {n}")

@@ -23,11 +23,14 @@ def _source(rec) -> dict | None:
 
 def recorded_axes(rec) -> tuple[str, ...]:
     """The casing axes the recording holds as data (in :data:`AXES` order)."""
-    src = _source(rec)
-    if src is None:
-        return AXES if rec.has_stream("accel") else ()
+    if not rec.has_stream("accel"):
+        return ()
+    src = _source(rec) or {}
     mapping = src.get("mapping") if isinstance(src.get("mapping"), dict) else {}
-    return tuple(a for a in AXES if a in mapping)
+    mapped = tuple(a for a in AXES if a in mapping)
+    # ``vmeter import`` maps names (ax … rz, s1, …): the axes it mapped are the data; a
+    # source that names no axis (a simulated run, another tool's copy) holds all six
+    return mapped if mapped else AXES
 
 
 def check_axis(rec, axis: str) -> str:

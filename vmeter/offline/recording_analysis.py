@@ -26,8 +26,8 @@ import numpy as np
 
 from dsp.accumulate import RunningMoments, StreamingWelch
 from dsp.demod import PhaseDemodulator
-from dsp.spectra import cumulative_rms, rms_from_psd, welch_psd
-from vmeter.errors import InputDataError, RecordingError, VmeterError, check_duration_s
+from dsp.spectra import cumulative_rms, welch_psd
+from vmeter.errors import InputDataError, RecordingError, check_duration_s
 from vmeter.frequency import transfer
 from vmeter.instrument.block import AXES
 from vmeter.offline.loading import (
@@ -265,43 +265,39 @@ def error_stats(t_s, dphi, reading, flow, S, settle_s) -> tuple[dict, np.ndarray
     return er, sel
 
 
-def _accel_pass(rec, settle_s, out, arrays, window_s):
-    """Casing acceleration in one pass: RMS, streaming Welch PSD of the settled span, and the
-    per-window peaks of the translations (chirp detection)."""
+def _accel_pass(rec, model, out, arrays, window_s):
+    """Casing acceleration in one pass: each recorded axis as a floor log (PSD, RMS about the
+    mean: :func:`vmeter.io.casing_log.read_floor_log`, the same path as ``vmeter site``) and
+    the per-window peaks of the translations (chirp detection).  A floor log is used whole:
+    only the meter's reading settles."""
+    from vmeter.assessment.floor_log import floor_summary, segment_samples
+    from vmeter.io.casing_log import read_floor_log, recorded_axes
+
     info = stream_info(rec, "accel")
     fs = info["rate_hz"] if info else None
     n = int(info["samples"]) if info else 0
-    if not fs or n < 2:
+    axes = recorded_axes(rec)
+    if not fs or n < 2 or not axes:
         out["notes"].append("casing acceleration without samples or a sample rate")
         return None, None
-    t0_s = info["t0_ns"] * 1e-9
-    k0 = int(max(0.0, settle_s - t0_s) * fs)
-    if n - k0 < 2 * fs:
-        if k0:
-            out["notes"].append("recording shorter than settling + 2 s: PSD over all of it")
-        k0 = 0
-    n_used = n - k0
-    welch = StreamingWelch(fs, _psd_nperseg(fs, n_used), n_channels=6)
-    moments = RunningMoments(6)
     peaks = WindowPeaks(fs, window_s, 3)
     sq = np.zeros(3)
-    k = 0
-    for b in iter_stream(rec, "accel"):
-        a0 = np.asarray(b["a0"], dtype=float)
-        if not np.all(np.isfinite(a0)):
-            raise RecordingError(f"{rec.path}: casing acceleration holds NaN or Inf")
-        lo = max(0, k0 - k)
-        if lo < a0.shape[0]:
-            welch.update(a0[lo:].T)
-            moments.update(a0[lo:])
+
+    def on_block(_t_ns, a0):
+        a0 = np.asarray(a0, dtype=float)
         peaks.update(a0[:, :3].T)
-        sq += np.sum(a0[:, :3] ** 2, axis=0)
-        k += a0.shape[0]
-    rms = np.asarray(moments.rms, dtype=float)
-    nonzero = [ax for ax, r in zip(AXES, rms) if r > 0]
-    acc = {"rms": dict(zip(AXES, map(float, rms))), "axes_excited": nonzero,
+        sq[:] += np.sum((a0[:, :3] - a0[:, :3].mean(axis=0)) ** 2, axis=0)
+
+    nper = segment_samples(fs, [model])
+    logs = read_floor_log(rec, axes, nper, on_block=on_block)
+    summ = {ax: floor_summary(logs[ax]) for ax in axes}
+    rms = {ax: logs[ax].rms_m_s2 for ax in axes}
+    excited = [ax for ax in axes if rms[ax] > 0]
+    acc = {"rms": rms, "rms_ci95": {ax: summ[ax]["rms_ci95_m_s2"] for ax in axes},
+           "mean": {ax: logs[ax].mean_m_s2 for ax in axes},
+           "axes_recorded": list(axes), "axes_excited": excited,
            "dominant_axis": None, "vc_class": None, "vc_margin": None, "psd_rms_m_s2": None,
-           "fs_hz": fs}
+           "fs_hz": fs, "warnings": []}
     out["fs_hz"] = fs
     out["accel"] = acc
     detected = None
@@ -310,24 +306,56 @@ def _accel_pass(rec, settle_s, out, arrays, window_s):
         found = peaks.detect(i)
         if found is not None:
             detected = MeasuredSweep(found[0], found[1], _TRANSLATIONS[i])
-    if not nonzero:
+    if not excited:
         return detected, None
-    f, p = welch.psd()
-    arrays["psd_f_hz"], arrays["psd"] = f, p
-    trans = rms[:3]
-    dom = _TRANSLATIONS[int(np.argmax(trans))] if np.any(trans > 0) else None
+    f = logs[axes[0]].f_hz
+    arrays["psd_f_hz"] = f
+    arrays["psd"] = np.array([logs[ax].psd if ax in logs else np.zeros_like(f) for ax in AXES])
+    trans = [ax for ax in excited if ax in _TRANSLATIONS]
+    dom = max(trans, key=lambda ax: rms[ax]) if trans else None
     if dom is not None:
-        from vmeter.floor import classify_psd
-
-        pd = p[AXES.index(dom)]
         acc["dominant_axis"] = dom
-        acc["psd_rms_m_s2"] = float(rms_from_psd(f, pd))
-        try:
-            acc["vc_class"], margin = classify_psd(f, pd)
-            acc["vc_margin"] = None if not math.isfinite(margin) else margin
-        except VmeterError as exc:
-            out["notes"].append(str(exc))
-    return detected, (f, p, nonzero)
+        acc["psd_rms_m_s2"] = summ[dom]["psd_rms_m_s2"]
+        acc["vc_class"], acc["vc_margin"] = summ[dom]["vc_class"], summ[dom]["vc_margin"]
+        acc["warnings"] = summ[dom]["warnings"]
+    for ax in excited:
+        acc["warnings"] = acc["warnings"] + [w for w in logs[ax].findings
+                                             if w not in acc["warnings"]]
+    return detected, logs
+
+
+def _estimate(logs, model, S, excited, arrays) -> dict:
+    """Eq 16 from the recorded PSD per excited axis (the one floor-log assessment,
+    :func:`vmeter.assessment.floor_log.assess_design`), axes taken as uncorrelated; their sum's
+    degrees of freedom by Satterthwaite's rule."""
+    from vmeter.assessment.floor_log import assess_design
+    from vmeter.assessment.intervals import rms_interval
+
+    per, per_ci, cum, warnings = {}, {}, {}, []
+    dofs, blocked = {}, False
+    for ax in excited:
+        r = assess_design(logs[ax], model, sensitivity_rad_s_kg=S)
+        warnings += [w for w in r["warnings"] if w not in warnings]
+        if r["sigma_dphi_rad"] is None:
+            blocked = True
+            continue
+        per[ax], per_ci[ax], dofs[ax] = r["sigma_dphi_rad"], r["sigma_dphi_ci95_rad"], r["dof"]
+        cum[ax] = r["cumulative"]
+    arrays["eq16_cum"] = cum
+    out = {"sigma_dphi_rad": None, "sigma_dphi_ci95_rad": None, "per_axis_rad": per,
+           "per_axis_ci95_rad": per_ci, "sigma_flow_kg_s": None, "sigma_flow_kg_s_ci95": None,
+           "dof": None, "warnings": warnings}
+    if blocked or not per:
+        return out
+    s2 = {ax: v * v for ax, v in per.items()}
+    total2 = sum(s2.values())
+    den = sum(s2[ax] ** 2 / dofs[ax] for ax in per if dofs[ax] and math.isfinite(dofs[ax]))
+    dof = total2 * total2 / den if den > 0 else math.inf
+    total = math.sqrt(total2)
+    ci = rms_interval(total, dof)
+    out.update(sigma_dphi_rad=total, sigma_dphi_ci95_rad=list(ci), dof=dof,
+               sigma_flow_kg_s=total / S, sigma_flow_kg_s_ci95=sorted([ci[0] / S, ci[1] / S]))
+    return out
 
 
 def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: float | None = None,
@@ -380,7 +408,8 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
         "path": str(rec.path), "complete": rec.complete, "recovered_note": rec.recovered_note,
         "duration_s": rec.duration_s(), "design": design.name,
         "fs_hz": None, "output_rate_hz": None,
-        "sensitivity_rad_s_kg": S, "settle_s": settle, "drive_frequency_hz": None,
+        "sensitivity_rad_s_kg": S, "settle_s": settle, "window_s": window_s,
+        "drive_frequency_hz": None,
         "demodulation": None,
         "channels": {topic: {"stream": t["stream"], "messages": t["messages"],
                              "samples": t["samples"], "rate_hz": t["rate_hz"]}
@@ -414,19 +443,9 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
     has_accel = has_stream(rec, "accel")
     detected = None
     if has_accel:
-        detected, psd = _accel_pass(rec, settle, out, arrays, window_s)
-        if psd is not None:
-            f, p, nonzero = psd
-            # -- Eq 16 from the recorded PSD, per excited axis; axes taken as uncorrelated
-            per, cum = {}, {}
-            for ax in nonzero:
-                c = transfer.cumulative_sigma_dphi(model, f, p[AXES.index(ax)], ax, demod=True)
-                per[ax] = float(c[-1])
-                cum[ax] = c
-            arrays["eq16_cum"] = cum
-            total = math.sqrt(sum(v**2 for v in per.values()))
-            out["estimate"] = {"sigma_dphi_rad": total, "per_axis_rad": per,
-                               "sigma_flow_kg_s": total / S}
+        detected, logs = _accel_pass(rec, model, out, arrays, window_s)
+        if logs is not None:
+            out["estimate"] = _estimate(logs, model, S, out["accel"]["axes_excited"], arrays)
     else:
         notes.append("no casing acceleration (/casing/accel)")
     # -- the reading error
@@ -439,17 +458,38 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
         dphi_err = series.dphi_rad - S * series.flow_true_kg_s
         e = dphi_err[sel]
         fo = series.rate_hz
+        er["dphi_rms_ci95_rad"] = None
+        er["dphi_rms_dof"] = None
         if fo and e.size >= 16:
-            fe, pe = welch_psd(e, fo, nperseg=min(e.size, int(8 * fo)))
+            from vmeter.assessment.intervals import mean_square_dof, rms_interval
+
+            nper = min(e.size, int(8 * fo))
+            fe, pe = welch_psd(e, fo, nperseg=nper)
             ce = cumulative_rms(fe, pe)
             arrays["err_f_hz"], arrays["err_cum"] = fe, ce
             er["cumulative_rms_rad_at_hz"] = {f"{x:g}": float(np.interp(x, fe, ce))
                                               for x in (0.5, 1, 2, 5, 10) if x <= fe[-1]}
+            k = max(1, 1 + (e.size - nper) // (nper - nper // 2))
+            dof = mean_square_dof(fe, pe, e.size / fo, k)
+            er["dphi_rms_dof"] = dof
+            ci = rms_interval(er["dphi_rms_rad"], dof)
+            er["dphi_rms_ci95_rad"] = list(ci)
+            er["rms_error_g_h_ci95"] = [c / abs(S) * 3.6e6 for c in ci]
         arrays["t_out_s"], arrays["dphi_err"], arrays["settle_s"] = t, dphi_err, settle
         out["error"] = er
-        if out["estimate"] is not None and out["estimate"]["sigma_dphi_rad"] > 0:
-            out["estimate"]["measured_over_estimate"] = (
-                er["dphi_rms_rad"] / out["estimate"]["sigma_dphi_rad"])
+        est = out["estimate"]
+        if est is not None and est["sigma_dphi_rad"] and er.get("dphi_rms_dof"):
+            from vmeter.assessment.intervals import rms_ratio_interval
+
+            ratio = er["dphi_rms_rad"] / est["sigma_dphi_rad"]
+            est["measured_over_estimate"] = ratio
+            ci = rms_ratio_interval(ratio, er["dphi_rms_dof"], est["dof"])
+            est["measured_over_estimate_ci95"] = list(ci)
+            est["agree"] = bool(ci[0] <= 1.0 <= ci[1])
+        elif est is not None:
+            est["measured_over_estimate"] = None
+            est["measured_over_estimate_ci95"] = None
+            est["agree"] = None
         # -- sweep: a second pass over the acceleration, on the sweep's axis only
         law = sweep_from_config(rec.config) if recorded_sweep_law else None
         source = "config" if law is not None else "measured"
@@ -459,6 +499,12 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
             if sw is not None:
                 out["sweep"] = sweep_dict(sw)
                 arrays["sweep"] = sw
+    warnings = []
+    for part in (out["accel"], out["estimate"]):
+        for w in (part or {}).get("warnings") or []:
+            if w not in warnings:
+                warnings.append(w)
+    out["warnings"] = warnings
     out["_arrays"] = arrays
     return out
 
@@ -516,17 +562,21 @@ def table_rows(results: list[dict]) -> tuple[list[list], list[str]]:
     from pathlib import Path
 
     headers = ["recording", "axis", "disturbance RMS [m/s2]", "VC class", "measured RMS [mrad]",
-               "Eq 16 [mrad]", "measured/Eq16"]
+               "Eq 16 [mrad]", "measured/Eq16 (95 %)", "agree"]
     rows = []
     for r in results:
         acc, er, est = r.get("accel") or {}, r.get("error") or {}, r.get("estimate") or {}
         ratio = est.get("measured_over_estimate")
+        ci = est.get("measured_over_estimate_ci95")
+        agree = est.get("agree")
         rows.append([
             Path(r["path"]).name, acc.get("dominant_axis") or "-",
             _g(acc.get("psd_rms_m_s2"), 4), acc.get("vc_class") or "-",
             _g(None if not er else er["dphi_rms_rad"] * 1e3, 4),
-            _g(None if not est else est["sigma_dphi_rad"] * 1e3, 4),
-            _g(ratio, 3),
+            _g(None if not est else est["sigma_dphi_rad"] and est["sigma_dphi_rad"] * 1e3, 4),
+            "-" if ratio is None else (f"{ratio:.3g}" + ("" if not ci else
+                                                        f" ({ci[0]:.3g}–{ci[1]:.3g})")),
+            "-" if agree is None else ("yes" if agree else "no"),
         ])
     return rows, headers
 
@@ -548,6 +598,8 @@ def to_json(result: dict) -> dict:
             return int(v)
         if isinstance(v, np.bool_):
             return bool(v)
+        if callable(getattr(v, "as_dict", None)):  # a finding
+            return v.as_dict()
         return v
     return clean(result)
 

@@ -38,7 +38,9 @@ def result_columns(param_keys, spectrum_names) -> list[str]:
             "nearest_mode", "sensitivity_rad_s_kg"]
     cols += [f"f{i}_hz" for i in range(1, N_MODE_COLUMNS + 1)]
     for name in spectrum_names:
-        cols += [f"sigma_dphi_rad:{name}", f"flow_error_kg_s:{name}"]
+        cols += [f"sigma_dphi_rad:{name}", f"sigma_dphi_ci95_lo_rad:{name}",
+                 f"sigma_dphi_ci95_hi_rad:{name}", f"flow_error_kg_s:{name}",
+                 f"warnings:{name}"]
     cols += ["compute_s", "pid"]
     return cols
 
@@ -50,8 +52,11 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
     Parameters
     ----------
     design : Design
-    spectra : sequence of (name, f_hz, psd)
-        Acceleration PSDs along ``axis``.
+    spectra : sequence of (name, f_hz, psd) or (name, f_hz, psd, log)
+        Acceleration PSDs along ``axis``; ``log`` (a
+        :class:`~vmeter.assessment.floor_log.LogSpectrum`, or None) for a recording's, which
+        then goes through the one floor-log assessment (σ_Δφ with its 95 % interval, or NaN
+        when the log cannot tell; the codes in ``warnings:<name>``).
     compensate : str
         ``"model"``: σ_Δφ is what the model compensation filter leaves with the design's casing
         accelerometer (:func:`vmeter.frequency.compensated.sigma_dphi_with`), its model off by
@@ -61,8 +66,9 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
     -------
     dict
         ``valid``, ``reason``, ``f_act_hz``, ``separation_hz``, ``nearest_mode``,
-        ``sensitivity_rad_s_kg``, ``f1_hz``…, ``sigma_dphi_rad:<name>``,
-        ``flow_error_kg_s:<name>``.
+        ``sensitivity_rad_s_kg``, ``f1_hz``…, ``sigma_dphi_rad:<name>``, its interval
+        ``sigma_dphi_ci95_lo_rad:<name>``/``…_hi_rad:<name>``, ``flow_error_kg_s:<name>``
+        and ``warnings:<name>`` (finding codes, ``;``-separated).
     """
     from vmeter.frequency.compensated import sigma_dphi_with
     from vmeter.frequency.transfer import sensitivity
@@ -99,10 +105,26 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
     row["sensitivity_rad_s_kg"] = s
     if not s > 0:
         reasons.append(f"sensitivity {s:.3g} rad·s/kg is not > 0")
-    for name, f, psd in spectra:
-        sig = float(sigma_dphi_with(model, f, psd, axis, compensate, youngs_error_rel))
+    for name, f, psd, *rest in spectra:
+        log = rest[0] if rest else None
+        lo = hi = math.nan
+        codes: list[str] = []
+        if compensate == "off":
+            from vmeter.assessment.floor_log import assess_design, assess_psd
+
+            r = (assess_design(log, model) if log is not None else
+                 assess_psd(f, psd, axis, model, source=f"the spectrum {name}"))
+            codes = sorted({w.code for w in r["warnings"]})
+            sig = math.nan if r["sigma_dphi_rad"] is None else r["sigma_dphi_rad"]
+            if r["sigma_dphi_ci95_rad"] is not None:
+                lo, hi = r["sigma_dphi_ci95_rad"]
+        else:
+            sig = float(sigma_dphi_with(model, f, psd, axis, compensate, youngs_error_rel))
         row[f"sigma_dphi_rad:{name}"] = sig
+        row[f"sigma_dphi_ci95_lo_rad:{name}"] = lo
+        row[f"sigma_dphi_ci95_hi_rad:{name}"] = hi
         row[f"flow_error_kg_s:{name}"] = sig / abs(s) if s != 0 else math.inf
+        row[f"warnings:{name}"] = ";".join(codes)
     row["valid"] = not reasons
     row["reason"] = "; ".join(reasons)
     return row

@@ -102,7 +102,7 @@ def recording_log(path: str | Path, axis: str = "ay", models=()) -> LogSpectrum:
         from vmeter.model import build_model, default_design
 
         models = (build_model(default_design()),)
-    log = read_floor_log(rec, (axis,), segment_samples(fs, models, axis))[axis]
+    log = read_floor_log(rec, (axis,), segment_samples(fs, models))[axis]
     if log.n_samples < 16:
         raise RecordingError(f"{path}: only {log.n_samples} acceleration samples; need at "
                              "least 16 for a PSD")

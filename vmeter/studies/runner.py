@@ -196,9 +196,10 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
     client : distributed.Client, optional
         Use this client; otherwise :func:`dask_client` (``scheduler`` / ``workers``).
     """
+    from vmeter.model import build_model
     from vmeter.studies.pareto import pareto_front, write_outputs
 
-    spectra = load_spectra(spec.spectra, spec.axis)
+    spectra = load_spectra(spec.spectra, spec.axis, (build_model(spec.base),))
     names = [s.name for s in spectra]
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -239,7 +240,7 @@ def _compute(client, spec, spectra, todo, table, run_id, out, progress, done_bef
     as_completed = require("distributed", "dask", "vmeter study").as_completed
     from tqdm import tqdm
 
-    spec_tuples = [(s.name, s.f_hz, s.psd) for s in spectra]
+    spec_tuples = [(s.name, s.f_hz, s.psd, s.log) for s in spectra]
     log_path = str((out / COMPUTE_LOG).resolve())
     attempts: dict[str, int] = {}
     overrides = dict(todo)
