@@ -144,8 +144,8 @@ def test_site_analyze_and_study_give_one_answer_for_one_recording(tmp_path, caps
     rec = _import(tmp_path, "floor", 1000.0, {"ay": x}, 30.0)
     rc, site = _site_json(capsys, str(rec))
     from vmeter import offline
-    from vmeter.studies.floor_spectra import load_spectrum
     from vmeter.studies.evaluate import evaluate_design
+    from vmeter.studies.floor_spectra import load_spectrum
 
     ana = offline.analyze(rec, design=default_design())
     s, a = site["designs"][0], ana["estimate"]
