@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 
 import pytest
+import tomli_w
 
 from vmeter.errors import DesignError, VmeterError
 from vmeter.model.design import (
@@ -35,17 +37,12 @@ def _default_text() -> str:
 
 def _patched(section: str, key: str, value: str, base: str | None = None) -> str:
     """The default design's TOML with one ``key = value`` set in ``[section]``."""
-    lines = (base or _default_text()).splitlines()
-    header = f"[{section}]"
-    i = lines.index(header)
-    j = i + 1
-    while j < len(lines) and not lines[j].startswith("["):
-        if lines[j].split("=")[0].strip() == key:
-            lines[j] = f"{key} = {value}"
-            return "\n".join(lines)
-        j += 1
-    lines.insert(i + 1, f"{key} = {value}")
-    return "\n".join(lines)
+    data = tomllib.loads(base or _default_text())
+    table = data
+    for part in section.split("."):
+        table = table[part]
+    table[key] = tomllib.loads(f"v = {value}")["v"]
+    return tomli_w.dumps(data)
 
 
 BAD = [

@@ -1,27 +1,14 @@
 """The instrument: discrete plant, sensors, drive loop, demodulation — the virtual meter.
 
-The heavy parts (numba kernels, scipy) load on first use, so importing the light
-:mod:`vmeter.instrument.block` (the MeterBlock contract) stays cheap for the command line.
+The names below load their modules on first use (:func:`lazy_loader.attach`): importing the
+light :mod:`vmeter.instrument.block` (the MeterBlock contract, which the recording reader and
+writer use) must not import numba and the kernels: that would double the time of
+``vmeter info`` (measured with ``python -X importtime`` and the command's wall time).
 """
 
-__all__ = ["EnsembleSummary", "MeterConfig", "RunSummary", "VirtualMeter", "run_meter",
-           "simulate", "simulate_ensemble", "kernel_target"]
+import lazy_loader
 
-_WHERE = {
-    "MeterConfig": "vmeter.instrument.meter",
-    "RunSummary": "vmeter.instrument.meter",
-    "VirtualMeter": "vmeter.instrument.meter",
-    "run_meter": "vmeter.instrument.simulation",
-    "simulate": "vmeter.instrument.simulation",
-    "simulate_ensemble": "vmeter.instrument.simulation",
-    "EnsembleSummary": "vmeter.instrument.simulation",
-    "kernel_target": "vmeter.instrument.meter",
-}
-
-
-def __getattr__(name):
-    if name in _WHERE:
-        import importlib
-
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__, __all__ = lazy_loader.attach(__name__, submod_attrs={
+    "meter": ["MeterConfig", "RunSummary", "VirtualMeter", "kernel_target"],
+    "simulation": ["EnsembleSummary", "run_meter", "simulate", "simulate_ensemble"],
+})

@@ -8,32 +8,23 @@
 * :mod:`vmeter.io.schema`: topic names, protobuf schemas, wire codec;
 * :mod:`vmeter.io._mcap`: the MCAP writer and the bounded record parsers;
 * :mod:`vmeter.io._scan`: the reader's checking and indexing pass.
+
+The reader's and the writer's names load their modules on first use
+(:func:`lazy_loader.attach`): ``vmeter.io.record_run``, on the path of every ``vmeter run``
+(``--no-record`` too), must not import the reader, the writer and the MCAP/protobuf parts
+(a fifth of that command's time budget, measured with ``python -X importtime``).
 """
 
-from vmeter.errors import RecordingError
+import lazy_loader
 
-__all__ = ["Recorder", "Recording", "RecordingError", "RecoveredRecordingWarning",
-           "default_recording_path", "info", "open_recording"]
+from vmeter.errors import RecordingError as RecordingError
 
-# loaded on first use: ``vmeter.io.record_run`` (the run path, also for ``run --no-record``) need not
-# import the reader, the writer and the MCAP/protobuf parts
-_WHERE = {
-    "Recording": "vmeter.io.reader",
-    "RecoveredRecordingWarning": "vmeter.io.reader",
-    "info": "vmeter.io.reader",
-    "open_recording": "vmeter.io.reader",
-    "Recorder": "vmeter.io.writer",
-    "default_recording_path": "vmeter.io.writer",
-}
-
-
-def __getattr__(name):
-    if name in _WHERE:
-        import importlib
-
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, _lazy_dir, _lazy_all = lazy_loader.attach(__name__, submod_attrs={
+    "reader": ["Recording", "RecoveredRecordingWarning", "info", "open_recording"],
+    "writer": ["Recorder", "default_recording_path"],
+})
+__all__ = sorted([*_lazy_all, "RecordingError"])
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_WHERE))
+    return sorted(set(globals()) | set(__all__))

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
 from vmeter.errors import DesignError
 
@@ -592,33 +593,12 @@ def _strip_none(x):
     return x
 
 
-def dumps_toml(d: dict[str, Any], prefix: str = "") -> str:
-    """Minimal TOML writer for the plain data of a design (tables, numbers, strings, lists)."""
-    scalars, tables = [], []
-    for k, v in d.items():
-        if isinstance(v, dict):
-            tables.append((k, v))
-        else:
-            scalars.append(f"{k} = {_toml_value(v)}")
-    out = []
-    if prefix and scalars:
-        out.append(f"[{prefix}]")
-    out.extend(scalars)
-    for k, v in tables:
-        sub = dumps_toml(v, f"{prefix}.{k}" if prefix else k)
-        if sub:
-            out.append("")
-            out.append(sub)
-    return "\n".join(out)
+def dumps_toml(d: dict[str, Any]) -> str:
+    """TOML text of plain data (tables, numbers, strings, booleans, lists), by :mod:`tomli_w`.
 
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+    Raises
+    ------
+    TypeError
+        For a value TOML cannot hold (``None``, an object).
+    """
+    return tomli_w.dumps(d)
