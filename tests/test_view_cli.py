@@ -75,7 +75,7 @@ def test_bad_inputs_exit_2_one_line(tmp_path, mcap, capsys):
     out = tmp_path / "o.rrd"
     assert main(["view", str(garbage), "--save", str(out)]) == 2
     _one_error_line(capsys, "garbage.rrd")
-    assert not out.exists() and not (tmp_path / "o.rrd.part").exists()
+    assert not out.exists() and not list(tmp_path.glob(".o.rrd*"))  # (temp, lock)
 
     txt = tmp_path / "notes.txt"
     txt.write_text("hello")

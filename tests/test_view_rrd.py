@@ -156,7 +156,7 @@ def test_events_and_spectra_and_blueprint(saved, blocks):
     assert any(p.startswith("/" + L.PSD) for p in spectra)
     assert any(p.startswith("/" + L.CUM_RMS) for p in spectra)
     assert RrdReader(path).blueprints(), "the default blueprint goes into the file"
-    assert not path.with_name(path.name + ".part").exists()
+    assert not list(path.parent.glob(f".{path.name}*"))  # no temporary or lock file
 
 
 def test_viewer_stream_is_thinned_to_recorded_samples(tmp_path, blocks):

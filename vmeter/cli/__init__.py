@@ -5,6 +5,11 @@ handler it sets (``set_defaults(func=...)``) parses nothing more and calls libra
 Any :class:`vmeter.errors.VmeterError` becomes one line on stderr and exit code 2, the
 parameters it names shown as the flags that set them (:mod:`vmeter.cli._flags`).
 
+When :func:`main` owns the process, SIGTERM ends a command the way Ctrl-C (SIGINT) does: it
+raises :class:`Terminated` in the main thread, the writers' cleanup runs (a recording is
+finished up to there, an import's temporary file is removed, every claim is released) and the
+command ends with one line and exit code 143; a second SIGTERM ends the process at once.
+
 When :func:`main` owns the process (the ``vmeter`` script, ``python -m vmeter.cli``: called
 without ``argv``) it pauses the cyclic garbage collector while the process starts up
 (:mod:`vmeter._startup`): a handler whose parser sets ``ends_startup_pause=True`` ends the pause
@@ -19,6 +24,7 @@ import argparse
 import importlib
 import pkgutil
 import re
+import signal
 import sys
 
 from vmeter import __version__, _startup
@@ -49,6 +55,16 @@ COMMANDS = {
     "replay": "replay", "run": "run", "study": "study", "site": "site", "optimize": "optimize",
     "view": "view",
 }
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread (a BaseException, as KeyboardInterrupt: ``except
+    Exception`` does not swallow it)."""
+
+
+def _on_sigterm(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second one ends the process at once
+    raise Terminated()
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -96,10 +112,15 @@ def main(argv=None) -> int:
     own_process = argv is None
     if own_process:
         _startup.pause()
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return _main(argv)
+    except Terminated:  # (before a command started)
+        print("vmeter: terminated", file=sys.stderr)
+        return 143
     finally:
         if own_process:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
             _startup.end_pause()
 
 
@@ -122,6 +143,9 @@ def _main(argv) -> int:
     except KeyboardInterrupt:
         print(f"vmeter {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"vmeter {args.command}: terminated", file=sys.stderr)
+        return 143
     except BrokenPipeError:
         return 0
     return int(rc or 0)

@@ -30,7 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true",
                    help="print JSON (an object for one recording, a list for several)")
     p.add_argument("--out", metavar="DIR", type=Path,
-                   help="write PNG figures and <name>-analysis.json into this folder")
+                   help="write PNG figures and <name>-analysis.json into this folder (needs "
+                        "the plots extra)")
     p.add_argument("--window", metavar="S", type=float, default=1.0,
                    help="window of the sweep transmissibility estimates (default 1 s)")
     p.add_argument("--design", metavar="FILE", type=Path,
@@ -56,6 +57,7 @@ def _run(args) -> int:
     from vmeter.cli._flags import flagged
     from vmeter.cli._output import warning_lines
     from vmeter.errors import VmeterError, check_duration_s
+    from vmeter.files import write_text_atomic
 
     check_duration_s(args.window, "--window")
     if args.sensitivity is not None and not (math.isfinite(args.sensitivity)
@@ -65,6 +67,10 @@ def _run(args) -> int:
     args.workers = _args.local_workers(args.workers, "analyze", args.scheduler)
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise VmeterError(f"--out {args.out}: exists and is not a folder")
+    if args.out is not None:  # its figures' extra, before anything is analysed or written
+        from vmeter.files import pyplot
+
+        pyplot("analyze --out")
     design = None
     if args.design is not None:
         from vmeter.model.design import load_design
@@ -97,9 +103,7 @@ def _run(args) -> int:
             stem = Path(r["path"]).stem
             written += offline.write_figures(r, args.out, stem, force=args.force)
             target = args.out / f"{stem}-analysis.json"
-            tmp = target.with_name(target.name + ".tmp")
-            tmp.write_text(json.dumps(offline.to_json(r), indent=2) + "\n")
-            tmp.replace(target)
+            write_text_atomic(target, json.dumps(offline.to_json(r), indent=2) + "\n")
             written.append(target)
     if args.json:
         docs = [offline.to_json(r) for r in results]

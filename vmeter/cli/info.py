@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
+
+from vmeter.files import stale_note, stale_temps
 
 
 def register(subparsers) -> None:
@@ -35,6 +38,9 @@ def _run(args) -> int:
 
     with warning_lines("info"):
         d = info(args.recording)
+    stale = stale_temps(Path(args.recording).parent)
+    if stale:  # (a killed writer's: the next writer to the folder removes them)
+        print(f"vmeter info: note: {stale_note(stale, removed=False)}", file=sys.stderr)
     if args.json:
         json.dump(d, sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the comparison as JSON")
     p.add_argument("--out", metavar="DIR", type=Path,
                    help="also write <name>-transmissibility.png (for a sweep) and "
-                        "<name>-replay.json here")
+                        "<name>-replay.json here (needs the plots extra)")
     p.set_defaults(func=_run)
 
 
@@ -40,6 +40,10 @@ def _run(args) -> int:
     from vmeter.errors import VmeterError
 
     record = record_target(args)
+    if args.out is not None:  # a sweep's figure: its extra, before anything is written
+        from vmeter.files import pyplot
+
+        pyplot("replay --out")
     design = None
     if args.design is not None:
         from vmeter.model.design import load_design
@@ -62,15 +66,13 @@ def _run(args) -> int:
     doc = res.as_dict()
     written = [] if res.written is None else [res.written]
     if args.out is not None:
-        from vmeter.files import make_dirs
+        from vmeter.files import make_dirs, write_text_atomic
 
         make_dirs(args.out, "--out")
         if res.sweep is not None:
             written.append(offline.sweep_figure(res.sweep, res.design, targets[1],
                                                 title=f"replay of {args.recording.name}"))
-        tmp = targets[0].with_name(targets[0].name + ".tmp")
-        tmp.write_text(json.dumps(doc, indent=2) + "\n")
-        tmp.replace(targets[0])
+        write_text_atomic(targets[0], json.dumps(doc, indent=2) + "\n")
         written.append(targets[0])
     if args.json:
         json.dump(doc, sys.stdout, indent=2)

@@ -21,7 +21,7 @@ from vmeter.experiments.table1 import (
     run_table1,
     table1_recording_name,
 )
-from vmeter.files import make_dirs
+from vmeter.files import make_dirs, pyplot
 from vmeter.frequency import transfer
 from vmeter.model.design import Design
 from vmeter.paper import FIT_BAND_HZ, SWEEP_DURATION_S, TABLE1
@@ -129,8 +129,10 @@ STEPS = {"sweep": do_sweep, "table1": do_table1, "fig6": do_fig6, "fig9": do_fig
 
 
 def run_experiment_named(name: str, design: Design, model, opt: Options) -> dict:
-    """Run one experiment (or ``all``) into ``opt.out``; refuses to overwrite unless forced."""
+    """Run one experiment (or ``all``) into ``opt.out``; refuses to overwrite unless forced,
+    and without the ``plots`` extra (each experiment makes a figure), before anything runs."""
     check_writable(planned_outputs(name, opt), opt.force)
+    pyplot(f"experiment {name}")
     make_dirs(opt.out, "`out`")
     if name != "all":
         return STEPS[name](design, model, opt)

@@ -36,8 +36,10 @@ earlier than the others is trimmed with a warning.  A time that does not increas
 longer than 1.5 sample intervals (a gap; 3 for resampled channels) and NaN or infinite values
 are refused with the time where they occur.
 
-Output.  The recording is written to a hidden temporary file next to ``OUT`` and renamed at
-the end, so a failed import leaves nothing behind; an existing ``OUT`` needs ``force``.  The
+Output.  ``OUT`` is claimed first (:func:`vmeter.files.claim`: a second writer of it, an import
+or a run, is refused; ``force`` replaces only a file no writer holds), the recording is written
+to a hidden temporary file next to it and renamed at the end, so a failed, interrupted or
+terminated import leaves nothing behind; an existing ``OUT`` needs ``force``.  The
 recorded configuration holds ``design`` and ``source`` (file, SHA-256, format, size, mapping,
 units, scales, rates, resampling, trimming).
 """
@@ -46,8 +48,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
-import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,7 +55,7 @@ import numpy as np
 
 from vmeter import __version__
 from vmeter.errors import DiskSpaceError, InputDataError, RecordingError
-from vmeter.files import mib
+from vmeter.files import claim, mib
 from vmeter.io.foreign import ChannelInfo, detect_format, open_source
 
 __all__ = ["NAMES", "UNITS", "ImportResult", "import_file", "list_channels", "parse_pairs"]
@@ -380,9 +380,6 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
     InputDataError, RecordingError, DesignError
         Bad input; nothing is left at ``out``.
     """
-    from vmeter.io import Recorder
-    from vmeter.model.design import load_design
-
     src, out = Path(src), Path(out)
     notes: list[str] = []
 
@@ -404,6 +401,22 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
             raise InputDataError(f"`out` {out}: is the source file")
     except OSError:
         pass
+    with claim(out, say=note) as owner:  # before anything is read: one writer of OUT
+        if (out.exists() or out.is_symlink()) and not force:
+            raise RecordingError(f"{out} exists; refusing to overwrite it (use `force=True`)")
+        res, source_cfg = _import_claimed(src, owner, notes, note, mapping, units, scales, fs_hz,
+                                          fmt, time_column, design_path, block_s, command)
+    source_cfg.update(res.pop("source"))
+    return ImportResult(out=out, source=source_cfg, notes=notes, **res)
+
+
+def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz, fmt,
+                    time_column, design_path, block_s, command):
+    """:func:`import_file` once its output is claimed (``owner``)."""
+    from vmeter.io import Recorder
+    from vmeter.model.design import load_design
+
+    out = owner.path
     units, scales = dict(units or {}), dict(scales or {})
     for name, u in units.items():
         if unit_factor(name, u) is None:
@@ -483,7 +496,7 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
         }
         config = {"design": design.to_dict(), "source": source_cfg, "version": __version__,
                   "meter": {"sensitivity_rad_s_kg": S}}
-        tmp = out.with_name(f".{out.name}.part-{secrets.token_hex(4)}")
+        tmp = owner.temp_path()
         rec = None
 
         def start(grid_facts: dict):
@@ -491,7 +504,7 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
             nonlocal rec
             source_cfg.update(grid_facts)
             rec = Recorder(tmp, config=config, design_toml=design.to_toml(), seed=None,
-                           command=command, streams=())
+                           command=command, streams=(), lock=False)
             return rec
 
         try:
@@ -505,9 +518,7 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
                     f"keeps {mib(exc.reserve_bytes)}; nothing was written", data_s=exc.data_s,
                     free_bytes=exc.free_bytes, reserve_bytes=exc.reserve_bytes) from None
             rec = None
-            if (out.exists() or out.is_symlink()) and not force:
-                raise RecordingError(f"{out} exists; refusing to overwrite it (use `force=True`)")
-            os.replace(tmp, out)
+            owner.replace(tmp)  # (refused when another program wrote OUT meanwhile)
         finally:
             if rec is not None:
                 try:
@@ -516,8 +527,7 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
                     pass
             if tmp.exists():
                 tmp.unlink()
-    source_cfg.update(res.pop("source"))
-    return ImportResult(out=out, source=source_cfg, notes=notes, **res)
+    return res, source_cfg
 
 
 def _convert(source, chans, by_channel, start, block_s, S, note) -> dict:

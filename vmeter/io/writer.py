@@ -25,7 +25,10 @@ clock even when :meth:`Recorder.write` is not being called, so a killed run leav
 kill.  Schema, Channel, Metadata and Attachment records are written unchunked before the data
 they describe.  An existing file is never overwritten unless ``force=True``; then it is deleted
 before the new one is created (a temporary file renamed at close would lose everything on a
-kill).
+kill).  The recorder holds the file's :func:`vmeter.files.claim` from before it looks at the
+path until it has closed the file: a second writer of the same path is refused, ``force`` or
+not, and a recording that was removed or replaced by another program while it was written makes
+:meth:`Recorder.close` fail instead of reporting a file that does not hold it.
 
 Disk space.  The recorder keeps some of the disk free (``min_free_bytes``: by default 64 MiB,
 or half of what is free when it starts if that is less).  Before each chunk it looks at the
@@ -54,7 +57,7 @@ import numpy as np
 
 from vmeter import __version__
 from vmeter.errors import DiskSpaceError, RecordingError
-from vmeter.files import disk_reserve_bytes, free_bytes, mib
+from vmeter.files import claim, disk_reserve_bytes, free_bytes, mib, same_file
 from vmeter.instrument.block import MeterBlock
 from vmeter.io import schema as _schema
 from vmeter.io._mcap import McapFileWriter
@@ -186,18 +189,25 @@ class Recorder:
         Free space the recording leaves on its disk (see the module notes): by default
         :func:`vmeter.files.disk_reserve_bytes` (64 MiB, or half of the free space at the
         start if that is less); 0 writes until the disk is full.
+    lock : bool
+        Claim ``path`` (:func:`vmeter.files.claim`) for as long as it is written.  False when
+        the caller holds the claim of the file this one becomes (an importer's temporary file).
+    say : callable, optional
+        Where the claim's one-line note about removed stale temporary files goes.
 
     Raises
     ------
     RecordingError
         When ``path`` exists (and not ``force``), is a folder, or cannot be created.
+    VmeterError
+        When another writer holds ``path``.
     """
 
     def __init__(self, path, *, config: dict, design_toml: str | None, seed: int | None,
                  command: str = "", force: bool = False, flush_interval_s: float = 0.5,
                  flush_data_s: float = 0.5, zstd_level: int = -100, compression: str = "zstd",
                  streams: Iterable[str] | None = None, kernel_target: str | None = None,
-                 min_free_bytes: int | None = None):
+                 min_free_bytes: int | None = None, lock: bool = True, say=None):
         if not flush_interval_s > 0 or not flush_data_s > 0:
             raise ValueError("flush_interval_s and flush_data_s must be > 0")
         if compression not in ("zstd", ""):
@@ -214,16 +224,13 @@ class Recorder:
                 raise ValueError(f"unknown stream {name!r}; streams: {', '.join(STREAMS)}")
         if self.path.is_dir():
             raise RecordingError(f"{self.path} is a folder, not a recording file")
-        if self.path.exists() or self.path.is_symlink():
-            if not force:
-                raise RecordingError(f"{self.path} exists; refusing to overwrite it "
-                                     "(use `force=True`)")
-            self.path.unlink()
+        self._claim = claim(self.path, say=say) if lock else None
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "xb")  # noqa: SIM115 - closed in close()
-        except OSError as exc:
-            raise RecordingError(f"cannot create {self.path}: {exc.strerror}") from None
+            self._file = self._open(force)
+        except BaseException:
+            if self._claim is not None:
+                self._claim.release()
+            raise
         self._reserve = (disk_reserve_bytes(self.path) if min_free_bytes is None
                          else int(min_free_bytes))
         self._w = McapFileWriter(self._file, zstd_level=zstd_level, compression=compression,
@@ -261,6 +268,19 @@ class Recorder:
         self._thread = threading.Thread(target=self._writer_loop, name="vmeter-recorder",
                                         daemon=True)
         self._thread.start()
+
+    def _open(self, force: bool):
+        """The new, empty file at ``path`` (the claim is held)."""
+        if self.path.exists() or self.path.is_symlink():
+            if not force:
+                raise RecordingError(f"{self.path} exists; refusing to overwrite it "
+                                     "(use `force=True`)")
+            self.path.unlink()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            return open(self.path, "xb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise RecordingError(f"cannot create {self.path}: {exc.strerror}") from None
 
     #: Its writer thread wants a core (see the class notes).
     runs_a_thread = True
@@ -402,15 +422,23 @@ class Recorder:
                 self._take_locked()
             self._stop = True
             self._cv.notify_all()
-        self._thread.join()
         try:
-            if self._error is None or isinstance(self._error, DiskSpaceError):
-                self._w.finish()  # (stopped for the disk: a complete file up to there)
-        except OSError as exc:
-            self._error = exc
+            self._thread.join()
+            try:
+                if self._error is None or isinstance(self._error, DiskSpaceError):
+                    self._w.finish()  # (stopped for the disk: a complete file up to there)
+            except OSError as exc:
+                self._error = exc
+            finally:
+                self._w = None
+                if not same_file(self._file.fileno(), self.path) and self._error is None:
+                    self._error = RecordingError(
+                        f"{self.path}: removed or replaced by another program while it was "
+                        "recorded; the recording is not there")
+                self._file.close()
         finally:
-            self._w = None
-            self._file.close()
+            if self._claim is not None:
+                self._claim.release()
         if self._error is not None:
             raise self._failure()
 
@@ -423,7 +451,7 @@ class Recorder:
 
     def _failure(self) -> RecordingError:
         e = self._error
-        if isinstance(e, DiskSpaceError):
+        if isinstance(e, RecordingError):  # (DiskSpaceError, or the file replaced)
             return e
         return RecordingError(f"writing {self.path} failed: {e}")
 

@@ -20,12 +20,10 @@ def write_figures(result: dict, out_dir, stem: str | None = None, force: bool = 
     """PNG figures of :func:`analyze`'s result into ``out_dir``: ``<stem>-psd.png`` (PSD and
     VC curves), ``<stem>-error.png`` (Δφ error in time, measured and Eq 16 cumulative RMS) and,
     for a sweep, ``<stem>-transmissibility.png`` (Fig 8).  Returns the paths written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from vmeter.files import pyplot
     from vmeter.floor import CURVES, floor_curve
+
+    plt = pyplot("the analysis figures")
 
     out_dir = Path(out_dir)
     stem = stem or Path(result["path"]).stem
@@ -95,11 +93,9 @@ def write_figures(result: dict, out_dir, stem: str | None = None, force: bool = 
 def sweep_figure(sw, design, path, title: str = "") -> Path:
     """Fig 8: the sweep estimates of |T_Δφ,a0| (lock-in, H1, RMS ratio) beside the model with
     and without the demodulation; written to ``path`` (PNG)."""
-    import matplotlib
+    from vmeter.files import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot("the sweep figure")
     axis = sw.meta.get("axis", "ay")
     fig, ax = plt.subplots(figsize=(7, 4.5))
     fm = np.geomspace(max(1.0, sw.freq_hz.min() * 0.8), sw.freq_hz.max() * 1.25, 800)

@@ -25,7 +25,7 @@ from pathlib import Path
 import rerun as rr
 
 from vmeter.errors import DiskSpaceError, VmeterError
-from vmeter.files import DISK_RESERVE_BYTES, disk_reserve_bytes, free_bytes, mib
+from vmeter.files import DISK_RESERVE_BYTES, claim, disk_reserve_bytes, free_bytes, mib
 from vmeter.instrument.block import MeterBlock
 from vmeter.model.geometry import TubeGeometry
 from vmeter.view.layout import default_blueprint
@@ -52,7 +52,8 @@ class ViewError(VmeterError):
 
 def free_port(bind: str = "127.0.0.1") -> int:
     """A TCP port that is free on ``bind`` right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET,
+                       socket.SOCK_STREAM) as s:
         s.bind((bind, 0))
         return int(s.getsockname()[1])
 
@@ -123,6 +124,44 @@ def rerun_cli() -> list[str]:
     return [str(exe)]
 
 
+#: Bind addresses that mean every interface of the host.
+_ANY_ADDRESS = ("0.0.0.0", "::", "")
+
+
+def _local_host(bind: str) -> str:
+    """The address this process connects to for a server bound to ``bind``."""
+    return {"0.0.0.0": "127.0.0.1", "": "127.0.0.1", "::": "::1"}.get(bind, bind)
+
+
+def host_address() -> str:
+    """A name or address of this host that other machines can reach: its host name when that
+    resolves to an address other than a loopback one, else the address of the interface that
+    routes outwards (no packet is sent), else the host name."""
+    import ipaddress
+
+    name = socket.gethostname()
+    try:
+        found = {a[4][0] for a in socket.getaddrinfo(name, None)}
+    except OSError:
+        found = set()
+    if any(not ipaddress.ip_address(a.split("%")[0]).is_loopback for a in found):
+        return name
+    for family, probe in ((socket.AF_INET, "192.0.2.1"), (socket.AF_INET6, "2001:db8::1")):
+        try:
+            with socket.socket(family, socket.SOCK_DGRAM) as s:
+                s.connect((probe, 9))  # (UDP: only picks the route)
+                addr = s.getsockname()[0]
+        except OSError:
+            continue
+        if not ipaddress.ip_address(addr.split("%")[0]).is_loopback:
+            return addr
+    return name
+
+
+def _url_host(host: str) -> str:
+    return f"[{host}]" if ":" in host else host
+
+
 @dataclass
 class WebServer:
     """A ``rerun --serve-web`` child process: gRPC proxy + web viewer, both bound to ``bind``."""
@@ -134,13 +173,17 @@ class WebServer:
 
     @property
     def grpc_url(self) -> str:
-        """The gRPC URL a recording stream connects to."""
-        return f"rerun+http://{self.bind}:{self.grpc_port}/proxy"
+        """The gRPC URL a recording stream of this process connects to."""
+        return f"rerun+http://{_url_host(_local_host(self.bind))}:{self.grpc_port}/proxy"
 
     @property
     def viewer_url(self) -> str:
-        """The web-viewer URL to open, pointing at the gRPC server."""
-        return f"http://{self.bind}:{self.web_port}/?url={urllib.parse.quote(self.grpc_url, safe='')}"
+        """The web-viewer URL to open, pointing at the gRPC server; for a server on every
+        interface (``0.0.0.0``, ``::``) with a name or address of this host
+        (:func:`host_address`) that a browser elsewhere can open."""
+        host = _url_host(host_address() if self.bind in _ANY_ADDRESS else self.bind)
+        grpc = f"rerun+http://{host}:{self.grpc_port}/proxy"
+        return f"http://{host}:{self.web_port}/?url={urllib.parse.quote(grpc, safe='')}"
 
     def alive(self) -> bool:
         """Whether the server process still runs."""
@@ -182,8 +225,8 @@ def serve_web(bind: str = "127.0.0.1", grpc_port: int | None = None, web_port: i
     env = dict(os.environ, RERUN_ANALYTICS="off")
     proc = subprocess.Popen(_die_with_parent(cmd), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, env=env, start_new_session=True)
-    ok = (_wait_listening(bind, grpc_port, proc, timeout_s)
-          and _wait_listening(bind, web_port, proc, timeout_s))
+    ok = (_wait_listening(_local_host(bind), grpc_port, proc, timeout_s)
+          and _wait_listening(_local_host(bind), web_port, proc, timeout_s))
     if not ok:
         err = ""
         if proc.poll() is not None:
@@ -233,9 +276,10 @@ class ViewSink:
     """The destinations of one run's view; see :func:`open_view`."""
 
     def __init__(self, targets: list[_Target], *, final_paths: dict[str, tuple[Path, Path]] | None = None,
-                 warn=None, hold: bool = False):
+                 warn=None, hold: bool = False, claims: dict | None = None):
         self._targets = targets
         self._final_paths = final_paths or {}
+        self._claims = claims or {}  # each file's vmeter.files.claim, by final path
         self._warn = warn or (lambda msg: print(f"vmeter view: warning: {msg}", file=sys.stderr))
         self._closed = False
         self._hold = hold
@@ -350,8 +394,7 @@ class ViewSink:
                 continue
             t.rec.disconnect()  # (the footer)
             t.alive = False
-            os.replace(tmp, final)
-            self._final_paths.pop(str(final), None)
+            self._finish_file(str(final))
             raise DiskSpaceError(
                 f"{final}: the .rrd stopped after {logged_s:.3f} s of data: its next block "
                 f"would leave less than the {mib(reserve)} vmeter keeps free on its disk "
@@ -445,12 +488,24 @@ class ViewSink:
             raise ViewError(failed)
 
     def _rename_files(self, discard: bool = False) -> None:
-        for tmp, final in self._final_paths.values():
+        for key in list(self._final_paths):
+            self._finish_file(key, discard)
+
+    def _finish_file(self, key: str, discard: bool = False) -> None:
+        """Rename a file's ``.part`` over it (or remove it) and release the file's claim."""
+        tmp, final = self._final_paths.pop(key)
+        owner = self._claims.pop(key, None)
+        try:
             if tmp.exists():
                 if discard:
                     tmp.unlink()
+                elif owner is not None:
+                    owner.replace(tmp)
                 else:
                     os.replace(tmp, final)
+        finally:
+            if owner is not None:
+                owner.release()
 
     def __enter__(self):
         return self
@@ -520,7 +575,8 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
     spawn : bool
         Start the native viewer (needs a display; without one: a warning, no viewer).
     save : path, optional
-        Write an ``.rrd`` file with every sample (written to ``FILE.part``, renamed on close).
+        Write an ``.rrd`` file with every sample (claimed, :func:`vmeter.files.claim`, and
+        written to a temporary file beside it that is renamed on close).
     bind : str
         Address the live servers listen on.
     app_id, recording_id : str
@@ -552,6 +608,7 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
     bp = default_blueprint()
     targets: list[_Target] = []
     finals: dict[str, tuple[Path, Path]] = {}
+    claims: dict = {}
 
     def stream() -> rr.RecordingStream:
         return rr.RecordingStream(app_id, recording_id=rid, send_properties=False)
@@ -560,6 +617,11 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
         return MeterView(rec, raw_max_hz=LIVE_RAW_MAX_HZ, out_max_hz=LIVE_OUT_MAX_HZ,
                          tube_max_hz=LIVE_TUBE_MAX_HZ, casing_max_hz=LIVE_CASING_MAX_HZ)
 
+    if connect is not None:  # (refused before a file or a server is started)
+        if not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+            raise ViewError(f"`connect` {connect}: expected a URL like "
+                            "rerun+http://127.0.0.1:9876/proxy")
+        _check_listening(connect)
     if save is not None:
         final = Path(save)
         if final.suffix != ".rrd":
@@ -570,30 +632,38 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
             raise ViewError(f"`save` {final}: exists; refusing to overwrite it (use `force=True`)")
         if not final.parent.exists():
             raise ViewError(f"`save` {final}: directory {final.parent} does not exist")
-        tmp = final.with_name(final.name + ".part")
-        try:  # before any Rerun stream exists (one that fails to save warns as it is dropped)
-            with open(tmp, "wb"):
-                pass
-        except OSError as exc:
-            raise ViewError(f"`save` {final}: cannot write ({exc.strerror})") from None
-        free = free_bytes(final.parent)
-        if free is not None and free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for ever
-            # when its first write fails
-            tmp.unlink()
-            raise ViewError(f"{final}: its disk has only {mib(free)} free (a .rrd needs "
-                            f"{mib(RRD_MIN_FREE_BYTES)} to start)")
-        rec = stream()
+        owner = claim(final)  # (one writer of the file: another one is refused)
+        tmp = None
         try:
-            rec.save(tmp, default_blueprint=bp)
-        except Exception as exc:
-            raise ViewError(f"`save` {final}: {exc}") from exc
+            if final.exists() and not force:
+                raise ViewError(f"`save` {final}: exists; refusing to overwrite it (use "
+                                "`force=True`)")
+            # before any Rerun stream exists (one that fails to save warns as it is dropped)
+            fd, tmp = owner.create_temp(".rrd")
+            os.close(fd)
+            free = free_bytes(final.parent)
+            if free is not None and free < RRD_MIN_FREE_BYTES:  # Rerun's save() waits for
+                # ever when its first write fails
+                raise ViewError(f"{final}: its disk has only {mib(free)} free (a .rrd needs "
+                                f"{mib(RRD_MIN_FREE_BYTES)} to start)")
+            rec = stream()
+            try:
+                rec.save(tmp, default_blueprint=bp)
+            except Exception as exc:
+                raise ViewError(f"`save` {final}: {exc}") from exc
+        except BaseException:
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
+            owner.release()
+            raise
         targets.append(_Target(f"file {final}", rec, MeterView(rec), is_viewer=False))
         finals[str(final)] = (tmp, final)
+        claims[str(final)] = owner
     if live:
         try:
             server = serve_web(bind, grpc_port, web_port)
         except ViewError:
-            ViewSink(targets, final_paths=finals).close(discard=True)
+            ViewSink(targets, final_paths=finals, claims=claims).close(discard=True)
             raise
         rec = stream()
         rec.connect_grpc(server.grpc_url, default_blueprint=bp)
@@ -602,14 +672,11 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
         if not quiet:
             print(f"vmeter: live view at {server.viewer_url}", file=sys.stderr)
     if connect is not None:
-        if not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
-            raise ViewError(f"`connect` {connect}: expected a URL like "
-                            "rerun+http://127.0.0.1:9876/proxy")
-        _check_listening(connect)
         rec = stream()
         try:
             rec.connect_grpc(connect, default_blueprint=bp)
         except Exception as exc:
+            ViewSink(targets, final_paths=finals, claims=claims).close(discard=True)
             raise ViewError(f"`connect` {connect}: {exc}") from exc
         targets.append(_Target(f"viewer at {connect}", rec, viewer_view(rec), is_viewer=True,
                                batch_s=LIVE_BATCH_S))
@@ -625,4 +692,4 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
                                        batch_s=LIVE_BATCH_S))
             except Exception as exc:
                 warn(f"`spawn=True`: could not start the native viewer ({exc})")
-    return ViewSink(targets, final_paths=finals, hold=hold and live)
+    return ViewSink(targets, final_paths=finals, hold=hold and live, claims=claims)
