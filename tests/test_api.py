@@ -164,13 +164,27 @@ def test_run_records_and_open_recording_reads_it(capsys, tmp_path):
         vmeter.run(duration_s=1.0, record=rec)
 
 
-def test_bad_input_names_the_parameter():
+@pytest.mark.parametrize("call, param", [
+    (lambda m: vmeter.run(duration_s=0.0), "duration_s"),
+    (lambda m: vmeter.run(duration_s=0.001), "duration_s"),  # not one output sample
+    (lambda m: vmeter.run(duration_s=1.0, axis="up"), "axis"),
+    (lambda m: vmeter.run(duration_s=1.0, compensate="magic"), "compensate"),
+    (lambda m: vmeter.run(duration_s=1.0, compensate="model", youngs_error_rel=0.9),
+     "youngs_error_rel"),
+    (lambda m: vmeter.run(duration_s=1.0, youngs_error_rel=0.01), "youngs_error_rel"),
+    (lambda m: vmeter.site("VC-C", axis="up"), "axis"),
+    (lambda m: vmeter.site("VC-C", youngs_error_rel=float("nan"), compensate="model"),
+     "youngs_error_rel"),
+    (lambda m: m.transmissibility([10.0], axis="up"), "axis"),
+    (lambda m: m.sigma_dphi([10.0, 5.0], [1.0, 1.0]), "psd"),
+    (lambda m: m.sigma_dphi([10.0, 20.0], [1.0, -1.0]), "psd"),
+])
+def test_bad_input_names_the_parameter(call, param, water_model):
+    """One line naming the parameter, as data and in backquotes; nothing names a flag."""
     with pytest.raises(InputDataError) as e:
-        vmeter.run(duration_s=0.0)
-    assert e.value.params == ("duration_s",)
-    with pytest.raises(InputDataError) as e:
-        vmeter.site("VC-C", axis="up")
-    assert e.value.params == ("axis",)
+        call(water_model)
+    assert e.value.params == (param,) or e.value.params[0] == param, str(e.value)
+    assert "\n" not in str(e.value) and "--" not in str(e.value)
 
 
 def test_import_file_is_vmeter_import(capsys, tmp_path):

@@ -85,6 +85,26 @@ def _design(design: Design | PathLike | None) -> Design:
     return design if isinstance(design, Design) else load_design(design)
 
 
+def _check_axis(axis: str) -> str:
+    from vmeter.errors import InputDataError
+    from vmeter.model.modal import AXES
+
+    if axis not in AXES:
+        raise InputDataError(f"`axis` {axis!r}: not a casing axis (one of {', '.join(AXES)})")
+    return axis
+
+
+def _check_compensation(compensate: str, youngs_error_rel: float, kinds: tuple[str, ...]) -> float:
+    from vmeter.errors import InputDataError, check_relative_error
+
+    if compensate not in kinds:
+        raise InputDataError(f"`compensate` {compensate!r}: one of {', '.join(map(repr, kinds))}")
+    e = check_relative_error(youngs_error_rel)
+    if e and compensate == "off":  # (it would be ignored)
+        raise InputDataError("`youngs_error_rel`: needs a `compensate` other than 'off'")
+    return e
+
+
 class Model:
     """The frequency-domain model of a design at its mass flow (Eq 10 in modal coordinates).
 
@@ -171,7 +191,7 @@ class Model:
         for a rotation axis); with ``demod``, after the phase demodulation and low-pass."""
         from vmeter.frequency import transfer
 
-        return transfer.transmissibility(self.reduced, f_hz, axis, demod=demod,
+        return transfer.transmissibility(self.reduced, f_hz, _check_axis(axis), demod=demod,
                                          mass_flow_kg_s=self.mass_flow_kg_s)
 
     def sigma_dphi(self, f_hz, psd, axis: str = "ay", demod: bool = True) -> float:
@@ -181,10 +201,20 @@ class Model:
         ----------
         f_hz, psd : array_like
             The PSD's frequencies (increasing, Hz) and values ((m/s²)²/Hz); linear between.
+
+        Raises
+        ------
+        vmeter.errors.InputDataError
+            A PSD that is not one (lengths differ, frequencies not increasing, values < 0).
         """
+        from vmeter.errors import InputDataError
         from vmeter.frequency import transfer
 
-        return transfer.sigma_dphi(self.reduced, f_hz, psd, axis, demod, self.mass_flow_kg_s)
+        _check_axis(axis)
+        try:
+            return transfer.sigma_dphi(self.reduced, f_hz, psd, axis, demod, self.mass_flow_kg_s)
+        except ValueError as exc:
+            raise InputDataError(f"`psd`: {exc}") from None
 
 
 def run(design: Design | PathLike | None = None, duration_s: float = 10.0, *,
@@ -239,17 +269,18 @@ def run(design: Design | PathLike | None = None, duration_s: float = 10.0, *,
 
     design = _design(design)
     duration_s = check_duration_s(duration_s)
+    if duration_s * design.electronics.output_rate_hz < 1:
+        raise InputDataError(f"`duration_s` {duration_s:g}: shorter than one output sample "
+                             f"({1 / design.electronics.output_rate_hz:g} s): no reading")
+    error_rel = _check_compensation(compensate, youngs_error_rel, ("off", "model", "adaptive"))
     if psd is not None and not isinstance(psd, tuple):
         from vmeter.psdfile import read_psd_csv
 
         psd = read_psd_csv(psd)
-    if compensate not in ("off", "model", "adaptive"):
-        raise InputDataError(f"`compensate` {compensate!r}: one of 'off', 'model', 'adaptive'")
     req = RunRequest(design=design, duration_s=duration_s, flow_kg_s=design.flow.mass_flow_kg_s,
-                     psd=psd, axis=axis, seed=int(seed),
+                     psd=psd, axis=_check_axis(axis), seed=int(seed),
                      record=False if record is None else Path(record), force=force,
-                     progress=False, compensate=compensate,
-                     compensate_youngs_error=float(youngs_error_rel))
+                     progress=False, compensate=compensate, compensate_youngs_error=error_rel)
     result, _meter, _written = execute_run(req)
     return result
 
@@ -395,16 +426,13 @@ def site(floor: PathLike, designs: Sequence[Design | PathLike] | None = None, *,
     >>> rep["vc_class"], [d["design"] for d in rep["designs"]]
     ('VC-C', ['default'])
     """
-    from vmeter.errors import DesignError, InputDataError
+    from vmeter.errors import DesignError
     from vmeter.model.design import Design
-    from vmeter.model.modal import AXES
     from vmeter.studies.floor_spectra import load_spectrum
     from vmeter.studies.site import assess_site
 
-    if axis not in AXES:
-        raise InputDataError(f"`axis` {axis!r}: not a casing axis (one of {', '.join(AXES)})")
-    if compensate not in ("off", "model"):
-        raise InputDataError(f"`compensate` {compensate!r}: one of 'off', 'model'")
+    _check_axis(axis)
+    error_rel = _check_compensation(compensate, youngs_error_rel, ("off", "model"))
     if designs is None:
         labelled = [("default", load_design(None))]
     else:
@@ -413,5 +441,4 @@ def site(floor: PathLike, designs: Sequence[Design | PathLike] | None = None, *,
     for _, d in labelled:
         if compensate == "model" and d.accelerometer is None:
             raise DesignError(f"`compensate` 'model': design {d.name!r} has no [accelerometer]")
-    return assess_site(load_spectrum(str(floor), axis), labelled, axis, compensate,
-                       float(youngs_error_rel))
+    return assess_site(load_spectrum(str(floor), axis), labelled, axis, compensate, error_rel)

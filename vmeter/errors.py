@@ -127,6 +127,17 @@ def check_duration_s(value, what: str = "`duration_s`") -> float:
     return v
 
 
+def check_relative_error(value, what: str = "`youngs_error_rel`") -> float:
+    """``value`` as a stated relative model error in (-0.5, 0.5), or one line naming ``what``
+    (as in :func:`check_duration_s`) is wrong with it."""
+    import math
+
+    v = float(value)
+    if not (math.isfinite(v) and -0.5 < v < 0.5):
+        raise InputDataError(f"{what}: must be in (-0.5, 0.5), got {value}")
+    return v
+
+
 #: The largest acceleration (RMS or amplitude) an input may ask for: 1000 g, far beyond any
 #: floor or shaker (the paper's disturbances are 0.02-0.15 m/s² RMS); larger ones overflow
 #: the squares of the PSDs.

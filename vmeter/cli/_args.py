@@ -4,7 +4,6 @@ exit code 2)."""
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 
@@ -22,12 +21,11 @@ def seed(text: str) -> int:
 def youngs_error(value, compensate: str, needs: str = "--compensate model"):
     """``--youngs-error``: a relative error in (-0.5, 0.5), and only with a compensation that
     uses it (``compensate`` not "off": it would be ignored); ``None`` (not given) passes."""
-    from vmeter.errors import VmeterError
+    from vmeter.errors import VmeterError, check_relative_error
 
     if value is None:
         return None
-    if not (math.isfinite(value) and -0.5 < value < 0.5):
-        raise VmeterError(f"--youngs-error: must be in (-0.5, 0.5), got {value}")
+    check_relative_error(value, "--youngs-error")
     if value and compensate == "off":
         raise VmeterError(f"--youngs-error: needs {needs}")
     return value

@@ -11,11 +11,12 @@ from vmeter.errors import PARAMETER
 #: The flag of each parameter named in library messages, in every command.
 FLAGS = {
     "amplitude_m_s2": "--amplitude", "axis": "--axis", "bind": "--bind",
-    "compensate": "--compensate", "connect": "--connect", "design": "--design", "duration_s": "--duration", "fmt": "--format", "force": "--force",
-    "fs_hz": "--fs", "live": "--live", "mapping": "--map", "out": "--out", "out_dir": "--out",
+    "compensate": "--compensate", "connect": "--connect", "design": "--design",
+    "duration_s": "--duration", "fmt": "--format", "force": "--force", "fs_hz": "--fs",
+    "live": "--live", "mapping": "--map", "out": "--out", "out_dir": "--out", "psd": "--psd",
     "rms_m_s2": "--rms", "save": "--save", "scales": "--scale", "scheduler": "--scheduler",
     "spawn": "--spawn", "time_column": "--time", "units": "--unit", "window_s": "--window",
-    "workers": "--workers",
+    "workers": "--workers", "youngs_error_rel": "--youngs-error",
 }
 
 #: Where a command's flag for a parameter differs from :data:`FLAGS`.
