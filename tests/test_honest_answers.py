@@ -204,3 +204,20 @@ def test_measured_and_modelled_agree_within_their_intervals_on_a_simulated_run(t
     lo, hi = est["measured_over_estimate_ci95"]
     assert lo < est["measured_over_estimate"] < hi and est["agree"] is True
     assert math.isfinite(est["dof"]) and est["dof"] > 100
+
+
+def test_accelerometer_noise_mapped_as_sensors_is_no_drive_and_gives_no_flow(tmp_path, capsys):
+    rng = np.random.default_rng(7)
+    n = 40000
+    rec = _import(tmp_path, "noise-as-sensors", 10000.0,
+                  {"s1": rng.normal(0, 1e-6, n), "s2": rng.normal(0, 1e-6, n),
+                   "ay": rng.normal(0, 0.01, n)}, 4.0)
+    capsys.readouterr()
+    assert cli_main(["analyze", str(rec), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["error"] is None and doc["drive_frequency_hz"] is None
+    w = [x for x in doc["warnings"] if x["code"] == "implausible_drive"]
+    assert w and "dB above the median" in w[0]["message"]
+    assert doc["drive_check"]["ok"] is False and doc["drive_check"]["snr_db"] < 30
+    assert cli_main(["analyze", str(rec), "--strict"]) == 3
+    assert "no flow figure" in capsys.readouterr().out

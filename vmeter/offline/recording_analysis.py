@@ -76,6 +76,7 @@ class OutputSeries:
     def __init__(self, **kw):
         self.y_act = self.y_cor = self.theta_rad = self.drive_freq_hz = None
         self.drive_frequency_hz = None
+        self.drive_check = None
         self.demodulation = None
         self.notes = []
         self.__dict__.update(kw)
@@ -155,7 +156,27 @@ def _parabolic_peak(f, p, lo_hz, hi_hz) -> float:
     return float(f[k] + delta * (f[1] - f[0]))
 
 
-def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
+#: A drive tone must stand this far above the median of the sensor spectrum, dB.
+MIN_DRIVE_SNR_DB = 30.0
+
+
+def drive_tone_check(f_hz, psd, f_tone_hz: float, drive_range_hz) -> dict:
+    """Is the tone at ``f_tone_hz`` a plausible drive?  Its peak density over the spectrum's
+    median (dB) and whether it lies in ``drive_range_hz``; ``ok`` when both hold."""
+    f = np.asarray(f_hz, dtype=float)
+    p = np.asarray(psd, dtype=float)
+    k = int(np.argmin(np.abs(f - f_tone_hz)))
+    peak = float(np.max(p[max(0, k - 1):k + 2]))
+    med = float(np.median(p[f >= 2.0])) if np.any(f >= 2.0) else float(np.median(p))
+    snr = 10.0 * math.log10(peak / med) if med > 0 and peak > 0 else (
+        math.inf if peak > 0 else -math.inf)
+    lo, hi = drive_range_hz
+    return {"f_hz": float(f_tone_hz), "snr_db": snr, "range_hz": [float(lo), float(hi)],
+            "ok": bool(snr >= MIN_DRIVE_SNR_DB and lo <= f_tone_hz <= hi)}
+
+
+def demodulate_sensors(rec, design, S: float, settle_s: float,
+                       drive_range_hz=None) -> OutputSeries:
     """Demodulate a real meter's s1, s2 offline, the way the virtual meter does.
 
     The drive frequency is found from y_act = (s1 − s2)/2 in two steps:
@@ -173,6 +194,9 @@ def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
     The start-up guard of the meter (Δφ over a floor while |Y_act| is small) uses half the
     smaller of the design's actuation amplitude and the log's own (√2 × RMS of the settled
     y_act), so a meter driven below its design amplitude is not read through the floor.
+
+    With ``drive_range_hz`` the tone is checked (:func:`drive_tone_check`): the result's
+    ``drive_check`` says whether it is a plausible drive.
     """
     info = stream_info(rec, "sensors")
     fs = info["rate_hz"] if info else None
@@ -202,6 +226,7 @@ def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
         raise RecordingError(f"{rec.path}: too few sensor samples to demodulate")
     f, p = welch.psd()
     f_ref = _parabolic_peak(f, p, 2.0, 0.45 * fs)
+    check = None if drive_range_hz is None else drive_tone_check(f, p, f_ref, drive_range_hz)
     # the meter's start-up guard (Δφ divides by a floor while |Y_act| is below half the set
     # point); a real meter may drive less than the design says: not above half its own
     a_meas = math.sqrt(2.0) * amp.rms if amp.n else design.actuator.amplitude_m
@@ -236,6 +261,7 @@ def demodulate_sensors(rec, design, S: float, settle_s: float) -> OutputSeries:
                        source="demodulated")
     out.theta_rad = 2 * np.pi * f_ref * t_s + phase
     out.drive_frequency_hz = float(f_drive)
+    out.drive_check = check
     out.flow_true_kg_s = _flow_true(rec, t_ns, design, out.notes)
     out.demodulation = {
         "source": "demodulated offline from s1, s2 (the meter's PhaseDemodulator)",
@@ -409,7 +435,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
         "duration_s": rec.duration_s(), "design": design.name,
         "fs_hz": None, "output_rate_hz": None,
         "sensitivity_rad_s_kg": S, "settle_s": settle, "window_s": window_s,
-        "drive_frequency_hz": None,
+        "drive_frequency_hz": None, "drive_check": None,
         "demodulation": None,
         "channels": {topic: {"stream": t["stream"], "messages": t["messages"],
                              "samples": t["samples"], "rate_hz": t["rate_hz"]}
@@ -419,8 +445,26 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
     arrays: dict = {"design": design}
     # -- the meter's output: recorded, or demodulated here from s1, s2
     series = None
+    drive_bad = None
     if has_stream(rec, "sensors") and not has_stream(rec, "demod"):
-        series = demodulate_sensors(rec, design, S, settle)
+        from vmeter.instrument.drive_loop import DriveConfig
+
+        f3 = float(model.f_act_hz)
+        span = DriveConfig().freq_span_rel * f3
+        series = demodulate_sensors(rec, design, S, settle, (f3 - span, f3 + span))
+        chk = series.drive_check
+        out["drive_check"] = chk
+        if chk is not None and not chk["ok"]:
+            from vmeter.assessment.findings import Finding
+
+            lo, hi = chk["range_hz"]
+            drive_bad = Finding(
+                "implausible_drive",
+                f"s1, s2 hold no plausible drive: their strongest tone is at {chk['f_hz']:.2f} "
+                f"Hz, {chk['snr_db']:.1f} dB above the median of their spectrum (a drive needs "
+                f"≥ {MIN_DRIVE_SNR_DB:g} dB within the design's drive range {lo:.1f}–{hi:.1f} "
+                "Hz): no flow figure", ("flow",))
+            series = None
         if has_stream(rec, "reading"):
             notes.append("the recorded reading (/meter/reading) is not used: Δφ is demodulated "
                          "here from s1, s2")
@@ -499,7 +543,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
             if sw is not None:
                 out["sweep"] = sweep_dict(sw)
                 arrays["sweep"] = sw
-    warnings = []
+    warnings = [] if drive_bad is None else [drive_bad]
     for part in (out["accel"], out["estimate"]):
         for w in (part or {}).get("warnings") or []:
             if w not in warnings:
