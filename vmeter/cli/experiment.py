@@ -140,12 +140,18 @@ def _print_table1(rows) -> None:
     from vmeter.app import print_table
 
     print("Table 1 on the virtual meter (mrad):")
+    def ci(r):
+        c = r.measured_ci95_rad
+        return "-" if c is None else f"{c[0] * 1e3:.4f}-{c[1] * 1e3:.4f}"
+
     print_table([(r.experiment, f"{r.disturbance_rms_m_s2:g}", f"{r.measured_rms_rad * 1e3:.4f}",
-                  f"{r.model_rad * 1e3:.4f}", f"{r.ratio:.3f}",
+                  ci(r), f"{r.model_rad * 1e3:.4f}", f"{r.ratio:.3f}",
+                  "-" if r.agree is None else ("yes" if r.agree else "no"),
                   f"{r.measured_no_range_rad * 1e3:.4f}", f"{100 * r.saturated_fraction:.1f} %",
                   f"{r.paper_measured_rad * 1e3:.3f}", f"{r.paper_model_rad * 1e3:.3f}")
                  for r in rows],
-                ["exp", "RMS m/s2", "measured", "Eq 16", "ratio", "no range", "at range",
+                ["exp", "RMS m/s2", "measured", "95 %", "Eq 16", "ratio", "agree", "no range",
+                 "at range",
                  "paper meas.", "paper Eq 16"])
     print("(rows 1-2: the disturbance shapes are fitted to the paper's Eq 16 column, so 'Eq 16' "
           "matches 'paper Eq 16' there by construction; rows 3-5 are flat and compare independently)")

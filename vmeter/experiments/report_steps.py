@@ -114,9 +114,15 @@ def do_table1(design: Design, model, opt: Options) -> dict:
     rows = run_table1(design, model=model, periods=opt.periods,
                       record_dir=opt.rec_dir if opt.record else None, command=opt.command,
                       force=opt.force, progress=opt.progress)
-    d = [r.as_dict() for r in rows]
+    d = []
+    for r in rows:
+        row = r.as_dict()
+        ci = row.pop("measured_ci95_rad") or (float("nan"), float("nan"))
+        row["measured_ci95_lo_rad"], row["measured_ci95_hi_rad"] = float(ci[0]), float(ci[1])
+        row["agree"] = r.agree
+        d.append(row)
     cols = {k: np.array([row[k] if row[k] is not None else "" for row in d])
-            for k in d[0] if k not in ("shape",)}
+            for k in d[0] if k not in ("shape", "agree")}
     write_csv(opt.out / "table1.csv", cols, "Table 1 on the virtual meter (rad, m/s2)")
     write_text_atomic(opt.out / "table1.json", json.dumps(d, indent=2) + "\n")
     paths = paper_figures.write_table1_figure(rows, opt.out)
@@ -169,19 +175,24 @@ def report_markdown(design: Design, model, opt: Options, res: dict, times: dict)
           + f" (total {sum(times.values()):.1f} s).", ""]
     # Table 1
     L += ["## Table 1: flow error from the five disturbances", "",
-          "| exp | disturbance RMS [m/s²] | shape | measured [mrad] | Eq 16 [mrad] | measured / Eq 16 "
-          "| without range limit [mrad] | samples at range | paper measured [mrad] | paper Eq 16 [mrad] "
+          "| exp | disturbance RMS [m/s²] | shape | measured [mrad] (95 %) | Eq 16 [mrad] | measured / Eq 16 "
+          "| agree | without range limit [mrad] | samples at range | paper measured [mrad] | paper Eq 16 [mrad] "
           "| our Eq 16 / paper Eq 16 |",
-          "|---|---|---|---|---|---|---|---|---|---|---|"]
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        L.append(f"| {r.experiment} | {r.disturbance_rms_m_s2:g} | {r.shape} | {_m(r.measured_rms_rad)} "
-                 f"| {_m(r.model_rad)} | {r.ratio:.3f} | {_m(r.measured_no_range_rad)} "
+        ci = ("" if r.measured_ci95_rad is None else
+              f" ({_m(r.measured_ci95_rad[0])}–{_m(r.measured_ci95_rad[1])})")
+        agree = "–" if r.agree is None else ("yes" if r.agree else "no")
+        L.append(f"| {r.experiment} | {r.disturbance_rms_m_s2:g} | {r.shape} | {_m(r.measured_rms_rad)}{ci} "
+                 f"| {_m(r.model_rad)} | {r.ratio:.3f} | {agree} | {_m(r.measured_no_range_rad)} "
                  f"| {100 * r.saturated_fraction:.1f} % | {_m(r.paper_measured_rad)} "
                  f"| {_m(r.paper_model_rad)} | {r.model_rad / r.paper_model_rad:.2f} |")
     L += ["", f"Each run: {rows[0].measure_s:.1f} s of measurement after "
           f"the drive has locked and the low-pass has settled; the RMS is the time-domain RMS of Δφ.",
           "",
-          "* Experiments 2–4: measured and Eq 16 agree (the paper: within 10 %).",
+          "* *agree*: Eq 16 (exact for the multisine's known spectrum) lies within the 95 % interval "
+          "of the measured RMS (its degrees of freedom 2·B_eff·T from the PSD of Δφ; the paper: "
+          "within 10 %).",
           "* Experiment 1: the measured value is the sensor-noise floor of Δφ "
           "(≈ 0.035 mrad RMS, as the paper's 0.041 vs 0.022 mrad implies), well above the estimate.",
           "* Experiment 5: the sensors reach their range (the column *samples at range*); the same "
@@ -242,8 +253,8 @@ def report_markdown(design: Design, model, opt: Options, res: dict, times: dict)
 
 def table1_json_rows(rows) -> list[dict]:
     """The ``--json`` rows of ``vmeter experiment table1``."""
-    keep = ("experiment", "disturbance_rms_m_s2", "measured_rms_rad", "model_rad",
-            "paper_measured_rad", "paper_model_rad", "measured_no_range_rad",
+    keep = ("experiment", "disturbance_rms_m_s2", "measured_rms_rad", "measured_ci95_rad",
+            "model_rad", "paper_measured_rad", "paper_model_rad", "measured_no_range_rad",
             "saturated_fraction", "band_fraction", "shape", "measure_s", "recording")
-    return [{k: r.as_dict()[k] for k in keep} for r in rows]
+    return [{**{k: r.as_dict()[k] for k in keep}, "agree": r.agree} for r in rows]
 

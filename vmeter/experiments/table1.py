@@ -53,6 +53,18 @@ class Table1Result:
     shape: str
     measure_s: float
     recording: str | None = None
+    #: 95 % interval of the measured RMS (its degrees of freedom 2·B_eff·T from the PSD of Δφ;
+    #: a multisine over whole periods scatters less than noise, so this errs wide).
+    measured_ci95_rad: tuple[float, float] | None = None
+
+    @property
+    def agree(self) -> bool | None:
+        """Whether Eq 16 lies within the measured RMS's 95 % interval (Eq 16 of the
+        multisine's known spectrum is exact: it has no interval of its own)."""
+        if self.measured_ci95_rad is None or not np.all(np.isfinite(self.measured_ci95_rad)):
+            return None
+        lo, hi = self.measured_ci95_rad
+        return bool(lo <= self.model_rad <= hi)
 
     @property
     def ratio(self) -> float:
@@ -68,6 +80,22 @@ def _window_rms(t_s: np.ndarray, x: np.ndarray, t0: float, t1: float) -> float:
     sel = (t_s > t0) & (t_s <= t1 + 1e-9)
     v = x[sel]
     return float(np.std(v)) if v.size else float("nan")
+
+
+def _window_rms_ci95(t_s: np.ndarray, x: np.ndarray, t0: float, t1: float):
+    """The 95 % interval of :func:`_window_rms` (:mod:`vmeter.assessment.intervals`)."""
+    from dsp.spectra import welch_psd
+    from vmeter.assessment.intervals import mean_square_dof, rms_interval
+
+    sel = (t_s > t0) & (t_s <= t1 + 1e-9)
+    v = x[sel]
+    if v.size < 16:
+        return None
+    fo = float(1.0 / np.median(np.diff(t_s[sel])))
+    nper = min(v.size, int(8 * fo))
+    f, p = welch_psd(v - v.mean(), fo, nperseg=nper)
+    k = max(1, 1 + (v.size - nper) // (nper - nper // 2))
+    return rms_interval(float(np.std(v)), mean_square_dof(f, p, v.size / fo, k))
 
 
 def run_one(design: Design, dist: Disturbance, *, model=None, periods: int = DEFAULT_PERIODS,
@@ -125,6 +153,7 @@ def run_one(design: Design, dist: Disturbance, *, model=None, periods: int = DEF
                             excitation=excitation, command=command, force=force,
                             progress=progress, on_block=on_block)
     measured = _window_rms(res.t_s, res.dphi_rad, settle, settle + measure)
+    measured_ci = _window_rms_ci95(res.t_s, res.dphi_rad, settle, settle + measure)
     free = float("nan")
     if no_range:
         big = dataclasses.replace(design, sensors=dataclasses.replace(design.sensors, range_m=1.0))
@@ -137,7 +166,7 @@ def run_one(design: Design, dist: Disturbance, *, model=None, periods: int = DEF
         paper_measured_rad=paper.measured_rad, paper_model_rad=paper.model_rad,
         measured_no_range_rad=free, saturated_fraction=acc[0] / max(acc[1], 1),
         band_fraction=dist.band_fraction, shape=dist.shape, measure_s=measure,
-        recording=None if record is None else str(record),
+        recording=None if record is None else str(record), measured_ci95_rad=measured_ci,
     )
 
 
