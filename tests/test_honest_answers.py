@@ -221,3 +221,22 @@ def test_accelerometer_noise_mapped_as_sensors_is_no_drive_and_gives_no_flow(tmp
     assert doc["drive_check"]["ok"] is False and doc["drive_check"]["snr_db"] < 30
     assert cli_main(["analyze", str(rec), "--strict"]) == 3
     assert "no flow figure" in capsys.readouterr().out
+
+
+def test_estimate_of_a_psd_that_misses_the_error_band_gives_no_number(tmp_path, capsys):
+    psd = tmp_path / "low.csv"
+    psd.write_text("frequency_hz,psd\n10,1e-4\n60,1e-4\n")
+    capsys.readouterr()
+    assert cli_main(["estimate", "--psd", str(psd), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["sigma_dphi_rad"] is None and doc["sigma_flow_kg_s"] is None
+    assert [w["code"] for w in doc["warnings"]] == ["bandwidth"]
+    assert cli_main(["estimate", "--psd", str(psd), "--strict"]) == 3
+    # a PSD over the whole band: the number, as Eq 16 of it
+    psd.write_text("frequency_hz,psd\n10,1e-4\n500,1e-4\n")
+    capsys.readouterr()
+    assert cli_main(["estimate", "--psd", str(psd), "--json", "--strict"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    m = build_model(default_design())
+    assert doc["sigma_dphi_rad"] == pytest.approx(
+        transfer.sigma_dphi(m, [10.0, 500.0], [1e-4, 1e-4], "ay"), rel=1e-9)

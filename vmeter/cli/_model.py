@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -70,9 +69,10 @@ def header(model, flow) -> dict:
 
 
 def print_json(obj) -> None:
-    """``obj`` as indented JSON on stdout (no NaN)."""
-    json.dump(obj, sys.stdout, indent=2, allow_nan=False)
-    sys.stdout.write("\n")
+    """``obj`` as indented JSON on stdout (no NaN: :func:`vmeter.files.dumps_json`)."""
+    from vmeter.files import dumps_json
+
+    sys.stdout.write(dumps_json(obj) + "\n")
 
 
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from vmeter.cli import _args, _model
+from vmeter.cli import _args, _model, _verdicts
 from vmeter.errors import InputDataError, VmeterError, check_accel_m_s2
 from vmeter.model.modal import AXES
 from vmeter.paper import TABLE1
@@ -29,6 +29,7 @@ def register(subparsers) -> None:
                         "(e.g. 0.01), a stated model mismatch (default 0: exact)")
     p.add_argument("--accel-noise", type=float, default=None, metavar="M_S2_RTHZ",
                    help="with --compensate: accelerometer noise density (default: the design's)")
+    _verdicts.strict_flag(p)
     p.set_defaults(func=cmd_estimate)
 
 
@@ -77,15 +78,32 @@ def cmd_estimate(args) -> int:
             f_hz, psd = transfer.flat_psd(args.rms, *FLAT_BAND_HZ)
             source = f"flat {FLAT_BAND_HZ[0]:g}-{FLAT_BAND_HZ[1]:g} Hz"
         rms = float(np.sqrt(np.trapezoid(psd, f_hz)))
-        sig, sflow = one(f_hz, psd)
+        from vmeter.assessment.error_band import error_band
+        from vmeter.assessment.findings import Finding
+
+        band = error_band(model, args.axis)
+        warnings = []
+        if f_hz[0] > band.f_lo_hz or f_hz[-1] < band.f_hi_hz:
+            warnings.append(Finding(
+                "bandwidth", f"{source} covers {f_hz[0]:.4g}–{f_hz[-1]:.4g} Hz, but the error "
+                f"of {model.design.name} comes from {band.text()} (99 % of Eq 16 for a flat "
+                "floor)", ("sigma_dphi",)))
+            sig = sflow = None
+        else:
+            sig, sflow = one(f_hz, psd)
         out = head | {"spectrum": source, "rms": rms, "f_min_hz": float(f_hz[0]),
-                      "f_max_hz": float(f_hz[-1]), "sigma_dphi_rad": sig, "sigma_flow_kg_s": sflow}
+                      "f_max_hz": float(f_hz[-1]), "error_band_hz": [band.f_lo_hz, band.f_hi_hz],
+                      "sigma_dphi_rad": sig, "sigma_flow_kg_s": sflow, "warnings": warnings}
         if comp_rows:
             out |= _comp_fields(comp_rows[0])
         if args.json:
             _model.print_json(out)
-            return 0
+            return _verdicts.exit_code(args, warnings)
         print(f"spectrum: {source}  ({f_hz[0]:g}-{f_hz[-1]:g} Hz, RMS {rms:.4g} {_model.unit(args.axis)}, axis {args.axis})")
+        if sig is None:
+            print(f"sigma_dphi: cannot be told from this spectrum: {warnings[0].message}")
+            _verdicts.print_findings(warnings)
+            return _verdicts.exit_code(args, warnings)
         if comp_rows:
             c = comp_rows[0]
             print(f"sigma_dphi without compensation (Eq 16): {c['sigma_uncompensated_rad'] * 1e3:.4g} mrad")
