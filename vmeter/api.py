@@ -340,12 +340,14 @@ def import_file(src: PathLike, out: PathLike, *, mapping: dict[str, str] | None 
     Examples
     --------
     >>> import pathlib, tempfile, vmeter
-    >>> tmp = pathlib.Path(tempfile.mkdtemp())
+    >>> scratch = tempfile.TemporaryDirectory()
+    >>> tmp = pathlib.Path(scratch.name)
     >>> _ = (tmp / "log.csv").write_text("time_s,ay\n" + "".join(
     ...     f"{i / 100},{(-1) ** i * 0.01}\n" for i in range(500)))
     >>> res = vmeter.import_file(tmp / "log.csv", tmp / "log.mcap")
     >>> res.fs_hz, res.samples, res.streams
     (100.0, 500, ['accel'])
+    >>> scratch.cleanup()
     """
     from vmeter.io.importer import import_file as convert
 
