@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from vmeter import __version__
-from vmeter.errors import DiskSpaceError, InputDataError, RecordingError
+from vmeter.errors import MAX_DURATION_S, DiskSpaceError, InputDataError, RecordingError
 from vmeter.files import claim, mib
 from vmeter.io.foreign import ChannelInfo, detect_format, open_source
 
@@ -86,6 +86,11 @@ GAP_UNIFORM = 1.5
 GAP_RESAMPLED = 3.0
 #: Samples per channel per reader block.
 READ_BLOCK = 65536
+#: The highest rate a recording holds: its time stamps are whole nanoseconds.
+MAX_RATE_HZ = 1e9
+#: The lowest: one sample interval within the int64-nanosecond clock
+#: (:data:`vmeter.errors.MAX_DURATION_S`).
+MIN_RATE_HZ = 1.0 / MAX_DURATION_S
 
 
 def _norm_unit(u: str) -> str:
@@ -306,6 +311,17 @@ class _Chan:
         return out
 
 
+def _check_rate(fs_hz: float, err) -> None:
+    """Refuse a rate the recording's nanosecond clock cannot hold (``err(what)`` makes the
+    error)."""
+    if fs_hz > MAX_RATE_HZ:
+        raise err("above 1 GHz: the recording's time stamps are whole "
+                  "nanoseconds")
+    if fs_hz < MIN_RATE_HZ:
+        raise err(f"below {MIN_RATE_HZ:.3g} Hz: one sample interval outlasts the recording's "
+                  f"clock ({MAX_DURATION_S:.3g} s in int64 nanoseconds)")
+
+
 def _snap(fs: float) -> float:
     """A rate whose interval is a whole number of nanoseconds when it is within 1e-6 of one."""
     dt_ns = 1e9 / fs
@@ -390,6 +406,8 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
 
     if fs_hz is not None and not (math.isfinite(fs_hz) and fs_hz > 0):
         raise InputDataError(f"`fs_hz` {fs_hz}: must be a positive number of Hz")
+    if fs_hz is not None:
+        _check_rate(fs_hz, lambda what: InputDataError(f"`fs_hz` {fs_hz:g}: {what}"))
     if out.suffix.lower() != ".mcap":
         raise InputDataError(f"`out` {out}: must end in .mcap")
     if out.is_dir():
@@ -582,6 +600,8 @@ def _convert(source, chans, by_channel, start, block_s, S, note) -> dict:
                 continue
             fs_out = max(c.fs for c in chans.values())
             t0_out = max(c.t_first for c in chans.values())
+            _check_rate(fs_out, lambda what, fs=fs_out: source.error(
+                f"sample rate {fs:.6g} Hz (interval {1 / fs:.3g} s): {what}"))
             offs = {n: c.direct(fs_out, t0_out) for n, c in chans.items()}
             grid = (fs_out, t0_out, offs)
             block = max(1, round(block_s * fs_out))
@@ -610,6 +630,9 @@ def _convert(source, chans, by_channel, start, block_s, S, note) -> dict:
                 "resampling": ("linear interpolation (numpy.interp) onto the uniform grid"
                                if any(resampled.values()) else None)})
         avail = ready()
+        if avail / grid[0] > MAX_DURATION_S:
+            raise source.error(f"longer than {MAX_DURATION_S:.3g} s at {grid[0]:g} Hz: the "
+                               "recording's clock is int64 nanoseconds")
         while avail - emitted >= block:
             write(emitted, emitted + block)
             emitted += block

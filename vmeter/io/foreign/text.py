@@ -2,17 +2,23 @@
 
 * Separator: tab, semicolon or comma, whichever the header holds (in that order).
 * A decimal comma (``0,125``) is accepted when the separator is not a comma.
+* Cells may be quoted (``"0.125"``, as spreadsheets write them); a line may end with the
+  separator (one empty cell after the last column).  Every row has the header's number of
+  cells: a row with more or fewer is refused with its line number.
 * Header cells may carry a unit: ``ay [g]``, ``ay (m/s2)``; a header-less file names its
-  columns ``1``, ``2``, ... .  Lines starting with ``#`` before the header are skipped.
+  columns ``1``, ``2``, ... .  Lines starting with ``#`` and blank lines are skipped.
 * The time column is the one given with ``--time``, else the first named ``time``, ``t``,
   ``time_s``, ``t_s``, ``timestamp`` or ``seconds`` (any case; a unit ``s``/``ms``/``us``/``ns``
   in its header cell or name suffix is honoured).  Without one the rate comes from ``--fs``.
 
-Rows are parsed in blocks with :func:`numpy.loadtxt` (C parser), so a file of any length streams.
+Rows are parsed in blocks with :func:`numpy.loadtxt` (C parser; blocks with quoted cells with
+the :mod:`csv` module), so a file of any length streams.  Every error names the file's line
+number (counted from 1, header and comments included).
 """
 
 from __future__ import annotations
 
+import csv
 import io
 import itertools
 import re
@@ -25,7 +31,9 @@ TIME_NAMES = ("time", "t", "time_s", "t_s", "timestamp", "seconds", "zeit", "tim
               "time_us", "time_ns")
 _TIME_UNITS = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
 _UNIT_RE = re.compile(r"^(.*?)\s*[\[(]\s*([^\])]*)\s*[\])]\s*$")
+_LOADTXT_AT = re.compile(r"at row (\d+), column (\d+)")
 _ROWS = 65536
+_QUOTE = '"'
 
 
 def open(path, *, time_column=None):  # noqa: A001 - the reader protocol's name
@@ -39,6 +47,15 @@ def _cell(s: str) -> tuple[str, str]:
     if m:
         return m.group(1).strip(), m.group(2).strip()
     return s, ""
+
+
+def _split(line: str, delimiter: str) -> list[str]:
+    """The cells of one line (quotes honoured), without a trailing empty cell."""
+    cells = next(csv.reader([line], delimiter=delimiter, quotechar=_QUOTE,
+                            skipinitialspace=True), [])
+    if len(cells) > 1 and not cells[-1].strip():
+        cells = cells[:-1]  # the line ends with the separator
+    return cells
 
 
 class TextSource(Source):
@@ -57,6 +74,9 @@ class TextSource(Source):
         except UnicodeDecodeError:
             self._f.close()
             raise self.error("not a text (UTF-8) CSV file") from None
+        except csv.Error as exc:
+            self._f.close()
+            raise self.error(f"line {self._skip}: {exc}") from None
         except Exception:
             self._f.close()
             raise
@@ -78,24 +98,28 @@ class TextSource(Source):
             raise self.error("not a text CSV file (NUL bytes)")
         head = line.rstrip("\r\n")
         self.delimiter = "\t" if "\t" in head else (";" if ";" in head else ",")
-        cells = head.split(self.delimiter)
+        cells = _split(head, self.delimiter)
         numeric = all(_is_number(c.strip().replace(",", ".")) for c in cells)
         if numeric:  # no header: columns are numbered; this line is data
             self._skip -= 1
             names, units = [str(i + 1) for i in range(len(cells))], [""] * len(cells)
             first_data = head
+            self.has_header = False
         else:
+            self.has_header = True
             parsed = [_cell(c) for c in cells]
             names = [n for n, _ in parsed]
             units = [u for _, u in parsed]
             if any(not n for n in names):
-                raise self.error(f"header has an empty column name: {head[:80]!r}")
+                raise self.error(f"line {self._skip}: the header has an empty column name: "
+                                 f"{head[:80]!r}")
             dup = {n for n in names if names.count(n) > 1}
             if dup:
-                raise self.error(f"header names column {sorted(dup)[0]!r} twice")
+                raise self.error(f"line {self._skip}: the header names column "
+                                 f"{sorted(dup)[0]!r} twice")
             first_data = ""
             for ln in self._f:
-                if ln.strip():
+                if ln.strip() and not ln.lstrip().startswith("#"):
                     first_data = ln.rstrip("\r\n")
                     break
         if not first_data:
@@ -134,8 +158,8 @@ class TextSource(Source):
                 for i, (n, u) in enumerate(zip(self.names, self.units)) if i != self.time_index]
 
     def _rows(self):
-        """Blocks of raw text lines (comments and blank lines dropped), with the first line
-        number of each."""
+        """Blocks of data lines (comments and blank lines dropped), each with the file's line
+        number of every line."""
         self._f.seek(0)
         lines = iter(self._f)
         lineno = self._skip + 1
@@ -148,8 +172,11 @@ class TextSource(Source):
                 raise self.error(f"not UTF-8 text after line {lineno}") from None
             if not chunk:
                 return
-            yield lineno, chunk
+            kept = [(lineno + i, ln) for i, ln in enumerate(chunk)
+                    if ln.strip() and not ln.lstrip().startswith("#")]
             lineno += len(chunk)
+            if kept:
+                yield [k for k, _ in kept], [ln for _, ln in kept]
 
     def blocks(self, names, block_samples):
         """Stream the columns ``names`` in blocks of rows (see :meth:`Source.blocks`)."""
@@ -158,21 +185,22 @@ class TextSource(Source):
                 raise self.unknown_channel(n)
         cols = [self.names.index(n) for n in names]
         use = cols + ([self.time_index] if self.time_index is not None else [])
-        ncol = len(self.names)
-        for lineno, chunk in self._rows():
-            text = "".join(ln for ln in chunk if ln.strip() and not ln.lstrip().startswith("#"))
-            if not text:
-                continue
+        for linenos, lines in self._rows():
+            text = "".join(lines)
             if "\x00" in text:
-                raise self.error(f"NUL bytes near line {lineno}: not a text CSV file")
-            if self.decimal_comma:
-                text = text.replace(",", ".")
-            try:
-                arr = np.loadtxt(io.StringIO(text), delimiter=self.delimiter, usecols=use,
-                                 ndmin=2, dtype=np.float64, comments=None)
-            except ValueError as exc:
-                raise self.error(f"lines {lineno}-{lineno + len(chunk) - 1}: "
-                                 f"{_loadtxt_problem(exc, ncol)}") from None
+                i = next(k for k, ln in enumerate(lines) if "\x00" in ln)
+                raise self.error(f"line {linenos[i]}: NUL bytes: not a text CSV file")
+            if _QUOTE in text:
+                arr = self._parse_quoted(linenos, lines, use)
+            else:
+                self._check_cells(linenos, lines)
+                if self.decimal_comma:
+                    text = text.replace(",", ".")
+                try:
+                    arr = np.loadtxt(io.StringIO(text), delimiter=self.delimiter, usecols=use,
+                                     ndmin=2, dtype=np.float64, comments=None)
+                except ValueError as exc:
+                    raise self._loadtxt_error(exc, linenos, lines, use) from None
             block = []
             for j, n in enumerate(names):
                 d = {"name": n, "data": arr[:, j], "unit_str": self.units[cols[j]]}
@@ -183,6 +211,65 @@ class TextSource(Source):
                 block.append(d)
             yield block
 
+    # -- rows: cell counts and numbers ---------------------------------------------------------
+    def _ragged(self, lineno: int, got: int):
+        ncol = len(self.names)
+        return self.error(f"line {lineno}: {got} cells, the "
+                          f"{'header has' if self.has_header else 'first row has'} {ncol}")
+
+    def _check_cells(self, linenos, lines):
+        """Every unquoted line has the header's cells (one more, empty, if it ends with the
+        separator)."""
+        d, want = self.delimiter, len(self.names) - 1
+        for k, ln in zip(linenos, lines):
+            c = ln.count(d)
+            if c != want and not (c == want + 1 and ln.rstrip("\r\n").rstrip(" ").endswith(d)):
+                raise self._ragged(k, c + 1)
+
+    def _bad_cell(self, lineno: int, col: int, cell: str):
+        what = "an empty cell" if not cell.strip() else f"{cell.strip()[:40]!r} is not a number"
+        hint = ""
+        if self.delimiter == "," and "," in cell:
+            hint = " (a comma inside a number in a comma-separated file; write 0.125 or use ; as " \
+                   "the separator)"
+        return self.error(f"line {lineno}, column {col + 1} ({self.names[col]!r}): {what}{hint}")
+
+    def _loadtxt_error(self, exc, linenos, lines, use):
+        """The line, column and cell of :func:`numpy.loadtxt`'s complaint (it counts rows from
+        0 in the block, columns from 1)."""
+        m = _LOADTXT_AT.search(str(exc))
+        if m and 0 <= int(m.group(1)) < len(lines):
+            row, col = int(m.group(1)), int(m.group(2)) - 1
+            cells = lines[row].rstrip("\r\n").split(self.delimiter)
+            if 0 <= col < len(cells):
+                return self._bad_cell(linenos[row], col, cells[col])
+        msg = str(exc).splitlines()[0] if str(exc) else "not a table of numbers"
+        return self.error(f"lines {linenos[0]}-{linenos[-1]}: not a table of {len(self.names)} "
+                          f"numeric columns ({msg})")
+
+    def _parse_quoted(self, linenos, lines, use):
+        """A block with quoted cells, parsed with the csv module."""
+        d, ncol = self.delimiter, len(self.names)
+        out = np.empty((len(lines), len(use)))
+        reader = csv.reader(lines, delimiter=d, quotechar=_QUOTE, skipinitialspace=True,
+                            strict=True)
+        i = 0
+        try:
+            for i, cells in enumerate(reader):
+                if len(cells) != ncol and not (len(cells) == ncol + 1 and not cells[-1].strip()):
+                    raise self._ragged(linenos[i], len(cells))
+                for j, c in enumerate(use):
+                    cell = cells[c]
+                    try:
+                        out[i, j] = float(cell.replace(",", ".") if self.decimal_comma else cell)
+                    except ValueError:
+                        raise self._bad_cell(linenos[i], c, cell) from None
+        except csv.Error as exc:
+            raise self.error(f"line {linenos[min(i + 1, len(linenos) - 1)]}: {exc}") from None
+        if i + 1 != len(lines):  # a quoted cell that runs over a line end
+            raise self.error(f"line {linenos[i]}: a quoted cell runs over the end of the line")
+        return out
+
 
 def _is_number(s: str) -> bool:
     try:
@@ -190,8 +277,3 @@ def _is_number(s: str) -> bool:
         return True
     except ValueError:
         return False
-
-
-def _loadtxt_problem(exc: ValueError, ncol: int) -> str:
-    msg = str(exc).splitlines()[0] if str(exc) else "not a table of numbers"
-    return f"not a table of {ncol} numeric columns ({msg})"
