@@ -240,3 +240,16 @@ def test_estimate_of_a_psd_that_misses_the_error_band_gives_no_number(tmp_path, 
     m = build_model(default_design())
     assert doc["sigma_dphi_rad"] == pytest.approx(
         transfer.sigma_dphi(m, [10.0, 500.0], [1e-4, 1e-4], "ay"), rel=1e-9)
+
+
+def test_replay_of_a_log_whose_nyquist_lies_below_the_error_band_cannot_tell(tmp_path, capsys):
+    rng = np.random.default_rng(8)
+    rec = _import(tmp_path, "phone2", 100.0, {"ay": rng.normal(0, 0.05, 500)}, 5.0)
+    capsys.readouterr()
+    assert cli_main(["replay", str(rec), "--no-record", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["replay"]["rms_error_kg_s"] is None
+    w = [x for x in doc["warnings"] if x["code"] == "bandwidth"]
+    assert w and "Nyquist frequency 50 Hz" in w[0]["message"]
+    assert cli_main(["replay", str(rec), "--no-record", "--strict"]) == 3
+    assert "cannot be told" in capsys.readouterr().out

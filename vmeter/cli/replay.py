@@ -8,6 +8,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from vmeter.cli import _verdicts
+
 
 def register(subparsers) -> None:
     """Add the ``replay`` subcommand and its options to ``subparsers``."""
@@ -27,6 +29,7 @@ def register(subparsers) -> None:
     add_record_flags(p)
     p.add_argument("--force", action="store_true", help="overwrite --record / --out files")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    _verdicts.strict_flag(p)
     p.add_argument("--out", metavar="DIR", type=Path,
                    help="also write <name>-transmissibility.png (for a sweep) and "
                         "<name>-replay.json here (needs the plots extra)")
@@ -77,12 +80,19 @@ def _run(args) -> int:
     if args.json:
         json.dump(doc, sys.stdout, indent=2)
         sys.stdout.write("\n")
-        return 0
+        return _verdicts.exit_code(args, res.warnings)
     rs = "resampled" if res.resampled else "no resampling"
     print(f"replay of {res.source}: design {res.design_name!r} ({res.design_source}), "
           f"{res.fs_hz:g} Hz (recording {res.fs_source_hz:g} Hz, {rs}), {res.duration_s:g} s, "
           f"{res.realtime_factor:.0f}x real time")
     o, r, d = res.original, res.replay, res.difference
+    if res.warnings:
+        print("  replayed error: cannot be told from this recording: "
+              f"{res.warnings[0].message}")
+        _verdicts.print_findings(res.warnings)
+        for p in written:
+            print(f"  wrote {p}")
+        return _verdicts.exit_code(args, res.warnings)
     print(f"  after {res.settle_s:g} s          {'original':>14}{'replay':>14}")
     if o:
         print(f"  RMS error [kg/s]   {o['rms_error_kg_s']:>14.4g}{r['rms_error_kg_s']:>14.4g}")
@@ -113,7 +123,7 @@ def _run(args) -> int:
               f"{_db(dev['rms_beyond_1hz_of_f_drive'])} beyond ±1 Hz of f_drive)")
     for p in written:
         print(f"  wrote {p}")
-    return 0
+    return _verdicts.exit_code(args, res.warnings)
 
 
 def _db(x) -> str:

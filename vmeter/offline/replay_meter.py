@@ -58,12 +58,16 @@ class ReplayResult:
     difference: dict
     sweep: object | None
     realtime_factor: float
+    #: Findings (:class:`~vmeter.assessment.findings.Finding`): a recording whose casing
+    #: acceleration ends below the design's error band cannot tell the replayed error.
+    warnings: tuple = ()
 
     def as_dict(self) -> dict:
         """Plain-data form, JSON-ready (what ``vmeter replay --json`` prints)."""
         out = {k: getattr(self, k) for k in (
             "source", "design_name", "design_source", "fs_source_hz", "fs_hz", "resampled",
             "duration_s", "settle_s", "original", "replay", "difference", "realtime_factor")}
+        out["warnings"] = [w.as_dict() for w in self.warnings]
         out["written"] = None if self.written is None else str(self.written)
         out["sweep"] = None if self.sweep is None else sweep_dict(self.sweep)
         return to_json(out)
@@ -339,11 +343,35 @@ def replay(source, *, design=None, design_source: str | None = None, realtime: b
                               theta=2 * np.pi * np.cumsum(fd) / fo, n_out=t_out.size,
                               fs_out_hz=fo, f_centre_hz=f_drive, delay_s=delay, t0_s=t0_s, z=z,
                               model_of_f=model_of_f, settle_s=settle)
+    found = _bandwidth_findings(rec, meter.model, fs_src)
+    if found:  # the replayed error misses the band the recording cannot hold
+        rep = {k: None for k in rep}
     return ReplayResult(
         source=str(rec.path), written=written, design=design, design_name=design.name,
         design_source=design_source, fs_source_hz=fs_src, fs_hz=fs, resampled=resampled,
         duration_s=duration, settle_s=settle, original=orig, replay=rep, difference=diff,
-        sweep=sweep, realtime_factor=result.summary.realtime_factor)
+        sweep=sweep, realtime_factor=result.summary.realtime_factor, warnings=tuple(found))
+
+
+def _bandwidth_findings(rec, model, fs_src_hz: float) -> list:
+    """A ``bandwidth`` finding per recorded axis whose Nyquist frequency lies below the
+    design's error band (:func:`vmeter.assessment.error_band.error_band`)."""
+    from vmeter.assessment.error_band import error_band
+    from vmeter.assessment.findings import Finding
+    from vmeter.io.casing_log import recorded_axes
+
+    out = []
+    for ax in recorded_axes(rec):
+        band = error_band(model, ax)
+        if 0.5 * fs_src_hz < band.f_hi_hz:
+            out.append(Finding(
+                "bandwidth",
+                f"{ax}: the recording holds nothing above its Nyquist frequency "
+                f"{0.5 * fs_src_hz:.4g} Hz, but the error of {model.design.name} comes from "
+                f"{band.text()}: the replayed reading lacks "
+                f"{max(band.f_lo_hz, 0.5 * fs_src_hz):.4g}–{band.f_hi_hz:.4g} Hz",
+                ("replay_error",)))
+    return out
 
 
 def _stats(t_s, dphi, reading, flow, S, settle) -> dict:
