@@ -221,8 +221,14 @@ def _part_files(folder: Path, name: str) -> list[Path]:
     return sorted(folder.glob(f".{name}.part-*"))
 
 
-def test_sigterm_of_import_leaves_nothing(tmp_path):
-    src = _csv(tmp_path / "big.csv", 4_000_000)
+@pytest.fixture(scope="module")
+def big_csv(tmp_path_factory) -> Path:
+    """40 s of a 10 kHz log (4e6 rows): an import of it takes seconds, time to signal it."""
+    return _csv(tmp_path_factory.mktemp("logs") / "big.csv", 4_000_000)
+
+
+def test_sigterm_of_import_leaves_nothing(tmp_path, big_csv):
+    src = big_csv
     out = tmp_path / "Y.mcap"
     p = _start(["import", src, "--record", out, "--fs", "10000"], tmp_path)
     _wait_for(lambda: bool(_part_files(tmp_path, "Y.mcap")), p, "the import's temporary file")
@@ -232,8 +238,8 @@ def test_sigterm_of_import_leaves_nothing(tmp_path):
     assert not out.exists() and _leftovers(tmp_path) == []
 
 
-def test_sigint_of_import_leaves_nothing(tmp_path):
-    src = _csv(tmp_path / "big.csv", 4_000_000)
+def test_sigint_of_import_leaves_nothing(tmp_path, big_csv):
+    src = big_csv
     out = tmp_path / "Y.mcap"
     p = _start(["import", src, "--record", out, "--fs", "10000"], tmp_path)
     _wait_for(lambda: bool(_part_files(tmp_path, "Y.mcap")), p, "the import's temporary file")
@@ -242,12 +248,11 @@ def test_sigint_of_import_leaves_nothing(tmp_path):
     assert not out.exists() and _leftovers(tmp_path) == []
 
 
-def test_sigkilled_imports_temp_file_is_found_and_removed_by_the_next_writer(tmp_path):
+def test_sigkilled_imports_temp_file_is_found_and_removed_by_the_next_writer(tmp_path, big_csv):
     small = _csv(tmp_path / "small.csv", 100_000)
     first = tmp_path / "R.mcap"
     assert _vmeter(["import", small, "--record", first, "--fs", "1000"], tmp_path).returncode == 0
-    src = _csv(tmp_path / "big.csv", 4_000_000)
-    p = _start(["import", src, "--record", tmp_path / "Y.mcap", "--fs", "10000"], tmp_path)
+    p = _start(["import", big_csv, "--record", tmp_path / "Y.mcap", "--fs", "10000"], tmp_path)
     _wait_for(lambda: bool(_part_files(tmp_path, "Y.mcap")), p, "the import's temporary file")
     rc, _, _ = _stop(p, signal.SIGKILL)  # (reaped: no zombie)
     assert rc == -signal.SIGKILL
@@ -389,3 +394,22 @@ def test_without_plots_experiment_writes_nothing(tmp_path, no_plots_env):
     _refused_for_plots(_vmeter(["experiment", "table1", "--out", out, "--no-progress"],
                                tmp_path, env=no_plots_env))
     assert not out.exists()  # a run with matplotlib then finds nothing in its way
+
+
+def test_recording_removed_while_written_is_an_error_not_a_wrote_line(tmp_path):
+    """Another program (no vmeter lock) deletes the recording a run is writing: the run ends
+    with one error line, exit 2, and no ``wrote`` line for a file that is not there."""
+    rec = tmp_path / "gone.mcap"
+    a = _start(_run_args(rec, 4, 5), tmp_path)
+    try:
+        _wait_for(rec.exists, a, "the run created its recording")
+        rec.unlink()
+        out, err = a.communicate(timeout=600)
+    finally:
+        if a.poll() is None:
+            a.kill()
+            a.communicate()
+    assert a.returncode == 2, err
+    line = _one_line(err)
+    assert str(rec) in line and "removed or replaced by another program" in line
+    assert "wrote" not in out and _leftovers(tmp_path) == []

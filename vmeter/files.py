@@ -172,10 +172,28 @@ def remove_stale_temps(folder) -> list[StaleTemp]:
 _LOCK_RE = re.compile(r"^\..+\.lock$")
 
 
+def _try_lock(fd: int) -> bool:
+    """Take the exclusive advisory lock (``flock``) of ``fd`` without waiting; False when
+    another open file holds it.  Where there are no such locks (no ``fcntl``: Windows; a file
+    system that refuses them) it is granted: writers are then not kept apart."""
+    try:
+        import fcntl
+    except ImportError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
 def _recorded_pid(fd: int) -> int | None:
     """The pid a lock file holds, or None."""
     try:
-        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        os.lseek(fd, 0, os.SEEK_SET)
+        text = os.read(fd, 32).decode("ascii", "replace").strip()
     except OSError:
         return None
     return int(text) if text.isdigit() else None
@@ -185,19 +203,13 @@ def _remove_stale_lock(path: Path) -> None:
     """Remove the lock file ``path`` when its writer is gone: the pid it names is not alive
     and no one holds its lock (taken here for the moment of the removal, as a writer that
     releases it does)."""
-    import fcntl
-
     try:
         fd = os.open(path, os.O_RDWR | os.O_CLOEXEC | getattr(os, "O_NOFOLLOW", 0))
     except OSError:
         return
     try:
         pid = _recorded_pid(fd)
-        if pid is None or pid_alive(pid):
-            return
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        if pid is None or pid_alive(pid) or not _try_lock(fd):
             return
         if same_file(fd, path) and _recorded_pid(fd) == pid:
             with contextlib.suppress(OSError):
@@ -364,8 +376,6 @@ def claim(path, *, say=None) -> Claim:
         When another writer holds ``path``, ``path`` is a folder, or the lock file cannot be
         made (no such folder, no permission).
     """
-    import fcntl
-
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
@@ -382,9 +392,7 @@ def claim(path, *, say=None) -> Claim:
                 raise VmeterError(f"{path}: its lock file {lock.name} is a symbolic link; "
                                   "refusing to write") from None
             raise VmeterError(f"{path}: cannot write ({exc.strerror})") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        if not _try_lock(fd):
             pid = _recorded_pid(fd)
             os.close(fd)
             if pid is None or not pid_alive(pid):
@@ -398,16 +406,14 @@ def claim(path, *, say=None) -> Claim:
             who = "" if pid is None else f" (pid {pid})"
             raise VmeterError(f"{path}: another vmeter writer{who} is writing it; refusing "
                               "to write it too (`force=True` does not replace a file being "
-                              "written)") from None
-        except OSError as exc:
-            os.close(fd)
-            raise VmeterError(f"{path}: cannot lock it for writing ({exc.strerror})") from None
+                              "written)")
         if same_file(fd, lock):
             break
         os.close(fd)  # the writer before released it (and removed the lock file): again
     try:
         os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        os.lseek(fd, 0, os.SEEK_SET)
+        os.write(fd, f"{os.getpid()}\n".encode("ascii"))
     except OSError:
         pass  # (the pid is for the message of a second writer only)
     removed = remove_stale_temps(parent)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from vmeter.cli import _args, _studies
 from vmeter.errors import VmeterError, check_duration_s
-from vmeter.files import dumps_json
+from vmeter.files import dumps_json, write_text_atomic
 
 
 def register(sub) -> None:
@@ -78,9 +78,8 @@ def _optimize(args) -> int:
     if args.check_duration > 0:
         check = time_domain_check(res.design, problem.spectrum, res.row[col], duration_s=args.check_duration,
                                   seed=args.seed, compensate=comp, youngs_error_rel=err or 0.0)
-    tmp = out.with_suffix(".toml.tmp")
-    tmp.write_text(f"# vmeter optimize: {sp.name}, S >= {s_min:.4g} rad·s/kg\n" + res.design.to_toml() + "\n")
-    tmp.replace(out)
+    write_text_atomic(out, f"# vmeter optimize: {sp.name}, S >= {s_min:.4g} rad·s/kg\n"
+                      + res.design.to_toml() + "\n")
     summary = {
         "out": str(out), "spectrum": sp.name, "min_sensitivity_rad_s_kg": s_min,
         "overrides": res.overrides, "evaluations": res.n_evaluations, "message": res.message,

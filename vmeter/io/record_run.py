@@ -120,8 +120,7 @@ def record_run(meter, duration_s: float, *, run: dict, record=None, kind: str = 
             except BaseException:  # (e.g. no room for the .rrd) the run never started: its
                 if written is not None:  # recording, still empty, goes too
                     with contextlib.suppress(Exception):  # (the first error is the one told)
-                        rec.close()
-                    written.unlink(missing_ok=True)
+                        rec.close(discard=True)
                 raise
         result = run_meter(meter, duration_s, sinks=tuple(all_sinks), **run_meter_kw)
     return result, written

@@ -42,6 +42,7 @@ so.  A slip such as a duration of ``1e9`` s then ends with a clear line, not a f
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import os
 import re
@@ -413,8 +414,12 @@ class Recorder:
                 self._cv.wait()
             self._check_usable()
 
-    def close(self) -> None:
-        """Write the last chunk, the summary and the footer; close the file.  Idempotent."""
+    def close(self, *, discard: bool = False) -> None:
+        """Write the last chunk, the summary and the footer; close the file.  Idempotent.
+
+        With ``discard`` the file is removed instead (a run that never started), before its
+        claim is released: no other writer's file of that name is touched.
+        """
         if self._w is None:
             return
         with self._cv:
@@ -425,13 +430,19 @@ class Recorder:
         try:
             self._thread.join()
             try:
-                if self._error is None or isinstance(self._error, DiskSpaceError):
+                if not discard and (self._error is None
+                                    or isinstance(self._error, DiskSpaceError)):
                     self._w.finish()  # (stopped for the disk: a complete file up to there)
             except OSError as exc:
                 self._error = exc
             finally:
                 self._w = None
-                if not same_file(self._file.fileno(), self.path) and self._error is None:
+                ours = same_file(self._file.fileno(), self.path)
+                if discard:
+                    if ours:
+                        with contextlib.suppress(OSError):
+                            self.path.unlink()
+                elif not ours and self._error is None:
                     self._error = RecordingError(
                         f"{self.path}: removed or replaced by another program while it was "
                         "recorded; the recording is not there")

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 
 import numpy as np
+
+from vmeter.files import write_text_atomic
 
 
 def pareto_front(rows: list[dict], spectrum: str) -> list[dict]:
@@ -34,13 +37,12 @@ def write_outputs(out_dir: Path, rows: list[dict], front: list[dict], param_keys
     out_dir = Path(out_dir)
     cols = ["key", *param_keys, "sensitivity_rad_s_kg", "f_act_hz", "separation_hz",
             *[f"flow_error_kg_s:{n}" for n in spectrum_names]]
-    tmp = out_dir / "pareto.csv.tmp"
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for r in front:
-            w.writerow([repr(r[c]) if isinstance(r.get(c), float) else r.get(c, "") for c in cols])
-    tmp.replace(out_dir / "pareto.csv")
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(cols)
+    for r in front:
+        w.writerow([repr(r[c]) if isinstance(r.get(c), float) else r.get(c, "") for c in cols])
+    write_text_atomic(out_dir / "pareto.csv", buf.getvalue())
     if not plots or not rows:
         return []
     from vmeter.files import pyplot
