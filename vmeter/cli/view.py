@@ -60,8 +60,10 @@ def _run(args) -> int:
         raise
     print(f"vmeter view: {src}: {n} {'chunks' if src.suffix == '.rrd' else 'blocks'} sent",
           file=sys.stderr)
-    sink.serve(args.serve_s)  # with --live: until Ctrl-C (or --serve-s)
-    sink.close()
+    try:
+        sink.serve(args.serve_s)  # with --live: until Ctrl-C (or --serve-s)
+    finally:  # (terminated while serving: the --save file is complete, it is kept)
+        sink.close()
     if args.save is not None:
         print(f"vmeter view: wrote {args.save}", file=sys.stderr)
     return 0
