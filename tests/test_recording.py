@@ -251,12 +251,18 @@ def test_truncated_files_read_up_to_last_complete_chunk(tmp_path):
     for cut in cuts:
         p = tmp_path / f"cut{cut}.mcap"
         p.write_bytes(data[:cut])
+        # a chunk counts once its record is whole (its message indexes may be cut)
+        n_ok = sum(c.chunk_start_offset + c.chunk_length <= cut for c in chunks)
+        if not n_ok:  # the schemas and channels are in the first chunk
+            with warnings.catch_warnings(), pytest.raises(
+                    RecordingError, match="no vmeter topics .empty or truncated before any data"):
+                warnings.simplefilter("ignore")
+                open_recording(p)
+            continue
         with pytest.warns(RecoveredRecordingWarning, match=r"recovered \d+\.\d{3} s of data, "
                                                            r"\d+ messages"):
             rec = open_recording(p)
         assert not rec.complete
-        # a chunk counts once its record is whole (its message indexes may be cut)
-        n_ok = sum(c.chunk_start_offset + c.chunk_length <= cut for c in chunks)
         got = list(rec.blocks())
         assert len(got) == n_ok, cut
         for a, b in zip(blocks, got):
@@ -289,7 +295,10 @@ def test_wall_clock_flush_without_further_writes(tmp_path):
             shutil.copy(path, snap)  # what a kill now would leave
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RecoveredRecordingWarning)
-                got = len(list(open_recording(snap).blocks()))
+                try:
+                    got = len(list(open_recording(snap).blocks()))
+                except RecordingError as exc:  # before the first chunk: no topics yet
+                    assert "truncated before any data" in str(exc)
         assert got == 1
     finally:
         rec.close()
@@ -685,7 +694,7 @@ def test_damage_is_set_aside_or_recovered(tmp_path, blocks):
     assert rec.config == {} and rec.seed is None and "metadata" in note
     assert rec.design_toml == DESIGN
 
-    # a flipped byte inside the third chunk: read up to the second (zstd frame checksum)
+    # a flipped byte inside the third chunk: read up to the second (the chunk crc32)
     off, length = chunks[2]
     p = tmp_path / "chunk.mcap"
     p.write_bytes(flipped(off + length // 2))

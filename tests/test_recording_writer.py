@@ -1,4 +1,4 @@
-"""The recorder's bulk message encoder and its chunk compressions ("zstd" and uncompressed)."""
+"""The recorder's bulk message encoder and its chunk compressions ("lz4", "zstd" and none)."""
 
 from __future__ import annotations
 
@@ -68,11 +68,12 @@ def _reference_messages(blocks):
     return out
 
 
-@pytest.mark.parametrize("compression,big", [("zstd", False), ("", False), ("zstd", True)])
+@pytest.mark.parametrize("compression,big", [("lz4", False), ("zstd", False), ("", False),
+                                             ("lz4", True)])
 def test_bulk_encoder_writes_the_reference_bytes(tmp_path, compression, big):
     """Every message is byte for byte :func:`schema.encode` of :func:`block_messages`, in
     order; the mcap package reads the file (checking the chunk CRCs) and finds our compression.
-    ``big``: blocks of 2.5 MB, beyond the writer's first chunk buffer (it grows)."""
+    ``big``: blocks of 2.5 MB, beyond the packed encoder's first buffers (they grow)."""
     blocks = synthetic_blocks(n_blocks=2, n=30_000) if big else _blocks()
     path = _record(tmp_path / "r.mcap", blocks, compression=compression)
     with open(path, "rb") as f:
@@ -165,7 +166,7 @@ def test_uncompressed_chunks_read_back_and_damage_is_detected(tmp_path):
 def test_compression_is_checked(tmp_path):
     with pytest.raises(ValueError, match="compression"):
         Recorder(tmp_path / "x.mcap", config={}, design_toml=None, seed=None,
-                 compression="lz4")
+                 compression="brotli")
     assert not (tmp_path / "x.mcap").exists()
 
 

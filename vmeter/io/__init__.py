@@ -5,14 +5,18 @@
 * :mod:`vmeter.io.reader`: :func:`open_recording`, :class:`Recording` (streaming reads) and
   :func:`info`;
 * :mod:`vmeter.io.fields`: the one mapping of MeterBlock attributes to message fields;
-* :mod:`vmeter.io.schema`: topic names, protobuf schemas, wire codec;
-* :mod:`vmeter.io._mcap`: the MCAP writer and the bounded record parsers;
+* :mod:`vmeter.io.schema`: topic names, protobuf schemas and message classes, the packed-array
+  codec of the full-rate streams;
+* :mod:`vmeter.io._mcap`: the reader's bounded MCAP record parsers (files are written by
+  :class:`mcap.writer.Writer`);
 * :mod:`vmeter.io._scan`: the reader's checking and indexing pass.
 
 The reader's and the writer's names load their modules on first use
 (:func:`lazy_loader.attach`): ``vmeter.io.record_run``, on the path of every ``vmeter run``
 (``--no-record`` too), must not import the reader, the writer and the MCAP/protobuf parts
 (a fifth of that command's time budget, measured with ``python -X importtime``).
+
+``docs/design/recording.md`` gives the format and why each part is what it is.
 """
 
 import lazy_loader

@@ -176,7 +176,13 @@ def _scan(path: Path, f, size: int) -> _Scan:
             if in_summary:
                 if op == _mcap.OP_STATISTICS:
                     scan.stats_count = _mcap.parse_statistics_count(_read(f, body, length))
-                continue  # schemas, channels and indexes repeated in the summary
+                elif op in (_mcap.OP_SCHEMA, _mcap.OP_CHANNEL):
+                    # repeated from the data section, or (a file without messages: its chunk
+                    # was never written) only here
+                    rec = (_mcap.parse_schema if op == _mcap.OP_SCHEMA
+                           else _mcap.parse_channel)(_read(f, body, length))
+                    _add_records(path, scan, [rec])
+                continue  # indexes
             if op == _mcap.OP_CHUNK:
                 msgs, other = _mcap.chunk_messages(_read(f, body, length))
                 seg = len(scan.segments)

@@ -21,8 +21,35 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from vmeter.io._mcap import ZeroFilledRows
 from vmeter.io.schema import COMPENSATION, STREAMS, TopicSpec
+
+
+class ZeroFilledRows:
+    """A ``(k, n)`` float64 group of :func:`block_sources` whose rows are zero but for those
+    given: the still casing axes of a block written without building its (n, k) array.
+    Iterating gives the k rows (zeros made for the others); :meth:`copy_to` is what
+    :class:`vmeter.io.schema.PackedEncoder` uses."""
+
+    __slots__ = ("shape", "rows")
+    dtype = np.dtype("<f8")
+    itemsize = 8
+
+    def __init__(self, k: int, n: int, rows: dict):
+        self.shape = (int(k), int(n))
+        self.rows = rows  # row index -> 1-D array of n values (any stride)
+
+    def __iter__(self):
+        k, n = self.shape
+        for i in range(k):
+            r = self.rows.get(i)
+            yield np.zeros(n) if r is None else np.asarray(r, "<f8")
+
+    def copy_to(self, dst: np.ndarray) -> None:
+        """Write the group into ``dst`` (k, n)."""
+        for i in range(self.shape[0]):
+            r = self.rows.get(i)
+            dst[i] = 0.0 if r is None else r
+
 
 #: Per stream: (kind, block attribute, field names) for the fields not mapped one to one.
 SHAPES: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
@@ -84,7 +111,7 @@ def block_sources(b) -> Iterator[tuple[TopicSpec, int, int, dict, list]]:
     ``(k, n)`` per block attribute (``<f8``, or ``uint8`` for ``bool[]``): its ``k``
     consecutive fields of ``n`` values each, as views of the block's arrays (``a0.T``, the
     real and imaginary parts of ``y_act``); a casing with still axes gives a
-    :class:`~vmeter.io._mcap.ZeroFilledRows` of its moving ones
+    :class:`ZeroFilledRows` of its moving ones
     (:meth:`~vmeter.instrument.block.MeterBlock.casing_chunk`).  ``ints`` holds the other
     fields but the header (``n_modes``).  :func:`block_messages` gives the same as field
     dicts.

@@ -479,6 +479,30 @@ class Recording:
                         yield _make_block(s, got, events.get(s, ()), comp_kind)
                 del order[:last + 1]
 
+    def raw_messages(self) -> Iterator[tuple[str, int, int, bytes]]:
+        """The messages of the vmeter topics as they are in the file, in file order, streaming.
+
+        Yields
+        ------
+        (topic, log_time_ns, sequence, data)
+            ``data`` is the message's protobuf bytes.  Messages that went back in time were
+            skipped when the file was opened (see ``recovered_note``), as were foreign topics.
+
+        Raises
+        ------
+        RecordingError
+            The file changed since it was opened.
+        """
+        wanted: dict[int, list[tuple[int, str]]] = {}
+        for stream, ix in self._s.streams.items():
+            topic = STREAMS[stream].topic
+            for seg, pos in zip(ix.seg, ix.pos):
+                wanted.setdefault(seg, []).append((pos, topic))
+        for seg, msgs in self._segments(wanted):
+            for pos, topic in sorted(wanted[seg]):
+                m = msgs[pos]
+                yield topic, m.log_time, m.sequence, bytes(m.data)
+
     # -- description -------------------------------------------------------------------------
     def topics(self) -> dict[str, dict]:
         """Per topic: ``stream``, ``schema``, ``messages``, ``samples``, ``rate_hz``, ``t0_ns``,

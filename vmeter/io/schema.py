@@ -45,7 +45,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from google.protobuf import descriptor_pb2
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 PACKAGE = "vmeter"
 PROTO_FILE = "vmeter/recording.proto"
@@ -168,6 +168,25 @@ def schema_bytes() -> bytes:
     return _FDS_BYTES
 
 
+_CLASSES: dict[str, type] = {}
+
+
+def message_class(spec: TopicSpec) -> type:
+    """protobuf's own message class of a topic, built at run time from :func:`file_descriptor_set`
+    (a pool of its own: nothing is added to protobuf's default pool)."""
+    cls = _CLASSES.get(spec.schema_name)
+    if cls is None:
+        if not _CLASSES:
+            pool = descriptor_pool.DescriptorPool()
+            for fd in file_descriptor_set().file:
+                pool.Add(fd)
+            for s in STREAMS.values():
+                _CLASSES[s.schema_name] = message_factory.GetMessageClass(
+                    pool.FindMessageTypeByName(s.schema_name))
+        cls = _CLASSES[spec.schema_name]
+    return cls
+
+
 def check_schema(spec: TopicSpec, data: bytes) -> str | None:
     """Compare a schema stored in a file with ours; return what differs, or None."""
     try:
@@ -265,6 +284,39 @@ def encode(spec: TopicSpec, values: dict, copy: bool = True) -> list:
     return parts
 
 
+def encode_pb(spec: TopicSpec, values: dict) -> bytes:
+    """Encode one message with protobuf's own message class (:func:`message_class`).
+
+    ``values`` as for :func:`encode`; the bytes are those of :func:`encode` (both follow the
+    proto3 wire format in field order).  The writer uses this for the output-rate streams and
+    the events; the full-rate streams go through :func:`encode` and :class:`PackedEncoder`
+    (protobuf fills a repeated field one Python float at a time: see
+    ``docs/design/recording.md``).
+    """
+    m = message_class(spec)()
+    for name, kind in spec.fields:
+        v = values.get(name)
+        if v is None:
+            continue
+        if kind == "double[]":
+            getattr(m, name).extend(np.asarray(v, np.float64).ravel().tolist())
+        elif kind == "bool[]":
+            getattr(m, name).extend(np.asarray(v, bool).ravel().tolist())
+        elif kind == "string":
+            setattr(m, name, v)
+        else:
+            setattr(m, name, int(v))
+    return m.SerializeToString()
+
+
+def serialize(spec: TopicSpec, values: dict) -> bytes:
+    """One message's bytes: :func:`encode` for a full-rate stream, :func:`encode_pb` for the
+    others (the same bytes either way; the split is for speed only)."""
+    if spec.rate == "full":
+        return b"".join(encode(spec, values))
+    return encode_pb(spec, values)
+
+
 def encode_scalars(spec: TopicSpec, values: dict) -> bytes:
     """The fields of one message that are not arrays (ints, strings), encoded in field order:
     what :func:`encode` puts before the arrays (every stream lists its arrays last)."""
@@ -295,6 +347,88 @@ def encode_header(seq: int, t0_ns: int, dt_ns: int) -> bytes:
         if v:
             out += tag + _varint(int(v))
     return out
+
+
+class PackedEncoder:
+    """Encodes the messages of the full-rate streams of meter blocks into reused buffers.
+
+    Each message is its scalar fields (``head``, encoded by :func:`encode_header` and
+    :func:`encode_scalars`) followed by its packed arrays.  The layout of the array part (where
+    each field's tag, length and values go) is computed once per stream and shape; then the
+    field headers are written by one numpy index assignment and each group of fields by one
+    numpy copy, from the block's arrays (any strides) straight into the buffer.  The bytes are
+    those of :func:`encode` on the same values (``tests/test_codec.py`` holds both to protobuf's
+    own classes).
+    """
+
+    def __init__(self):
+        self._layouts: dict[tuple, tuple] = {}
+        self._bufs: dict = {}
+
+    def encode(self, key, head: bytes, tags: tuple[bytes, ...], groups: list) -> memoryview:
+        """One message; a view of the buffer of ``key``, valid until the next call with it.
+
+        Parameters
+        ----------
+        key : hashable
+            Names the stream (a buffer of its own; the layout cache is per key and group
+            shapes).
+        head : bytes
+            The encoded fields before the arrays.
+        tags : tuple of bytes
+            The tag of every array field, in order (:func:`array_tags`).
+        groups : list of ndarray or ZeroFilledRows
+            The array fields' values, 2-D ``(k, n)`` (``<f8`` or ``uint8``, any strides) of
+            ``k`` consecutive fields each.  Empty fields are left out (proto3).
+        """
+        lkey = (key, *[g.shape for g in groups])
+        lay = self._layouts.get(lkey)
+        if lay is None:
+            lay = self._layouts[lkey] = _packed_layout(tags, groups)
+        size, hdr_at, hdr, places = lay
+        nh = len(head)
+        total = nh + size
+        buf = self._bufs.get(key)
+        if buf is None or total > buf.size:
+            buf = self._bufs[key] = np.empty(max(total, 1 << 16), np.uint8)
+        buf[:nh] = np.frombuffer(head, np.uint8)
+        if hdr_at is not None:
+            buf[nh:total][hdr_at] = hdr
+        for g, (off, shape, strides) in zip(groups, places):
+            if off >= 0:
+                dst = np.ndarray(shape, g.dtype, buf, nh + off, strides)
+                if hasattr(g, "copy_to"):
+                    g.copy_to(dst)
+                else:
+                    dst[...] = g
+        return memoryview(buf)[:total]
+
+
+def _packed_layout(tags: tuple[bytes, ...], groups: list) -> tuple:
+    """(size, header positions, header bytes, per group (offset, shape, strides)) of the packed
+    array fields of one message; a group's offset is -1 when its fields are all empty."""
+    at, hdr, places = [], [], []
+    pos = 0
+    fields = iter(tags)
+    for g in groups:
+        k, n = g.shape
+        nb = n * g.itemsize
+        ftags = [next(fields) for _ in range(k)]
+        if not nb:
+            places.append((-1, None, None))
+            continue
+        heads = [t + _len_varint(nb) for t in ftags]
+        hl = len(heads[0])
+        if any(len(h) != hl for h in heads):
+            raise ValueError("fields of one group need tags of one length")
+        places.append((pos + hl, (k, n), (hl + nb, g.itemsize)))
+        for h in heads:
+            at.extend(range(pos, pos + hl))
+            hdr.extend(h)
+            pos += hl + nb
+    if not at:
+        return pos, None, None, places
+    return pos, np.array(at, np.intp), np.array(hdr, np.uint8), places
 
 
 def _read_varint(buf, pos: int) -> tuple[int, int]:

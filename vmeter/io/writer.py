@@ -7,7 +7,8 @@ Topic names and message layouts are listed in :mod:`vmeter.io.schema`; the mappi
 * one message per meter block on every sampled topic (``/meter/sensors``, ``/meter/drive``,
   ``/meter/drive_status``, ``/casing/accel``, ``/meter/demod``, ``/meter/reading``,
   ``/flow/true``, ``/meter/modal``) and one message per event (``/meter/events``), protobuf
-  encoded, in zstd chunks -- or, written with :meth:`Recorder.write_stream` (an imported
+  encoded, in lz4 chunks written by the ``mcap`` package's :class:`mcap.writer.Writer` -- or,
+  written with :meth:`Recorder.write_stream` (an imported
   foreign file), only the streams that were written;
 * a Metadata record ``vmeter`` with ``config_json`` (the full resolved configuration),
   ``version``, ``seed``, ``command``, ``created_utc``, ``format``, for a simulated run
@@ -16,14 +17,20 @@ Topic names and message layouts are listed in :mod:`vmeter.io.schema`; the mappi
 * the design file as an attachment ``design.toml`` (media type ``application/toml``, with the
   MCAP attachment CRC).
 
-Kill safety.  The recorder writes to the final path and closes a chunk whenever the open chunk
-holds ``flush_data_s`` of data time or has been open ``flush_interval_s`` of wall-clock time.  A
-background thread encodes blocks, compresses closed chunks and writes them to the operating
-system (no fsync: a SIGKILL does not lose what the kernel has), and closes the open chunk by the
-clock even when :meth:`Recorder.write` is not being called, so a killed run leaves a file that
+Messages.  The full-rate streams are encoded by :class:`vmeter.io.schema.PackedEncoder`
+(straight from the block's arrays), the output-rate streams and the events by protobuf's own
+message classes (:func:`vmeter.io.schema.encode_pb`); the bytes are the same either way, and
+the split is for speed (``docs/design/recording.md``).
+
+Kill safety.  The recorder writes to the final path and closes a chunk
+(:meth:`mcap.writer.Writer.flush`) whenever the open chunk holds ``flush_data_s`` of data time
+or has been open ``flush_interval_s`` of wall-clock time.  A background thread encodes blocks,
+hands them to the MCAP writer and flushes its chunks to the operating system (no fsync: a
+SIGKILL does not lose what the kernel has), and closes the open chunk by the clock even when
+:meth:`Recorder.write` is not being called, so a killed run leaves a file that
 :func:`vmeter.io.open_recording` reads up to at most about one flush interval (0.5 s) before the
-kill.  Schema, Channel, Metadata and Attachment records are written unchunked before the data
-they describe.  An existing file is never overwritten unless ``force=True``; then it is deleted
+kill.  Metadata and Attachment records are written unchunked at the start; the Schema and
+Channel records go into the first chunk (and are repeated in the summary).  An existing file is never overwritten unless ``force=True``; then it is deleted
 before the new one is created (a temporary file renamed at close would lose everything on a
 kill).  The recorder holds the file's :func:`vmeter.files.claim` from before it looks at the
 path until it has closed the file: a second writer of the same path is refused, ``force`` or
@@ -31,8 +38,9 @@ not, and a recording that was removed or replaced by another program while it wa
 :meth:`Recorder.close` fail instead of reporting a file that does not hold it.
 
 Disk space.  The recorder keeps some of the disk free (``min_free_bytes``: by default 64 MiB,
-or half of what is free when it starts if that is less).  Before each chunk it looks at the
-free space; when writing the chunk would leave less than that, it stops: that chunk and what
+or half of what is free when it starts if that is less).  It looks at the free space when a
+chunk is written and counts down from there by the (uncompressed) size of what it adds; when
+adding a block (or message) could leave less than the reserve, it stops: that block and what
 follows are not written, the file is finished (summary and footer) and is a complete recording
 of the run up to there, and the next :meth:`Recorder.write` or :meth:`Recorder.close` raises a
 :class:`~vmeter.errors.DiskSpaceError` (a :class:`~vmeter.errors.RecordingError`) that says
@@ -55,13 +63,13 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+from mcap.writer import CompressionType, Writer
 
 from vmeter import __version__
 from vmeter.errors import DiskSpaceError, RecordingError
 from vmeter.files import claim, disk_reserve_bytes, free_bytes, mib, same_file
 from vmeter.instrument.block import MeterBlock
 from vmeter.io import schema as _schema
-from vmeter.io._mcap import McapFileWriter
 from vmeter.io.fields import array_fields, block_sources
 from vmeter.io.schema import STREAMS
 
@@ -167,17 +175,12 @@ class Recorder:
         Wall-clock time after which an open chunk is closed and written.
     flush_data_s : float
         Data time after which an open chunk is closed and written.
-    zstd_level : int
-        zstd level of the chunks.  The default -100 (zstd's fast mode, strongly accelerated)
-        compresses ~25 % faster than -1, which was ~3x faster than level 1, for files 0.5 %
-        bigger than at -1 (~5 % bigger than at 1): the float64 noise of a meter does not
-        compress (what does are the still casing axes and constant streams, which compress at
-        any level), and a full-rate recording must keep up with a meter running ~1000x real
-        time.
-    compression : {"zstd", ""}
-        Chunk compression.  zstd chunks carry the zstd frame checksum; uncompressed ones
-        (``""``: bigger files, no faster here, where crc32 costs as much as zstd) the MCAP crc32
-        of their records.  Both are checked when the file is read.
+    compression : {"lz4", "zstd", ""}
+        Chunk compression: lz4 (the default), zstd at the level of the mcap package's writer
+        (3: files 5 % smaller, compressed many times slower: too slow for a full-rate
+        recording beside the meter, see ``docs/design/recording.md``), or none (files 2.4x
+        bigger).  Every chunk carries the MCAP crc32 of its records, checked when the file is
+        read.
     streams : iterable of str, optional
         The streams whose topics are created before any data.  By default all of them (a
         simulated run: :meth:`write` fills every topic).  An importer that writes only some
@@ -206,13 +209,14 @@ class Recorder:
 
     def __init__(self, path, *, config: dict, design_toml: str | None, seed: int | None,
                  command: str = "", force: bool = False, flush_interval_s: float = 0.5,
-                 flush_data_s: float = 0.5, zstd_level: int = -100, compression: str = "zstd",
+                 flush_data_s: float = 0.5, compression: str = "lz4",
                  streams: Iterable[str] | None = None, kernel_target: str | None = None,
                  min_free_bytes: int | None = None, lock: bool = True, say=None):
         if not flush_interval_s > 0 or not flush_data_s > 0:
             raise ValueError("flush_interval_s and flush_data_s must be > 0")
-        if compression not in ("zstd", ""):
-            raise ValueError(f"compression must be 'zstd' or '', not {compression!r}")
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of {', '.join(map(repr, _COMPRESSION))}, "
+                             f"not {compression!r}")
         if min_free_bytes is not None and not int(min_free_bytes) >= 0:
             raise ValueError(f"min_free_bytes must be >= 0, not {min_free_bytes!r}")
         self.path = Path(path)
@@ -234,8 +238,12 @@ class Recorder:
             raise
         self._reserve = (disk_reserve_bytes(self.path) if min_free_bytes is None
                          else int(min_free_bytes))
-        self._w = McapFileWriter(self._file, zstd_level=zstd_level, compression=compression,
-                                 library=f"vmeter {__version__}")
+        # chunks are closed by flush() (see the module notes); chunk_size only bounds the memory
+        # of one whose blocks are large
+        self._w = Writer(self._file, chunk_size=_MAX_CHUNK_BYTES,
+                         compression=_COMPRESSION[compression])
+        self._w.start(library=f"vmeter {__version__}")
+        self._encoder = _schema.PackedEncoder()
         meta = {
             "format": f"vmeter-mcap/{_schema.FORMAT_VERSION}",
             "version": __version__,
@@ -249,8 +257,9 @@ class Recorder:
         meta["crc32"] = metadata_crc(meta)
         self._w.add_metadata(METADATA_NAME, meta)
         if design_toml:
-            self._w.add_attachment(DESIGN_ATTACHMENT, "application/toml",
-                                   design_toml.encode("utf-8"))
+            self._w.add_attachment(create_time=0, log_time=0, name=DESIGN_ATTACHMENT,
+                                   media_type="application/toml",
+                                   data=design_toml.encode("utf-8"))
         self._cid: dict[str, int] = {}
         for name in up_front:
             self._channel(name)
@@ -258,7 +267,10 @@ class Recorder:
         self._n_blocks = 0
         # data time (writer thread): of the first item, the open chunk's end, the file's end
         self._t0_ns = None
-        self._open_end_ns = self._written_end_ns = 0
+        self._open_end_ns = 0
+        # disk space (writer thread): free bytes when the open chunk began, and its raw size
+        self._free: int | None = None
+        self._pending = 0
         self._chunk_t0_ns = None  # data time of the open chunk's first block
         self._pending_since = None  # wall-clock time of the open chunk's first block
         self._queue: collections.deque = collections.deque()  # blocks and chunk ends, in order
@@ -357,8 +369,8 @@ class Recorder:
         Notes
         -----
         The message is encoded here (the arrays are copied), so the caller may reuse them.
-        :meth:`write` goes through the same encoder (:func:`vmeter.io.schema.encode`) and the
-        same field names (:func:`vmeter.io.fields.block_messages`).
+        The bytes are those :meth:`write` gives the same values (:func:`vmeter.io.schema.serialize`;
+        the same field names as :func:`vmeter.io.fields.block_messages`).
         """
         spec = STREAMS.get(stream)
         if spec is None or spec.rate == "event":
@@ -401,8 +413,8 @@ class Recorder:
         if len(set(lengths.values())) > 1:
             raise ValueError(f"write_stream({stream!r}): arrays of unequal length {lengths}")
         n = next(iter(lengths.values()), 0)
-        parts = _schema.encode(spec, values)
-        self._enqueue(("msg", stream, seq, t0_ns, parts, t0_ns + n * dt_ns), t0_ns,
+        data = _schema.serialize(spec, values)
+        self._enqueue(("msg", stream, seq, t0_ns, data, t0_ns + n * dt_ns), t0_ns,
                       t0_ns + n * dt_ns)
 
     def flush(self) -> None:
@@ -472,22 +484,29 @@ class Recorder:
             self._t0_ns = t0_ns
         self._open_end_ns = max(self._open_end_ns, t_end_ns)
 
-    def _write_chunk(self, pc) -> None:
-        """Write a taken chunk unless that would leave less than the reserve free (writer
-        thread): then drop it and stop with a :class:`~vmeter.errors.DiskSpaceError`."""
-        if self._reserve:
-            free = free_bytes(self.path)
-            if free is not None and free - pc.data.size < self._reserve:
-                self._w.drop_chunk(pc)
-                kept_s = (self._written_end_ns - self._t0_ns) / 1e9 if self._written_end_ns else 0.0
-                raise DiskSpaceError(
-                    f"{self.path}: recording stopped after {kept_s:.3f} s of data: its next "
-                    f"chunk ({mib(pc.data.size)}) would leave less than the "
-                    f"{mib(self._reserve)} it keeps free on its disk ({mib(free)} free); the "
-                    "file is complete up to there",
-                    data_s=kept_s, free_bytes=free, reserve_bytes=self._reserve)
-        self._w.write_chunk(pc)
-        self._written_end_ns = self._open_end_ns
+    def _room(self, nbytes: int) -> None:
+        """Raise :class:`~vmeter.errors.DiskSpaceError` when adding ``nbytes`` more to the open
+        chunk could leave less than the reserve free (writer thread; see the module notes)."""
+        if not self._reserve:
+            return
+        if self._free is None:
+            self._free = free_bytes(self.path)
+            if self._free is None:
+                return  # free space that cannot be told: no reserve
+        if self._free - self._pending - nbytes < self._reserve:
+            kept_s = (self._open_end_ns - self._t0_ns) / 1e9 if self._t0_ns is not None else 0.0
+            free = self._free - self._pending
+            raise DiskSpaceError(
+                f"{self.path}: recording stopped after {kept_s:.3f} s of data: its next "
+                f"{mib(nbytes)} would leave less than the {mib(self._reserve)} it keeps free "
+                f"on its disk ({mib(free)} free); the file is complete up to there",
+                data_s=kept_s, free_bytes=free, reserve_bytes=self._reserve)
+
+    def _flush_chunk(self) -> None:
+        """Close the open chunk and write it to the operating system (writer thread)."""
+        self._w.flush()
+        self._pending = 0
+        self._free = None  # looked at again before the next item
 
     def _take_locked(self):
         """Queue the end of the open chunk (the writer thread takes and writes it)."""
@@ -498,41 +517,61 @@ class Recorder:
         self._pending_since = None
 
     def _channel(self, stream: str) -> int:
-        """The channel of a stream, created (with its schema) on first use."""
+        """The channel of a stream, registered (with its schema) on first use."""
         cid = self._cid.get(stream)
         if cid is None:
             spec = STREAMS[stream]
-            sid = self._w.add_schema(spec.schema_name, "protobuf", _schema.schema_bytes())
-            cid = self._cid[stream] = self._w.add_channel(spec.topic, "protobuf", sid)
+            sid = self._w.register_schema(spec.schema_name, "protobuf", _schema.schema_bytes())
+            cid = self._cid[stream] = self._w.register_channel(spec.topic, "protobuf", sid)
         return cid
 
-    def _add_block(self, block: MeterBlock) -> None:
-        """Encode one block into the open chunk (writer thread).
+    def _block_messages(self, block: MeterBlock) -> list[tuple[int, int, bytes]]:
+        """``(channel, log time, data)`` of the messages of one block, in writing order (writer
+        thread).
 
-        The messages are those of :func:`vmeter.io.schema.encode` on
-        :func:`vmeter.io.fields.block_messages`, assembled with little Python (the GIL is the
-        meter's): the header fields are encoded once per rate, and each array is copied once,
-        by numpy, from the block into the chunk buffer.
+        The full-rate streams' messages are assembled by the packed encoder (the header fields
+        encoded once per rate, each array copied once, by numpy, from the block), the others by
+        protobuf's message classes; the bytes are those of :func:`vmeter.io.schema.encode` on
+        :func:`vmeter.io.fields.block_messages`.
         """
-        w = self._w
         seq = block.seq
         t_out = block.out_t0_ns if block.n_out else block.t0_ns
         heads: dict = {}
+        out = []
         for spec, t0_ns, dt_ns, ints, groups in block_sources(block):
-            key = (t0_ns, dt_ns)
-            head = heads.get(key)
-            if head is None:
-                head = heads[key] = _schema.encode_header(seq, t0_ns, dt_ns)
-            if ints:
-                head = head + _schema.encode_scalars(spec, ints)
-            w.add_packed(self._channel(spec.stream), block.t0_ns if spec.rate == "full" else t_out,
-                         seq, head, _schema.array_tags(spec), groups)
+            if spec.rate == "full":
+                key = (t0_ns, dt_ns)
+                head = heads.get(key)
+                if head is None:
+                    head = heads[key] = _schema.encode_header(seq, t0_ns, dt_ns)
+                if ints:
+                    head = head + _schema.encode_scalars(spec, ints)
+                data = self._encoder.encode(spec.stream, head, _schema.array_tags(spec), groups)
+                log_time = block.t0_ns
+            else:
+                values = {"seq": seq, "t0_ns": t0_ns, "dt_ns": dt_ns, **ints}
+                rows = (row for g in groups for row in g)
+                values.update(zip(array_fields(spec), rows))
+                data = _schema.encode_pb(spec, values)
+                log_time = t_out
+            out.append((self._channel(spec.stream), log_time, data))
         ev_spec = STREAMS["events"]
         ev_cid = self._channel("events")  # a meter recording has the topic, events or not
         for e in block.events:
-            parts = _schema.encode(ev_spec, {"seq": seq, "t_ns": e.t_ns, "kind": e.kind,
-                                             "detail": e.detail})
-            w.add_message(ev_cid, max(int(e.t_ns), 0), parts, seq)
+            data = _schema.encode_pb(ev_spec, {"seq": seq, "t_ns": e.t_ns, "kind": e.kind,
+                                               "detail": e.detail})
+            out.append((ev_cid, max(int(e.t_ns), 0), data))
+        return out
+
+    def _add(self, seq: int, messages: list[tuple[int, int, bytes]]) -> None:
+        """Add messages to the open chunk, all or none (writer thread)."""
+        nbytes = sum(31 + len(d) for _, _, d in messages)  # with the Message record headers
+        self._room(nbytes)
+        seq32 = seq & 0xFFFF_FFFF  # the MCAP sequence field is uint32
+        for cid, log_time, data in messages:
+            self._w.add_message(cid, log_time=log_time, data=data, publish_time=log_time,
+                                sequence=seq32)
+        self._pending += nbytes
 
     def _writer_loop(self):
         period = self._flush_interval_s / 4
@@ -551,15 +590,13 @@ class Recorder:
                 self._cv.notify_all()
             try:
                 if item is _TAKE:
-                    pc = self._w.take_chunk()
-                    if pc is not None:
-                        self._write_chunk(pc)
+                    self._flush_chunk()
                 elif isinstance(item, tuple):
-                    _, stream, seq, log_time, parts, t_end = item
-                    self._w.add_message(self._channel(stream), log_time, parts, seq)
+                    _, stream, seq, log_time, data, t_end = item
+                    self._add(seq, [(self._channel(stream), log_time, data)])
                     self._added(log_time, t_end)
                 else:
-                    self._add_block(item)
+                    self._add(item.seq, self._block_messages(item))
                     self._added(item.t0_ns, item.t0_ns + item.n_samples * item.dt_ns)
             except BaseException as exc:  # noqa: BLE001 - reported by the next write/close
                 with self._cv:
@@ -579,5 +616,10 @@ _TAKE = object()
 
 #: Queued blocks and chunk ends before :meth:`Recorder.write` blocks (a few seconds of data).
 _MAX_QUEUED = 16
+
+_COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "": CompressionType.NONE}
+
+#: A chunk is closed at this size (uncompressed) even before its flush time.
+_MAX_CHUNK_BYTES = 64 << 20
 
 
