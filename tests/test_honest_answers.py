@@ -253,3 +253,14 @@ def test_replay_of_a_log_whose_nyquist_lies_below_the_error_band_cannot_tell(tmp
     assert w and "Nyquist frequency 50 Hz" in w[0]["message"]
     assert cli_main(["replay", str(rec), "--no-record", "--strict"]) == 3
     assert "cannot be told" in capsys.readouterr().out
+
+
+def test_optimize_on_a_floor_that_cannot_tell_the_base_design_is_one_line(tmp_path, capsys):
+    rng = np.random.default_rng(10)
+    rec = _import(tmp_path, "phone3", 100.0, {"ay": rng.normal(0, 0.05, 3000)}, 30.0)
+    capsys.readouterr()
+    rc = cli_main(["optimize", "--spectrum", str(rec), "--out", str(tmp_path / "best.toml"),
+                   "--maxiter", "1", "--popsize", "2", "--check-duration", "0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "cannot tell the flow error" in err[0]
+    assert "50 Hz" in err[0] and not (tmp_path / "best.toml").exists()

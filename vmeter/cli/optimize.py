@@ -65,12 +65,13 @@ def _optimize(args) -> int:
         check_duration_s(args.check_duration, "--check-duration")
     base = load_design(args.base)
     comp, err = _studies.compensation(args, base)
-    sp = load_spectrum(args.spectrum)
+    sp = load_spectrum(args.spectrum, "ay", (build_model(base),))
     s_min = args.min_sensitivity if args.min_sensitivity is not None else float(sensitivity(build_model(base)))
     problem = Problem(base=base, keys=tuple(DEFAULT_BOUNDS), bounds=tuple(DEFAULT_BOUNDS.values()),
-                      spectrum=(sp.name, sp.f_hz, sp.psd), min_sensitivity=s_min,
+                      spectrum=(sp.name, sp.f_hz, sp.psd, sp.log), min_sensitivity=s_min,
                       min_separation_hz=args.min_separation, max_f_act_hz=args.max_f_act,
                       compensate=comp, compensate_youngs_error=err or 0.0)
+    problem.check_spectrum()  # a floor that cannot tell the base design's error: one line
     with dask_client(args.scheduler, args.workers) as client:
         res = optimize_design(problem, client, maxiter=args.maxiter, popsize=args.popsize, seed=args.seed)
     col = f"flow_error_kg_s:{sp.name}"

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from vmeter.errors import DesignError
+from vmeter.errors import DesignError, InputDataError
 from vmeter.studies.evaluate import evaluate_design
 from vmeter.studies.spec import apply_overrides
 
@@ -44,7 +44,7 @@ class Problem:
     base: object  # Design
     keys: tuple[str, ...]
     bounds: tuple[tuple[float, float], ...]
-    spectrum: tuple  # (name, f_hz, psd)
+    spectrum: tuple  # (name, f_hz, psd) or (name, f_hz, psd, log) (see evaluate_design)
     axis: str = "ay"
     min_sensitivity: float = 0.0
     min_separation_hz: float = 10.0
@@ -60,6 +60,24 @@ class Problem:
         """:func:`evaluate_design` of ``design`` on this problem's spectrum and compensation."""
         return evaluate_design(design, [self.spectrum], self.axis, self.min_separation_hz,
                                self.compensate, self.compensate_youngs_error)
+
+    def check_spectrum(self) -> None:
+        """Refuse a spectrum that cannot tell the base design's flow error (it would make
+        every design's cost invalid): one line with the reason."""
+        row = self.evaluate(self.base)
+        name = self.spectrum[0]
+        if not math.isfinite(row[f"sigma_dphi_rad:{name}"]):
+            from vmeter.assessment.floor_log import assess_design, assess_psd
+            from vmeter.model import build_model
+
+            model = build_model(self.base)
+            log = self.spectrum[3] if len(self.spectrum) > 3 else None
+            r = (assess_design(log, model) if log is not None else
+                 assess_psd(self.spectrum[1], self.spectrum[2], self.axis, model,
+                            source=f"the spectrum {name}"))
+            why = next((w.message for w in r["warnings"] if w.blocks), "no finite σ_Δφ")
+            raise InputDataError(f"spectrum {name}: cannot tell the flow error of the base "
+                                 f"design: {why}")
 
     def overrides(self, x) -> dict[str, float]:
         """The design overrides of a parameter vector ``x``."""
@@ -146,7 +164,7 @@ def time_domain_check(design, spectrum, predicted_kg_s: float, axis: str = "ay",
     """
     from vmeter.instrument import simulate
 
-    name, f, psd = spectrum
+    name, f, psd = spectrum[:3]
     config = None
     if compensate != "off":
         from vmeter.instrument.compensation import CompensationConfig, mismatched_design
