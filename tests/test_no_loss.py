@@ -413,3 +413,24 @@ def test_recording_removed_while_written_is_an_error_not_a_wrote_line(tmp_path):
     line = _one_line(err)
     assert str(rec) in line and "removed or replaced by another program" in line
     assert "wrote" not in out and _leftovers(tmp_path) == []
+
+
+def test_a_claim_removes_killed_writers_lock_files_only(tmp_path):
+    """The lock file a killed writer left (its pid dead) goes with the next claim in the
+    folder; a live holder's and another program's lock files stay."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale_lock = lock_path(tmp_path / "killed.mcap")
+    stale_lock.write_text(f"{dead.pid}\n")
+    foreign = tmp_path / ".notes.txt.lock"  # another program's, with a dead pid in it too
+    foreign.write_text(f"{dead.pid}\n")
+    holder = _hold(tmp_path / "busy.csv", tmp_path)
+    try:
+        with claim(tmp_path / "new.csv"):
+            pass
+        assert not stale_lock.exists() and foreign.exists()
+        assert lock_path(tmp_path / "busy.csv").exists()
+    finally:
+        holder.stdin.close()
+        holder.wait(60)
+    assert _leftovers(tmp_path) == [".notes.txt.lock"]

@@ -5,12 +5,12 @@ JSON, markdown, PNG and ``.npz`` outputs).  Errors become one-line
 :class:`vmeter.errors.VmeterError`.
 
 One writer per file.  A writer first takes the file's :class:`Claim` (:func:`claim`): an
-exclusive advisory lock (``fcntl.flock``) on a lock file beside it, ``.NAME.lock``, which holds
-the writer's pid.  A second writer of the same path -- another process or this one -- is
-refused in one line; ``force`` replaces only a file that no writer holds.  The lock is
-released, and its lock file removed, when the writer is done; a killed writer's lock goes with
-its process (the kernel drops it), and its lock file is taken over by the next writer of that
-path.
+exclusive advisory lock (``fcntl.flock``) on a lock file beside it, ``.NAME.vmeter-lock``,
+which holds the writer's pid.  A second writer of the same path -- another process or this
+one -- is refused in one line; ``force`` replaces only a file that no writer holds.  The lock
+is released, and its lock file removed, when the writer is done; a killed writer's lock goes
+with its process (the kernel drops it), and its lock file is removed by the next claim in that
+folder.
 
 Whole or not at all.  A file written in one go (:func:`write_text_atomic`, ...) is written to a
 temporary file beside it and renamed over it (:meth:`Claim.replace`), which refuses when the
@@ -90,9 +90,9 @@ def _host_tag() -> str:
 
 
 def lock_path(path) -> Path:
-    """The lock file of ``path``: ``.NAME.lock`` beside it."""
+    """The lock file of ``path``: ``.NAME.vmeter-lock`` beside it."""
     path = Path(path)
-    return path.with_name(f".{path.name}.lock")
+    return path.with_name(f".{path.name}.vmeter-lock")
 
 
 def pid_alive(pid: int) -> bool:
@@ -169,7 +169,7 @@ def remove_stale_temps(folder) -> list[StaleTemp]:
 
 
 #: A lock file of :func:`claim`.
-_LOCK_RE = re.compile(r"^\..+\.lock$")
+_LOCK_RE = re.compile(r"^\..+\.vmeter-lock$")
 
 
 def _try_lock(fd: int) -> bool:
