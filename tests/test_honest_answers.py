@@ -264,3 +264,19 @@ def test_optimize_on_a_floor_that_cannot_tell_the_base_design_is_one_line(tmp_pa
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "cannot tell the flow error" in err[0]
     assert "50 Hz" in err[0] and not (tmp_path / "best.toml").exists()
+
+
+def test_a_40_ms_tdms_file_gets_no_flow_error(tmp_path, capsys):
+    from nptdms import ChannelObject, TdmsWriter
+
+    rng = np.random.default_rng(11)
+    src = tmp_path / "short.tdms"
+    with TdmsWriter(str(src)) as w:  # 40 ms at 10 kHz, as a LabVIEW logger writes it
+        w.write_segment([ChannelObject("accel", "ay", rng.normal(0, 0.1, 400),
+                                       properties={"wf_increment": 1e-4, "unit_string": "m/s^2"})])
+    out = tmp_path / "short.mcap"
+    import_file(src, out, mapping={"ay": "accel/ay"}, say=lambda *_: None)
+    rc, doc = _site_json(capsys, str(out))
+    d = doc["designs"][0]
+    assert rc == 0 and d["sigma_dphi_rad"] is None and d["full_scale_fraction"] is None
+    assert "record_too_short" in {w["code"] for w in d["warnings"]}
