@@ -280,3 +280,25 @@ def test_a_40_ms_tdms_file_gets_no_flow_error(tmp_path, capsys):
     d = doc["designs"][0]
     assert rc == 0 and d["sigma_dphi_rad"] is None and d["full_scale_fraction"] is None
     assert "record_too_short" in {w["code"] for w in d["warnings"]}
+
+
+def test_a_clipped_log_and_a_resampled_log_say_so(tmp_path, capsys):
+    rng = np.random.default_rng(12)
+    x = np.clip(rng.normal(0, 1.0, 20000), -1.5, 1.5)  # a logger at its ±1.5 m/s² range
+    rec = _import(tmp_path, "clipped", 1000.0, {"ay": x}, 20.0)
+    rc, doc = _site_json(capsys, str(rec))
+    codes = [w["code"] for w in doc["warnings"] + doc["designs"][0]["warnings"]]
+    assert "clipped_input" in codes
+    # times that stray from a uniform grid: the importer resamples, the answer says so
+    n = 20000
+    t = np.arange(n) / 1000.0 + rng.uniform(0, 4e-4, n)
+    src = tmp_path / "jitter.csv"
+    with open(src, "w") as fh:
+        fh.write("t,ay\n")
+        for ti, v in zip(t, rng.normal(0, 0.05, n)):
+            fh.write(f"{ti:.7f},{v:.6g}\n")
+    out = tmp_path / "jitter.mcap"
+    import_file(src, out, say=lambda *_: None)
+    rc, doc = _site_json(capsys, str(out))
+    assert "time_irregular" in [w["code"] for w in doc["designs"][0]["warnings"]]
+    assert doc["designs"][0]["sigma_dphi_rad"] is not None  # a caveat, not a refusal
