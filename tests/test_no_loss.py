@@ -434,3 +434,19 @@ def test_a_claim_removes_killed_writers_lock_files_only(tmp_path):
         holder.stdin.close()
         holder.wait(60)
     assert _leftovers(tmp_path) == [".notes.txt.lock"]
+
+
+def test_a_forked_childs_copy_of_a_claim_leaves_the_lock_alone(tmp_path):
+    target = tmp_path / "x.csv"
+    with claim(target) as c:
+        pid = os.fork()
+        if pid == 0:  # the child: its copy goes (as a worker's would)
+            c.release()
+            os._exit(0)
+        assert os.waitpid(pid, 0)[1] == 0
+        assert lock_path(target).exists()
+        holder_check = subprocess.run(
+            [sys.executable, "-c", "import sys; from vmeter.files import claim; claim(sys.argv[1])",
+             str(target)], capture_output=True, text=True, env=ENV)
+        assert holder_check.returncode == 1 and "another vmeter writer" in holder_check.stderr
+    assert _leftovers(tmp_path) == []

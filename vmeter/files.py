@@ -271,6 +271,7 @@ class Claim:
     def __init__(self, path: Path, fd: int, removed: list[StaleTemp]):
         self.path = path
         self._fd: int | None = fd
+        self._pid = os.getpid()  # (a forked child's copy never removes the lock file)
         self._before = _identity(path)
         self.removed = removed
 
@@ -330,7 +331,7 @@ class Claim:
         if fd is None:
             return
         try:
-            if same_file(fd, lock_path(self.path)):
+            if os.getpid() == self._pid and same_file(fd, lock_path(self.path)):
                 os.unlink(lock_path(self.path))
         except OSError:
             pass
