@@ -1,4 +1,8 @@
-"""Shared fixtures: the default model, air- and water-filled (built once per session)."""
+"""Shared fixtures: the default model, air- and water-filled (built once per session).
+
+``air`` and ``water`` are models (:class:`~vmeter.model.modal.ReducedModel`); the modules that
+need the design as well take ``air_design_model`` / ``water_design_model``, (design, model)
+pairs of their own."""
 
 import pytest
 

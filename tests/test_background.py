@@ -48,14 +48,15 @@ def test_chunk_plan_cuts_at_fluid_changes():
 
 
 @pytest.fixture(scope="module")
-def water():
+def water_design_model():
+    """The default design filled with water, and its model: a (design, model) pair."""
     d = default_design().with_fluid("water")
     return d, build_model(d)
 
 
 @pytest.mark.parametrize("changes", [(), ((0.25005, "air"), (0.6, "water"))])
-def test_run_in_background_is_bit_identical(water, changes):
-    d, m = water
+def test_run_in_background_is_bit_identical(water_design_model, changes):
+    d, m = water_design_model
     f, p = transfer.flat_psd(0.15)
     out = {}
     for bg in (False, True):
@@ -70,10 +71,10 @@ def test_run_in_background_is_bit_identical(water, changes):
         assert np.array_equal(a, b)
 
 
-def test_blocks_reach_the_sinks_in_order_and_whole(water):
+def test_blocks_reach_the_sinks_in_order_and_whole(water_design_model):
     """With the demodulation one chunk behind, every block still reaches a sink once, in
     order, and the last one too."""
-    d, m = water
+    d, m = water_design_model
     seen = []
     meter = VirtualMeter(d, MeterConfig(seed=2), model=m)
     res = run_meter(meter, 0.95, flow_kg_s=1e-3, chunk_s=0.2, background=True, progress=False,

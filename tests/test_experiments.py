@@ -29,7 +29,8 @@ from vmeter.paper import FIT_BAND_HZ, TABLE1
 
 
 @pytest.fixture(scope="module")
-def air():
+def air_design_model():
+    """The default design filled with air, and its model: a (design, model) pair."""
     d = load_design(None)
     return d, build_model(d)
 
@@ -37,10 +38,10 @@ def air():
 # --------------------------------------------------------------------------- generators
 
 
-def test_multisine_psd_equals_target_at_every_tone(air):
+def test_multisine_psd_equals_target_at_every_tone(air_design_model):
     """One period of each Table 1 multisine, one FFT bin per tone (rectangular window): the
     PSD at the tones is the target PSD (to 0.1 dB), RMS exact, crest factor low."""
-    d, m = air
+    d, m = air_design_model
     fs = d.electronics.fs_hz
     f3 = transfer.actuation_frequency_hz(m)
     for dist in table1_disturbances()[::3]:  # exps 1 (with the 25 Hz peak) and 4 (flat)
@@ -56,12 +57,12 @@ def test_multisine_psd_equals_target_at_every_tone(air):
         assert np.max(np.abs(x)) / dist.rms_m_s2 < 2.5
 
 
-def test_psd_noise_welch_within_1db_on_a_long_run(air):
+def test_psd_noise_welch_within_1db_on_a_long_run(air_design_model):
     """The random casing source (dsp PsdNoise, as ``vmeter run --psd`` uses) for the flat
     Table 1 spectrum: Welch PSD of 400 s within ±1 dB of the target over 12–490 Hz."""
     from dsp.generators import PsdNoise
 
-    d, _ = air
+    d, _ = air_design_model
     fs = 2000.0
     dist = table1_disturbances()[3]
     f0, p0 = dist.psd()
@@ -166,8 +167,8 @@ def test_sweep_instantaneous_frequency_follows_eq15():
 # --------------------------------------------------------------------------- Fig 8
 
 
-def test_default_sweep_amplitude_keeps_sensors_in_range(air):
-    d, m = air
+def test_default_sweep_amplitude_keeps_sensors_in_range(air_design_model):
+    d, m = air_design_model
     a = default_amplitude_m_s2(m, 10.0, 200.0)
     f = np.linspace(41.5, 42.5, 2001)
     peak = np.max(np.abs(transfer.transmissibility(m, f, "ay", demod=False))) * d.actuator.amplitude_m / 2
@@ -175,10 +176,10 @@ def test_default_sweep_amplitude_keeps_sensors_in_range(air):
     assert d.actuator.amplitude_m + a * peak > d.actuator.amplitude_m + 0.7 * (d.sensors.range_m - d.actuator.amplitude_m)
 
 
-def test_sweep_matches_model_83_93_hz_and_shows_42_hz_peak(air):
+def test_sweep_matches_model_83_93_hz_and_shows_42_hz_peak(air_design_model):
     """A 35 → 100 Hz sweep (Eq 15) in 60 s: both estimates within 2 dB of the model over
     83–93 Hz; a peak near the 42 Hz Coriolis mode above the noise floor."""
-    d, m = air
+    d, m = air_design_model
     run = run_sweep(d, SweepConfig(f1_hz=35.0, f2_hz=100.0, duration_s=60.0), model=m)
     assert run.saturated_samples < 1000  # only the drive's start-up, before the sweep
     a = analyse_sweep(run, m)
@@ -198,10 +199,10 @@ def test_sweep_matches_model_83_93_hz_and_shows_42_hz_peak(air):
     assert abs(peak_hz - f_model_peak) < 1.0
 
 
-def test_sweep_below_noise_floor_at_the_low_end(air):
+def test_sweep_below_noise_floor_at_the_low_end(air_design_model):
     """As in the paper, the ends of a 10 → 200 Hz sweep are below the noise floor (a short,
     fast sweep), the middle is not."""
-    d, m = air
+    d, m = air_design_model
     a = analyse_sweep(run_sweep(d, SweepConfig(duration_s=40.0, n_points=200), model=m), m)
     mid = (a.freq_hz > 50) & (a.freq_hz < 80)
     assert not np.any(a.below_floor[mid])
@@ -212,8 +213,8 @@ def test_sweep_below_noise_floor_at_the_low_end(air):
 
 
 @pytest.mark.slow
-def test_table1_criteria(air):
-    d, m = air
+def test_table1_criteria(air_design_model):
+    d, m = air_design_model
     rows = {r.experiment: r for r in
             (run_one(d, dist, model=m) for dist in table1_disturbances())}
     for i in (2, 3, 4):
@@ -233,22 +234,22 @@ def test_table1_criteria(air):
     assert [r.experiment for r in TABLE1] == sorted(rows)
 
 
-def test_table1_one_experiment_measured_equals_eq16_without_noise_or_range(air):
+def test_table1_one_experiment_measured_equals_eq16_without_noise_or_range(air_design_model):
     """Experiment 3, one measurement period: the time-domain RMS equals Eq 16 within 1 %."""
-    d, m = air
+    d, m = air_design_model
     r = run_one(d, table1_disturbances()[2], model=m, no_range=False)
     assert abs(r.ratio - 1) < 0.01, r.ratio
     assert r.saturated_fraction == 0
 
 
-def test_disturbance_shapes_reproduce_the_papers_ratio(air):
+def test_disturbance_shapes_reproduce_the_papers_ratio(air_design_model):
     """Every disturbance has the paper's RMS.  Exps 3–5 are flat: our Eq 16 against the paper's
     model column is an independent comparison there.  Exps 1–2 are *fitted* to that column (the
     share of the RMS in the flat band is chosen from it), so comparing them with it would be
     circular; what is tested instead is the physics the fit relies on: the 25 Hz platform peak,
     far from f₃, adds RMS but (almost) no error (Fig 6), so σ_Δφ is that of the flat part alone.
     """
-    d, m = air
+    d, m = air_design_model
     for dist, row in zip(table1_disturbances(), TABLE1):
         f, p = dist.psd()
         assert abs(np.sqrt(np.trapezoid(p, f)) / row.disturbance_rms_m_s2 - 1) < 1e-9
@@ -268,7 +269,7 @@ def test_disturbance_shapes_reproduce_the_papers_ratio(air):
 # --------------------------------------------------------------------------- CLI
 
 
-def test_cli_table1_json_keys(tmp_path, capsys, air):
+def test_cli_table1_json_keys(tmp_path, capsys, air_design_model):
     rc = main(["experiment", "table1", "--out", str(tmp_path / "r"), "--no-record", "--json",
                "--no-progress"])
     assert rc == 0

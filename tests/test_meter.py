@@ -16,28 +16,30 @@ from vmeter.model import build_model, default_design
 
 
 @pytest.fixture(scope="module")
-def air():
+def air_design_model():
+    """The default design filled with air, and its model: a (design, model) pair."""
     d = default_design()
     return d, build_model(d)
 
 
 @pytest.fixture(scope="module")
-def water():
+def water_design_model():
+    """The default design filled with water, and its model: a (design, model) pair."""
     d = default_design().with_fluid("water")
     return d, build_model(d)
 
 
-def test_plant_matches_scipy_dlsim(air):
+def test_plant_matches_scipy_dlsim(air_design_model):
     """The complex-diagonal ZOH kernel equals cont2discrete(zoh) + dlsim of Eq 10."""
-    d, m = air
+    d, m = air_design_model
     rng = np.random.default_rng(1)
     u = rng.standard_normal((4000, 7)) * np.array([1e-6, 0.1, 0.1, 0.1, 1, 1, 1])
     assert plant_vs_dlsim(m, d.electronics.fs_hz, 3e-4, u) < 1e-9
 
 
-def test_reading_matches_true_flow_without_calibration(water):
+def test_reading_matches_true_flow_without_calibration(water_design_model):
     """Constant flow, still casing: reading within 0.1 % using Eq 12's S (no calibration)."""
-    d, m = water
+    d, m = water_design_model
     nominal = d.flow.nominal_max_kg_s
     for flow, noise, dur in [(0.01 * nominal, False, 6.0), (0.1 * nominal, True, 24.0),
                              (nominal, True, 6.0)]:
@@ -45,8 +47,8 @@ def test_reading_matches_true_flow_without_calibration(water):
         assert abs(s.reading_mean_kg_s - flow) < 1e-3 * flow, (flow, s.reading_mean_kg_s)
 
 
-def test_zero_flow_reads_zero_within_noise(water):
-    d, m = water
+def test_zero_flow_reads_zero_within_noise(water_design_model):
+    d, m = water_design_model
     meter = VirtualMeter(d, MeterConfig(seed=3), model=m)
     r = run_meter(meter, 10.0, flow_kg_s=0.0)
     sel = r.t_s > r.summary.settle_s
@@ -58,8 +60,8 @@ def test_zero_flow_reads_zero_within_noise(water):
     assert abs(np.mean(x)) < 4 * sigma / np.sqrt(n_eff)
 
 
-def test_drive_locks_and_holds_amplitude(air):
-    d, m = air
+def test_drive_locks_and_holds_amplitude(air_design_model):
+    d, m = air_design_model
     meter = VirtualMeter(d, MeterConfig(seed=0), model=m)
     r = run_meter(meter, 8.0, flow_kg_s=0.0)
     assert r.summary.lock_time_s is not None and r.summary.lock_time_s < 2.0
@@ -73,8 +75,8 @@ def test_drive_locks_and_holds_amplitude(air):
     assert abs(np.mean(r.drive_freq_hz[sel]) - f3) < 0.01 * f3 * d.damping.ratio[0]
 
 
-def test_relocks_after_air_to_water(air):
-    d, m = air
+def test_relocks_after_air_to_water(air_design_model):
+    d, m = air_design_model
     meter = VirtualMeter(d, MeterConfig(seed=0), model=m)
     t_change = 4.0
     r = run_meter(meter, 9.0, flow_kg_s=1e-4, fluid_changes=((t_change, "water"),))
@@ -86,8 +88,8 @@ def test_relocks_after_air_to_water(air):
     assert abs(np.mean(r.reading_kg_s[r.t_s > 8.0]) / 1e-4 - 1) < 1e-2
 
 
-def test_flow_step_rise_time_matches_lowpass(water):
-    d, m = water
+def test_flow_step_rise_time_matches_lowpass(water_design_model):
+    d, m = water_design_model
     e = d.electronics
     meter = VirtualMeter(d, MeterConfig(sensor_noise=False), model=m)
     t_step, f1, f2 = 4.0, 1e-4, 5e-4
@@ -107,9 +109,9 @@ def test_flow_step_rise_time_matches_lowpass(water):
 @pytest.mark.slow
 @pytest.mark.parametrize("rms,band,seed", [(0.0377, (10, 500), 1), (0.1492, (10, 500), 2),
                                            (0.05, (60, 120), 3), (0.1, (80, 100), 4)])
-def test_random_vibration_error_matches_eq16(air, rms, band, seed):
+def test_random_vibration_error_matches_eq16(air_design_model, rms, band, seed):
     """The paper's central validation against our own model: RMS reading error vs Eq 16."""
-    d, m = air
+    d, m = air_design_model
     f, p = transfer.flat_psd(rms, *band, n=4000)
     s = simulate(d, 60.0, 0.0, psd=(f, p), seed=seed, model=m)
     est = transfer.sigma_dphi(m, f, p)
@@ -119,8 +121,8 @@ def test_random_vibration_error_matches_eq16(air, rms, band, seed):
     assert abs(s.reading_rms_error_kg_s - est / s.sensitivity_rad_s_kg) < 0.1 * est / s.sensitivity_rad_s_kg
 
 
-def test_any_chunk_split_gives_identical_output(air):
-    d, m = air
+def test_any_chunk_split_gives_identical_output(air_design_model):
+    d, m = air_design_model
     f, p = transfer.flat_psd(0.1)
 
     def run(splits):
@@ -149,13 +151,13 @@ def test_any_chunk_split_gives_identical_output(air):
     assert np.array_equal(run([total])["s1_m"], a["s1_m"])
 
 
-def test_casing_by_its_moving_axes_gives_the_bits_of_the_full_array(air):
+def test_casing_by_its_moving_axes_gives_the_bits_of_the_full_array(air_design_model):
     """A chunk handed over as its moving axes (AxisChunk, what the PSD casing gives
     run_meter) runs the meter to the same bits as the (n, 6) array with the still columns
     zero, with one axis and with two; and the block's a0 is that array."""
     from vmeter.instrument.block import AxisChunk
 
-    d, m = air
+    d, m = air_design_model
     rng = np.random.default_rng(5)
     n = 12_345
     for axes in ((1,), (0, 4)):
@@ -173,13 +175,13 @@ def test_casing_by_its_moving_axes_gives_the_bits_of_the_full_array(air):
                 assert np.array_equal(getattr(b_full, k), getattr(b_axes, k)), (axes, k)
 
 
-def test_block_of_an_axis_chunk_builds_its_a0_only_when_read(air):
+def test_block_of_an_axis_chunk_builds_its_a0_only_when_read(air_design_model):
     """A block whose casing came as an AxisChunk keeps the chunk (casing_chunk) and makes its
     (n, 6) a0 on first read: zeros in the still columns, the moving ones as given; replace()
     gives a block with the array (its casing_chunk then all six axes)."""
     from vmeter.instrument.block import AxisChunk
 
-    d, m = air
+    d, m = air_design_model
     vals = 0.1 * np.random.default_rng(8).standard_normal((5_000, 2))
     chunk = AxisChunk((1, 4), vals)
     b = VirtualMeter(d, MeterConfig(seed=2), model=m).process(chunk, 1e-4)
@@ -198,13 +200,13 @@ def test_block_of_an_axis_chunk_builds_its_a0_only_when_read(air):
         b.a1  # noqa: B018 - other names still raise
 
 
-def test_run_with_the_psd_casing_drawn_by_axes_equals_the_pregenerated_run(air):
+def test_run_with_the_psd_casing_drawn_by_axes_equals_the_pregenerated_run(air_design_model):
     """run_meter takes the PSD casing by its moving axis (PsdCasing.next_axes), on the
     background thread and in line; the readings are those of the same samples given as an
     (N, 6) array (SignalCasing), bit for bit."""
     from vmeter.instrument.simulation import SignalCasing
 
-    d, m = air
+    d, m = air_design_model
     f, p = transfer.flat_psd(0.12)
     fs = d.electronics.fs_hz
     whole = PsdCasing(f, p, fs, seed=3).next(int(2.5 * fs))
@@ -238,8 +240,8 @@ def test_finite_check_on_the_bits_agrees_with_numpy():
             assert all_finite_c(x) == bool(np.all(np.isfinite(x)))
 
 
-def test_inputs_are_checked(air):
-    d, m = air
+def test_inputs_are_checked(air_design_model):
+    d, m = air_design_model
     meter = VirtualMeter(d, model=m)
     bad = np.zeros((100, 6))
     bad[3, 1] = np.nan
@@ -263,14 +265,14 @@ def test_inputs_are_checked(air):
     assert meter.t_index == 0  # nothing ran
 
 
-def test_sensor_characteristic_is_applied_before_the_range_clip(air):
+def test_sensor_characteristic_is_applied_before_the_range_clip(air_design_model):
     """s = x + k2·x² + k3·x³ on each sensor's displacement, then the range clip.
 
     Before the first control tick the drive gain is still 0, so the plant sees only the casing
     and the linear sensor signal x is the same with and without the characteristic: the
     characteristic's output is then checked against the closed form, sample by sample.
     """
-    d, m = air
+    d, m = air_design_model
     n = 9  # samples before the first control tick (10 at 10 kHz, 1 kHz control)
     a0 = np.zeros((n, 6))
     a0[:, 1] = 5e2 * np.sin(np.arange(n))  # large: visible displacements within 9 samples
@@ -302,12 +304,12 @@ def test_sensor_characteristic_is_applied_before_the_range_clip(air):
     assert np.array_equal(zero.process(a0, 0.0).s1_m, x1)
 
 
-def test_ensemble_is_the_single_runs_in_parallel(air):
+def test_ensemble_is_the_single_runs_in_parallel(air_design_model):
     """simulate_ensemble over seeds gives exactly what simulate gives for each seed, on any
     number of worker threads."""
     from vmeter.instrument import simulate_ensemble
 
-    d, m = air
+    d, m = air_design_model
     f, p = transfer.flat_psd(0.1)
     seeds = (3, 4, 5)
     e2 = simulate_ensemble(d, 4.0, 0.0, psd=(f, p), seeds=seeds, workers=2, model=m)

@@ -10,7 +10,7 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
+import threading
 
 import numpy as np
 import pytest
@@ -19,6 +19,8 @@ from vmeter.instrument.block import synthetic_blocks
 from vmeter.io import RecoveredRecordingWarning, open_recording
 
 N_BLOCKS, N = 400, 200  # 20 ms blocks at 10 kHz, 8 s of data
+KILL_AFTER = 150  # the kill once block 150 is written: 3 s of data
+DEADLINE_S = 120.0
 # Records synthetic blocks paced to the wall clock and prints each block's seq once written.
 CHILD = textwrap.dedent(f"""
     import sys, time
@@ -43,11 +45,21 @@ def test_sigkill_leaves_recent_data(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE,
                             text=True)
     try:
+        # The kill follows an event, the child's report of block KILL_AFTER written; a watchdog
+        # kills a child that stalls, so the read below ends by the deadline either way.
+        watchdog = threading.Timer(DEADLINE_S, proc.kill)
+        watchdog.start()
         assert proc.stdout.readline().strip() == "start"
-        time.sleep(3.0)
-        os.kill(proc.pid, signal.SIGKILL)
+        written = []
+        for line in proc.stdout:
+            written.append(int(line))
+            if written[-1] == KILL_AFTER:
+                os.kill(proc.pid, signal.SIGKILL)
+                break
+        watchdog.cancel()
+        assert written and written[-1] == KILL_AFTER, f"the child stopped at {written[-1:]}"
         proc.wait(timeout=30)
-        written = [int(x) for x in proc.stdout.read().split()]
+        written += [int(x) for x in proc.stdout.read().split()]
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,8 @@ from vmeter.model.design import default_design
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_SWEEP = ROOT / "recordings" / "sweep-35-100hz.mcap"
+#: The ``vmeter`` command installed beside the running interpreter.
+VMETER = Path(sys.executable).with_name("vmeter")
 
 
 
@@ -184,7 +187,7 @@ def test_replay_bad_input_one_line_exit_2_file_unchanged(tmp_path, shaken, capsy
         if before is not None:
             assert _sha(target) == before
     # and the installed command, once: one line, exit 2, no traceback
-    proc = subprocess.run([str(ROOT / ".venv" / "bin" / "vmeter"), "replay", cases[0][0][0]],
+    proc = subprocess.run([str(VMETER), "replay", cases[0][0][0]],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.count("\n") == 1 and "no casing acceleration" in proc.stderr
