@@ -14,7 +14,8 @@ FLAGS = {
     "compensate": "--compensate", "connect": "--connect", "design": "--design",
     "duration_s": "--duration", "fmt": "--format", "force": "--force", "fs_hz": "--fs",
     "live": "--live", "mapping": "--map", "out": "--out", "out_dir": "--out", "psd": "--psd",
-    "rms_m_s2": "--rms", "save": "--save", "scales": "--scale", "scheduler": "--scheduler",
+    "read_timeout_s": "--read-timeout", "rms_m_s2": "--rms", "save": "--save",
+    "scales": "--scale", "scheduler": "--scheduler",
     "spawn": "--spawn", "time_column": "--time", "units": "--unit", "window_s": "--window",
     "workers": "--workers", "youngs_error_rel": "--youngs-error",
 }

@@ -36,6 +36,9 @@ def register(sub) -> None:
     p.add_argument("--format", choices=("csv", "tsv", "wav", "tdms", "uff", "hdf5", "mcap"),
                    help="file format (default: from the extension)")
     p.add_argument("--time", metavar="COLUMN", help="CSV time column (default: found by name)")
+    p.add_argument("--read-timeout", type=float, metavar="SECONDS", dest="read_timeout",
+                   help="seconds each read of an HDF5 file may take before the file is refused "
+                        "(default 10)")
     p.add_argument("--design", metavar="FILE",
                    help="design TOML recorded with the data (default: the default design)")
     p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
@@ -44,12 +47,20 @@ def register(sub) -> None:
 
 
 def _run(args) -> int:
+    from vmeter.cli._output import warning_lines
+
+    with warning_lines("import"):  # a library's warnings: one vmeter line each
+        return _convert(args)
+
+
+def _convert(args) -> int:
     from vmeter.cli._flags import flagged
     from vmeter.errors import VmeterError
     from vmeter.io.importer import import_file, list_channels, parse_pairs
 
     if args.list:
-        fmt, chans = list_channels(args.src, args.format, time_column=args.time)
+        fmt, chans = list_channels(args.src, args.format, time_column=args.time,
+                                   read_timeout_s=args.read_timeout)
         if args.json:
             print(dumps_json({"path": str(args.src), "format": fmt,
                               "channels": [c.as_dict() | {"note": flagged(c.note, "import")}
@@ -74,6 +85,7 @@ def _run(args) -> int:
         units=parse_pairs(args.unit, "unit"), scales=parse_pairs(args.scale, "scale", numbers=True),
         fs_hz=args.fs, fmt=args.format, time_column=args.time, design_path=args.design,
         force=args.force, command="vmeter " + " ".join(sys.argv[1:]),
+        read_timeout_s=args.read_timeout,
         say=None if args.json else (lambda s: print(f"vmeter import: {flagged(s, 'import')}",
                                                      file=sys.stderr)))
     if args.json:

@@ -147,10 +147,11 @@ def sha256_file(path: Path) -> str:
             h.update(b)
 
 
-def list_channels(path, fmt: str | None = None, *, time_column: str | None = None
-                  ) -> tuple[str, list[ChannelInfo]]:
-    """The format and channels of a foreign file (``vmeter import --list``)."""
-    with open_source(path, fmt, time_column=time_column) as src:
+def list_channels(path, fmt: str | None = None, *, time_column: str | None = None,
+                  read_timeout_s: float | None = None) -> tuple[str, list[ChannelInfo]]:
+    """The format and channels of a foreign file (``vmeter import --list``; ``read_timeout_s``
+    as in :func:`import_file`)."""
+    with open_source(path, fmt, time_column=time_column, read_timeout_s=read_timeout_s) as src:
         return src.format, src.channels()
 
 
@@ -366,7 +367,8 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
                 units: dict[str, str] | None = None, scales: dict[str, float] | None = None,
                 fs_hz: float | None = None, fmt: str | None = None,
                 time_column: str | None = None, design_path=None, force: bool = False,
-                block_s: float = 1.0, command: str = "", say=None) -> ImportResult:
+                block_s: float = 1.0, command: str = "", say=None,
+                read_timeout_s: float | None = None) -> ImportResult:
     """Import a foreign file into a new recording ``out`` (see the module notes).
 
     Parameters
@@ -390,6 +392,10 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
         Seconds of data per recording message.
     say : callable, optional
         Called with each note (a unit taken from the file, a trimmed channel, ...) as it is made.
+    read_timeout_s : float, optional
+        Seconds each answer of a format library that may block (h5py, read in a child process)
+        may take before the file is refused (default
+        :data:`vmeter.io.foreign.hdf5.READ_TIMEOUT_S`).
 
     Raises
     ------
@@ -423,13 +429,14 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
         if (out.exists() or out.is_symlink()) and not force:
             raise RecordingError(f"{out} exists; refusing to overwrite it (use `force=True`)")
         res, source_cfg = _import_claimed(src, owner, notes, note, mapping, units, scales, fs_hz,
-                                          fmt, time_column, design_path, block_s, command)
+                                          fmt, time_column, design_path, block_s, command,
+                                          read_timeout_s=read_timeout_s)
     source_cfg.update(res.pop("source"))
     return ImportResult(out=out, source=source_cfg, notes=notes, **res)
 
 
 def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz, fmt,
-                    time_column, design_path, block_s, command):
+                    time_column, design_path, block_s, command, *, read_timeout_s=None):
     """:func:`import_file` once its output is claimed (``owner``)."""
     from vmeter.io import Recorder
     from vmeter.model.design import load_design
@@ -443,7 +450,8 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
                 f"{', '.join(UNITS[NAMES[name]])}, or `scales` for anything else)")
     design = load_design(design_path)
     fmt_name = detect_format(src, fmt)
-    with open_source(src, fmt_name, time_column=time_column) as source:
+    with open_source(src, fmt_name, time_column=time_column,
+                     read_timeout_s=read_timeout_s) as source:
         channels = source.channels()
         mapping = dict(mapping or {})
         if not mapping:

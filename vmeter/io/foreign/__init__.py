@@ -26,7 +26,8 @@ from pathlib import Path
 
 from vmeter.errors import InputDataError
 
-__all__ = ["FORMATS", "ChannelInfo", "Source", "detect_format", "open_source", "require"]
+__all__ = ["FORMATS", "ChannelInfo", "ForeignFileWarning", "Source", "detect_format",
+           "open_source", "require"]
 
 #: Format name -> (module, file extensions).
 FORMATS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -54,6 +55,11 @@ def require(module: str, what: str):
     except OSError as exc:  # e.g. soundfile without its libsndfile
         raise InputDataError(f"reading {what}: {module} cannot load ({exc}); reinstall "
                              "'vmeter[formats]'") from None
+
+
+class ForeignFileWarning(UserWarning):
+    """Something a format library said about a file it could still read (one line; the
+    command line shows it as ``vmeter import: warning: ...``)."""
 
 
 @dataclass(frozen=True)
@@ -142,8 +148,13 @@ def detect_format(path: Path, fmt: str | None = None) -> str:
                          f"`fmt` ({', '.join(FORMATS)})")
 
 
-def open_source(path, fmt: str | None = None, *, time_column: str | None = None) -> Source:
-    """Open a foreign file with the reader of its format (checked: exists, regular, not empty)."""
+def open_source(path, fmt: str | None = None, *, time_column: str | None = None,
+                read_timeout_s: float | None = None) -> Source:
+    """Open a foreign file with the reader of its format (checked: exists, regular, not empty).
+
+    ``read_timeout_s``: seconds each answer of a reader whose library may block may take (HDF5:
+    :data:`vmeter.io.foreign.hdf5.READ_TIMEOUT_S` when not given).
+    """
     p = Path(path)
     if not p.exists():
         raise InputDataError(f"{p}: no such file")
@@ -155,4 +166,6 @@ def open_source(path, fmt: str | None = None, *, time_column: str | None = None)
     if time_column is not None and name != "csv":
         raise InputDataError(f"`time_column` {time_column}: only CSV/TSV files have a time column")
     module = importlib.import_module(f"{__name__}.{FORMATS[name][0]}")
+    if read_timeout_s is not None and name == "hdf5":
+        return module.open(p, time_column=time_column, read_timeout_s=read_timeout_s)
     return module.open(p, time_column=time_column)
