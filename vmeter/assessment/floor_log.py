@@ -84,7 +84,8 @@ class LogSpectrum:
 
 
 def segment_samples(fs_hz: float, models) -> int:
-    """Welch segment length that resolves the error band of every model along every axis.
+    """Welch segment length that resolves the error band of every model along every axis
+    (a power of two).
 
     One rule for every axis, so that one axis of a log has the same PSD whichever other axes
     are read with it (``site`` reads one, ``analyze`` all).
@@ -92,7 +93,8 @@ def segment_samples(fs_hz: float, models) -> int:
     from vmeter.model.modal import AXES
 
     seg_s = max((error_band(m, ax).segment_s for m in models for ax in AXES), default=4.0)
-    return max(16, int(math.ceil(seg_s * fs_hz)))
+    # the next power of two: the FFT of a segment of any other length can be many times dearer
+    return max(16, 1 << int(math.ceil(math.log2(max(seg_s * fs_hz, 1.0)))))
 
 
 class FloorLogBuilder:
@@ -134,7 +136,8 @@ class FloorLogBuilder:
         # Chan et al.'s pairwise update of mean and sum of squares about it
         nb = a.shape[0]
         mb = a.mean(axis=0)
-        m2b = ((a - mb) ** 2).sum(axis=0)
+        d0 = a - mb
+        m2b = np.einsum("ij,ij->j", d0, d0)
         n = self._n + nb
         d = mb - self._mean
         self._m2 += m2b + d * d * self._n * nb / n

@@ -306,13 +306,16 @@ def _accel_pass(rec, model, out, arrays, window_s):
     if not fs or n < 2 or not axes:
         out["notes"].append("casing acceleration without samples or a sample rate")
         return None, None
-    peaks = WindowPeaks(fs, window_s, 3)
+    # the chirp search looks at the recorded translations only
+    trans = [i for i, ax in enumerate(_TRANSLATIONS) if ax in axes]
+    peaks = WindowPeaks(fs, window_s, max(1, len(trans)))
     sq = np.zeros(3)
 
     def on_block(_t_ns, a0):
-        a0 = np.asarray(a0, dtype=float)
-        peaks.update(a0[:, :3].T)
-        sq[:] += np.sum((a0[:, :3] - a0[:, :3].mean(axis=0)) ** 2, axis=0)
+        a = np.asarray(a0, dtype=float)[:, trans]
+        if trans:
+            peaks.update(a.T)
+            sq[trans] += np.sum((a - a.mean(axis=0)) ** 2, axis=0)
 
     nper = segment_samples(fs, [model])
     logs = read_floor_log(rec, axes, nper, on_block=on_block)
@@ -329,7 +332,7 @@ def _accel_pass(rec, model, out, arrays, window_s):
     detected = None
     if np.any(sq > 0):
         i = int(np.argmax(sq))
-        found = peaks.detect(i)
+        found = peaks.detect(trans.index(i))
         if found is not None:
             detected = MeasuredSweep(found[0], found[1], _TRANSLATIONS[i])
     if not excited:
