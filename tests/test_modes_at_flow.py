@@ -122,12 +122,13 @@ def test_cli_modes_at_flow_straight_pipe(tmp_path, capsys, pipe):
     assert m1["frequency_hz"] == pytest.approx(_exact_f1_hz(d, 5.5), rel=1e-4)
     assert m1["frequency_zero_flow_hz"] == pytest.approx(_exact_f1_hz(d, 0.0), rel=1e-4)
     assert out["stability"] is None
-    # beyond u = 2π: one clear line naming the divergence and its flow
+    # beyond u = 2π: refused (exit 2) in one clear line naming the divergence and its flow,
+    # the words run and estimate use
     phi = _flow_for_u(d, 7.0)
-    assert main(["modes", "--design", str(path), "--flow", repr(float(phi))]) == 0
-    lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("unstable:")]
-    assert len(lines) == 1 and "diverges" in lines[0]
+    assert main(["modes", "--design", str(path), "--flow", repr(float(phi))]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and "diverges" in lines[0] and not captured.out
     assert f"{_flow_for_u(d, 2 * np.pi):.4g}"[:5] in lines[0] and "u = v·L·sqrt(m_f/EI) = 6.2832" in lines[0]
-    assert main(["modes", "--design", str(path), "--flow", repr(float(phi)), "--json"]) == 0
-    st = json.loads(capsys.readouterr().out)["stability"]
-    assert st["kind"] == "divergence" and st["onset_velocity_u"] == pytest.approx(2 * np.pi, rel=1e-5)
+    assert main(["estimate", "--design", str(path), "--flow", repr(float(phi))]) == 2
+    assert capsys.readouterr().err.strip().split(": error: ")[1] == lines[0].split(": error: ")[1]

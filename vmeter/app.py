@@ -248,7 +248,7 @@ def save_npz(path: Path, result: RunResult, force: bool = False) -> None:
         path, t_s=result.t_s, reading_kg_s=result.reading_kg_s, dphi_rad=result.dphi_rad,
         flow_true_kg_s=result.flow_true_kg_s, locked=result.locked,
         drive_freq_hz=result.drive_freq_hz, y_act_abs_m=result.y_act_abs_m,
-        density_kg_m3=result.density_kg_m3,
+        density_kg_m3=result.density_kg_m3, reading_valid=result.reading_valid,
     )
 
 

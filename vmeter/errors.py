@@ -40,6 +40,10 @@ class DesignError(VmeterError):
     """A design file that cannot describe a meter."""
 
 
+class DesignWarning(UserWarning):
+    """A design the meter runs with less than it describes (e.g. modes it cannot sample)."""
+
+
 class InputDataError(VmeterError):
     """A data file (CSV, PSD, signal) that cannot be used."""
 

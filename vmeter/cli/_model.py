@@ -40,6 +40,9 @@ def model_from_args(args):
         model = cached_model(design)  # (bit for bit a fresh build; built and stored on a miss)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise VmeterError(f"{args.design or 'default design'}: cannot build the model ({exc})") from None
+    from vmeter.frequency.design_check import check_design
+
+    check_design(design, model)  # the check every command makes (as the meter does)
     return model, flow
 
 

@@ -8,13 +8,14 @@ import warnings
 
 
 @contextlib.contextmanager
-def warning_lines(command: str):
+def warning_lines(command: str, design_warnings: bool = False):
     """Context manager printing the warnings raised inside as one stderr line each.
 
     Every :class:`~vmeter.io.RecoveredRecordingWarning` is shown (a damaged file that was read
     up to its damage); other warnings pass Python's usual filters (library deprecations stay
-    hidden) and are shown once each; the meter's "dropping modes above 0.45·fs" is left out
-    (a replay or analysis rebuilds the recording's meter, which warned when it was made).  The
+    hidden) and are shown once each; the meter's "dropping modes above 0.45·fs"
+    (:class:`~vmeter.errors.DesignWarning`) only with ``design_warnings`` (a replay or
+    analysis rebuilds the recording's meter, which warned when it was made).  The
     parameters a warning names are shown as flags (:func:`vmeter.cli._flags.flagged`).
     """
     from vmeter.cli._flags import flagged
@@ -22,7 +23,9 @@ def warning_lines(command: str):
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveredRecordingWarning)
-        warnings.filterwarnings("ignore", category=UserWarning, message="dropping modes above")
+        if not design_warnings:
+            warnings.filterwarnings("ignore", category=UserWarning,
+                                    message="dropping modes above")
         try:
             yield
         finally:

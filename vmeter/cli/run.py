@@ -131,7 +131,10 @@ def _run(args) -> int:
         command=shlex.join(["vmeter", *sys.argv[1:]]), chunk_s=0.05 if live else None,
         compensate=args.compensate, compensate_youngs_error=args.youngs_error,
     )
-    result, meter, written = execute_run(req)
+    from vmeter.cli._output import warning_lines
+
+    with warning_lines("run", design_warnings=True):
+        result, meter, written = execute_run(req)
     try:
         _report(args, design, result, meter, written)
     finally:
@@ -154,6 +157,8 @@ def _report(args, design, result, meter, written) -> None:
     if args.json:
         d = s.as_dict()
         d["compensate"] = args.compensate
+        if s.locked_fraction == 0:
+            d["note"] = NOT_LOCKED
         d["files"] = {k: str(v) for k, v in written.items()}
         print(dumps_json(d), flush=True)
         return
@@ -164,11 +169,18 @@ def _report(args, design, result, meter, written) -> None:
     since = (f"after {s.settle_s:g} s settling" if s.settle_s > 0 else
              f"whole run, start-up included: shorter than the {settle_time_s(design):g} s "
              "settling")
-    print(f"  mean reading     {s.reading_mean_kg_s:.6g} kg/s  ({since})")
-    print(f"  RMS error        {s.reading_rms_error_kg_s:.3g} kg/s  ({s.reading_rms_error_kg_s * 3.6e6:.3g} g/h)")
-    print(f"  RMS dphi         {s.dphi_rms_rad * 1e3:.4g} mrad   (S = {S:.4g} rad s/kg)")
-    print(f"  density          {s.density_reading_kg_m3:.6g} kg/m3  (drive frequency, air/water "
-          f"calibration; true {design.fluid.density_kg_m3:g})")
+    if s.locked_fraction == 0:
+        print(f"  mean reading     {NOT_LOCKED}  ({since})")
+    else:
+        print(f"  mean reading     {s.reading_mean_kg_s:.6g} kg/s  ({since})")
+        print(f"  RMS error        {s.reading_rms_error_kg_s:.3g} kg/s  ({s.reading_rms_error_kg_s * 3.6e6:.3g} g/h)")
+        print(f"  RMS dphi         {s.dphi_rms_rad * 1e3:.4g} mrad   (S = {S:.4g} rad s/kg)")
+    if 0 < s.locked_fraction < 1:
+        print(f"  drive unlocked   for {100 * (1 - s.locked_fraction):.3g} % of the readings "
+              "(flagged: no valid reading there)")
+    rho = (NOT_LOCKED if s.locked_fraction == 0 else f"{s.density_reading_kg_m3:.6g} kg/m3")
+    print(f"  density          {rho}  (drive frequency, air/water calibration; true "
+          f"{design.fluid.density_kg_m3:g})")
     lock = "never" if s.lock_time_s is None else f"{s.lock_time_s:.2f} s"
     print(f"  drive locked at  {lock}")
     print(f"  saturated        {s.saturated_samples} samples")
@@ -179,6 +191,10 @@ def _report(args, design, result, meter, written) -> None:
     for k, v in written.items():
         print(f"  wrote {k:5s}      {v}")
     sys.stdout.flush()
+
+
+#: What the summary says instead of a reading when the drive never locked.
+NOT_LOCKED = "drive not locked: no valid reading"
 
 
 #: The most runs an ensemble may have (its summary holds a few numbers per seed).

@@ -107,6 +107,10 @@ class MeterBlock:
         Fluid density read from the drive frequency (two-point calibration; None when the
         block's source has none, e.g. an imported or older recording).
     comp : CompensationBlock or None
+    reading_valid : ndarray of bool, shape (m,), or None
+        Whether each reading sample was taken with the drive locked: a sample without lock
+        is no valid reading (the drive is off resonance and Δφ is not Eq 11's).  None from a
+        source without it; :meth:`valid_readings` then falls back to ``locked``.
     """
 
     seq: int
@@ -131,6 +135,7 @@ class MeterBlock:
     density_kg_m3: np.ndarray | None = None
     #: The vibration compensation's streams (None when it is off).
     comp: "CompensationBlock | None" = None
+    reading_valid: np.ndarray | None = None
 
     def __post_init__(self):
         # an AxisChunk is kept aside and ``a0`` left unset: __getattr__ builds it on first read
@@ -162,6 +167,12 @@ class MeterBlock:
     def n_out(self) -> int:
         """Output-rate samples in the block."""
         return int(self.dphi_rad.shape[0])
+
+    def valid_readings(self) -> np.ndarray:
+        """Per reading sample, whether it is a valid reading (``reading_valid``, else
+        ``locked``): taken with the drive locked."""
+        v = self.reading_valid if self.reading_valid is not None else self.locked
+        return np.asarray(v, dtype=bool)
 
     def t_ns(self) -> np.ndarray:
         """Full-rate sample times."""

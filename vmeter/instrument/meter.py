@@ -22,6 +22,7 @@ from dsp.demod import PhaseDemodulator
 from dsp.generators import NormalStream
 from vmeter.errors import InputDataError
 from vmeter.frequency import transfer
+from vmeter.frequency.design_check import check_design
 from vmeter.instrument import _meter_kernels as K
 from vmeter.instrument._meter_kernels import kernel_target
 from vmeter.instrument.block import AxisChunk, MeterBlock, MeterEvent
@@ -64,7 +65,9 @@ class VirtualMeter:
     design : Design
     config : MeterConfig, optional
     model : ReducedModel, optional
-        A prebuilt model of ``design`` (built when not given).
+        A prebuilt model of ``design``.  When not given it is built (from the on-disk cache)
+        and the design checked (:func:`vmeter.frequency.design_check.check_design`: a
+        :class:`~vmeter.errors.DesignError` for a design that cannot give a sensible reading).
 
     Notes
     -----
@@ -149,7 +152,10 @@ class VirtualMeter:
         self.fs_hz = float(e.fs_hz)
         self.dt_ns = int(round(1e9 / self.fs_hz))
         self.decimation = int(round(e.fs_hz / e.output_rate_hz))
-        self.model = cached_model(design) if model is None else model
+        if model is None:  # a design that cannot give a sensible reading is refused here
+            model = cached_model(design)
+            check_design(design, model)
+        self.model = model
         self.plant = DiscretePlant(self.model, self.fs_hz)
         self.model = self.plant.model  # modes above Nyquist dropped
         self.sensitivity_rad_s_kg = transfer.sensitivity(self.model)
@@ -290,7 +296,7 @@ class VirtualMeter:
             a0=(a0 if a0 is not None else np.zeros((n, 6))), flow_true_kg_s=flow,
             out_t0_ns=out_t0_ns, out_dt_ns=self.dt_ns * self.decimation,
             drive_freq_hz=raw.freq_hz[:n_out], drive_gain_nm=raw.gain_nm[:n_out],
-            locked=raw.locked[:n_out],
+            locked=raw.locked[:n_out], reading_valid=raw.locked[:n_out].copy(),
             y_act=dm.a, y_cor=dm.b, dphi_rad=dm.dphi, flow_reading_kg_s=reading,
             z_modal=raw.z_modal[:n_out], events=ev, density_kg_m3=density, comp=comp,
         )
@@ -466,6 +472,14 @@ class RunSummary:
     sensitivity_rad_s_kg: float
     #: Mean density read from the drive frequency after settling, kg/m³.
     density_reading_kg_m3: float = float("nan")
+    #: Share of the reading samples after settling taken with the drive locked (valid
+    #: readings, :attr:`MeterBlock.reading_valid`); at 0 the reading statistics are NaN.
+    locked_fraction: float = float("nan")
+
+    @property
+    def reading_valid(self) -> bool:
+        """Whether every reading sample after settling was taken with the drive locked."""
+        return self.locked_fraction == 1.0
 
     def as_dict(self) -> dict:
         """Plain-data form (what ``vmeter run --json`` prints)."""

@@ -14,6 +14,8 @@ from functools import cached_property
 
 import numpy as np
 
+from vmeter.errors import DesignError, DesignWarning
+from vmeter.frequency.design_check import ZOH_LIMIT, zoh_modes
 from vmeter.instrument import _meter_kernels
 from vmeter.model.modal import ReducedModel
 
@@ -98,17 +100,21 @@ def discretise(model: ReducedModel, fs_hz: float, mass_flow_kg_s: float = 0.0) -
 
 
 def check_nyquist(model: ReducedModel, fs_hz: float) -> ReducedModel:
-    """Drop (with a warning) the modes at or above 0.45·fs, where ZOH no longer resolves them."""
-    limit = 0.45 * fs_hz
-    keep = np.flatnonzero(model.frequencies_hz < limit)
+    """Drop (with a :class:`~vmeter.errors.DesignWarning`) the modes at or above 0.45·fs, where
+    ZOH no longer resolves them; :class:`~vmeter.errors.DesignError` when the actuation mode
+    is one of them."""
+    limit = ZOH_LIMIT * fs_hz
+    keep = zoh_modes(model, fs_hz)
     if keep.size == model.n_modes:
         return model
     if model.act_mode not in keep:
-        raise ValueError(
-            f"the actuation mode ({model.f_act_hz:.1f} Hz) is above 0.45·fs = {limit:.0f} Hz"
+        raise DesignError(
+            f"electronics.fs_hz = {fs_hz:g} Hz: the actuation mode ({model.f_act_hz:.1f} Hz) "
+            f"is above {ZOH_LIMIT:g}·fs = {limit:.4g} Hz"
         )
     dropped = ", ".join(f"{f:.0f}" for f in model.frequencies_hz[model.frequencies_hz >= limit])
-    warnings.warn(f"dropping modes above 0.45·fs = {limit:.0f} Hz: {dropped} Hz", stacklevel=2)
+    warnings.warn(DesignWarning(f"dropping modes above {ZOH_LIMIT:g}·fs = {limit:.0f} Hz: "
+                                f"{dropped} Hz (electronics.fs_hz = {fs_hz:g} Hz)"), stacklevel=2)
     return model.select_modes(keep)
 
 

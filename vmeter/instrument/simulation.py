@@ -139,6 +139,8 @@ class RunResult:
     summary: RunSummary
     events: list
     density_kg_m3: np.ndarray | None = None
+    #: Per reading sample: taken with the drive locked (:attr:`MeterBlock.reading_valid`).
+    reading_valid: np.ndarray | None = None
 
 
 def _chunk_plan(n_total: int, chunk: int, fs: float, change_s: list[float]) -> list[int]:
@@ -275,7 +277,7 @@ def _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
 
         bar = tqdm(total=round(duration_s, 3), unit="s", desc="virtual meter", file=sys.stderr,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s sim [{elapsed}<{remaining}]")
-    parts = {k: [] for k in ("t", "r", "d", "f", "l", "fr", "a", "rho")}
+    parts = {k: [] for k in ("t", "r", "d", "f", "l", "fr", "a", "rho", "v")}
     events = []
     lock_time = None
     wall0 = time.perf_counter()
@@ -298,6 +300,7 @@ def _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
         idx = np.minimum(((t_out_ns - block.t0_ns) // block.dt_ns).astype(int), n - 1)
         parts["f"].append(block.flow_true_kg_s[idx])
         parts["l"].append(block.locked)
+        parts["v"].append(block.valid_readings())
         parts["fr"].append(block.drive_freq_hz)
         parts["a"].append(np.abs(block.y_act))
         parts["rho"].append(block.density_kg_m3 if block.density_kg_m3 is not None
@@ -361,6 +364,10 @@ def _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
     else:
         ft = float(np.mean(ft_sel)) if ft_sel.size else 0.0
     r = cat["r"][sel]
+    valid = cat["v"][sel].astype(bool)
+    locked_fraction = float(np.mean(valid)) if valid.size else 0.0
+    if not np.any(valid):  # the drive never locked: no reading to make statistics of
+        r = r[:0]
     summary = TimedRunSummary(
         flow_true_kg_s=ft,
         reading_mean_kg_s=float(np.mean(r)) if r.size else float("nan"),
@@ -373,12 +380,14 @@ def _run_chunks(meter, duration_s, plan, fs, flow_kg_s, casing, sinks, realtime,
         settle_s=float(settle),
         sensitivity_rad_s_kg=float(meter.sensitivity_rad_s_kg),
         density_reading_kg_m3=float(np.mean(cat["rho"][sel])) if r.size else float("nan"),
+        locked_fraction=locked_fraction,
         realtime_lag_s=float(lag_s),
         cpu_s=float(cpu_s),
     )
     return RunResult(t_s=t, reading_kg_s=cat["r"], dphi_rad=cat["d"], flow_true_kg_s=flow_true,
                      locked=cat["l"], drive_freq_hz=cat["fr"], y_act_abs_m=cat["a"],
-                     summary=summary, events=events, density_kg_m3=cat["rho"])
+                     summary=summary, events=events, density_kg_m3=cat["rho"],
+                     reading_valid=cat["v"].astype(bool))
 
 
 def simulate(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None,
@@ -641,9 +650,11 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     if workers < 1:
         raise InputDataError(f"workers must be >= 1, got {workers}")
     if model is None:
+        from vmeter.frequency.design_check import check_design
         from vmeter.model.cache import cached_model
 
         model = cached_model(design)
+        check_design(design, model)
     base = config or MeterConfig()
     # build the meters' shared parts once (model caches) and load the kernels before the
     # threads start (and before the clock)
