@@ -125,12 +125,14 @@ def test_flow_beyond_divergence_is_refused_in_the_same_words(capsys, command):
 def test_designs_without_a_sensible_s_are_refused_by_every_command(tmp_path, capsys, text,
                                                                     words):
     path = _toml(tmp_path, "bad", text)
-    got = {c: _error_line(capsys, [c, "--design", path, *extra]) for c, extra in (
+    out = tmp_path / "out"
+    got = {c: _error_line(capsys, [*c.split(), "--design", path, *extra]) for c, extra in (
         ("run", ["--duration", "1", "--no-record"]), ("modes", []), ("estimate", []),
-        ("response", ["--points", "3"]))}
+        ("response", ["--points", "3"]), ("site VC-C", []),
+        ("experiment table1", ["--out", str(out)]))}
     assert len(set(got.values())) == 1, got
     assert words in got["run"]
-    assert not list(tmp_path.glob("*.mcap"))
+    assert not list(tmp_path.glob("*.mcap")) and not out.exists()
 
 
 def test_wrong_sign_design_would_have_read_backwards():

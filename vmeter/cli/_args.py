@@ -46,3 +46,40 @@ def local_workers(n: int, command: str, scheduler: str | None = None) -> int:
     print(f"vmeter {command}: note: --workers {n}: this process may use {cores} "
           f"{'core' if cores == 1 else 'cores'}; {cores} workers", file=sys.stderr)
     return cores
+
+
+def scheduler(value: str) -> str:
+    """``--scheduler ADDRESS``: refused when empty (an empty address is not "no scheduler");
+    the address itself is parsed where the cluster is joined
+    (:func:`vmeter.studies.runner.check_scheduler_address`)."""
+    import argparse
+
+    if not value.strip():
+        raise argparse.ArgumentTypeError("empty address (give tcp://HOST:PORT, or leave "
+                                         "--scheduler out for a local cluster)")
+    return value.strip()
+
+
+def seconds(value: str) -> float:
+    """A duration flag in seconds: a finite number > 0."""
+    import argparse
+    import math
+
+    try:
+        v = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not a number of seconds") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{value}: must be a number of seconds > 0")
+    return v
+
+
+def scheduler_flags(p, help_text: str = "use this Dask scheduler") -> None:
+    """Add ``--scheduler`` and ``--scheduler-timeout`` to the parser ``p``."""
+    from vmeter.studies.cluster import SCHEDULER_TIMEOUT_S
+
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", type=scheduler, help=help_text)
+    p.add_argument("--scheduler-timeout", metavar="SECONDS", type=seconds,
+                   default=SCHEDULER_TIMEOUT_S,
+                   help="how long to wait for the scheduler to answer and for its first worker "
+                        f"(default {SCHEDULER_TIMEOUT_S:g} s)")

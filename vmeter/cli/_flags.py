@@ -16,6 +16,7 @@ FLAGS = {
     "live": "--live", "mapping": "--map", "out": "--out", "out_dir": "--out", "psd": "--psd",
     "read_timeout_s": "--read-timeout", "rms_m_s2": "--rms", "save": "--save",
     "scales": "--scale", "scheduler": "--scheduler",
+    "scheduler_timeout_s": "--scheduler-timeout",
     "spawn": "--spawn", "time_column": "--time", "units": "--unit", "window_s": "--window",
     "workers": "--workers", "youngs_error_rel": "--youngs-error",
 }

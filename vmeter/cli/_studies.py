@@ -32,8 +32,8 @@ def compensation(args, base=None) -> tuple[str | None, float | None]:
 
 
 def cluster_flags(p) -> None:
-    """Add ``--scheduler`` and ``--workers`` to the parser ``p``."""
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use this Dask scheduler")
+    """Add ``--scheduler``, ``--scheduler-timeout`` and ``--workers`` to the parser ``p``."""
+    _args.scheduler_flags(p)
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
 
 

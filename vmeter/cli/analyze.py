@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from vmeter.cli import _verdicts
+from vmeter.cli import _args, _verdicts
 
 
 def register(subparsers) -> None:
@@ -40,8 +40,7 @@ def register(subparsers) -> None:
                    help="sensitivity S for the reading = dphi / S (default: Eq 12 from the "
                         "design)")
     p.add_argument("--force", action="store_true", help="overwrite files in --out")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
-                   help="analyse several recordings on this Dask scheduler")
+    _args.scheduler_flags(p, "analyse several recordings on this Dask scheduler")
     p.add_argument("--workers", type=int, default=2,
                    help="local Dask worker processes for several recordings (default 2)")
     _verdicts.strict_flag(p)
@@ -53,7 +52,6 @@ def _run(args) -> int:
 
     from vmeter import offline
     from vmeter.app import print_table
-    from vmeter.cli import _args
     from vmeter.cli._flags import flagged
     from vmeter.cli._output import warning_lines
     from vmeter.errors import VmeterError, check_duration_s
@@ -76,6 +74,9 @@ def _run(args) -> int:
         from vmeter.model.design import load_design
 
         design = load_design(args.design)
+        from vmeter.frequency.design_check import check_design
+
+        check_design(design)  # the check every command makes when it loads a design
     kw = dict(window_s=args.window, design=design, sensitivity_rad_s_kg=args.sensitivity)
     if len(args.recordings) > 1 or args.scheduler:
         for path in args.recordings:  # one clear line before any worker starts
@@ -83,7 +84,8 @@ def _run(args) -> int:
                 raise VmeterError(f"{path}: no such file")
         from vmeter.studies.runner import dask_client
 
-        with warning_lines("analyze"), dask_client(args.scheduler, args.workers) as client:
+        with warning_lines("analyze"), dask_client(args.scheduler, args.workers,
+                                                      args.scheduler_timeout) as client:
             results = offline.analyze_many(args.recordings, client, **kw)
     else:
         results = []

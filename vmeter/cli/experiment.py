@@ -79,6 +79,9 @@ def _run(args) -> int:
     from vmeter.paper import SWEEP_DURATION_S
 
     design = load_design_from_args(args)
+    from vmeter.frequency.design_check import check_design
+
+    check_design(design)  # the check every command makes when it loads a design
     if args.f2 >= 0.5 * design.electronics.fs_hz:
         raise VmeterError(f"--f2 {args.f2:g}: must be below half the sampling rate "
                           f"({design.electronics.fs_hz:g} Hz)")

@@ -64,6 +64,9 @@ def _optimize(args) -> int:
     if args.check_duration != 0:  # 0 skips the time-domain check
         check_duration_s(args.check_duration, "--check-duration")
     base = load_design(args.base)
+    from vmeter.frequency.design_check import check_design
+
+    check_design(base)  # the check every command makes when it loads a design
     comp, err = _studies.compensation(args, base)
     sp = load_spectrum(args.spectrum, "ay", (build_model(base),))
     s_min = args.min_sensitivity if args.min_sensitivity is not None else float(sensitivity(build_model(base)))
@@ -72,7 +75,7 @@ def _optimize(args) -> int:
                       min_separation_hz=args.min_separation, max_f_act_hz=args.max_f_act,
                       compensate=comp, compensate_youngs_error=err or 0.0)
     problem.check_spectrum()  # a floor that cannot tell the base design's error: one line
-    with dask_client(args.scheduler, args.workers) as client:
+    with dask_client(args.scheduler, args.workers, args.scheduler_timeout) as client:
         res = optimize_design(problem, client, maxiter=args.maxiter, popsize=args.popsize, seed=args.seed)
     col = f"flow_error_kg_s:{sp.name}"
     check = None

@@ -52,6 +52,9 @@ def _run(args) -> int:
         from vmeter.model.design import load_design
 
         design = load_design(args.design)
+        from vmeter.frequency.design_check import check_design
+
+        check_design(design)  # the check every command makes when it loads a design
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise VmeterError(f"--out {args.out}: exists and is not a folder")
     stem = args.recording.stem

@@ -33,6 +33,10 @@ def _site(args) -> int:
     if args.axis not in AXES:
         raise VmeterError(f"--axis: unknown casing axis {args.axis!r} (use one of {', '.join(AXES)})")
     designs = [(d, load_design(d)) for d in args.design] or [("default", load_design(None))]
+    from vmeter.frequency.design_check import check_design
+
+    for _, d in designs:  # the check every command makes when it loads a design
+        check_design(d)
     for _, d in designs:
         comp, err = _studies.compensation(args, d)
     spectrum = load_spectrum(args.floor, args.axis, [build_model(d) for _, d in designs])

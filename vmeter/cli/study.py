@@ -29,6 +29,9 @@ def _study(args) -> int:
 
     _studies.check_workers(args, "study")
     spec = load_spec(args.spec)
+    from vmeter.frequency.design_check import check_design
+
+    check_design(spec.base)  # the check every command makes when it loads a design
     comp, err = _studies.compensation(args, spec.base)
     if comp is not None or err is not None:
         import dataclasses
@@ -38,7 +41,8 @@ def _study(args) -> int:
             compensate_youngs_error=err if err is not None else spec.compensate_youngs_error)
     out = Path(args.out) if args.out else Path(f"{Path(args.spec).stem}-study")
     res = run_study(spec, out, scheduler=args.scheduler, workers=args.workers,
-                    progress=not args.json, plots=not args.no_plots)
+                    progress=not args.json, plots=not args.no_plots,
+                    scheduler_timeout_s=args.scheduler_timeout)
     summary = res.summary()
     if args.json:
         print(dumps_json(summary))

@@ -1,7 +1,8 @@
 """Run a study on Dask: one task per point, results appended as they arrive, resumable.
 
-* Cluster: :func:`dask_client` starts an in-process ``distributed.LocalCluster`` (worker
-  processes, one thread each) or connects to an existing scheduler.
+* Cluster: :func:`~vmeter.studies.cluster.dask_client` starts an in-process
+  ``distributed.LocalCluster`` (worker processes, one thread each) or connects to an existing
+  scheduler, checked and under a deadline.
 * Robustness: each point is a ``client.submit`` with retries; the scheduler reschedules the
   tasks of a worker that dies, and any future that still ends in error (``KilledWorker``, a lost
   connection) is resubmitted under a new key, up to :data:`MAX_ATTEMPTS` times.
@@ -16,14 +17,14 @@ import contextlib
 import csv
 import io
 import json
-import logging
 import math
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from vmeter.errors import VmeterError, require
+from vmeter.errors import require
 from vmeter.files import make_dirs
+from vmeter.studies.cluster import SCHEDULER_TIMEOUT_S, StudyRunError, dask_client
 from vmeter.studies.evaluate import evaluate_point, result_columns
 from vmeter.studies.floor_spectra import Spectrum, load_spectra
 from vmeter.studies.spec import StudySpec, point_key
@@ -34,51 +35,30 @@ RESULTS_FILE = "results.csv"
 COMPUTE_LOG = "compute.log"
 
 
-class StudyRunError(VmeterError):
-    """A study that cannot run: no scheduler, a results file from another study, …"""
-
-
-@contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int = 2):
-    """A ``distributed.Client``: connected to ``scheduler`` or to a new local cluster.
-
-    The local cluster has ``workers`` worker processes with one thread each (the per-point
-    work is single-threaded numpy; BLAS is limited to one thread per process) and no dashboard.
-    """
-    distributed = require("distributed", "dask", "vmeter study")
-    Client, LocalCluster = distributed.Client, distributed.LocalCluster
-
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise StudyRunError(f"`scheduler` {scheduler}: cannot connect ({exc})") from None
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    if workers < 1:
-        raise StudyRunError(f"`workers`: must be >= 1, got {workers}")
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
-        yield client
-
-
 class ResultsTable:
     """``results.csv``: a header, then one row per finished point, appended and flushed."""
 
-    def __init__(self, path: str | Path, columns: list[str]):
+    def __init__(self, path: str | Path, columns: list[str], create: bool = True):
         self.path = Path(path)
         self.columns = list(columns)
         self.rows: dict[str, dict] = {}
+        self._torn_at: int | None = None  # where a half-written last line starts
         if self.path.exists():
             self._load()
-        else:
+        if create:
+            self.create()
+
+    def create(self) -> None:
+        """Make the file ready for appending: written with its header when it does not exist,
+        a half-written last line cut off when it does (``create=False`` defers this)."""
+        if not self.path.exists():
             make_dirs(self.path.parent)
             with open(self.path, "w", newline="") as fh:
                 csv.writer(fh).writerow(self.columns)
+        elif self._torn_at is not None:
+            with open(self.path, "r+b") as fh:
+                fh.truncate(self._torn_at)
+            self._torn_at = None
 
     def _load(self) -> None:
         raw = self.path.read_bytes()
@@ -100,8 +80,7 @@ class ResultsTable:
             row = dict(zip(self.columns, r, strict=True))
             self.rows[row["key"]] = parse_row(row)
         if good < len(raw):
-            with open(self.path, "r+b") as fh:
-                fh.truncate(good)
+            self._torn_at = good
 
     def append(self, row: dict) -> None:
         """Append one result row to the table file."""
@@ -184,7 +163,8 @@ def study_points(spec: StudySpec, spectra: list[Spectrum]) -> list[tuple[str, di
 
 
 def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str | None = None,
-              workers: int = 2, progress: bool = True, plots: bool = True) -> StudyResult:
+              workers: int = 2, progress: bool = True, plots: bool = True,
+              scheduler_timeout_s: float = SCHEDULER_TIMEOUT_S) -> StudyResult:
     """Evaluate every point of ``spec`` on Dask; write results, Pareto front and plots.
 
     Parameters
@@ -194,7 +174,8 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
         Gets ``results.csv`` (appended as points finish), ``compute.log`` (one line per
         evaluation: key, run id, worker pid), ``pareto.csv``, ``study.json`` and PNG plots.
     client : distributed.Client, optional
-        Use this client; otherwise :func:`dask_client` (``scheduler`` / ``workers``).
+        Use this client; otherwise :func:`dask_client` (``scheduler`` / ``workers`` /
+        ``scheduler_timeout_s``), connected before anything is written to ``out_dir``.
     """
     from vmeter.model import build_model
     from vmeter.studies.pareto import pareto_front, write_outputs
@@ -204,28 +185,31 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise StudyRunError(f"`out_dir` {out}: exists and is not a directory")
-    make_dirs(out)
     param_keys = [p.key for p in spec.parameters]
-    table = ResultsTable(out / RESULTS_FILE, result_columns(param_keys, names))
+    # read what is there; nothing is written to out_dir before the cluster has answered
+    table = ResultsTable(out / RESULTS_FILE, result_columns(param_keys, names), create=False)
     points = study_points(spec, spectra)
     keys = {k for k, _ in points}
     done_before = sum(1 for k in keys if k in table.rows)
     todo = [(k, ov) for k, ov in points if k not in table.rows]
     run_id = uuid.uuid4().hex[:8]
-    (out / "study.json").write_text(json.dumps({
-        "name": spec.name, "axis": spec.axis, "spectra": list(spec.spectra), "spectrum_names": names,
-        "parameters": param_keys, "method": spec.method, "n": spec.n, "seed": spec.seed,
-        "min_separation_hz": spec.min_separation_hz, "points": len(points),
-        "compensate": spec.compensate, "compensate_youngs_error": spec.compensate_youngs_error,
-        "base_design": spec.base.to_dict(),
-    }, indent=2))
     computed = 0
-    if todo:
-        if client is None:
-            with dask_client(scheduler, workers) as c:
-                computed = _compute(c, spec, spectra, todo, table, run_id, out, progress, done_before, len(points))
-        else:
-            computed = _compute(client, spec, spectra, todo, table, run_id, out, progress, done_before, len(points))
+    with contextlib.ExitStack() as stack:
+        if todo and client is None:
+            client = stack.enter_context(dask_client(scheduler, workers, scheduler_timeout_s))
+        make_dirs(out)
+        table.create()
+        (out / "study.json").write_text(json.dumps({
+            "name": spec.name, "axis": spec.axis, "spectra": list(spec.spectra),
+            "spectrum_names": names, "parameters": param_keys, "method": spec.method,
+            "n": spec.n, "seed": spec.seed, "min_separation_hz": spec.min_separation_hz,
+            "points": len(points), "compensate": spec.compensate,
+            "compensate_youngs_error": spec.compensate_youngs_error,
+            "base_design": spec.base.to_dict(),
+        }, indent=2))
+        if todo:
+            computed = _compute(client, spec, spectra, todo, table, run_id, out, progress,
+                                done_before, len(points))
     rows = [table.rows[k] for k, _ in points]
     primary = names[0]
     front = pareto_front(rows, primary)
