@@ -6,7 +6,8 @@ Each 58 record with an even abscissa is one channel, named by its ``id1`` when t
 start ``abscissa_min``, the unit the ordinate units label.  A record is one whole channel, so a
 UFF file is read one mapped channel at a time (the format has no blocks).  A file that does not
 end with a record's closing ``-1`` line is refused as truncated (pyuff would drop the last
-record without a word).
+record without a word); the closing line may be padded with blanks to 80 columns, as HBM catman
+writes it, and lines may end in CR LF.
 """
 
 from __future__ import annotations
@@ -29,10 +30,7 @@ class UffSource(Source):
     def __init__(self, path, **_):
         super().__init__(path)
         pyuff = require("pyuff", "UFF files")
-        with self.path.open("rb") as f:
-            f.seek(max(0, self.path.stat().st_size - 64))
-            tail = f.read().rstrip()
-        if not tail.endswith(b"-1") or tail[-3:-2] not in (b" ", b"\n", b"\r", b"\t"):
+        if not _ends_with_closing_line(self.path):
             raise self.error("truncated or not a UFF file (no closing -1 line)")
         try:
             self._u = pyuff.UFF(str(self.path))
@@ -104,6 +102,18 @@ class UffSource(Source):
                 raise self.unknown_channel(n)
         for n in names:
             yield [self._read(n)]
+
+
+def _ends_with_closing_line(path) -> bool:
+    """Whether the file ends with a closing ``    -1`` delimiter, blanks after it allowed
+    (catman pads every line to 80 columns)."""
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        f.seek(max(0, size - 4096))  # the last line and any padding after it
+        tail = f.read()
+    lines = [ln.rstrip() for ln in tail.splitlines() if ln.strip()]
+    # the delimiter is "    -1" (I6); in 58b it follows the binary data on the same line
+    return bool(lines) and (lines[-1].endswith(b"    -1") or lines[-1] == b"-1")
 
 
 def _first_line(exc) -> str:
