@@ -74,7 +74,6 @@ def test_codec_bytes_are_protobufs(msg):
     theirs = _protobuf(spec, values).SerializeToString()
     assert b"".join(schema.encode(spec, values)) == theirs
     assert schema.encode_pb(spec, values) == theirs
-    assert schema.serialize(spec, values) == theirs
 
 
 @settings(max_examples=400, deadline=None)

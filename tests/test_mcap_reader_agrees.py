@@ -145,11 +145,11 @@ def test_files_of_mcaps_writer(tmp_path, chunking):
             vals = {"seq": k, "t0_ns": t0, "dt_ns": 200_000, "s1_m": rng.standard_normal(100),
                     "s2_m": rng.standard_normal(100)}
             w.add_message(cid, log_time=t0, publish_time=t0, sequence=k,
-                          data=schema.serialize(sensors, vals))
+                          data=b"".join(schema.encode(sensors, vals)))
             w.add_message(fid, log_time=t0 + 1, publish_time=t0, data=bytes(range(50)))
             if k % 4 == 1:
                 w.add_message(eid, log_time=t0 + 7, publish_time=t0 + 7, sequence=k,
-                              data=schema.serialize(events, {"seq": k, "t_ns": t0 + 7,
+                              data=schema.encode_pb(events, {"seq": k, "t_ns": t0 + 7,
                                                              "kind": "x", "detail": str(k)}))
         w.finish()
     _check_agree(path)

@@ -12,7 +12,8 @@ and the attachments.  Counts per reader
 
 * ``ok``: read to the end without an exception;
 * ``mcap_error``: stopped by one of mcap's own exceptions (:class:`mcap.exceptions.McapError`,
-  :class:`mcap.stream_reader.CRCValidationError`) or protobuf's ``DecodeError`` -- errors a caller can expect and turn into one line;
+  :class:`mcap.stream_reader.CRCValidationError`) or protobuf's ``DecodeError`` -- errors a
+  caller can expect and turn into one line;
 * ``other_error``: stopped by anything else (``struct.error``, ``KeyError``, ``IndexError``,
   ``UnicodeDecodeError``, lz4 errors, ``MemoryError``, ...), by type -- what a caller
   cannot tell from a bug without catching every exception;

@@ -20,7 +20,8 @@ import zstandard
 
 MAGIC = b"\x89MCAP0\r\n"
 
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = (
+    0x01, 0x02, 0x03, 0x04, 0x05, 0x06)
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 0x07, 0x08, 0x09, 0x0A
 OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = (
     0x0B, 0x0C, 0x0D, 0x0E, 0x0F)
@@ -198,9 +199,15 @@ def _decompress(compression: str, data, usize: int) -> bytes:
     if compression == "":
         return bytes(data)
     if compression == "lz4":
-        d = lz4.frame.LZ4FrameDecompressor()
         try:
-            out = d.decompress(bytes(data), max_length=usize)
+            declared = lz4.frame.get_frame_info(data)["content_size"]
+            if declared and declared != usize:
+                raise RecordError(f"chunk's lz4 frame holds {declared} bytes, its record says "
+                                  f"{usize}")
+            if declared:  # (the size is known and bounded: one allocation, the fast call)
+                return lz4.frame.decompress(data)
+            d = lz4.frame.LZ4FrameDecompressor()
+            out = d.decompress(data, max_length=usize)
         except RuntimeError as exc:
             raise RecordError(f"lz4: {_one_line(exc)}") from None
         if not d.eof:

@@ -288,8 +288,9 @@ def encode_pb(spec: TopicSpec, values: dict) -> bytes:
     """Encode one message with protobuf's own message class (:func:`message_class`).
 
     ``values`` as for :func:`encode`; the bytes are those of :func:`encode` (both follow the
-    proto3 wire format in field order).  The writer uses this for the output-rate streams and
-    the events; the full-rate streams go through :func:`encode` and :class:`PackedEncoder`
+    proto3 wire format in field order).  The recorder uses this for the output-rate streams and
+    the events of meter blocks; the full-rate streams, and the messages of an import (arrays
+    at the logger's rate on any stream), go through :func:`encode` and :class:`PackedEncoder`
     (protobuf fills a repeated field one Python float at a time: see
     ``docs/design/recording.md``).
     """
@@ -307,14 +308,6 @@ def encode_pb(spec: TopicSpec, values: dict) -> bytes:
         else:
             setattr(m, name, int(v))
     return m.SerializeToString()
-
-
-def serialize(spec: TopicSpec, values: dict) -> bytes:
-    """One message's bytes: :func:`encode` for a full-rate stream, :func:`encode_pb` for the
-    others (the same bytes either way; the split is for speed only)."""
-    if spec.rate == "full":
-        return b"".join(encode(spec, values))
-    return encode_pb(spec, values)
 
 
 def encode_scalars(spec: TopicSpec, values: dict) -> bytes:

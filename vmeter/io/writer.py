@@ -8,8 +8,8 @@ Topic names and message layouts are listed in :mod:`vmeter.io.schema`; the mappi
   ``/meter/drive_status``, ``/casing/accel``, ``/meter/demod``, ``/meter/reading``,
   ``/flow/true``, ``/meter/modal``) and one message per event (``/meter/events``), protobuf
   encoded, in lz4 chunks written by the ``mcap`` package's :class:`mcap.writer.Writer` -- or,
-  written with :meth:`Recorder.write_stream` (an imported
-  foreign file), only the streams that were written;
+  written with :meth:`Recorder.write_stream` (an imported foreign file), only the streams that
+  were written;
 * a Metadata record ``vmeter`` with ``config_json`` (the full resolved configuration),
   ``version``, ``seed``, ``command``, ``created_utc``, ``format``, for a simulated run
   ``kernel_target`` (numba and the CPU kind the kernels ran on) and ``crc32`` (of the other
@@ -17,10 +17,12 @@ Topic names and message layouts are listed in :mod:`vmeter.io.schema`; the mappi
 * the design file as an attachment ``design.toml`` (media type ``application/toml``, with the
   MCAP attachment CRC).
 
-Messages.  The full-rate streams are encoded by :class:`vmeter.io.schema.PackedEncoder`
-(straight from the block's arrays), the output-rate streams and the events by protobuf's own
-message classes (:func:`vmeter.io.schema.encode_pb`); the bytes are the same either way, and
-the split is for speed (``docs/design/recording.md``).
+Messages.  The full-rate streams of meter blocks are encoded by
+:class:`vmeter.io.schema.PackedEncoder` (straight from the block's arrays), their output-rate
+streams and events by protobuf's own message classes (:func:`vmeter.io.schema.encode_pb`), and
+the messages of :meth:`Recorder.write_stream` (an import: arrays at the logger's rate on any
+stream) by :func:`vmeter.io.schema.encode`.  The bytes are the same either way; the split is for
+speed (``docs/design/recording.md``).
 
 Kill safety.  The recorder writes to the final path and closes a chunk
 (:meth:`mcap.writer.Writer.flush`) whenever the open chunk holds ``flush_data_s`` of data time
@@ -30,11 +32,11 @@ SIGKILL does not lose what the kernel has), and closes the open chunk by the clo
 :meth:`Recorder.write` is not being called, so a killed run leaves a file that
 :func:`vmeter.io.open_recording` reads up to at most about one flush interval (0.5 s) before the
 kill.  Metadata and Attachment records are written unchunked at the start; the Schema and
-Channel records go into the first chunk (and are repeated in the summary).  An existing file is never overwritten unless ``force=True``; then it is deleted
-before the new one is created (a temporary file renamed at close would lose everything on a
-kill).  The recorder holds the file's :func:`vmeter.files.claim` from before it looks at the
-path until it has closed the file: a second writer of the same path is refused, ``force`` or
-not, and a recording that was removed or replaced by another program while it was written makes
+Channel records go into the first chunk (and are repeated in the summary).  An existing file
+is never overwritten unless ``force=True``; then it is deleted before the new one is created
+(a temporary file renamed at close would lose everything on a kill).  The recorder holds the
+file's :func:`vmeter.files.claim` from before it looks at the path until it has closed the file:
+a second writer of the same path is refused, ``force`` or not, and a recording that was removed or replaced by another program while it was written makes
 :meth:`Recorder.close` fail instead of reporting a file that does not hold it.
 
 Disk space.  The recorder keeps some of the disk free (``min_free_bytes``: by default 64 MiB,
@@ -177,7 +179,7 @@ class Recorder:
         Data time after which an open chunk is closed and written.
     compression : {"lz4", "zstd", ""}
         Chunk compression: lz4 (the default), zstd at the level of the mcap package's writer
-        (3: files 5 % smaller, compressed many times slower: too slow for a full-rate
+        (3: files 5-13 % smaller, compressed many times slower: too slow for a full-rate
         recording beside the meter, see ``docs/design/recording.md``), or none (files 2.4x
         bigger).  Every chunk carries the MCAP crc32 of its records, checked when the file is
         read.
@@ -265,7 +267,7 @@ class Recorder:
             self._channel(name)
         self._file.flush()
         self._n_blocks = 0
-        # data time (writer thread): of the first item, the open chunk's end, the file's end
+        # data time (writer thread): of the first item, and the end of what was added
         self._t0_ns = None
         self._open_end_ns = 0
         # disk space (writer thread): free bytes when the open chunk began, and its raw size
@@ -369,8 +371,8 @@ class Recorder:
         Notes
         -----
         The message is encoded here (the arrays are copied), so the caller may reuse them.
-        The bytes are those :meth:`write` gives the same values (:func:`vmeter.io.schema.serialize`;
-        the same field names as :func:`vmeter.io.fields.block_messages`).
+        The bytes are those :meth:`write` gives the same values (the same field names as
+        :func:`vmeter.io.fields.block_messages`), encoded by :func:`vmeter.io.schema.encode`.
         """
         spec = STREAMS.get(stream)
         if spec is None or spec.rate == "event":
@@ -413,7 +415,7 @@ class Recorder:
         if len(set(lengths.values())) > 1:
             raise ValueError(f"write_stream({stream!r}): arrays of unequal length {lengths}")
         n = next(iter(lengths.values()), 0)
-        data = _schema.serialize(spec, values)
+        data = b"".join(_schema.encode(spec, values))  # (bulk arrays: see the module notes)
         self._enqueue(("msg", stream, seq, t0_ns, data, t0_ns + n * dt_ns), t0_ns,
                       t0_ns + n * dt_ns)
 
