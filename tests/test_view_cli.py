@@ -254,3 +254,31 @@ def test_rrd_that_reaches_its_disk_reserve_is_finished_and_the_run_stops(small_d
     data, _ = read_rrd(out)
     t, _s1 = scal(data, L.RAW_S1)
     assert t.size and abs(t[-1] / 1e9 - kept_s) < 0.01
+
+
+def test_truncated_rrd_is_shown_up_to_its_last_message_with_one_warning(mcap, tmp_path):
+    """A .rrd cut in half (its writer killed): viewed up to its last complete message, with
+    one vmeter warning line and nothing on stderr in Rerun's own words (a real process, so
+    the native code's stderr is seen too)."""
+    import os
+    import subprocess
+    import sys
+
+    full = tmp_path / "full.rrd"
+    assert main(["view", str(mcap), "--save", str(full)]) == 0
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(full.read_bytes()[: full.stat().st_size // 2])
+    out = tmp_path / "out.rrd"
+    env = {k: v for k, v in os.environ.items() if k != "RUST_LOG"}
+    p = subprocess.run([sys.executable, "-m", "vmeter.cli", "view", str(cut), "--save", str(out)],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    err = p.stderr.strip().splitlines()
+    assert all(ln.startswith("vmeter view:") for ln in err), err
+    warned = [ln for ln in err if "warning" in ln]
+    assert len(warned) == 1 and "no footer" in warned[0] and str(cut) in warned[0], err
+    t_cut, v_cut = scal(read_rrd(out)[0], L.RAW_S1)
+    t_full, v_full = scal(read_rrd(full)[0], L.RAW_S1)
+    assert 0 < t_cut.size <= t_full.size
+    np.testing.assert_array_equal(t_cut, t_full[: t_cut.size])
+    np.testing.assert_array_equal(v_cut, v_full[: t_cut.size])

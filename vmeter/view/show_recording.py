@@ -81,12 +81,21 @@ def _read_rrd(p: Path) -> list:
     from rerun.chunk import RrdReader
 
     try:
-        chunks = list(RrdReader(p).stream())
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            chunks = list(RrdReader(p).stream())
     except Exception as exc:  # the reader's errors are plain ValueError/OSError/IOError
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RecordingError(f"{p}: not a readable .rrd file ({msg})") from None
     if not chunks:
         raise RecordingError(f"{p}: no recording data in the file")
+    for w in caught:  # the reader's warnings, in vmeter's words on one line each
+        msg = str(w.message)
+        if "no footer" in msg:  # a file whose writer stopped early: read to its last message
+            _warn(f"{p}: the file has no footer (truncated?); showing it up to its last "
+                  "complete message")
+        else:
+            _warn(f"{p}: {msg.splitlines()[0] if msg else w.category.__name__}")
     return chunks
 
 

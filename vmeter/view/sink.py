@@ -209,10 +209,14 @@ def _die_with_parent(cmd: list[str]) -> list[str]:
 
 def serve_web(bind: str = "127.0.0.1", grpc_port: int | None = None, web_port: int | None = None,
               memory_limit: str = "1GiB", timeout_s: float = 20.0) -> WebServer:
-    """Start a gRPC server and a web viewer on ``bind`` (a ``rerun --serve-web`` child).
+    """Start a gRPC server (a Rerun Relay) and a web viewer on ``bind`` (a ``rerun
+    --serve-web`` child process).
 
-    The Python ``rr.serve_web_viewer`` of rerun 0.41 always listens on all interfaces; the CLI
-    honours ``--bind`` for both servers, so the live view uses it.
+    A child process rather than ``rr.serve_relay`` + ``rr.serve_web_viewer`` in this one: the
+    relay's buffer (up to ``memory_limit``) and the serving work stay out of the meter's
+    process, the sink sees the server exit (:meth:`WebServer.alive`) and stops it, and it does
+    not end with one recording stream (an in-process relay shuts down when the stream it
+    serves disconnects).
     """
     try:
         grpc_port = grpc_port or free_port(bind)
@@ -514,8 +518,9 @@ class ViewSink:
         self.close()
 
 
-#: Free space a ``.rrd`` file needs on its disk before Rerun's file sink is started: when its
-#: first write (the blueprint) fails, ``RecordingStream.save`` never returns (rerun 0.41).
+#: Free space a ``.rrd`` file needs on its disk before Rerun's file sink is started: once its
+#: writes fail, Rerun's file sink never finishes (its flush times out, and the process then
+#: waits for it at exit).
 RRD_MIN_FREE_BYTES = 4 << 20
 #: Free space a ``.rrd`` leaves on its disk (at most half of what was free at its start;
 #: :func:`vmeter.files.disk_reserve_bytes`): a file that would go below it is finished and the
