@@ -18,22 +18,23 @@ __all__ = ["StreamingWelch", "RunningMoments"]
 
 
 def get_window(window, n: int) -> np.ndarray:
-    """``scipy.signal.get_window(window, n)`` (periodic, as Welch uses it), the Hann window
-    without importing scipy.signal (~1 s: a replay or analysis of a recording need not pay it).
+    """``scipy.signal.get_window(window, n)``: the periodic window Welch uses.
 
-    The Hann window is computed as scipy computes it (``general_cosine`` with ``[0.5, 0.5]``
-    over ``n + 1`` points, the last dropped), so its values are the same bit for bit (tested);
-    any other window comes from scipy.
+    The Hann window is numpy's (:func:`numpy.hanning` of ``n + 1`` points, the last dropped:
+    scipy's periodic Hann to rounding), so a recording's analysis need not import
+    scipy.signal; any other window comes from scipy.
+
+    Raises
+    ------
+    ValueError
+        When ``n`` is not a whole number ≥ 1, for every window and every scipy version (scipy
+        before 1.17 returns an empty window for ``n = 0``, 1.17 raises).
     """
-    if isinstance(window, str) and window == "hann" and int(n) == n and n >= 1:
-        n = int(n)
-        if n == 1:
-            return np.ones(1)
-        fac = np.linspace(-np.pi, np.pi, n + 1)
-        w = np.zeros(n + 1)
-        w += 0.5 * np.cos(0 * fac)
-        w += 0.5 * np.cos(1 * fac)
-        return w[:-1]
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f"window length must be a whole number >= 1, got {n!r}")
+    n = int(n)
+    if isinstance(window, str) and window == "hann":
+        return np.ones(1) if n == 1 else np.hanning(n + 1)[:-1]
     import scipy.signal as ss
 
     return ss.get_window(window, n)

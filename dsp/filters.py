@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from dsp import _kernels
+from dsp.scipy_subset import butter_lowpass_sos, sosfreqz
 
 __all__ = ["lowpass_sos", "lowpass_response", "sos_response", "SosFilter", "step_rise_time_10_90",
            "check_sos"]
@@ -27,7 +28,8 @@ def _check_lowpass(cutoff_hz, order, fs_hz):
 
 
 def lowpass_sos(cutoff_hz: float, order: int, fs_hz: float) -> np.ndarray:
-    """Digital Butterworth low-pass as second-order sections.
+    """Digital Butterworth low-pass as second-order sections (scipy.signal.butter's, computed
+    by :func:`dsp.scipy_subset.butter_lowpass_sos`).
 
     Parameters
     ----------
@@ -43,38 +45,7 @@ def lowpass_sos(cutoff_hz: float, order: int, fs_hz: float) -> np.ndarray:
         scipy's layout, ``a0 == 1`` in every section.
     """
     _check_lowpass(cutoff_hz, order, fs_hz)
-    return _butter_lowpass_sos(int(order), float(cutoff_hz), float(fs_hz))
-
-
-def _butter_lowpass_sos(N: int, fc: float, fs: float) -> np.ndarray:
-    """Butterworth low-pass by the bilinear transform with pre-warping, as second-order
-    sections (numpy only, so that a meter run need not import scipy.signal).
-
-    Analog poles ``ω_w·e^{iπ(2k+N+1)/(2N)}`` (ω_w = 2·fs·tan(π·fc/fs)), mapped by
-    ``z = (2fs + s)/(2fs − s)``; all N zeros at z = −1; unity gain at DC.  Sections: a real pole
-    (odd N) first, then the conjugate pairs from the farthest from the unit circle to the
-    nearest, the gain in the first section — the layout of ``scipy.signal.butter(...,
-    output="sos")`` for fc < fs/4 (above, scipy may pair the single zero differently: the same
-    filter).
-    """
-    k = np.arange(N)
-    warped = 2.0 * fs * np.tan(np.pi * fc / fs)
-    p = warped * np.exp(1j * np.pi * (2 * k + N + 1) / (2 * N))  # left half plane
-    fs2 = 2.0 * fs
-    pz = (fs2 + p) / (fs2 - p)
-    gain = float(np.real(warped**N / np.prod(fs2 - p)))
-    pairs = pz[:N // 2]  # upper half plane: one of each conjugate pair
-    pairs = pairs[np.argsort(np.abs(1.0 - np.abs(pairs)))[::-1]]
-    secs = []
-    if N % 2:
-        secs.append([1.0, 2.0, 1.0, 1.0, -pz[N // 2].real, 0.0])
-    for q in pairs:
-        secs.append([1.0, 2.0, 1.0, 1.0, -2.0 * q.real, abs(q) ** 2])
-    sos = np.array(secs)
-    if N % 2:  # N zeros: the last section gets one
-        sos[-1, :3] = [1.0, 1.0, 0.0]
-    sos[0, :3] *= gain
-    return sos
+    return butter_lowpass_sos(int(order), float(cutoff_hz), float(fs_hz))
 
 
 def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.ndarray:
@@ -83,23 +54,16 @@ def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.nda
     ``f_hz`` may be negative (the response is Hermitian); for the frequency-domain model of the
     demodulation use ``|lowpass_response(abs(f - f3), ...)|``.
 
-    Evaluated by :func:`sos_response`: Eq 16 and the transmissibility need no scipy.signal
-    import (~1 s).
+    Evaluated by :func:`sos_response`.
     """
     return sos_response(lowpass_sos(cutoff_hz, order, fs_hz), f_hz, fs_hz)
 
 
 def sos_response(sos, f_hz, fs_hz: float) -> np.ndarray:
     """Complex frequency response of second-order sections at ``f_hz`` (any shape; negative
-    frequencies give the conjugate): the product over the sections of ``B(z)/A(z)`` at
-    ``z = e^{i·2πf/fs}``, what ``scipy.signal.sosfreqz`` evaluates, in numpy."""
-    sos = check_sos(sos)
-    f = np.asarray(f_hz, dtype=float)
-    zi = np.exp(-2j * np.pi * np.abs(f) / fs_hz)  # z⁻¹
-    h = np.ones(f.shape, dtype=complex)
-    for b0, b1, b2, a0, a1, a2 in sos:
-        h *= (b0 + zi * (b1 + zi * b2)) / (a0 + zi * (a1 + zi * a2))
-    return np.where(f < 0, np.conj(h), h)
+    frequencies give the conjugate): ``scipy.signal.sosfreqz``'s, computed by
+    :func:`dsp.scipy_subset.sosfreqz`."""
+    return sosfreqz(check_sos(sos), f_hz, fs_hz)
 
 
 def check_sos(sos) -> np.ndarray:

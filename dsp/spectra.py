@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dsp.scipy_subset import cumulative_trapezoid
+
 __all__ = [
     "welch_psd", "band_integral", "rms_from_psd", "cumulative_rms", "interpolate_psd",
 ]
@@ -21,8 +23,9 @@ def welch_psd(x, fs_hz: float, nperseg: int | None = None, window: str = "hann",
     """One-sided Welch PSD (:func:`scipy.signal.welch`'s, 50 % overlap).
 
     With the default constant detrend it is computed by :class:`dsp.accumulate.StreamingWelch`
-    (the same estimate to rounding, tested against scipy's; scipy.signal, ~1 s to import, is
-    not loaded); other detrends go to scipy.signal.welch itself.
+    (the same estimate to rounding, tested against scipy's; a recording's analysis streams its
+    signals through it, and scipy.signal is not imported); other detrends go to
+    scipy.signal.welch itself.
 
     Parameters
     ----------
@@ -107,13 +110,10 @@ def rms_from_psd(f, psd, f_lo: float | None = None, f_hi: float | None = None):
 
 
 def cumulative_rms(f, psd) -> np.ndarray:
-    """sqrt of the cumulative integral of psd from f[0] to each f (trapezoid), shape of psd."""
+    """sqrt of the cumulative integral of psd from f[0] to each f (trapezoid,
+    :func:`dsp.scipy_subset.cumulative_trapezoid`), shape of psd."""
     f, psd = _check_fp(f, psd)
-    # scipy.integrate.cumulative_trapezoid's sum, term for term (the same bits; scipy.integrate
-    # takes ~0.8 s to import)
-    steps = np.cumsum(np.diff(f) * (psd[..., 1:] + psd[..., :-1]) / 2.0, axis=-1)
-    cum = np.concatenate([np.zeros(psd.shape[:-1] + (1,)), steps], axis=-1)
-    return np.sqrt(np.maximum(cum, 0.0))
+    return np.sqrt(np.maximum(cumulative_trapezoid(psd, f), 0.0))
 
 
 # --------------------------------------------------------------------------- interpolation

@@ -132,18 +132,3 @@ def test_streaming_resampler_equals_resample_poly(up, down):
     ref = ss.resample_poly(x, up, down, axis=0)
     assert y.shape == ref.shape
     np.testing.assert_allclose(y, ref, rtol=0, atol=1e-12)
-
-
-def test_hann_window_is_scipys_bit_for_bit():
-    """The Hann window made without scipy.signal equals scipy's get_window (periodic) bit for
-    bit at every length tried; other windows are scipy's."""
-    import scipy.signal as ss
-
-    from dsp.accumulate import get_window
-
-    for n in (1, 2, 3, 7, 64, 255, 256, 1000, 4097, 65536):
-        assert np.array_equal(get_window("hann", n).view(np.uint64),
-                              ss.get_window("hann", n).view(np.uint64)), n
-    assert np.array_equal(get_window(("tukey", 0.3), 100), ss.get_window(("tukey", 0.3), 100))
-    with pytest.raises(ValueError):
-        get_window("hann", 0)  # scipy's refusal

@@ -19,6 +19,7 @@ and σ_Δφ² = ∫ |T_res|²·PSD df + σ²_noise (Eq 16).
 from __future__ import annotations
 
 import numpy as np
+import scipy.integrate
 import scipy.signal
 
 from vmeter.frequency import transfer
@@ -148,7 +149,7 @@ def compensated_cumulative_rms_on_grid(model: ReducedModel, f_hz, psd, axis: str
     grid = transfer.integration_grid(model, f, demod=True)
     t2 = np.abs(residual_transmissibility(model, comp_model, acc, grid, axis, mass_flow_kg_s)) ** 2
     g = t2 * np.interp(grid, f, p)
-    cum = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(grid))])
+    cum = scipy.integrate.cumulative_trapezoid(g, grid, initial=0.0)
     return grid, np.sqrt(cum), noise_sigma_dphi(model, comp_model, acc, mass_flow_kg_s)
 
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from dsp import spectra
 from dsp.filters import lowpass_response, lowpass_sos
+from dsp.scipy_subset import bisect
 from vmeter.errors import check_accel_m_s2
 from vmeter.model.modal import AXES, INPUTS, OUTPUTS, ReducedModel
 
@@ -77,41 +78,17 @@ def frequency_response(model: ReducedModel, f_hz, mass_flow_kg_s: float = 0.0,
 
 
 def actuation_frequency_hz(model: ReducedModel, mass_flow_kg_s: float = 0.0) -> float:
-    """The frequency where y_act lags the actuator moment by 90° (the drive loop's lock point)."""
+    """The frequency where y_act lags the actuator moment by 90° (the drive loop's lock point):
+    bisection of the phase within ±3 % of the actuation mode's frequency (its frequency when
+    the phase does not change sign there)."""
     f0 = model.f_act_hz
 
     def phase_err(f):
         h = frequency_response(model, f, mass_flow_kg_s, "y_act", "M_act")[0]
         return np.angle(h * 1j)  # zero when h = −j·|h|
 
-    return _bisect(phase_err, f0 * 0.97, f0 * 1.03, xtol_hz=1e-10, default=f0)
-
-
-def _bisect(fun, lo: float, hi: float, xtol_hz: float, default: float) -> float:
-    """A root of ``fun`` in [lo, hi] by bisection (``default`` when the ends have the same sign).
-
-    About 40 evaluations of a 12-mode response (< 1 ms); scipy.optimize would cost its ~0.2 s
-    import at every meter start.
-    """
-    f_lo, f_hi = fun(lo), fun(hi)
-    if f_lo == 0:
-        return float(lo)
-    if f_hi == 0:
-        return float(hi)
-    if not (np.sign(f_lo) * np.sign(f_hi) < 0):
-        return float(default)
-    while hi - lo > xtol_hz:
-        mid = 0.5 * (lo + hi)
-        if mid <= lo or mid >= hi:
-            break
-        f_mid = fun(mid)
-        if f_mid == 0:
-            return float(mid)
-        if np.sign(f_mid) == np.sign(f_lo):
-            lo, f_lo = mid, f_mid
-        else:
-            hi = mid
-    return float(0.5 * (lo + hi))
+    root = bisect(phase_err, f0 * 0.97, f0 * 1.03, xtol=1e-10)
+    return f0 if root is None else root
 
 
 def dphi_at(model: ReducedModel, f_hz: float, mass_flow_kg_s: float) -> float:
