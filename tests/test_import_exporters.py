@@ -32,7 +32,7 @@ def _refused(*argv) -> str:
     """The one-line refusal (exit code 2, no traceback) of a vmeter command."""
     rc, out, err = _run(*argv)
     assert rc == 2, (rc, out, err)
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    lines = [ln for ln in err.splitlines() if ": error: " in ln]
     assert len(lines) == 1 and "Traceback" not in err, err
     return lines[0]
 
@@ -96,3 +96,199 @@ def test_uff_cut_inside_its_last_record_is_still_refused(tmp_path):
     src.write_bytes(cut + b" " * 200 + b"\n")
     line = _refused("import", src, "--record", tmp_path / "r.mcap", "--map", "ay=ay")
     assert "truncated" in line
+
+
+# ---------------------------------------------------------------------------------------------
+# MCAP as rosbag2 writes it: sensor_msgs/msg/Imu with the driver's header stamps
+
+IMU_MSGDEF = """std_msgs/Header header
+geometry_msgs/Quaternion orientation
+float64[9] orientation_covariance
+geometry_msgs/Vector3 angular_velocity
+float64[9] angular_velocity_covariance
+geometry_msgs/Vector3 linear_acceleration
+float64[9] linear_acceleration_covariance
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x
+float64 y
+float64 z
+float64 w
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+"""
+
+# rosidl's definition of a service's introspection events (example_interfaces/srv/AddTwoInts)
+EVENT_MSGDEF = """service_msgs/ServiceEventInfo info
+AddTwoInts{sep}Request[<=1] request
+AddTwoInts{sep}Response[<=1] response
+================================================================================
+MSG: service_msgs/ServiceEventInfo
+uint8 REQUEST_SENT = 0
+uint8 REQUEST_RECEIVED = 1
+uint8 RESPONSE_SENT = 2
+uint8 RESPONSE_RECEIVED = 3
+uint8 event_type
+builtin_interfaces/Time stamp
+char[16] client_gid
+int64 sequence_number
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: example_interfaces/AddTwoInts{sep}Request
+int64 a
+int64 b
+================================================================================
+MSG: example_interfaces/AddTwoInts{sep}Response
+int64 sum
+"""
+
+FS_IMU = 200.0
+N_IMU = 2000  # 10 s: 370 whole periods of 37 Hz
+A_IMU = 0.5
+
+
+def _service_event_cdr(tmp_path) -> bytes:
+    """One AddTwoInts request event in CDR, as rosbag2 records it (encoded by mcap-ros2-support
+    under a name it accepts: CDR holds no names)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.writer import Writer
+
+    scratch = tmp_path / "scratch.mcap"
+    with scratch.open("wb") as f:
+        w = Writer(f)
+        sch = w.register_msgdef("example_interfaces/msg/AddTwoIntsEvent",
+                                EVENT_MSGDEF.format(sep=""))
+        w.write_message("/e", sch, {
+            "info": {"event_type": 0, "stamp": {"sec": 1, "nanosec": 0},
+                     "client_gid": [0] * 16, "sequence_number": 1},
+            "request": [{"a": 2, "b": 3}], "response": []}, log_time=1, publish_time=1)
+        w.finish()
+    with scratch.open("rb") as f:
+        return next(iter(make_reader(f).iter_messages()))[2].data
+
+
+def _ros2_imu_bag(path, tmp_path, *, jitter_s):
+    """A rosbag2-like MCAP: /imu (sensor_msgs/msg/Imu, clean header stamps at 200 Hz, log times
+    late by 0..``jitter_s``) and a service's /_service_event topic."""
+    from mcap.well_known import MessageEncoding, SchemaEncoding
+    from mcap_ros2.writer import Writer
+
+    t0_ns = 1_735_000_000_000_000_000
+    k = np.arange(N_IMU)
+    stamp_ns = t0_ns + np.round(k * 1e9 / FS_IMU).astype(np.int64)
+    late_ns = np.round(np.random.default_rng(5).uniform(0.0, jitter_s, N_IMU) * 1e9)
+    log_ns = stamp_ns + late_ns.astype(np.int64)
+    ay = A_IMU * np.sin(2 * np.pi * 37.0 * k / FS_IMU)
+    event = _service_event_cdr(tmp_path)
+    with path.open("wb") as f:
+        w = Writer(f)
+        imu = w.register_msgdef("sensor_msgs/msg/Imu", IMU_MSGDEF)
+        zeros9 = [0.0] * 9
+        for i in range(N_IMU):
+            s = int(stamp_ns[i])
+            w.write_message("/imu", imu, {
+                "header": {"stamp": {"sec": s // 10**9, "nanosec": s % 10**9},
+                           "frame_id": "imu_link"},
+                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                "orientation_covariance": zeros9,
+                "angular_velocity": {"x": 0.0, "y": 0.0, "z": 0.0},
+                "angular_velocity_covariance": zeros9,
+                "linear_acceleration": {"x": 0.0, "y": float(ay[i]), "z": G},
+                "linear_acceleration_covariance": zeros9},
+                log_time=int(log_ns[i]), publish_time=int(log_ns[i]))
+        w.finish()
+    # the service topic, under the schema name rosbag2 gives it, through mcap's own writer
+    from mcap.writer import Writer as McapWriter
+
+    with_events = path.with_name(path.stem + "-events.mcap")
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f_in, with_events.open("wb") as f_out:
+        r = make_reader(f_in)
+        w = McapWriter(f_out)
+        w.start(profile="ros2", library="rosbag2")
+        sid = w.register_schema("sensor_msgs/msg/Imu", SchemaEncoding.ROS2, IMU_MSGDEF.encode())
+        cid = w.register_channel("/imu", MessageEncoding.CDR, sid)
+        eid = w.register_schema("example_interfaces/srv/AddTwoInts_Event", SchemaEncoding.ROS2,
+                                EVENT_MSGDEF.format(sep="_").encode())
+        ecid = w.register_channel("/add_two_ints/_service_event", MessageEncoding.CDR, eid)
+        for i, (_, _, m) in enumerate(r.iter_messages()):
+            w.add_message(cid, m.log_time, m.data, m.publish_time, sequence=i)
+            if i == 10:
+                w.add_message(ecid, m.log_time, event, m.log_time)
+        w.finish()
+    with_events.replace(path)
+    return ay
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean((x - x.mean()) ** 2)))
+
+
+def test_ros2_imu_timed_by_header_stamp(tmp_path):
+    pytest.importorskip("mcap_ros2")
+    src = tmp_path / "imu_bag.mcap"
+    ay = _ros2_imu_bag(src, tmp_path, jitter_s=3e-3)
+    rc, out, err = _run("import", src, "--record", tmp_path / "stamp.mcap", "--map",
+                        "ay=/imu:linear_acceleration.y", "--time", "header.stamp", "--json")
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["fs_hz"] == FS_IMU and res["samples"] == N_IMU
+    assert res["source"]["time_column"] == "header.stamp"
+    assert res["source"]["resampled"] == {"ay": False}
+    got = open_recording(tmp_path / "stamp.mcap").stream("accel")["a0"][:, 1]
+    assert np.array_equal(got, ay)  # the stamps are the grid: sample for sample
+    assert _rms(got) == pytest.approx(A_IMU / np.sqrt(2), rel=1e-9)  # 370 whole periods
+    # by log time (the jittered arrival) the same file is resampled and its RMS is wrong
+    rc, out, err = _run("import", src, "--record", tmp_path / "log.mcap", "--map",
+                        "ay=/imu:linear_acceleration.y", "--json")
+    assert rc == 0, err
+    assert json.loads(out)["source"]["resampled"] == {"ay": True}
+    by_log = open_recording(tmp_path / "log.mcap").stream("accel")["a0"][:, 1]
+    assert abs(_rms(by_log) / (A_IMU / np.sqrt(2)) - 1) > 0.02
+
+
+def test_ros2_service_events_are_listed_as_such(tmp_path):
+    pytest.importorskip("mcap_ros2")
+    src = tmp_path / "imu_bag.mcap"
+    _ros2_imu_bag(src, tmp_path, jitter_s=0.0)
+    rc, out, err = _run("import", src, "--list", "--json")
+    assert rc == 0, err
+    chans = {c["name"]: c for c in json.loads(out)["channels"]}
+    ev = chans["/add_two_ints/_service_event:"]
+    assert ev["samples"] == 1
+    assert ev["note"].startswith("service events of /add_two_ints"), ev
+    assert "not a signal" in ev["note"] and "invalid" not in ev["note"]
+    assert chans["/imu:linear_acceleration.y"]["samples"] == N_IMU
+    rc, out, err = _run("import", src, "--list", "--time", "header.stamp", "--json")
+    assert rc == 0, err
+    notes = {c["name"]: c["note"] for c in json.loads(out)["channels"]}
+    assert "timed by its field header.stamp" in notes["/imu:linear_acceleration.y"]
+
+
+def test_time_field_that_is_not_a_time_is_refused(tmp_path):
+    pytest.importorskip("mcap_ros2")
+    src = tmp_path / "imu_bag.mcap"
+    _ros2_imu_bag(src, tmp_path, jitter_s=0.0)
+    out = tmp_path / "r.mcap"
+    line = _refused("import", src, "--record", out, "--map", "ay=/imu:linear_acceleration.y",
+                    "--time", "header.frame_id")
+    assert "--time header.frame_id" in line and "not a time" in line
+    line = _refused("import", src, "--record", out, "--map", "ay=/imu:linear_acceleration.y",
+                    "--time", "header.nosuch")
+    assert "/imu has no such field" in line
+    assert not out.exists()

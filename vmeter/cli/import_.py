@@ -35,7 +35,9 @@ def register(sub) -> None:
                         "non-uniform channels to")
     p.add_argument("--format", choices=("csv", "tsv", "wav", "tdms", "uff", "hdf5", "mcap"),
                    help="file format (default: from the extension)")
-    p.add_argument("--time", metavar="COLUMN", help="CSV time column (default: found by name)")
+    p.add_argument("--time", metavar="COLUMN",
+                   help="CSV time column (default: found by name); MCAP: the message field "
+                        "that times each message, e.g. header.stamp (default: log time)")
     p.add_argument("--read-timeout", type=float, metavar="SECONDS", dest="read_timeout",
                    help="seconds each read of an HDF5 file may take before the file is refused "
                         "(default 10)")

@@ -383,7 +383,8 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
     fs_hz : float, optional
         Sample rate of channels the file gives none for; resampling rate of non-uniform ones.
     fmt, time_column : str, optional
-        Format (default: from the extension) and CSV time column (default: found by name).
+        Format (default: from the extension) and CSV time column (default: found by name) or
+        MCAP message field that times the messages (``header.stamp``; default: log time).
     design_path : path-like, optional
         Design TOML recorded with the data (default: the default design).
     force : bool
@@ -518,7 +519,8 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
             "size_bytes": src.stat().st_size, "mapping": dict(mapping), "units": unit_used,
             "scales": {n: scales.get(n, 1.0) for n in mapping}, "fs_option_hz": fs_hz,
             "time_column": (source.names[source.time_index]
-                            if getattr(source, "time_index", None) is not None else None),
+                            if getattr(source, "time_index", None) is not None
+                            else getattr(source, "time_field", None)),
         }
         config = {"design": design.to_dict(), "source": source_cfg, "version": __version__,
                   "meter": {"sensitivity_rad_s_kg": S}}

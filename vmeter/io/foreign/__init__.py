@@ -163,8 +163,9 @@ def open_source(path, fmt: str | None = None, *, time_column: str | None = None,
     if p.stat().st_size == 0:
         raise InputDataError(f"{p}: empty file")
     name = detect_format(p, fmt)
-    if time_column is not None and name != "csv":
-        raise InputDataError(f"`time_column` {time_column}: only CSV/TSV files have a time column")
+    if time_column is not None and name not in ("csv", "mcap"):
+        raise InputDataError(f"`time_column` {time_column}: only CSV/TSV files (a time column) and "
+                             "MCAP files (a message field) are timed by one")
     module = importlib.import_module(f"{__name__}.{FORMATS[name][0]}")
     if read_timeout_s is not None and name == "hdf5":
         return module.open(p, time_column=time_column, read_timeout_s=read_timeout_s)

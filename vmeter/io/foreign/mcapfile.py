@@ -3,10 +3,18 @@ channel, addressed ``TOPIC:FIELD.PATH`` (``/imu:linear_acceleration.y``; a list 
 ``covariance[4]``).
 
 Messages are decoded with mcap-ros2-support (``ros2msg`` schemas, CDR), mcap-protobuf-support
-(protobuf) or :mod:`json` (``json`` messages), and timed by their log time.  One message gives
-one sample per channel, so the samples are as uniform as the logging was: the importer
-resamples them onto a uniform grid when they are not.  The file must be complete (footer and
-summary): a truncated MCAP is refused.
+(protobuf) or :mod:`json` (``json`` messages), and timed by their log time, or by a field of
+each message (``time_field``, ``vmeter import --time header.stamp``): a number of seconds or a
+time struct (``sec`` + ``nanosec`` as ROS 2's ``builtin_interfaces/Time``, ``secs`` + ``nsecs``,
+``seconds`` + ``nanos``), read in whole nanoseconds.  A sensor's own stamps are what its samples
+were taken at; the log time is when the logger received them, with the transport's jitter.
+One message gives one sample per channel, so the samples are as uniform as the timing is: the
+importer resamples them onto a uniform grid when they are not.  The file must be complete
+(footer and summary): a truncated MCAP is refused.
+
+ROS 2 service event topics (``…/_service_event``, schema ``pkg/srv/Name_Event``) and event
+topics (schemas ``…Event``, such as ``/parameter_events``) are listed as such, one row each
+without channels: they record calls and changes, not signals.
 """
 
 from __future__ import annotations
@@ -21,11 +29,38 @@ from vmeter.io.foreign import ChannelInfo, Source, require
 
 _PART = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 _MAX_LIST = 16  # numeric lists up to this long are listed element by element
+_SERVICE_EVENT = re.compile(r"/srv/\w+_Event$")
+#: (seconds, nanoseconds) field names of the time structs a time field may be.
+_STAMP_PARTS = (("sec", "nanosec"), ("secs", "nsecs"), ("sec", "nsec"), ("seconds", "nanos"))
 
 
 def open(path, *, time_column=None):  # noqa: A001
-    """Open another tool's MCAP file (``time_column`` is not used: messages carry their time)."""
-    return McapSource(path)
+    """Open another tool's MCAP file, timed by the message field ``time_column`` (a path such as
+    ``header.stamp``) if given, else by log time."""
+    return McapSource(path, time_field=time_column)
+
+
+def _kind(topic: str, schema_name: str) -> str:
+    """What a topic records when it is not a signal: a service's calls or events; else ""."""
+    if topic.endswith("/_service_event") or _SERVICE_EVENT.search(schema_name):
+        service = topic.removesuffix("/_service_event")
+        return (f"service events of {service} (requests and replies"
+                f"{', ' + schema_name if schema_name else ''}): not a signal")
+    if schema_name.endswith("Event") or topic.endswith("_events"):
+        return f"events ({schema_name or topic}): not a signal"
+    return ""
+
+
+def _stamp_ns(v) -> int | None:
+    """Nanoseconds of a time field: a number of seconds or a (seconds, nanoseconds) struct."""
+    if _is_num(v):
+        f = float(v)
+        return round(f * 1e9) if np.isfinite(f) else None
+    fields = dict(_fields(v))
+    for s, ns in _STAMP_PARTS:
+        if s in fields and ns in fields and _is_num(fields[s]) and _is_num(fields[ns]):
+            return int(fields[s]) * 1_000_000_000 + int(fields[ns])
+    return None
 
 
 def _fields(obj):
@@ -84,8 +119,14 @@ class McapSource(Source):
 
     format = "mcap"
 
-    def __init__(self, path, **_):
+    def __init__(self, path, *, time_field: str | None = None, **_):
         super().__init__(path)
+        self.time_field = time_field
+        self._time_get = None
+        if time_field is not None:
+            self._time_get = _getter(time_field)
+            if self._time_get is None:
+                raise self.error(f"`time_column` {time_field}: not a field path (e.g. header.stamp)")
         from mcap.reader import make_reader
 
         self._file = self.path.open("rb")
@@ -155,9 +196,16 @@ class McapSource(Source):
         if self._listing is None:
             counts = self._summary.statistics.channel_message_counts
             out = []
+            how = (f"timed by its field {self.time_field}" if self.time_field
+                   else "timed by log time")
             for cid, ch in sorted(self._summary.channels.items()):
                 n = counts.get(cid, 0)
                 if not n:
+                    continue
+                schema = self._summary.schemas.get(ch.schema_id)
+                kind = _kind(ch.topic, getattr(schema, "name", "") or "")
+                if kind:
+                    out.append(ChannelInfo(f"{ch.topic}:", n, None, "", kind))
                     continue
                 try:
                     _, _, decoded = next(self._iter([ch.topic]))
@@ -168,7 +216,7 @@ class McapSource(Source):
                     continue
                 for leaf in _leaves(decoded):
                     out.append(ChannelInfo(f"{ch.topic}:{leaf}", n, None, "",
-                                           "one sample per message, timed by log time"))
+                                           f"one sample per message, {how}"))
             self._listing = out
         return self._listing
 
@@ -182,9 +230,15 @@ class McapSource(Source):
             if topic not in topics or get is None:
                 raise self.unknown_channel(n)
             by_topic.setdefault(topic, []).append((n, get))
-        origin = int(self._summary.statistics.message_start_time)
+        origin = None if self._time_get else int(self._summary.statistics.message_start_time)
         buf = {n: ([], []) for n in names}
         for channel, message, decoded in self._iter(sorted(by_topic)):
+            if self._time_get is None:
+                when = message.log_time
+            else:
+                when = self._stamp(channel.topic, decoded)
+                if origin is None:  # times from the first stamp read
+                    origin = when
             for n, get in by_topic[channel.topic]:
                 try:
                     v = get(decoded)
@@ -193,11 +247,23 @@ class McapSource(Source):
                 if not _is_num(v):
                     raise self.error(f"{n}: not a number ({type(v).__name__})")
                 t, x = buf[n]
-                t.append(message.log_time - origin)
+                t.append(when - origin)
                 x.append(v)
             if any(len(buf[n][0]) >= block_samples for n, _ in by_topic[channel.topic]):
                 yield self._flush(buf, by_topic[channel.topic])
         yield self._flush(buf, [(n, None) for n in names])
+
+    def _stamp(self, topic: str, decoded) -> int:
+        """The nanoseconds of the time field of one message of ``topic``."""
+        try:
+            v = self._time_get(decoded)
+        except (AttributeError, KeyError, IndexError, TypeError):
+            raise self.error(f"`time_column` {self.time_field}: topic {topic} has no such field") from None
+        ns = _stamp_ns(v)
+        if ns is None:
+            raise self.error(f"`time_column` {self.time_field} of topic {topic}: a "
+                             f"{type(v).__name__}, not a time (seconds, or sec + nanosec)")
+        return ns
 
     @staticmethod
     def _flush(buf, chans):
