@@ -302,3 +302,16 @@ def test_a_clipped_log_and_a_resampled_log_say_so(tmp_path, capsys):
     rc, doc = _site_json(capsys, str(out))
     assert "time_irregular" in [w["code"] for w in doc["designs"][0]["warnings"]]
     assert doc["designs"][0]["sigma_dphi_rad"] is not None  # a caveat, not a refusal
+
+
+def test_analyze_of_a_run_whose_drive_never_locked_gives_no_reading(tmp_path, capsys):
+    rec = tmp_path / "unlocked.mcap"
+    assert cli_main(["run", "--fluid", "water", "--flow", "1", "--duration", "5",
+                     "--record", str(rec)]) == 0
+    capsys.readouterr()
+    assert cli_main(["analyze", str(rec), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["error"] is None and doc["locked_fraction"] == 0.0
+    w = [x for x in doc["warnings"] if x["code"] == "drive_not_locked"]
+    assert w and "no valid reading" in w[0]["message"]
+    assert cli_main(["analyze", str(rec), "--strict"]) == 3

@@ -77,6 +77,7 @@ class OutputSeries:
         self.y_act = self.y_cor = self.theta_rad = self.drive_freq_hz = None
         self.drive_frequency_hz = None
         self.drive_check = None
+        self.locked = None
         self.demodulation = None
         self.notes = []
         self.__dict__.update(kw)
@@ -132,12 +133,14 @@ def recorded_output(rec, design, S: float) -> OutputSeries:
         if np.array_equal(_cat(tt, np.int64), out.t_ns):
             out.y_act, out.y_cor = _cat(a, complex), _cat(c, complex)
     if has_stream(rec, "drive_status"):
-        tt, fd = [], []
+        tt, fd, lk = [], [], []
         for b in iter_stream(rec, "drive_status"):
             tt.append(b["t_ns"])
             fd.append(b["drive_freq_hz"])
+            lk.append(np.asarray(b["locked"], dtype=bool))
         if np.array_equal(_cat(tt, np.int64), out.t_ns) and out.t_ns.size:
             out.drive_freq_hz = _cat(fd)
+            out.locked = _cat(lk, bool)
             fo = out.rate_hz or 1.0
             out.theta_rad = 2 * np.pi * np.cumsum(out.drive_freq_hz) / fo
     out.demodulation = {"source": "recorded (/meter/reading, the meter's own demodulator)"}
@@ -274,11 +277,14 @@ def demodulate_sensors(rec, design, S: float, settle_s: float,
     return out
 
 
-def error_stats(t_s, dphi, reading, flow, S, settle_s) -> tuple[dict, np.ndarray]:
-    """Reading-error statistics after ``settle_s`` and the settled mask."""
+def error_stats(t_s, dphi, reading, flow, S, settle_s, valid=None) -> tuple[dict, np.ndarray]:
+    """Reading-error statistics after ``settle_s`` and the settled mask; with ``valid`` (per
+    sample: taken with the drive locked) over the valid samples only."""
     sel = t_s >= settle_s
     if not np.any(sel):
         sel = np.ones(t_s.shape, bool)
+    if valid is not None and np.any(sel & valid):
+        sel = sel & valid
     err_kg_s = reading[sel] - flow[sel]
     e = dphi[sel] - S * flow[sel]
     er = {"rms_error_kg_s": float(np.sqrt(np.mean(err_kg_s**2))),
@@ -438,7 +444,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
         "duration_s": rec.duration_s(), "design": design.name,
         "fs_hz": None, "output_rate_hz": None,
         "sensitivity_rad_s_kg": S, "settle_s": settle, "window_s": window_s,
-        "drive_frequency_hz": None, "drive_check": None,
+        "drive_frequency_hz": None, "drive_check": None, "locked_fraction": None,
         "demodulation": None,
         "channels": {topic: {"stream": t["stream"], "messages": t["messages"],
                              "samples": t["samples"], "rate_hz": t["rate_hz"]}
@@ -495,11 +501,30 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
             out["estimate"] = _estimate(logs, model, S, out["accel"]["axes_excited"], arrays)
     else:
         notes.append("no casing acceleration (/casing/accel)")
+    # -- the drive lock of the recorded readings (after settling)
+    lock_note = None
+    if series is not None and series.locked is not None and series.locked.size:
+        from vmeter.assessment.findings import Finding
+
+        after = series.t_s >= settle
+        lk = series.locked[after] if np.any(after) else series.locked
+        frac = float(np.mean(lk)) if lk.size else 0.0
+        out["locked_fraction"] = frac
+        if frac == 0.0:
+            lock_note = Finding("drive_not_locked", "drive not locked: no valid reading (no "
+                                "reading sample after settling was taken with the drive locked)",
+                                ("flow",))
+            series = None
+        elif frac < 1.0:
+            lock_note = Finding("drive_not_locked",
+                                f"the drive was unlocked for {100 * (1 - frac):.3g} % of the "
+                                "readings after settling: the error statistics use the locked "
+                                "ones only")
     # -- the reading error
     if series is not None and series.t_ns.size:
         t = series.t_s
         er, sel = error_stats(t, series.dphi_rad, series.reading_kg_s, series.flow_true_kg_s,
-                              S, settle)
+                              S, settle, series.locked)
         if not np.any(t >= settle):
             notes.append("recording shorter than the settling time: error over all of it")
         dphi_err = series.dphi_rad - S * series.flow_true_kg_s
@@ -546,7 +571,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
             if sw is not None:
                 out["sweep"] = sweep_dict(sw)
                 arrays["sweep"] = sw
-    warnings = [] if drive_bad is None else [drive_bad]
+    warnings = [w for w in (drive_bad, lock_note) if w is not None]
     for part in (out["accel"], out["estimate"]):
         for w in (part or {}).get("warnings") or []:
             if w not in warnings:
