@@ -11,6 +11,10 @@ interleaved, ``repeats`` times by
   (:func:`vmeter.io.schema.message_class`), filled by ``extend`` from the numpy arrays (or
   from ``tolist()``) and serialized; parsed with ``FromString`` and turned into numpy arrays.
 
+The output-rate streams of a meter block (drive status, demodulator, reading, modal, density:
+400 output samples, 8 800 values) are encoded by both too, as the recorder does with protobuf's
+classes (:func:`vmeter.io.schema.encode_pb`).
+
 Then the chunk compressions the ``mcap`` package's writer offers are timed the same way on one
 block's worth of messages of a real recording (``recordings/table1-exp4.mcap``, about 3 MB):
 ``lz4.frame.compress`` and ``zstandard.compress`` (level 3) as :class:`mcap.writer.Writer`
@@ -53,6 +57,16 @@ def _fields(n: int, rng) -> dict[str, dict]:
     return out
 
 
+def _output_messages(n: int) -> list[tuple]:
+    """(spec, fields) of the output-rate streams of one meter block of ``n`` samples."""
+    from vmeter.instrument.block import synthetic_blocks
+    from vmeter.io.fields import block_messages
+
+    b = synthetic_blocks(n_blocks=1, n=n, decim=100)[0]
+    return [(spec, dict(f, seq=1, t0_ns=t0, dt_ns=dt))
+            for spec, t0, dt, f in block_messages(b) if spec.rate != "full"]
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=40_000, help="samples per block (a 4 s block "
@@ -91,9 +105,20 @@ def main(argv=None) -> dict:
             out.append({name: np.array(getattr(m, name), np.float64) for name in arrays(specs[s])})
         return out
 
+    out_msgs = _output_messages(a.samples)
+
+    def out_codec():
+        return [b"".join(schema.encode(spec, f)) for spec, f in out_msgs]
+
+    def out_pb():
+        return [schema.encode_pb(spec, f) for spec, f in out_msgs]
+
+    assert out_codec() == out_pb()
     variants = {"encode codec": enc_codec, "encode protobuf extend(ndarray)": lambda: enc_pb(False),
                 "encode protobuf extend(tolist())": lambda: enc_pb(True),
-                "decode codec": dec_codec, "decode protobuf": dec_pb}
+                "decode codec": dec_codec, "decode protobuf": dec_pb,
+                "output-rate encode codec": out_codec,
+                "output-rate encode protobuf (encode_pb)": out_pb}
     assert enc_codec() == enc_pb(False) == enc_pb(True)  # the same bytes
     times: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(a.repeats):
@@ -104,11 +129,13 @@ def main(argv=None) -> dict:
     n_values = a.samples * sum(len(arrays(specs[s])) for s in FULL)
     out = {"samples_per_block": a.samples, "float64_values_per_block": n_values,
            "repeats": a.repeats}
+    n_out = sum(np.size(v) for _, f in out_msgs for k, v in f.items() if isinstance(v, np.ndarray))
     for k, v in times.items():
         med = statistics.median(v)
         out[k] = {"median_ms": round(med * 1e3, 3), "min_ms": round(min(v) * 1e3, 3),
                   "max_ms": round(max(v) * 1e3, 3),
-                  "ns_per_value": round(med / n_values * 1e9, 2)}
+                  "ns_per_value": round(med / (n_out if k.startswith("output") else n_values)
+                                        * 1e9, 2)}
     out["compression"] = bench_compression(a.repeats)
     print(json.dumps(out, indent=2))
     return out
