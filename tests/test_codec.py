@@ -130,3 +130,22 @@ def test_packed_encoder_gives_protobufs_bytes(data):
                                              if k not in ("seq", "t0_ns", "dt_ns")})
         got = bytes(enc.encode(spec.stream, head, schema.array_tags(spec), groups))
         assert got == _protobuf(spec, values).SerializeToString()
+
+
+def test_bench_codec_runs():
+    """The micro-benchmark behind docs/design/recording.md runs (it checks that both encoders
+    give the same bytes before it times them)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parents[1] / "tools" / "bench_codec.py"
+    p = subprocess.run([sys.executable, str(tool), "--samples", "2000", "--repeats", "1"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    for k in ("encode codec", "encode protobuf extend(tolist())", "decode protobuf",
+              "output-rate encode protobuf (encode_pb)"):
+        assert out[k]["median_ms"] > 0
+    assert 0 < out["compression"]["ratio lz4"] < 1

@@ -153,3 +153,22 @@ def test_files_of_mcaps_writer(tmp_path, chunking):
                                                              "kind": "x", "detail": str(k)}))
         w.finish()
     _check_agree(path)
+
+
+def test_fuzz_count_tool_runs():
+    """tools/fuzz_mcap_reader.py (the counts in docs/design/recording.md) on a few mutations:
+    every mutation has one outcome per reader, and the sound file reads whole with both."""
+    import json
+    import subprocess
+    import sys
+
+    tool = ROOT / "tools" / "fuzz_mcap_reader.py"
+    p = subprocess.run([sys.executable, str(tool), "--n", "30", "--json"], capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["mutations"] == 30 and 0 <= out["vmeter_accepts"] <= 30
+    for r in ("seeking", "non_seeking"):
+        counts = out[r]
+        assert sum(counts.get(k, 0) for k in ("ok", "mcap_error", "other_error")) == 30
+        assert counts["messages_in_sound_file"] > 0
