@@ -1,4 +1,5 @@
-"""Topic names and protobuf schemas of vmeter recordings, and a fast codec for them.
+"""Topic names and protobuf schemas of vmeter recordings, their message classes, and a fast
+codec for their packed arrays.
 
 This module (with :mod:`vmeter.io.fields`, the writer and the reader) is the only place in the
 project that knows topic names and message layouts.  The schemas are built at run time from
@@ -38,6 +39,13 @@ a length-delimited field holding little-endian float64 values back to back -- by
 reads with ``np.frombuffer`` (no per-element work), while generic readers (Foxglove, Rerun, any
 protobuf library) still see typed, plottable numeric arrays.  ``locked`` is a packed ``repeated
 bool`` (one byte per value on the wire).
+
+Encoders: :func:`encode_pb` uses protobuf's own message classes (:func:`message_class`, built
+from the descriptors at run time); :func:`encode` and :class:`PackedEncoder` write the same
+bytes without filling a repeated field one Python float at a time, and :func:`decode` reads any
+message as numpy views.  The writer uses protobuf's classes for the small messages and the codec
+for the bulk arrays; ``docs/design/recording.md`` gives the measured reason and
+``tests/test_codec.py`` holds the codec to protobuf's classes.
 """
 
 from __future__ import annotations
