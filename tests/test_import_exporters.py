@@ -292,3 +292,54 @@ def test_time_field_that_is_not_a_time_is_refused(tmp_path):
                     "--time", "header.nosuch")
     assert "/imu has no such field" in line
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# --unit against the unit a file stores: a phyphox "Acceleration without g" export
+
+def _phyphox_csv(path, fs=500.0, seconds=20.0):
+    """phyphox's CSV export (comma, every header cell quoted, units in parentheses)."""
+    import csv
+
+    n = int(fs * seconds)
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(11)
+    acc = 0.01 * rng.standard_normal((n, 3))
+    with path.open("w", newline="") as f:
+        w = csv.writer(f, quoting=csv.QUOTE_NONNUMERIC)
+        w.writerow(["Time (s)", "Linear Acceleration x (m/s^2)",
+                    "Linear Acceleration y (m/s^2)", "Linear Acceleration z (m/s^2)",
+                    "Absolute acceleration (m/s^2)"])
+        for i in range(n):
+            w.writerow([float(f"{t[i]:.9E}"), *(float(f"{v:.9E}") for v in acc[i]),
+                        float(f"{np.linalg.norm(acc[i]):.9E}")])
+    return acc
+
+
+def test_unit_that_contradicts_the_file_is_refused_or_overridden(tmp_path):
+    src = tmp_path / "Raw Data.csv"
+    acc = _phyphox_csv(src)
+    out = tmp_path / "r.mcap"
+    m = ["--map", "ay=Linear Acceleration y"]
+    line = _refused("import", src, "--record", out, *m, "--unit", "ay=g")
+    assert "--unit ay=g" in line and "m/s^2" in line and "--unit-override" in line, line
+    assert not out.exists()
+    # the same unit, spelled another way, is no contradiction
+    rc, _, err = _run("import", src, "--record", out, *m, "--unit", "ay=m/s2")
+    assert rc == 0, err
+    rc, _, err = _run("import", src, "--record", out, *m, "--unit", "ay=g", "--unit-override",
+                      "--force")
+    assert rc == 0, err
+    assert "ay: unit g given overrides the file's m/s^2" in err
+    rec = open_recording(out)
+    np.testing.assert_allclose(rec.stream("accel")["a0"][:, 1], acc[:, 1] * G, rtol=1e-8)
+    src_cfg = rec.config["source"]
+    assert src_cfg["unit_overrides"] == {"ay": "unit g given overrides the file's m/s^2"}
+    assert src_cfg["units"] == {"ay": "g"} and src_cfg["file_units"] == {"ay": "m/s^2"}
+    rc, stdout, err = _run("site", out, "--axis", "ay", "--json")
+    assert rc == 0, err
+    designs = json.loads(stdout)["designs"]
+    assert designs and all("unit_override" in [w["code"] for w in d["warnings"]]
+                           for d in designs), stdout
+    rc, stdout, err = _run("site", out, "--axis", "ay")
+    assert "unit g given overrides the file's m/s^2" in stdout + err

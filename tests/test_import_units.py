@@ -83,7 +83,8 @@ def test_site_same_in_g_and_m_s2(floor, tmp_path):
 
 
 def test_units_from_file_and_scales(tmp_path):
-    """Units of the file are used and said; --unit overrides; --scale multiplies after it."""
+    """Units of the file are used and said; --unit with --unit-override overrides one (said,
+    and recorded); --scale multiplies after it."""
     h5py = pytest.importorskip("h5py")
     x = np.sin(np.arange(4000) * 0.01)
     src = tmp_path / "u.h5"
@@ -95,7 +96,7 @@ def test_units_from_file_and_scales(tmp_path):
     out = tmp_path / "u.mcap"
     rc, _, err = _run("import", src, "--record", out, "--map", "s1=s1", "--map", "s2=s2",
                       "--map", "ay=ay", "--map", "az=az", "--scale", "az=2.5",
-                      "--unit", "s2=m", "--scale", "s2=3")
+                      "--unit", "s2=m", "--scale", "s2=3", "--unit-override")
     assert rc == 0, err
     assert "s1: unit 'um' from the file" in err and "ay: unit 'mm/s2' from the file" in err
     rec = open_recording(out)
@@ -107,6 +108,8 @@ def test_units_from_file_and_scales(tmp_path):
     assert not acc["a0"][:, [0, 3, 4, 5]].any()  # unmapped axes are 0
     src_cfg = rec.config["source"]
     assert src_cfg["units"]["s2"] == "m" and src_cfg["scales"]["az"] == 2.5
+    assert src_cfg["unit_overrides"] == {"s2": "unit m given overrides the file's mm"}
+    assert src_cfg["file_units"] == {"s1": "um", "s2": "mm", "ay": "mm/s2", "az": "V"}
     assert src_cfg["sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
     assert src_cfg["format"] == "hdf5" and src_cfg["mapping"]["s1"] == "/s1"
     assert set(rec.topics()) == {"/meter/sensors", "/casing/accel"}  # only what was mapped

@@ -309,7 +309,7 @@ def import_file(src: PathLike, out: PathLike, *, mapping: dict[str, str] | None 
                 units: dict[str, str] | None = None, scales: dict[str, float] | None = None,
                 fs_hz: float | None = None, fmt: str | None = None,
                 time_column: str | None = None, design_path: PathLike | None = None,
-                force: bool = False) -> ImportResult:
+                force: bool = False, unit_override: bool = False) -> ImportResult:
     r"""Turn a foreign file (CSV/TSV, WAV, TDMS, UFF 58, HDF5, another tool's MCAP) into a
     recording ``out`` (``.mcap``), as ``vmeter import`` does; the parameters are those of
     :func:`vmeter.io.importer.import_file`.
@@ -323,6 +323,7 @@ def import_file(src: PathLike, out: PathLike, *, mapping: dict[str, str] | None 
         one: ``ax`` … ``rz``, ``s1``, ``s2``, ``drive``, ``flow_true``, ``reading``).
     units, scales : dict, optional
         A unit per signal (``{"ay": "g"}``), a factor per signal (applied after the unit).
+        A unit that contradicts one the file stores is refused unless ``unit_override``.
     fs_hz : float, optional
         Sample rate where the file states none; the rate non-uniform channels resample to.
     fmt, time_column : str, optional
@@ -331,6 +332,9 @@ def import_file(src: PathLike, out: PathLike, *, mapping: dict[str, str] | None 
         Design TOML recorded with the data (default: the default design).
     force : bool
         Replace an existing ``out``.
+    unit_override : bool
+        Use ``units`` where they contradict the file's (recorded in the metadata and warned
+        about on every figure).
 
     Returns
     -------
@@ -353,7 +357,7 @@ def import_file(src: PathLike, out: PathLike, *, mapping: dict[str, str] | None 
 
     return convert(src, out, mapping=mapping, units=units, scales=scales, fs_hz=fs_hz, fmt=fmt,
                    time_column=time_column, design_path=design_path, force=force,
-                   command="vmeter.import_file")
+                   unit_override=unit_override, command="vmeter.import_file")
 
 
 def analyze(recording: PathLike | Recording, *, window_s: float = 1.0,

@@ -28,6 +28,9 @@ def register(sub) -> None:
                         "TOPIC:FIELD.PATH); default: channels named like a NAME")
     p.add_argument("--unit", action="append", default=[], metavar="NAME=UNIT",
                    help="unit of NAME's channel (default: the file's, else SI)")
+    p.add_argument("--unit-override", action="store_true", dest="unit_override",
+                   help="use --unit even where it contradicts the unit the file stores "
+                        "(recorded, and warned about on every figure)")
     p.add_argument("--scale", action="append", default=[], metavar="NAME=FACTOR",
                    help="multiply NAME by FACTOR (after --unit), e.g. volts to metres")
     p.add_argument("--fs", type=float, metavar="HZ",
@@ -87,7 +90,7 @@ def _convert(args) -> int:
         units=parse_pairs(args.unit, "unit"), scales=parse_pairs(args.scale, "scale", numbers=True),
         fs_hz=args.fs, fmt=args.format, time_column=args.time, design_path=args.design,
         force=args.force, command="vmeter " + " ".join(sys.argv[1:]),
-        read_timeout_s=args.read_timeout,
+        read_timeout_s=args.read_timeout, unit_override=args.unit_override,
         say=None if args.json else (lambda s: print(f"vmeter import: {flagged(s, 'import')}",
                                                      file=sys.stderr)))
     if args.json:

@@ -23,6 +23,11 @@ NAME                        stream/field    units accepted (SI first)
 Unmapped casing axes are recorded as 0.  A value in the recording is ``raw × unit × scale``:
 the unit from ``--unit``, else the unit the file records (said), else SI (said); a unit the
 file records that is not one of these needs ``--unit`` or ``--scale`` (e.g. volts to metres).
+A ``--unit`` that contradicts a unit of the same quantity the file records (``--unit ay=g`` on
+a channel stored in m/s²) is refused, naming both, unless ``unit_override``; then the recording's
+``source.unit_overrides[NAME]`` says so in one line, which every figure of ``site`` and
+``analyze`` on that axis carries as a ``unit_override`` warning.  ``source.file_units`` holds
+the unit the file records for each NAME ("" when none).
 
 Time grid.  Channels timed by a rate (``fs``) are used sample for sample.  Channels timed per
 sample (a CSV time column, MCAP log times) whose intervals stay within 1 % of their mean are
@@ -368,7 +373,8 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
                 fs_hz: float | None = None, fmt: str | None = None,
                 time_column: str | None = None, design_path=None, force: bool = False,
                 block_s: float = 1.0, command: str = "", say=None,
-                read_timeout_s: float | None = None) -> ImportResult:
+                read_timeout_s: float | None = None,
+                unit_override: bool = False) -> ImportResult:
     """Import a foreign file into a new recording ``out`` (see the module notes).
 
     Parameters
@@ -382,6 +388,9 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
         NAME -> unit (``--unit``) and NAME -> factor (``--scale``).
     fs_hz : float, optional
         Sample rate of channels the file gives none for; resampling rate of non-uniform ones.
+    unit_override : bool
+        Use ``units`` even where they contradict the unit the file records (recorded as
+        ``source.unit_overrides``); without it such a unit is refused.
     fmt, time_column : str, optional
         Format (default: from the extension) and CSV time column (default: found by name) or
         MCAP message field that times the messages (``header.stamp``; default: log time).
@@ -431,13 +440,15 @@ def import_file(src, out, *, mapping: dict[str, str] | None = None,
             raise RecordingError(f"{out} exists; refusing to overwrite it (use `force=True`)")
         res, source_cfg = _import_claimed(src, owner, notes, note, mapping, units, scales, fs_hz,
                                           fmt, time_column, design_path, block_s, command,
-                                          read_timeout_s=read_timeout_s)
+                                          read_timeout_s=read_timeout_s,
+                                          unit_override=unit_override)
     source_cfg.update(res.pop("source"))
     return ImportResult(out=out, source=source_cfg, notes=notes, **res)
 
 
 def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz, fmt,
-                    time_column, design_path, block_s, command, *, read_timeout_s=None):
+                    time_column, design_path, block_s, command, *, read_timeout_s=None,
+                    unit_override=False):
     """:func:`import_file` once its output is claimed (``owner``)."""
     from vmeter.io import Recorder
     from vmeter.model.design import load_design
@@ -479,13 +490,25 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
                 raise source.unknown_channel(ch)
             mapping[name] = canon
         # units: --unit, else the file's, else SI
-        factors, unit_used = {}, {}
+        factors, unit_used, file_units, overrides = {}, {}, {}, {}
         for name, ch in mapping.items():
             scale = scales.get(name, 1.0)
             file_unit = info[ch].unit_str.strip()
+            file_units[name] = file_unit
             si = next(iter(UNITS[NAMES[name]]))
             if name in units:
                 u, f = units[name], unit_factor(name, units[name])
+                stored = unit_factor(name, file_unit) if file_unit else None
+                if stored is not None and not math.isclose(stored, f, rel_tol=1e-12):
+                    if not unit_override:
+                        raise InputDataError(
+                            f"`units` {name}={u}: the file stores {ch!r} in {file_unit} "
+                            f"({f / stored:.6g}× the values if taken as {u}); give "
+                            "`unit_override=True` to use it anyway")
+                    overrides[name] = f"unit {u} given overrides the file's {file_unit}"
+                    note(f"{name}: {overrides[name]} (values ×{f / stored:.6g})")
+                elif file_unit and stored is None:
+                    note(f"{name}: unit {u} given for the file's {file_unit!r}")
             elif file_unit:
                 f = unit_factor(name, file_unit)
                 if f is None:
@@ -517,6 +540,7 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
         source_cfg = {
             "file": str(src), "name": src.name, "sha256": digest, "format": source.format,
             "size_bytes": src.stat().st_size, "mapping": dict(mapping), "units": unit_used,
+            "file_units": file_units, "unit_overrides": overrides,
             "scales": {n: scales.get(n, 1.0) for n in mapping}, "fs_option_hz": fs_hz,
             "time_column": (source.names[source.time_index]
                             if getattr(source, "time_index", None) is not None
