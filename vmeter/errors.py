@@ -1,14 +1,14 @@
 """Errors that the command line turns into one clear line and exit code 2.
 
 A message names a parameter of the library call that failed as Python spells it, in
-backquotes: `` `fs_hz` ``, or for a switch `` `force=True` `` (:data:`PARAMETER`).  The names
+backquotes: ```fs_hz```, or for a switch ```force=True``` (:data:`PARAMETER`).  The names
 are data (:attr:`VmeterError.params`, :func:`params_in`): the command line prints each as its
 flag (``--fs``, ``--force``), a script sees the name it passed.
 """
 
 import re
 
-#: A parameter named in a message or note: `` `name` `` or `` `name=True` ``.
+#: A parameter named in a message or note: ```name``` or ```name=True```.
 PARAMETER = re.compile(r"`([A-Za-z_][A-Za-z0-9_]*)(=True)?`")
 
 

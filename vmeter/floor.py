@@ -3,18 +3,18 @@
 The generic criteria (Ungar & Gordon; IEST-RP-CC012; ASHRAE) are one-third-octave band RMS
 *velocities*, flat from 8 to 80 Hz:
 
-=====================  =========  ==========================================================
-curve                  µm/s RMS   below 8 Hz
-=====================  =========  ==========================================================
-workshop (ISO)         800        constant acceleration (ISO 2631-2 base curve × 8)
-office (ISO)           400        constant acceleration (× 4)
-residential-day (ISO)  200        constant acceleration (× 2)
-operating-theatre      100        constant acceleration (the ISO 2631-2 base curve,
-(ISO)                             5 mm/s² RMS from 1 to 8 Hz)
-VC-A                   50         constant acceleration (≈ 260 µg)
-VC-B … VC-E            25, 12.5,  flat velocity down to 1 Hz
+=====================  ==========  ==========================================================
+curve                  µm/s RMS    below 8 Hz
+=====================  ==========  ==========================================================
+workshop (ISO)         800         constant acceleration (ISO 2631-2 base curve × 8)
+office (ISO)           400         constant acceleration (× 4)
+residential-day (ISO)  200         constant acceleration (× 2)
+operating-theatre      100         constant acceleration (the ISO 2631-2 base curve,
+(ISO)                              5 mm/s² RMS from 1 to 8 Hz)
+VC-A                   50          constant acceleration (≈ 260 µg)
+VC-B … VC-E            25, 12.5,   flat velocity down to 1 Hz
                        6.25, 3.12
-=====================  =========  ==========================================================
+=====================  ==========  ==========================================================
 
 The criteria are defined from 1 to 80 Hz.  Following the paper (Fig 9: "VC curves extended with
 a decreasing trend above 100 Hz") the curves here stay flat in velocity up to the 100 Hz band
