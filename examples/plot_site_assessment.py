@@ -12,6 +12,7 @@ recorded PSD over the VC curves, as Fig 9 does, with the design's error band sha
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 from scipy.signal import welch
 
 import vmeter
@@ -44,11 +45,12 @@ for name in ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E"):
     fc, pc = floor_curve(name)
     keep = pc > 0
     ax.loglog(fc[keep], pc[keep], lw=0.8, color="gray")
-    ax.annotate(name, (fc[keep][0], pc[keep][0]), fontsize=7, color="gray")
+    ax.annotate(name, (1.5, np.interp(1.5, fc[keep], pc[keep])), fontsize=7, color="gray",
+                va="bottom")
 ax.loglog(f_hz[1:], psd[1:], lw=0.8, label=f"{recording.name}, a_y (Welch)")
 band = report["designs"][0]["error_band_hz"]
 ax.axvspan(*band, color="tab:red", alpha=0.15, label="the default design's error band")
-ax.set(xlim=(1, 1000), xlabel="frequency [Hz]", ylabel="PSD [(m/s²)²/Hz]",
+ax.set(xlim=(1, 1000), ylim=(1e-11, 1e-3), xlabel="frequency [Hz]", ylabel="PSD [(m/s²)²/Hz]",
        title=f"{recording.name}: class {report['vc_class']}")
 ax.legend(loc="lower left")
 plt.show()

@@ -107,7 +107,7 @@ def test_the_site_builds_without_warnings_and_runs_the_gallery(tmp_path):
     for name in vmeter.__all__:
         assert (out / "generated" / f"vmeter.{name}.html").is_file(), name
     for name in _public_modules():
-        if name != "vmeter":
+        if name not in ("vmeter", "vmeter.api"):  # vmeter.api: the API page
             assert (out / "generated" / f"{name}.html").is_file(), name
     for page in PAGES:
         assert (out / "design" / f"{page}.html").is_file(), page
