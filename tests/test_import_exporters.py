@@ -343,3 +343,98 @@ def test_unit_that_contradicts_the_file_is_refused_or_overridden(tmp_path):
                            for d in designs), stdout
     rc, stdout, err = _run("site", out, "--axis", "ay")
     assert "unit g given overrides the file's m/s^2" in stdout + err
+
+
+# ---------------------------------------------------------------------------------------------
+# HDF5 as loggers and NWB write it: 2-D tables, rate attributes of other names, time datasets
+
+def _accel(n, fs, seed=3):
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(seed)
+    return np.column_stack([0.02 * np.sin(2 * np.pi * 31.0 * t),
+                            0.05 * np.sin(2 * np.pi * 87.0 * t) + 0.001 * rng.standard_normal(n),
+                            G + 0.01 * np.cos(2 * np.pi * 12.0 * t)])
+
+
+def _import_h5(src, tmp_path, *maps, extra=()):
+    out = tmp_path / f"{src.stem}.mcap"
+    rc, stdout, err = _run("import", src, "--record", out, *[f"--map={m}" for m in maps],
+                           *extra, "--json")
+    assert rc == 0, err
+    return json.loads(stdout), open_recording(out).stream("accel")["a0"]
+
+
+def test_hdf5_table_by_column_nwb_layout(tmp_path):
+    """NWB's TimeSeries: /acquisition/<name>/data (N, 3), the rate on starting_time."""
+    h5py = pytest.importorskip("h5py")
+    fs, n = 500.0, 5000
+    a = _accel(n, fs)
+    src = tmp_path / "session.nwb.h5"
+    with h5py.File(src, "w") as f:
+        f.attrs["neurodata_type"] = "NWBFile"
+        ts = f.create_group("acquisition/Accelerometer")
+        ts.attrs["neurodata_type"] = "TimeSeries"
+        d = ts.create_dataset("data", data=a, chunks=(1000, 3))
+        d.attrs["unit"] = "m/s^2"
+        d.attrs["conversion"] = 1.0
+        st = ts.create_dataset("starting_time", data=0.0)
+        st.attrs["rate"] = fs
+        st.attrs["unit"] = "seconds"
+    rc, out, err = _run("import", src, "--list", "--json")
+    assert rc == 0, err
+    listed = {c["name"]: c for c in json.loads(out)["channels"]}
+    for j in range(3):
+        c = listed[f"/acquisition/Accelerometer/data[:, {j}]"]
+        assert c["samples"] == n and c["fs_hz"] == fs and c["unit"] == "m/s^2"
+    res, a0 = _import_h5(src, tmp_path, "ax=acquisition/Accelerometer/data[:,0]",
+                         "ay=/acquisition/Accelerometer/data[:, 1]",
+                         "az=/acquisition/Accelerometer/data[:, 2]")
+    assert res["fs_hz"] == fs and res["samples"] == n
+    assert np.array_equal(a0[:, :3], a)
+
+
+@pytest.mark.parametrize("attr,value", [("rate", 250.0), ("sample_rate", 250.0),
+                                        ("delta", 1 / 250.0), ("increment", 1 / 250.0),
+                                        ("wf_increment", 1 / 250.0), ("dt", 1 / 250.0)])
+def test_hdf5_one_column_dataset_and_rate_attributes(tmp_path, attr, value):
+    """An (N, 1) dataset (MATLAB's and pandas' column vectors) is one channel; its rate comes
+    from any of the attributes loggers write."""
+    h5py = pytest.importorskip("h5py")
+    n = 2500
+    a = _accel(n, 250.0)[:, 1:2]
+    src = tmp_path / f"{attr}.h5"
+    with h5py.File(src, "w") as f:
+        ds = f.create_dataset("Untitled/ay", data=a)
+        ds.attrs[attr] = value
+        ds.attrs["unit_string"] = "m/s^2"
+    rc, out, err = _run("import", src, "--list", "--json")
+    assert rc == 0, err
+    (c,) = json.loads(out)["channels"]
+    assert c["name"] == "/Untitled/ay" and c["samples"] == n
+    assert c["fs_hz"] == pytest.approx(250.0, rel=1e-12)
+    res, a0 = _import_h5(src, tmp_path, "ay=/Untitled/ay")
+    assert res["fs_hz"] == pytest.approx(250.0, rel=1e-12) and res["samples"] == n
+    assert np.array_equal(a0[:, 1], a[:, 0])
+
+
+def test_hdf5_timed_by_a_time_dataset(tmp_path):
+    """A logger's group of datasets beside a time dataset in ms (no rate attribute)."""
+    h5py = pytest.importorskip("h5py")
+    fs, n = 1000.0, 4000
+    a = _accel(n, fs)
+    src = tmp_path / "logger.h5"
+    with h5py.File(src, "w") as f:
+        g = f.create_group("log")
+        t = g.create_dataset("time", data=np.arange(n, dtype=np.int64))  # ms since start
+        t.attrs["unit"] = "ms"
+        for j, name in enumerate(("ax", "ay", "az")):
+            g.create_dataset(name, data=a[:, j]).attrs["units"] = "m/s2"
+    rc, out, err = _run("import", src, "--list", "--json")
+    assert rc == 0, err
+    listed = {c["name"]: c for c in json.loads(out)["channels"]}
+    assert sorted(listed) == ["/log/ax", "/log/ay", "/log/az"]  # the time is no channel
+    assert listed["/log/ay"]["note"] == "timed by dataset /log/time"
+    res, a0 = _import_h5(src, tmp_path, "ay=log/ay", "az=log/az")
+    assert res["fs_hz"] == fs and res["samples"] == n
+    assert res["source"]["resampled"] == {"ay": False, "az": False}
+    assert np.array_equal(a0[:, 1:3], a[:, 1:3])

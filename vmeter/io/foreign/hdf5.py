@@ -1,10 +1,14 @@
 """HDF5 files, read with h5py: every 1-D numeric dataset is a channel named by its path
-(``/group/ay``).
+(``/group/ay``), and every column of a 2-D one (rows are samples): ``/group/acc[:, 1]``; a
+dataset of one column, ``(N, 1)``, is one channel named by its path.
 
-The rate is an attribute ``fs`` (also ``fs_hz``, ``sample_rate``, ``sampling_rate``; or
-``dt`` / ``wf_increment`` as an interval) of the dataset, else of its group, else of the file;
-without one ``fs_hz`` gives it.  The unit is an attribute ``unit`` (or ``units``,
-``unit_str``).  Datasets are read in slices, so a file of any length streams.
+The rate is an attribute ``fs`` (also ``fs_hz``, ``sample_rate``, ``sampling_rate``, ``rate``;
+or ``dt``, ``delta``, ``wf_increment``, ``increment`` as an interval) of the dataset, else of its
+group, else of the file, else of a ``starting_time`` dataset beside it (NWB); else a time
+dataset beside it of the same length (``time``, ``t``, ``times``, ``timestamps``, ``time_s``;
+seconds unless its ``unit`` attribute says ms, us or ns) times it sample by sample; without
+either ``fs_hz`` gives it.  The unit is an attribute ``unit`` (or ``units``, ``unit_str``).
+Datasets are read in slices, so a file of any length streams.
 
 The HDF5 library can loop for ever, or allocate gigabytes, on a damaged file, inside a C call
 that Ctrl-C does not reach.  So h5py runs in a reader process (:mod:`vmeter.io.foreign._child`)
@@ -19,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import math
+import re
 import sys
 import warnings
 
@@ -29,9 +34,16 @@ from vmeter.io.foreign import ChannelInfo, ForeignFileWarning, Source, _child, r
 
 __all__ = ["READ_TIMEOUT_S", "Hdf5Source", "open"]
 
-_RATE = ("fs", "fs_hz", "sample_rate", "sampling_rate", "sample_rate_hz")
-_INTERVAL = ("dt", "dt_s", "wf_increment")
+_RATE = ("fs", "fs_hz", "sample_rate", "sampling_rate", "sample_rate_hz", "rate")
+_INTERVAL = ("dt", "dt_s", "delta", "wf_increment", "increment")
 _UNIT = ("unit", "units", "unit_str", "unit_string")
+#: Names of a dataset that times the datasets beside it, sample by sample.
+_TIME = ("time", "t", "times", "timestamps", "time_s")
+_TIME_UNITS = {"": 1.0, "s": 1.0, "sec": 1.0, "second": 1.0, "seconds": 1.0, "ms": 1e-3,
+               "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
+#: 2-D datasets with more columns than this are not channel tables (images, matrices).
+_MAX_COLUMNS = 64
+_COLUMN = re.compile(r"^(.*)\[\s*:\s*,\s*(\d+)\s*\]$")
 
 #: Seconds each answer of the HDF5 reader process about the file may take.
 READ_TIMEOUT_S = 10.0
@@ -91,11 +103,9 @@ class Hdf5Source(Source):
                 self._local = _open(require("h5py", "HDF5 files"), str(self.path))
             except InputDataError as exc:
                 raise self.error(str(exc)) from None
-            listing = [(n, int(ds.shape[0]), fs, unit)
-                       for n, (ds, fs, unit) in self._local[1].items()]
-        self._listing = [ChannelInfo(n, length, fs, unit,
-                                     "" if fs else "no fs attribute: needs `fs_hz`")
-                         for n, length, fs, unit in listing]
+            listing = _listed(self._local[1])
+        self._listing = [ChannelInfo(n, length, fs, unit, note)
+                         for n, length, fs, unit, note in listing]
         self._meta = {c.name: c for c in self._listing}
 
     def close(self):
@@ -127,11 +137,20 @@ class Hdf5Source(Source):
             return payload
 
     def canonical(self, name):
-        """A dataset path with its leading ``/``."""
-        return name if name.startswith("/") else "/" + name
+        """A dataset path with its leading ``/``; a column as ``path[:, j]`` (``path[:,j]``
+        too; column 0 of a one-column dataset is the dataset)."""
+        name = name.strip()
+        name = name if name.startswith("/") else "/" + name
+        m = _COLUMN.match(name)
+        if m:
+            name = f"{m.group(1)}[:, {int(m.group(2))}]"
+            if name not in getattr(self, "_meta", {}) and int(m.group(2)) == 0:
+                return m.group(1)
+        return name
 
     def channels(self):
-        """The 1-D numeric datasets, with rate (if an attribute gives it) and unit."""
+        """The 1-D numeric datasets and the columns of 2-D ones, with rate (if an attribute
+        gives it, or how a time dataset times them) and unit."""
         return list(self._listing)
 
     def blocks(self, names, block_samples):
@@ -188,10 +207,14 @@ def _attr_float(v) -> float | None:
 
 
 def _meta(ds):
-    """(fs, unit) of a dataset from its attributes, its group's and the file's."""
+    """(fs, unit) of a dataset from its attributes, its group's, the file's and those of a
+    ``starting_time`` dataset beside it (NWB's TimeSeries)."""
     fs = None
     unit = ""
-    for holder in (ds, ds.parent, ds.file):
+    holders = [ds, ds.parent, ds.file]
+    if "starting_time" in ds.parent:
+        holders.append(ds.parent["starting_time"])
+    for holder in holders:
         a = holder.attrs
         if fs is None:
             for k in _RATE:
@@ -239,8 +262,7 @@ def _serve(sock, path: str, timeout_s: float) -> None:
         except InputDataError as exc:
             send("error", str(exc), caught)
             return
-        send("ok", [(n, int(ds.shape[0]), fs, unit) for n, (ds, fs, unit) in listing.items()],
-             caught)
+        send("ok", _listed(listing), caught)
         del caught[:]
         while True:
             try:
@@ -261,8 +283,51 @@ def _serve(sock, path: str, timeout_s: float) -> None:
             del caught[:]
 
 
+class _Chan:
+    """One channel of the file: a dataset, or one column of it, and how it is timed."""
+
+    __slots__ = ("ds", "col", "fs", "unit", "time", "time_factor")
+
+    def __init__(self, ds, col, fs, unit, time=None, time_factor=1.0):
+        self.ds, self.col, self.fs, self.unit = ds, col, fs, unit
+        self.time, self.time_factor = time, time_factor
+
+    @property
+    def length(self) -> int:
+        return int(self.ds.shape[0])
+
+    def read(self, a: int, b: int):
+        return self.ds[a:b] if self.col is None else self.ds[a:b, self.col]
+
+    def note(self) -> str:
+        if self.fs:
+            return ""
+        if self.time is not None:
+            return f"timed by dataset {self.time.name}"
+        return "no rate attribute or time dataset: needs `fs_hz`"
+
+
+def _listed(listing) -> list[tuple]:
+    """``(name, samples, fs, unit, note)`` of each channel (what the reader process sends)."""
+    return [(n, c.length, c.fs, c.unit, c.note()) for n, c in listing.items()]
+
+
+def _time_dataset(ds):
+    """A 1-D time dataset beside ``ds`` of its length, and its factor to seconds, or None."""
+    group = ds.parent
+    for name in _TIME:
+        t = group.get(name)
+        if (t is None or t == ds or not hasattr(t, "ndim") or t.ndim != 1
+                or t.dtype.kind not in "fiu" or t.shape[0] != ds.shape[0]):
+            continue
+        unit = _attr_str(t.attrs.get("unit", t.attrs.get("units", ""))).strip().lower()
+        if unit in _TIME_UNITS:
+            return t, _TIME_UNITS[unit]
+    return None
+
+
 def _open(h5py, path):
-    """The open file and ``{path: (dataset, fs, unit)}`` of its 1-D numeric datasets."""
+    """The open file and ``{name: _Chan}`` of its 1-D numeric datasets and 2-D columns."""
     try:
         f = h5py.File(path, "r")
     except Exception as exc:  # noqa: BLE001 - the library raises many kinds on garbage
@@ -270,37 +335,57 @@ def _open(h5py, path):
     found = {}
 
     def visit(name, obj):
-        if isinstance(obj, h5py.Dataset) and obj.ndim == 1 and obj.dtype.kind in "fiu":
+        if isinstance(obj, h5py.Dataset) and obj.dtype.kind in "fiu" and (
+                obj.ndim == 1 or (obj.ndim == 2 and 1 <= obj.shape[1] <= _MAX_COLUMNS)):
             found["/" + name] = obj
 
     try:
         f.visititems(visit)
-        listing = {n: (ds, *_meta(ds)) for n, ds in found.items()}
+        listing, timing = {}, set()
+        for n, ds in found.items():
+            fs, unit = _meta(ds)
+            time, factor = (None, 1.0) if fs else (_time_dataset(ds) or (None, 1.0))
+            if time is not None:
+                timing.add(time.name)
+            if ds.ndim == 1 or ds.shape[1] == 1:
+                listing[n] = _Chan(ds, None if ds.ndim == 1 else 0, fs, unit, time, factor)
+            else:
+                for j in range(ds.shape[1]):
+                    listing[f"{n}[:, {j}]"] = _Chan(ds, j, fs, unit, time, factor)
+        for n in timing:  # a time dataset is no channel
+            listing.pop(n, None)
     except Exception as exc:  # noqa: BLE001
         raise InputDataError(f"damaged HDF5 file ({_first_line(exc)})") from None
     if not listing:
-        raise InputDataError("no 1-D numeric datasets")
+        raise InputDataError("no 1-D numeric datasets or 2-D tables of columns")
     return f, listing
 
 
 def _blocks(listing, keys, block_samples, alarm):
-    chans = [(k, *listing[k]) for k in keys]
-    longest = max(int(ds.shape[0]) for _, ds, _, _ in chans)
+    chans = [(k, listing[k]) for k in keys]
+    longest = max(c.length for _, c in chans)
     for a in range(0, longest, block_samples):
         out = []
-        for n, ds, fs, unit in chans:
-            length = int(ds.shape[0])
+        for n, c in chans:
+            length = c.length
             if a >= length:
                 continue
+            b = min(a + block_samples, length)
             try:
                 with alarm or contextlib.nullcontext(), np.errstate(all="ignore"):  # NaN, inf:
                     # refused by the importer
-                    x = np.asarray(ds[a:min(a + block_samples, length)], dtype=np.float64)
+                    x = np.asarray(c.read(a, b), dtype=np.float64)
+                    t = (None if c.time is None else
+                         np.asarray(c.time[a:b], dtype=np.float64) * c.time_factor)
             except Exception as exc:  # noqa: BLE001
                 raise InputDataError(f"dataset {n}: cannot read samples "
                                      f"{a}... ({_first_line(exc)})") from None
-            d = {"name": n, "data": x, "unit_str": unit, "fs": fs}
-            if fs is not None:
-                d["start_s"] = a / fs
+            d = {"name": n, "data": x, "unit_str": c.unit}
+            if t is not None:
+                d["time"] = t
+            else:
+                d["fs"] = c.fs
+                if c.fs is not None:
+                    d["start_s"] = a / c.fs
             out.append(d)
         yield out
