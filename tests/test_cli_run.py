@@ -146,9 +146,10 @@ def test_run_seeds_bad_input_is_one_line_exit_2(argv, needle, capsys):
     assert len(err) == 1 and needle in err[0], err
 
 
-def test_command_table_matches_the_modules():
+def test_command_table_matches_the_modules(capsys):
     """vmeter.cli.COMMANDS (the lazy parser's table) names each command's own module: one
-    module per command, named after it, registering that command and no other."""
+    module per command, named after it, registering that command and no other; the full and
+    the lazy parser both know each command (``--help`` of it exits 0)."""
     import argparse
     import importlib
     import keyword
@@ -156,20 +157,20 @@ def test_command_table_matches_the_modules():
 
     import vmeter.cli as cli
 
-    full = cli.build_parser()
-    sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
-    assert set(sub.choices) == set(cli.COMMANDS)
     public = {m.name for m in pkgutil.iter_modules(cli.__path__) if not m.name.startswith("_")}
     assert public == set(cli.COMMANDS.values())
     for command, module in cli.COMMANDS.items():
         assert module == (command + "_" if keyword.iskeyword(command) else command)
-        p = argparse.ArgumentParser()
-        s = p.add_subparsers()
+        s = argparse.ArgumentParser().add_subparsers()
         importlib.import_module(f"vmeter.cli.{module}").register(s)
         assert set(s.choices) == {command}, (command, module)
-        lazy = cli.build_parser(command)
-        lsub = next(a for a in lazy._actions if isinstance(a, argparse._SubParsersAction))
-        assert command in lsub.choices
+    full = cli.build_parser()
+    for command in cli.COMMANDS:
+        for parser in (full, cli.build_parser(command)):
+            with pytest.raises(SystemExit) as stop:
+                parser.parse_args([command, "--help"])
+            assert stop.value.code == 0, command
+    capsys.readouterr()
 
 
 @pytest.mark.parametrize("word, value", [("-1e-3", -1e-3), ("-2.5E+2", -250.0), ("-.5", -0.5),

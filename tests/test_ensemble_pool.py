@@ -1,4 +1,5 @@
-"""Ensembles on forked processes and on threads give the single runs' numbers exactly."""
+"""Ensembles on a process pool and on threads give the single runs' numbers exactly; the pool
+stops every worker on a failure, on Ctrl-C and when its caller is killed."""
 
 import os
 import signal
@@ -11,9 +12,11 @@ from pathlib import Path
 import pytest
 
 from vmeter.frequency import transfer
-from vmeter.instrument.simulation import simulate, simulate_ensemble
+from vmeter.instrument.ensemble import START_METHOD, process_map, simulate_ensemble
+from vmeter.instrument.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parent
 
 
 @pytest.mark.parametrize("pool", ["process", "thread"])
@@ -28,78 +31,106 @@ def test_pool_gives_the_single_runs(air, pool):
     assert e.workers == 2
 
 
+def test_pool_without_a_model_reads_the_cached_one(air):
+    """No model given: the workers take the design's model from the on-disk cache; the numbers
+    are those of single runs on a freshly built model."""
+    d = air.design
+    psd = transfer.flat_psd(0.1)
+    e = simulate_ensemble(d, 2.0, 0.0, psd=psd, seeds=(3, 4), workers=2, pool="process")
+    alone = [simulate(d, 2.0, 0.0, psd=psd, seed=s, model=air) for s in (3, 4)]
+    assert list(e.rms_error_kg_s) == [r.reading_rms_error_kg_s for r in alone]
+
+
+def test_the_start_method_is_no_fork():
+    import multiprocessing
+
+    assert START_METHOD in ("forkserver", "spawn")
+    assert START_METHOD in multiprocessing.get_all_start_methods()
+
+
 def test_bad_pool(air):
     with pytest.raises(ValueError, match="pool"):
         simulate_ensemble(air.design, 1.0, seeds=(0, 1), workers=2, model=air, pool="gpu")
 
 
-def test_forked_map_order_and_errors():
-    import os
+# Module-level functions: the workers import this module to unpickle them.
 
-    from vmeter.instrument.simulation import _forked_map
-
-    assert _forked_map(lambda x: x * x, list(range(7)), 3) == [x * x for x in range(7)]
-    assert _forked_map(lambda x: x, [], 2) == []
-
-    def boom(x):
-        if x == 3:
-            raise ValueError("seed 3")
-        return x
-
-    for _ in range(3):  # whichever worker takes item 3, its own exception comes out
-        with pytest.raises(ValueError, match="seed 3"):
-            _forked_map(boom, [0, 1, 2, 3, 4], 2)
-
-    def die(x):
-        if x == 1 and os.getpid() != parent:
-            os._exit(3)  # a child killed mid-run
-        return x
-
-    parent = os.getpid()
-    try:
-        r = _forked_map(die, [0, 1, 2, 3], 2)
-    except RuntimeError as exc:
-        assert "died" in str(exc)
-    else:  # this process took item 1 (the child never did)
-        assert r == [0, 1, 2, 3]
+def _square(state, x):
+    return state * x * x
 
 
-def test_forked_workers_are_reaped():
-    """A child's exit is not waited for in the map; it is reaped later (no zombie stays)."""
-    from pathlib import Path
-
-    from vmeter.instrument.simulation import _UNREAPED, _forked_map, _reap
-
-    for _ in range(3):
-        assert _forked_map(lambda x: x, list(range(4)), 3) == [0, 1, 2, 3]
-    pids = list(_UNREAPED)
-    _reap(block=True)
-    assert _UNREAPED == []
-    assert not [p for p in pids if Path(f"/proc/{p}").exists()]
+def _times(k):
+    return k
 
 
-def test_forked_workers_output_is_flushed():
-    """What a worker prints reaches the pipe, whichever process ran it (stdout to a pipe is
-    block-buffered: a child must flush before it leaves)."""
-    import os
-    import subprocess
-    import sys
+def _fail_on_3(state, x):
+    if x == 3:
+        raise ValueError("item 3")
+    return x
 
-    code = ("import os, time\n"
-            "from vmeter.instrument.simulation import _forked_map\n"
-            "def say(x):\n"
-            "    time.sleep(0.05)  # slow enough for both workers to take items\n"
-            "    print(f'item {x}', end='; ')\n"
-            "    return os.getpid()\n"
-            "pids = _forked_map(say, list(range(6)), 2)\n"
-            "print(f'workers {len(set(pids))}', end='; ')\n")
+
+def _die_on_1(state, x):
+    if x == 1:
+        os.kill(os.getpid(), signal.SIGKILL)  # a worker killed mid-run
+    return x
+
+
+def _hold_or_fail(folder, x):
+    """Item 0 records its pid and holds its worker; item 1 fails once item 0 is running."""
+    folder = Path(folder)
+    if x == 0:
+        (folder / f"pid-{os.getpid()}").write_text("")
+        time.sleep(600)
+    while not list(folder.glob("pid-*")):
+        time.sleep(0.01)
+    raise ValueError("item 1 failed")
+
+
+def test_process_map_order_and_state():
+    assert process_map(_square, list(range(7)), 3, setup=_times, setup_args=(2,)) == \
+        [2 * x * x for x in range(7)]
+    assert process_map(_square, [], 2) == []
+
+
+def test_a_failing_item_is_raised_as_itself():
+    with pytest.raises(ValueError, match="item 3"):
+        process_map(_fail_on_3, [0, 1, 2, 3, 4], 2)
+
+
+def test_a_failure_stops_the_worker_still_running(tmp_path):
+    """The first failure is raised without waiting for the other worker's item, and that
+    worker is gone when it is."""
+    with pytest.raises(ValueError, match="item 1 failed"):
+        process_map(_hold_or_fail, [0, 1], 2, setup=str, setup_args=(str(tmp_path),))
+    (pid_file,) = tmp_path.glob("pid-*")
+    assert not _alive(int(pid_file.name[4:]))
+
+
+def test_a_dead_worker_is_one_error():
+    with pytest.raises(RuntimeError, match="died"):
+        process_map(_die_on_1, [0, 1, 2, 3], 2)
+
+
+def test_workers_output_is_flushed():
+    """What a worker prints reaches the caller's stdout (a pipe: block-buffered)."""
+    code = ("import os, sys\n"
+            f"sys.path.insert(0, {str(HERE)!r})\n"
+            "from test_ensemble_pool import process_map, _say\n"
+            "if __name__ == '__main__':\n"
+            "    pids = process_map(_say, list(range(6)), 2)\n"
+            "    print(f'items {len(pids)}', end='; ')\n")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
                        env=env)
     assert r.returncode == 0, r.stderr
     said = r.stdout.split("; ")[:-1]
-    assert said[-1] == "workers 2", said
+    assert said[-1] == "items 6", said
     assert sorted(said[:-1]) == [f"item {x}" for x in range(6)]
+
+
+def _say(state, x):
+    print(f"item {x}", end="; ")
+    return os.getpid()
 
 
 @pytest.mark.parametrize("pool,workers", [("process", 2), ("thread", 2), ("auto", 1)])
@@ -115,41 +146,46 @@ def test_progress_bar_counts_every_seed_and_changes_nothing(air, pool, workers, 
     assert shown.rms_error_kg_s == quiet.rms_error_kg_s  # the same numbers, bit for bit
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
-@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
-def test_a_killed_ensemble_leaves_no_worker_behind(tmp_path, sig):
-    """The forked workers end with the process that forked them, however it is killed (a
-    SIGTERM from a process manager or a CI timeout once left the child computing the rest of
-    the seeds, holding the parent's pipes)."""
-    script = tmp_path / "ens.py"
-    script.write_text(textwrap.dedent(f"""
-        import os, time
-        from vmeter.instrument.simulation import _forked_map
+def _descendants(pid: int) -> set[int]:
+    """The processes below ``pid`` (children, grandchildren, ...), from /proc."""
+    parent = {}
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                stat = (p / "stat").read_text()
+            except OSError:
+                continue
+            parent[int(p.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    out, todo = set(), [pid]
+    while todo:
+        q = todo.pop()
+        kids = [c for c, pp in parent.items() if pp == q]
+        out.update(kids)
+        todo.extend(kids)
+    return out
 
-        def fn(x):
-            with open({str(tmp_path)!r} + f"/pid-{{os.getpid()}}", "w"):
-                pass
-            time.sleep(120)
 
-        _forked_map(fn, list(range(4)), 2)
-    """))
-    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT,
-                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    deadline = time.monotonic() + 60
-    while len(list(tmp_path.glob("pid-*"))) < 2 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    pids = {int(p.name[4:]) for p in tmp_path.glob("pid-*")}
-    assert proc.pid in pids and len(pids) == 2, pids
-    (child,) = pids - {proc.pid}
-    os.kill(proc.pid, getattr(signal, sig))
-    proc.wait(timeout=30)
-    deadline = time.monotonic() + 10
-    while _alive(child) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    left = _alive(child)
-    if left:  # not left running past the test either way
-        os.kill(child, signal.SIGKILL)
-    assert not left
+def _busy_grandchildren(pid: int, cpu_s: float) -> set[int]:
+    """The processes two levels below ``pid`` (the workers the forkserver forked) that have
+    used ``cpu_s`` of CPU: running their seeds, past their start-up."""
+    tick = os.sysconf("SC_CLK_TCK")
+    kids = _descendants(pid)
+    out = set()
+    for p in kids:
+        try:
+            f = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(f[1]) in kids and (int(f[11]) + int(f[12])) / tick >= cpu_s:
+            out.add(p)
+    return out
+
+
+def _wait_for(cond, what: str, limit_s: float = 120.0) -> None:
+    deadline = time.monotonic() + limit_s
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
 
 
 def _alive(pid: int) -> bool:
@@ -159,3 +195,70 @@ def _alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+_HOLD = """
+import os, sys, time
+sys.path.insert(0, {here!r})
+from test_ensemble_pool import process_map, _hold
+
+if __name__ == "__main__":
+    process_map(_hold, list(range(4)), 2, setup=str, setup_args=({folder!r},))
+"""
+
+
+def _hold(folder, x):
+    (Path(folder) / f"pid-{os.getpid()}").write_text("")
+    time.sleep(600)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_a_killed_caller_leaves_no_worker_behind(tmp_path, sig):
+    """The workers end with the process that started them, however it is killed (a SIGTERM
+    from a process manager or a CI timeout must not leave them computing the rest of the
+    seeds)."""
+    script = tmp_path / "ens.py"
+    script.write_text(textwrap.dedent(_HOLD.format(here=str(HERE), folder=str(tmp_path))))
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=tmp_path)
+    try:
+        _wait_for(lambda: len(list(tmp_path.glob("pid-*"))) == 2, "both workers")
+        workers = {int(p.name[4:]) for p in tmp_path.glob("pid-*")}
+        below = _descendants(proc.pid)
+        assert workers <= below
+        os.kill(proc.pid, getattr(signal, sig))
+        proc.wait(timeout=60)
+        _wait_for(lambda: not any(_alive(p) for p in below), "the workers to end", 30)
+    finally:
+        for p in _descendants(proc.pid) | {proc.pid}:  # not left running past the test
+            try:
+                os.kill(p, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists() or START_METHOD != "forkserver",
+                    reason="reads /proc; finds the workers below the forkserver")
+def test_ctrl_c_ends_an_ensemble_with_one_line(tmp_path):
+    """Ctrl-C (SIGINT to the terminal's process group) during ``vmeter run --seeds``: one line,
+    exit code 130, no worker left."""
+    vmeter = Path(sys.executable).parent / "vmeter"
+    proc = subprocess.Popen([str(vmeter), "run", "--seeds", "4", "--duration", "3000",
+                             "--no-record"], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        # the two workers running their seeds
+        _wait_for(lambda: len(_busy_grandchildren(proc.pid, 1.0)) == 2, "the workers to start",
+                  300)
+        below = _descendants(proc.pid)
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130, err
+        assert err.strip() == "vmeter run: interrupted", err
+        _wait_for(lambda: not any(_alive(p) for p in below), "the workers to end", 30)
+    finally:
+        for p in _descendants(proc.pid) | {proc.pid}:
+            try:
+                os.kill(p, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

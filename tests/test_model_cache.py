@@ -143,18 +143,42 @@ def test_density_point_entry(cdir, damage):
     density._cached_model_point.cache_clear()
 
 
-def test_keys_follow_the_cpu_features(monkeypatch):
-    """Another kind of CPU (other features for numpy to dispatch on) names other entries, for
-    models and for keyed entries alike: a cache shared by two kinds of machine keeps both."""
+@pytest.mark.parametrize("fact,other", [("simd", ["AVX512F"]), ("cpu", "another CPU"),
+                                        ("numpy", "0.0"), ("scipy", "0.0"),
+                                        ("machine", "aarch64")])
+def test_keys_follow_the_platform(monkeypatch, fact, other):
+    """Another kind of machine (other SIMD extensions for numpy to dispatch on, another CPU
+    model for OpenBLAS, other library versions) names other entries, for models and for keyed
+    entries alike: a cache shared by two kinds of machine keeps both."""
     d = default_design()
     here = (cache.entry_key("model", d), cache.keyed("x", "text"))
-    mine = cache.cpu_features()
-    monkeypatch.setattr(cache, "cpu_features", lambda: sorted(set(mine) ^ {"AVX512F"}))
+    facts = dict(cache.platform_facts(), **{fact: other})
+    monkeypatch.setattr(cache, "platform_facts", lambda: facts)
     cache._source_fingerprint.cache_clear()
     try:
-        other = (cache.entry_key("model", d), cache.keyed("x", "text"))
+        moved = (cache.entry_key("model", d), cache.keyed("x", "text"))
     finally:
         monkeypatch.undo()
         cache._source_fingerprint.cache_clear()
-    assert other[0] != here[0] and other[1] != here[1]
+    assert moved[0] != here[0] and moved[1] != here[1]
     assert (cache.entry_key("model", d), cache.keyed("x", "text")) == here
+
+
+def test_platform_facts_are_the_installed_ones():
+    """The facts against what the installers and the OS say (package metadata, uname)."""
+    import importlib.metadata
+    import os
+
+    import vmeter
+
+    f = cache.platform_facts()
+    assert f["numpy"] == importlib.metadata.version("numpy")
+    assert f["scipy"] == importlib.metadata.version("scipy")
+    assert f["vmeter"] == vmeter.__version__
+    assert f["machine"] == os.uname().machine
+    assert isinstance(f["simd"], list) and f["simd"] == sorted(f["simd"])
+    if os.path.exists("/proc/cpuinfo") and os.uname().machine == "x86_64":
+        with open("/proc/cpuinfo") as fh:
+            vendor = next(line.split(":", 1)[1].strip() for line in fh
+                          if line.startswith("vendor_id"))
+        assert vendor in f["cpu"]

@@ -333,7 +333,7 @@ def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5,
     each meter's set-up (~4 ms) weigh on it as on a short user ensemble.  ``suffix`` is
     appended to the keys (a second, longer ensemble beside it)."""
     from vmeter.frequency import transfer
-    from vmeter.instrument.simulation import simulate_ensemble
+    from vmeter.instrument.ensemble import simulate_ensemble
     from vmeter.model import default_design
 
     d = default_design()

@@ -75,41 +75,38 @@ def steal_fraction(before: tuple[int, int], after: tuple[int, int]) -> float:
     return (after[0] - before[0]) / total if total > 0 else 0.0
 
 
+def _probe_ns(args) -> float:
+    t = time.thread_time()
+    _recursions(*args)
+    return (time.thread_time() - t) / _STEPS * 1e9
+
+
 def two_core_efficiency(bursts: int = 20) -> float:
     """The probe on both cores at once against it alone: (median ns/step alone) / (median
-    ns/step of the slower of two processes running it together, a forked child and this one,
-    started together).  1.0 means the second core adds a full core of this kind of work; what
-    an ensemble of two workers can gain at most, before its own costs (the fork, the
-    copy-on-write faults, the Python in each seed)."""
-    import os
+    ns/step of the slower of two threads running it together, started together; the probe
+    releases the GIL).  1.0 means the second core adds a full core of this kind of work; what
+    an ensemble of two workers can gain at most, before its own costs (starting the workers,
+    the Python in each seed)."""
     import statistics
+    import threading
 
-    host_probe_ns()  # compiled and warm before the fork
+    host_probe_ns()  # compiled and warm before the threads start
+    mine_args, other_args = _arrays(), _arrays()
 
-    def burst() -> float:
-        return statistics.median(host_probe_ns() for _ in range(bursts))
+    def burst(args) -> float:
+        return statistics.median(_probe_ns(args) for _ in range(bursts))
 
-    alone = burst()
-    go_r, go_w = os.pipe()
-    back_r, back_w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: wait for the start, run, report, leave
-        code = 1
-        try:
-            os.close(go_w)
-            os.read(go_r, 1)
-            os.write(back_w, repr(burst()).encode())
-            code = 0
-        finally:
-            os._exit(code)
-    os.close(go_r)
-    os.close(back_w)
-    os.write(go_w, b"x")
-    mine = burst()
-    _, status = os.waitpid(pid, 0)
-    with os.fdopen(back_r, "rb") as f:
-        got = f.read()
-    os.close(go_w)
-    if status != 0 or not got:
-        raise RuntimeError("the two-core probe's child failed")
-    return 0.5 * (alone + burst()) / max(mine, float(got))
+    alone = burst(mine_args)
+    start = threading.Barrier(2)
+    other: list[float] = []
+
+    def second():
+        start.wait()
+        other.append(burst(other_args))
+
+    t = threading.Thread(target=second, name="two-core-probe")
+    t.start()
+    start.wait()
+    mine = burst(mine_args)
+    t.join()
+    return 0.5 * (alone + burst(mine_args)) / max(mine, other[0])

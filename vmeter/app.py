@@ -229,8 +229,8 @@ def execute_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0, 
                      axis: str = "ay", first_seed: int = 0, n_seeds: int = 4,
                      workers: int | None = None):
     """``vmeter run --seeds N``: the run over seeds first_seed … first_seed + N − 1 on all
-    cores (:func:`vmeter.instrument.simulation.simulate_ensemble`); returns its EnsembleSummary."""
-    from vmeter.instrument.simulation import simulate_ensemble
+    cores (:func:`vmeter.instrument.ensemble.simulate_ensemble`); returns its EnsembleSummary."""
+    from vmeter.instrument.ensemble import simulate_ensemble
 
     seeds = range(int(first_seed), int(first_seed) + int(n_seeds))
     return simulate_ensemble(design, duration_s, flow_kg_s, psd=psd, axis=axis, seeds=seeds,

@@ -10,12 +10,8 @@ raises :class:`Terminated` in the main thread, the writers' cleanup runs (a reco
 finished up to there, an import's temporary file is removed, every claim is released) and the
 command ends with one line and exit code 143; a second SIGTERM ends the process at once.
 
-When :func:`main` owns the process (the ``vmeter`` script, ``python -m vmeter.cli``: called
-without ``argv``) it pauses the cyclic garbage collector while the process starts up
-(:mod:`vmeter._startup`): a handler whose parser sets ``ends_startup_pause=True`` ends the pause
-itself once its work has started (``vmeter run``: after the first chunk, when numba has loaded
-its kernels); for every other command it ends before the handler runs.  The script ends the
-process with :func:`vmeter._startup.leave` (:func:`entry`): no interpreter teardown.
+The ``vmeter`` script (:func:`entry`) ends with the interpreter's own shutdown
+(``sys.exit(main())``): exit handlers run, open files and sinks are closed by their own code.
 """
 
 from __future__ import annotations
@@ -27,19 +23,31 @@ import re
 import signal
 import sys
 
-from vmeter import __version__, _startup
+from vmeter import __version__
 from vmeter.errors import VmeterError
 
-#: What argparse takes for a negative number rather than an option: its own pattern (``-1``,
-#: ``-.5``, ``-0.5``) plus scientific notation (``--flow -1e-3``), which it would reject as an
-#: unknown option.
+#: A negative number in any notation (``-1``, ``-.5``, ``-4.e-1``, ``-1e-3``).  argparse takes
+#: ``-1e-3`` for an unknown option; after an option (``--flow -1e-3``) it is passed attached
+#: (``--flow=-1e-3``), the form argparse reads as that option's value.
 _NEGATIVE_NUMBER = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?$")
 
 
+def _attach_negative_numbers(words):
+    """``words`` with each negative number that follows a long option attached to it."""
+    out = []
+    for w in words:
+        if out and _NEGATIVE_NUMBER.match(w) and out[-1].startswith("--") and out[-1] != "--" \
+                and "=" not in out[-1] and "--" not in out[:-1]:
+            out[-1] = f"{out[-1]}={w}"
+        else:
+            out.append(w)
+    return out
+
+
 class _Parser(argparse.ArgumentParser):
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._negative_number_matcher = _NEGATIVE_NUMBER
+    def parse_known_args(self, args=None, namespace=None):
+        words = sys.argv[1:] if args is None else list(args)
+        return super().parse_known_args(_attach_negative_numbers(words), namespace)
 
     def error(self, message):  # usage errors: one line, exit 2
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -95,9 +103,25 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def entry() -> None:
-    """The ``vmeter`` script and ``python -m vmeter.cli``: :func:`main`, then the process ends
-    (:func:`vmeter._startup.leave`)."""
-    _startup.leave(main())
+    """The ``vmeter`` script and ``python -m vmeter.cli``: :func:`main`, its return value the
+    exit code of a normal interpreter shutdown.
+
+    A reader that closed its end of stdout early (``vmeter ... | head``) ends the output, not
+    the exit code: stdout is pointed at the null device, as the :mod:`signal` documentation
+    advises, so the shutdown's flush has nowhere to fail."""
+    rc = main()
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _stdout_to_devnull()
+    sys.exit(rc)
+
+
+def _stdout_to_devnull() -> None:
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
 
 
 def main(argv=None) -> int:
@@ -106,12 +130,10 @@ def main(argv=None) -> int:
     Parameters
     ----------
     argv : list of str, optional
-        The arguments after ``vmeter``.  Without them (``sys.argv``) the call owns the process,
-        and the garbage collector is paused while it starts up (module docstring).
+        The arguments after ``vmeter`` (default: ``sys.argv[1:]``).
     """
     own_process = argv is None
     if own_process:
-        _startup.pause()
         signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return _main(argv)
@@ -121,7 +143,6 @@ def main(argv=None) -> int:
     finally:
         if own_process:
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
-            _startup.end_pause()
 
 
 def _main(argv) -> int:
@@ -131,8 +152,6 @@ def _main(argv) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
-    if not getattr(args, "ends_startup_pause", False):
-        _startup.end_pause()
     try:
         rc = args.func(args)
     except VmeterError as exc:
@@ -147,6 +166,8 @@ def _main(argv) -> int:
         print(f"vmeter {args.command}: terminated", file=sys.stderr)
         return 143
     except BrokenPipeError:
+        if argv is None:
+            _stdout_to_devnull()
         return 0
     return int(rc or 0)
 

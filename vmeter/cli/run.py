@@ -93,14 +93,11 @@ def register(subparsers) -> None:
                         "REL (e.g. 0.01), as a real meter's model would be (default 0: exact)")
     add_record_flags(p)
     add_view_flags(p)
-    # a single run ends the start-up pause of the garbage collector (vmeter._startup) itself,
-    # after its first chunk: numba's cached kernels load then
-    p.set_defaults(func=_run, ends_startup_pause=True)
+    p.set_defaults(func=_run)
 
 
 def _run(args) -> int:
 
-    from vmeter._startup import end_pause
     from vmeter.app import RunRequest, execute_run
 
     check_duration_s(args.duration)
@@ -121,7 +118,6 @@ def _run(args) -> int:
 
         psd = read_psd_csv(args.psd)
     if args.seeds is not None:
-        end_pause()  # the ensemble's processes start up on their own
         return _run_ensemble(args, design, psd)
     live = bool(args.live or args.connect or args.spawn)
     req = RunRequest(

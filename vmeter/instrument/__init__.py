@@ -10,5 +10,6 @@ import lazy_loader
 
 __getattr__, __dir__, __all__ = lazy_loader.attach(__name__, submod_attrs={
     "meter": ["MeterConfig", "RunSummary", "VirtualMeter", "kernel_target"],
-    "simulation": ["EnsembleSummary", "run_meter", "simulate", "simulate_ensemble"],
+    "simulation": ["run_meter", "simulate"],
+    "ensemble": ["EnsembleSummary", "simulate_ensemble"],
 })

@@ -3,14 +3,18 @@ and the eigen-solution (about 0.15 s per model; a meter builds three: its own an
 water models of its density calibration).
 
 A cache entry is an uncompressed ``.npz`` file (no pickles) named by the SHA-256 of everything
-it depends on: the vmeter version, the numpy version, the CPU's features (numpy's and the BLAS's
-rounding follow them), the source of the model layer and of the
-analysis and calibration code (the cached density-calibration points come from them), and the
-design (its TOML and its ``repr``, exact floats).  Inside, a SHA-256 over every array's name,
-dtype, shape and bytes is stored beside the arrays and checked on every read.  A file that is
-missing, truncated, altered or not ours is ignored (the model is built and the entry rewritten);
-entries are written to a temporary file in the same directory and renamed into place, so a reader
-never sees a half-written one.  Every failure of the cache only costs the build.
+it depends on (:func:`platform_facts`: the vmeter, numpy and scipy versions, the machine's
+architecture, the SIMD extensions numpy found and the CPU's vendor and model; then the source of
+the model layer and of the calibration code, and the design: its TOML and its ``repr``, exact
+floats).  That key is enough because a model's arrays are what numpy and scipy compute, with the
+OpenBLAS each one's wheel bundles (pinned by their versions), on this kind of CPU: numpy picks
+its loops by the SIMD extensions it found, OpenBLAS picks its kernels by the CPU's vendor,
+family and model, so two machines with the same key run the same code on the same inputs.
+Inside, a SHA-256 over every array's name, dtype, shape and bytes is stored beside the arrays
+and checked on every read.  A file that is missing, truncated, altered or not ours is ignored
+(the model is built and the entry rewritten); entries are written to a temporary file in the
+same directory and renamed into place, so a reader never sees a half-written one.  Every
+failure of the cache only costs the build.
 
 The directory is ``$VMETER_CACHE_DIR``, else ``$XDG_CACHE_HOME/vmeter``, else
 ``~/.cache/vmeter``; ``VMETER_CACHE_DIR=off`` (or empty) turns the cache off.
@@ -22,6 +26,7 @@ import dataclasses
 import functools
 import hashlib
 import os
+import platform
 import tempfile
 from pathlib import Path
 
@@ -31,9 +36,9 @@ from vmeter.model.design import Design
 
 _FORMAT = "vmeter-model-cache-1"
 #: The sources an entry depends on (relative to the vmeter package): the model layer, and the
-#: analysis and calibration code behind the cached density-calibration points.
+#: frequency-domain and calibration code behind the cached density-calibration points.
 _SOURCES = ("model/design.py", "model/fe.py", "model/modal.py", "model/cache.py",
-            "model/geometry.py", "analysis.py", "instrument/density.py")
+            "model/geometry.py", "frequency/transfer.py", "instrument/density.py")
 
 
 def cache_dir() -> Path | None:
@@ -46,14 +51,11 @@ def cache_dir() -> Path | None:
 
 
 def _fingerprint(label: str, paths):
-    """SHA-256 (open, to be updated further) over the cache format, ``label``, the vmeter and
-    numpy versions, the CPU features numpy dispatches on (the BLAS under the eigen-solution
-    picks its kernels by CPU too: a cache shared by two kinds of machine keeps an entry for
-    each) and the contents of ``paths``."""
-    from vmeter import __version__
-
-    h = hashlib.sha256(f"{_FORMAT}\0{label}\0{__version__}\0{np.__version__}\0".encode())
-    h.update(repr(cpu_features()).encode())
+    """SHA-256 (open, to be updated further) over the cache format, ``label``, the
+    :func:`platform_facts` (a cache shared by two kinds of machine keeps an entry for each) and
+    the contents of ``paths``."""
+    h = hashlib.sha256(f"{_FORMAT}\0{label}\0".encode())
+    h.update(repr(sorted(platform_facts().items())).encode())
     for path in paths:
         try:
             h.update(Path(path).read_bytes())
@@ -87,15 +89,52 @@ def _digest(key: str, arrays: dict) -> str:
     return h.hexdigest()
 
 
-def cpu_features() -> list[str]:
-    """The CPU features numpy found and dispatches its loops on (sorted names)."""
-    return sorted(k for k, on in np._core._multiarray_umath.__cpu_features__.items() if on)
+@functools.lru_cache(maxsize=1)
+def platform_facts() -> dict:
+    """What a built model's bits depend on besides its design and vmeter's sources.
+
+    Returns
+    -------
+    dict
+        ``vmeter``, ``numpy``, ``scipy``: the versions; ``machine``: :func:`platform.machine`;
+        ``simd``: the SIMD extensions numpy found on this CPU and dispatches on
+        (:func:`numpy.show_config`, sorted); ``cpu``: the CPU's vendor, family and model as the
+        operating system reports them (``/proc/cpuinfo``; else :func:`platform.processor`).
+    """
+    import scipy
+
+    from vmeter import __version__
+
+    try:
+        simd = sorted(np.show_config(mode="dicts")["SIMD Extensions"]["found"])
+    except Exception:  # noqa: BLE001  (a numpy built without the section: no SIMD dispatch)
+        simd = []
+    return {"vmeter": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "machine": platform.machine(), "simd": simd, "cpu": _cpu_model()}
+
+
+def _cpu_model() -> str:
+    """The first CPU's vendor, family and model (``/proc/cpuinfo``), else
+    :func:`platform.processor`."""
+    wanted = ("vendor_id", "cpu family", "model", "cpu implementer", "cpu part", "CPU part")
+    found = {}
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                key, sep, value = line.partition(":")
+                key = key.strip()
+                if not line.strip() and found:
+                    break  # the first processor's block is enough
+                if sep and key in wanted and key not in found:
+                    found[key] = value.strip()
+    except OSError:
+        pass
+    return repr(sorted(found.items())) if found else platform.processor()
 
 
 def keyed(kind: str, text: str, sources: tuple[Path, ...] = ()) -> str:
     """Hex SHA-256 naming an entry of ``kind`` that is not a design's: ``text`` says everything
-    it depends on besides the versions (vmeter, numpy), the CPU's features and the contents of
-    ``sources``."""
+    it depends on besides the :func:`platform_facts` and the contents of ``sources``."""
     h = _fingerprint(kind, sources)
     h.update(text.encode())
     return h.hexdigest()
