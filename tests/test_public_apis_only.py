@@ -6,7 +6,8 @@ and checked for
 - a private name (``_x``; dunders such as ``__version__`` are public) of a watched package,
   imported (``import numba._x``, ``from numpy import _core``, ``from mcap._y import z``) or
   reached through an attribute chain rooted at a name imported from it (``np._core``,
-  ``numba.core.dispatcher._x``, ``getattr(atexit, "_run_exitfuncs")``), or through a value a
+  ``numba.core.dispatcher._x``, ``getattr(atexit, "_run_exitfuncs")``, ``os._exit`` but in
+  the child's branch after ``pid = os.fork()``, its documented use), or through a value a
   third-party package's call or attribute returned in the same function
   (``d = numba.njit(f)``; ``d._cache``);
 - a private attribute of a watched package's class used from a subclass of it
@@ -118,6 +119,7 @@ class _Checker:
 
     def run(self) -> list[tuple[int, str]]:
         self.inner = {id(n.value) for n in ast.walk(self.tree) if isinstance(n, ast.Attribute)}
+        self.in_forked_child = self._forked_children()
         for node in ast.walk(self.tree):
             self._attribute(node)
             self._getattr(node)
@@ -130,11 +132,33 @@ class _Checker:
             self._values_of_third_parties(scope)
         return sorted(set(self.found))
 
+    def _forked_children(self) -> set[int]:
+        """ids of the nodes inside ``if pid == 0:`` (or ``if not pid:``) after ``pid = os.fork()``."""
+        pids = {t.id for n in ast.walk(self.tree) if isinstance(n, ast.Assign)
+                and isinstance(n.value, ast.Call) and self.dotted(n.value.func) == "os.fork"
+                for t in n.targets if isinstance(t, ast.Name)}
+        out = set()
+        for n in ast.walk(self.tree):
+            if not isinstance(n, ast.If):
+                continue
+            t = n.test
+            child = (isinstance(t, ast.Compare) and isinstance(t.left, ast.Name)
+                     and t.left.id in pids and len(t.ops) == 1 and isinstance(t.ops[0], ast.Eq)
+                     and isinstance(t.comparators[0], ast.Constant)
+                     and t.comparators[0].value == 0) or (
+                isinstance(t, ast.UnaryOp) and isinstance(t.op, ast.Not)
+                and isinstance(t.operand, ast.Name) and t.operand.id in pids)
+            if child:
+                out |= {id(x) for b in n.body for x in ast.walk(b)}
+        return out
+
     def _attribute(self, node) -> None:
         """The outermost attribute of each chain: its dotted name up to its first private part."""
         if not isinstance(node, ast.Attribute) or id(node) in self.inner:
             return
         d = self.dotted(node)
+        if d == "os._exit" and id(node) in self.in_forked_child:
+            return
         if d is None or not _watched(d):
             return
         parts = d.split(".")
@@ -295,6 +319,7 @@ CAUGHT = {
     "import mcap._internal\n": "import mcap._internal",
     "from mcap._reader import x\n": "from mcap._reader import",
     "import os\nos._exit(0)\n": "os._exit",
+    "import os\npid = os.fork()\nif pid:\n    os._exit(0)\n": "os._exit",  # the parent's
     "import sys\nf = sys._getframe(1)\n": "sys._getframe",
     "import atexit\nf = getattr(atexit, '_run_exitfuncs', None)\n": "_run_exitfuncs",
     "import gc\ngc.disable()\n": "gc.disable",
@@ -316,6 +341,7 @@ PASSED = [
     "import argparse\nclass P(argparse.ArgumentParser):\n    def f(self):\n"
     "        self._mine = 1\n        return self._mine\n",
     "import dataclasses\ndef f(c):\n    d = dataclasses.replace(c)\n    return d._own\n",
+    "import os\npid = os.fork()\nif pid == 0:\n    os._exit(0)\n",  # a forked child's end
 ]
 
 
