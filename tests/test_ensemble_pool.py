@@ -138,11 +138,12 @@ def test_progress_bar_counts_every_seed_and_changes_nothing(air, pool, workers, 
     psd = transfer.flat_psd(0.05)
     kw = dict(psd=psd, seeds=range(3), workers=workers, model=air, pool=pool)
     d = air.design
-    quiet = simulate_ensemble(d, 1.0, 0.0, progress=False, **kw)
+    quiet = simulate_ensemble(d, 3.0, 0.0, progress=False, **kw)  # (long enough to lock)
     assert capsys.readouterr().err == ""
-    shown = simulate_ensemble(d, 1.0, 0.0, progress=True, **kw)
+    shown = simulate_ensemble(d, 3.0, 0.0, progress=True, **kw)
     err = capsys.readouterr().err
     assert "ensemble" in err and "3/3" in err, err
+    assert all(x == x for x in quiet.rms_error_kg_s)  # (no NaN: the drive locked)
     assert shown.rms_error_kg_s == quiet.rms_error_kg_s  # the same numbers, bit for bit
 
 
