@@ -18,7 +18,7 @@ import vmeter
 ROOT = Path(__file__).resolve().parents[1]
 DESIGN = ROOT / "docs" / "design"
 PAGES = ("architecture", "model", "instrument", "recording", "import", "assessment",
-         "performance")
+         "experiments", "outputs", "performance")
 
 
 def _public_modules() -> list[str]:
