@@ -215,6 +215,8 @@ class _Chan:
             if self.mode is None:
                 self.mode, self.fs, self.source_fs = "uniform", fs, blk.get("fs")
                 self.t0 = float(blk.get("start_s", 0.0) or 0.0)
+                if not math.isfinite(self.t0):
+                    raise err(f"channel {self.channel!r}: start time {self.t0} s")
                 self.t_first = self.t0
             elif self.mode != "uniform" or abs(fs - self.fs) > 1e-12 * fs:
                 raise err(f"channel {self.channel!r}: sample rate changes within the file")

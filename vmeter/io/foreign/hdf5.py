@@ -223,8 +223,9 @@ def _meta(ds):
                     break
             else:
                 for k in _INTERVAL:
-                    if k in a and _attr_float(a[k]):
-                        fs = 1.0 / _attr_float(a[k])
+                    dt = _attr_float(a[k]) if k in a else None
+                    if dt and math.isfinite(1.0 / dt):
+                        fs = 1.0 / dt
                         break
         if holder is ds:
             for k in _UNIT:

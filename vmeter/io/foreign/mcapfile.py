@@ -19,6 +19,8 @@ without channels: they record calls and changes, not signals.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 
@@ -167,7 +169,15 @@ class McapSource(Source):
                 return json.loads(bytes(data).decode("utf-8"))
         elif enc == "cdr":
             ros2 = require("mcap_ros2.decoder", "ROS 2 messages in MCAP files")
-            dec = ros2.DecoderFactory().decoder_for(enc, schema)
+            said = io.StringIO()
+            try:  # its message-definition parser prints to sys.stderr before it raises
+                with contextlib.redirect_stderr(said):
+                    dec = ros2.DecoderFactory().decoder_for(enc, schema)
+            except Exception as exc:  # noqa: BLE001 - a damaged schema raises many kinds
+                what = _first_line(exc) if str(exc).strip() else (
+                    said.getvalue().strip().splitlines() or [type(exc).__name__])[0]
+                raise self.error(f"topic {channel.topic}: damaged ROS 2 message definition "
+                                 f"({what})") from None
         elif enc == "protobuf":
             try:
                 from mcap_protobuf.decoder import DecoderFactory
@@ -219,6 +229,15 @@ class McapSource(Source):
                                            f"one sample per message, {how}"))
             self._listing = out
         return self._listing
+
+    def unknown_channel(self, name):
+        """Why a topic's messages cannot be decoded, when ``name`` is on such a topic; else the
+        channels the file has."""
+        topic = name.partition(":")[0]
+        for c in self.channels():
+            if c.name == f"{topic}:" and c.note:
+                return InputDataError(c.note)
+        return super().unknown_channel(name)
 
     def blocks(self, names, block_samples):
         """Stream the fields ``names`` as timed blocks (see :meth:`Source.blocks`)."""

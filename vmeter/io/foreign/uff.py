@@ -12,6 +12,8 @@ writes it, and lines may end in CR LF.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vmeter.io.foreign import ChannelInfo, Source, require
@@ -43,7 +45,8 @@ class UffSource(Source):
         self._head = {}
         for i in self._sets:
             try:
-                self._head[i] = self._u.read_sets(i, header_only=True)
+                with np.errstate(all="ignore"):
+                    self._head[i] = self._u.read_sets(i, header_only=True)
             except Exception as exc:  # noqa: BLE001
                 raise self.error(f"record {i + 1}: damaged 58 header ({_first_line(exc)})") from None
         ids = [str(self._head[i].get("id1", "")).strip() for i in self._sets]
@@ -58,8 +61,11 @@ class UffSource(Source):
             inc = float(h.get("abscissa_inc", 0.0))
             x0 = float(h.get("abscissa_min", 0.0))
             n = int(h.get("num_pts", 0))
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise self.error(f"record {i + 1}: damaged 58 header") from None
+        for what, v in (("abscissa increment", inc), ("abscissa start", x0)):
+            if not math.isfinite(v):
+                raise self.error(f"record {i + 1}: damaged 58 header ({what} {v})")
         even = int(h.get("abscissa_spacing", 1)) == 1 and inc > 0
         unit = str(h.get("ordinate_axis_units_lab", "")).strip()
         return n, (1.0 / inc if even else None), x0, "" if unit == "NONE" else unit, int(
@@ -81,7 +87,8 @@ class UffSource(Source):
             raise self.error(f"record {i + 1} ({name}) is function type {ft}, not a time "
                              "response (58 function type 1)")
         try:
-            s = self._u.read_sets(i)
+            with np.errstate(all="ignore"):  # its values are checked here and by the importer
+                s = self._u.read_sets(i)
         except Exception as exc:  # noqa: BLE001
             raise self.error(f"record {i + 1} ({name}): cannot read ({_first_line(exc)})") from None
         data = s.get("data")
