@@ -83,7 +83,7 @@ def test_import_fuzz(fmt, tmp_path, capfd, monkeypatch):
             signal.setitimer(signal.ITIMER_REAL, HANG_S)
             try:
                 rc = cli_main(["import", str(src), "--record", str(out), "--map", mapping,
-                               "--read-timeout", "2"])
+                               "--read-timeout", "1"])
             except _Hang:
                 rc = "hang"
             except BaseException as exc:  # noqa: BLE001 - counted
