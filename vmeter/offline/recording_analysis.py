@@ -159,6 +159,9 @@ def _parabolic_peak(f, p, lo_hz, hi_hz) -> float:
     return float(f[k] + delta * (f[1] - f[0]))
 
 
+#: The drive tone is searched in this much of a real meter's log after settling, s.
+TONE_SEARCH_S = 60.0
+
 #: A drive tone must stand this far above the median of the sensor spectrum, dB.
 MIN_DRIVE_SNR_DB = 30.0
 
@@ -184,8 +187,9 @@ def demodulate_sensors(rec, design, S: float, settle_s: float,
 
     The drive frequency is found from y_act = (s1 − s2)/2 in two steps:
 
-    1. the peak of its Welch PSD (0.25 Hz bins, Hann) refined by parabolic interpolation of the
-       log power: the reference frequency f_ref;
+    1. the peak of its Welch PSD (0.25 Hz bins, Hann) over the first :data:`TONE_SEARCH_S`
+       after settling, refined by parabolic interpolation of the log power: the reference
+       frequency f_ref;
     2. y_act and y_cor are demodulated against θ_ref = 2π·f_ref·t (continuous phase) with the
        design's low-pass and output rate (:class:`dsp.demod.PhaseDemodulator`, the meter's own
        block, with the meter's amplitude floor); the drive phase at the output instants is
@@ -225,6 +229,8 @@ def demodulate_sensors(rec, design, S: float, settle_s: float,
         welch.update(ya)
         amp.update(ya[max(0, k_settle - k):])
         k += ya.size
+        if k >= k_settle + TONE_SEARCH_S * fs:  # enough to find the tone: the slope of
+            break                               # arg Y_act refines it over the whole log
     if t0_ns is None or welch.n_samples < 4 * dec:
         raise RecordingError(f"{rec.path}: too few sensor samples to demodulate")
     f, p = welch.psd()

@@ -160,13 +160,15 @@ def sweep_from_config(config: dict) -> SweepLaw | None:
 
 class WindowPeaks:
     """Per non-overlapping window of ``window_s`` on several channels, fed block by block:
-    centre time, peak frequency (parabolic interpolation on the log power of a 4× zero-padded
-    Hann FFT), fraction of the power within ±2 bins of the peak, and RMS."""
+    centre time, peak frequency (parabolic interpolation on the log power of a Hann FFT padded
+    to the next power of two), fraction of the power within ±2 bins of the peak, and RMS."""
 
     def __init__(self, fs_hz: float, window_s: float = 1.0, n_channels: int = 1):
         self.fs_hz = float(fs_hz)
         self.n_win = max(1, int(round(window_s * fs_hz)))
-        self.nfft = 4 * int(2 ** math.ceil(math.log2(self.n_win)))
+        self.nfft = int(2 ** math.ceil(math.log2(self.n_win)))
+        #: ±2 bins of the window's own length, in bins of the padded FFT
+        self._half_band = max(2, int(round(2 * self.nfft / self.n_win)))
         self._hann = np.hanning(self.n_win)
         self._rest = np.zeros((n_channels, 0))
         self._m = 0
@@ -192,8 +194,9 @@ class WindowPeaks:
             la, lb, lc = np.log(a + 1e-300), np.log(b + 1e-300), np.log(c + 1e-300)
             delta = np.clip(0.5 * (la - lc) / (la - 2 * lb + lc), -0.5, 0.5)
         f_peak = (k + np.nan_to_num(delta)) * self.fs_hz / self.nfft
+        h = self._half_band
         band = sum(np.take_along_axis(spec, np.clip(k + j, 0, spec.shape[-1] - 1)[..., None],
-                                      -1)[..., 0] for j in range(-8, 9))  # ±2 unpadded bins
+                                      -1)[..., 0] for j in range(-h, h + 1))
         frac = band / np.maximum(spec.sum(axis=-1), 1e-300)
         rms = np.sqrt(np.mean(seg**2, axis=-1))
         t_c = (self._m + np.arange(m) + 0.5) * self.n_win / self.fs_hz
