@@ -60,6 +60,9 @@ def _check_agree(path):
         assert len(decoded) == len(msgs)
         for d, m in zip(decoded, msgs):
             for name, kind in spec.fields:
+                if name in schema.ADDED_FIELDS.get(spec.stream, ()) and not hasattr(m, name):
+                    assert d[name].size == 0, (topic, name)  # a file from before the field
+                    continue
                 v = getattr(m, name)
                 if kind == "double[]":
                     assert np.array_equal(np.array(list(v), np.float64).view(np.uint64),

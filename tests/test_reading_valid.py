@@ -14,6 +14,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -196,3 +197,40 @@ def test_lost_lock_flags_the_readings_taken_without_it():
     assert np.all(np.abs(r[late] - 1.0) > 0.5)
     assert any(e.kind == "lock_lost" for e in res.events)
     assert 0 < res.summary.locked_fraction < 1
+
+
+def test_the_recording_has_the_flag(tmp_path, capsys):
+    """The flag is in the recording: read back by vmeter and by the mcap package's generic
+    protobuf decoder (the schema stored in the file); it is the drive's lock."""
+    pytest.importorskip("mcap_protobuf")
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    from vmeter.io import open_recording
+
+    path = tmp_path / "unlocked.mcap"
+    assert main(["run", "--fluid", "water", "--flow", "1", "--duration", "2", "--record",
+                 str(path)]) == 0
+    capsys.readouterr()
+    blocks = list(open_recording(path).blocks())
+    valid = np.concatenate([b.reading_valid for b in blocks])
+    assert valid.size and not valid.any()
+    assert np.array_equal(valid, np.concatenate([b.locked for b in blocks]))
+    generic = []
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for *_, decoded in reader.iter_decoded_messages(topics=["/meter/reading"]):
+            assert len(decoded.reading_valid) == len(decoded.dphi_rad)
+            generic.extend(decoded.reading_valid)
+    assert generic == valid.tolist()
+
+
+def test_recordings_from_before_the_flag_still_read():
+    """A shipped recording has no reading_valid: its blocks' validity is their lock."""
+    from vmeter.io import open_recording
+
+    rec = open_recording(Path(__file__).resolve().parents[1] / "recordings" / "table1-exp1.mcap")
+    b = next(iter(rec.blocks()))
+    assert b.reading_valid is None
+    assert np.array_equal(b.valid_readings(), b.locked)
+    assert "reading_valid" not in rec.stream("reading")

@@ -109,8 +109,9 @@ class MeterBlock:
     comp : CompensationBlock or None
     reading_valid : ndarray of bool, shape (m,), or None
         Whether each reading sample was taken with the drive locked: a sample without lock
-        is no valid reading (the drive is off resonance and Δφ is not Eq 11's).  None from a
-        source without it; :meth:`valid_readings` then falls back to ``locked``.
+        is no valid reading (the drive is off resonance and Δφ is not Eq 11's).  None for a
+        block without reading samples and from a source without it (an older recording);
+        :meth:`valid_readings` then falls back to ``locked``.
     """
 
     seq: int

@@ -296,7 +296,7 @@ class VirtualMeter:
             a0=(a0 if a0 is not None else np.zeros((n, 6))), flow_true_kg_s=flow,
             out_t0_ns=out_t0_ns, out_dt_ns=self.dt_ns * self.decimation,
             drive_freq_hz=raw.freq_hz[:n_out], drive_gain_nm=raw.gain_nm[:n_out],
-            locked=raw.locked[:n_out], reading_valid=raw.locked[:n_out].copy(),
+            locked=raw.locked[:n_out], reading_valid=raw.locked[:n_out].copy() if n_out else None,
             y_act=dm.a, y_cor=dm.b, dphi_rad=dm.dphi, flow_reading_kg_s=reading,
             z_modal=raw.z_modal[:n_out], events=ev, density_kg_m3=density, comp=comp,
         )

@@ -21,7 +21,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from vmeter.io.schema import COMPENSATION, STREAMS, TopicSpec
+from vmeter.io.schema import ADDED_FIELDS, COMPENSATION, STREAMS, TopicSpec
 
 
 class ZeroFilledRows:
@@ -104,6 +104,9 @@ for _s in SAMPLED:  # block_sources relies on it: an attribute's fields are cons
         array_fields(_s)), _s.stream
 
 
+_NONE = np.zeros(0)
+
+
 def block_sources(b) -> Iterator[tuple[TopicSpec, int, int, dict, list]]:
     """``(spec, t0_ns, dt_ns, ints, groups)`` of every sampled stream of one block, uncopied.
 
@@ -132,6 +135,8 @@ def block_sources(b) -> Iterator[tuple[TopicSpec, int, int, dict, list]]:
                         a: c.values[:, j] for j, a in enumerate(c.axes)}))
                     continue
             v = getattr(src, attr)
+            if v is None and attr in ADDED_FIELDS.get(spec.stream, ()):
+                v = _NONE  # not known (a block from a file before the field): left out
             if v is None and spec.stream in OPTIONAL:
                 v = np.full(b.n_samples if full else b.n_out, np.nan)
             if kind == "plain":
@@ -175,10 +180,15 @@ def _complex(re_, im_) -> np.ndarray:
 
 def block_arrays(stream: str, d: dict) -> dict[str, np.ndarray]:
     """Decoded fields of one stream (one message, or several concatenated) -> arrays named like
-    the attributes of MeterBlock (``a0`` (n, 6), ``y_act`` complex, ``z_modal`` (m, k))."""
+    the attributes of MeterBlock (``a0`` (n, 6), ``y_act`` complex, ``z_modal`` (m, k)).
+    A field of :data:`~vmeter.io.schema.ADDED_FIELDS` that the file's messages lack is left
+    out."""
     out = {}
+    added = ADDED_FIELDS.get(stream, ())
     for kind, attr, names in _PLANS[stream]:
         if kind == "plain":
+            if names[0] in added and d[names[0]].size != _count(stream, d, added):
+                continue
             out[attr] = d[names[0]]
         elif kind == "columns":
             cols = [d[name] for name in names]
@@ -193,6 +203,11 @@ def block_arrays(stream: str, d: dict) -> dict[str, np.ndarray]:
             z = d[names[0]]
             out[attr] = z.reshape(-1, k) if k else z.reshape(0, 0)
     return out
+
+
+def _count(stream: str, d: dict, added) -> int:
+    """Samples of a decoded plain stream, told by its first field not added later."""
+    return next(d[f].size for f in array_fields(STREAMS[stream]) if f not in added)
 
 
 def sample_count(spec: TopicSpec, d: dict) -> int:
@@ -210,7 +225,9 @@ def sample_count(spec: TopicSpec, d: dict) -> int:
                 if others - {rows}:
                     raise ValueError(f"arrays of different lengths {sorted(others | {rows})}")
                 return rows
-    sizes = {d[f].size for f in array_fields(spec)}
+    added = ADDED_FIELDS.get(spec.stream, ())
+    sizes = {d[f].size for f in array_fields(spec)
+             if not (f in added and d[f].size == 0)}  # (a message from before the field)
     if len(sizes) > 1:
         raise ValueError(f"arrays of different lengths {sorted(sizes)}")
     return sizes.pop() if sizes else 0

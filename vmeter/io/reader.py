@@ -621,6 +621,8 @@ def _make_block(seq: int, got: dict, events, comp_kind: str = "") -> MeterBlock:
         z_modal=f("modal")["z_modal"].copy(),
         events=tuple(events), comp=_make_comp(got, comp_kind),
         density_kg_m3=f("density")["density_kg_m3"].copy() if "density" in got else None,
+        reading_valid=(o["reading_valid"].copy()  # (a file from before the field: None)
+                       if 0 < o["reading_valid"].size == o["dphi_rad"].size else None),
     )
 
 

@@ -17,7 +17,7 @@ topic                message                rate        fields (besides seq, t0_
 /meter/drive_status  vmeter.DriveStatus     output      drive_freq_hz, drive_gain_nm, locked
 /casing/accel        vmeter.CasingAccel     full        ax_m_s2, ay_m_s2, az_m_s2, rx/ry/rz_rad_s2
 /meter/demod         vmeter.DemodBlock      output      y_act_re_m, y_act_im_m, y_cor_re_m, y_cor_im_m
-/meter/reading       vmeter.ReadingBlock    output      dphi_rad (Eq 11), flow_reading_kg_s
+/meter/reading       vmeter.ReadingBlock    output      dphi_rad (Eq 11), flow_reading_kg_s, reading_valid
 /flow/true           vmeter.TrueFlowBlock   full        flow_true_kg_s
 /meter/modal         vmeter.ModalBlock      output      n_modes, z_modal (row-major, shape (m, n_modes))
 /meter/density       vmeter.DensityBlock    output      density_kg_m3 (from the drive frequency)
@@ -111,8 +111,9 @@ STREAMS: dict[str, TopicSpec] = {
                "ax_m_s2", "ay_m_s2", "az_m_s2", "rx_rad_s2", "ry_rad_s2", "rz_rad_s2"),
         _block("demod", "/meter/demod", "DemodBlock", "output",
                "y_act_re_m", "y_act_im_m", "y_cor_re_m", "y_cor_im_m"),
-        _block("reading", "/meter/reading", "ReadingBlock", "output",
-               "dphi_rad", "flow_reading_kg_s"),
+        TopicSpec("reading", "/meter/reading", "ReadingBlock", "output",
+                  _HEADER + (("dphi_rad", "double[]"), ("flow_reading_kg_s", "double[]"),
+                             ("reading_valid", "bool[]"))),
         _block("flow_true", "/flow/true", "TrueFlowBlock", "full", "flow_true_kg_s"),
         _block("modal", "/meter/modal", "ModalBlock", "output", "z_modal",
                extra=(("n_modes", "uint32"),)),
@@ -129,6 +130,10 @@ STREAMS: dict[str, TopicSpec] = {
 #: The compensation streams: their fields are attributes of ``MeterBlock.comp``, and a block
 #: without compensation has no messages on them.
 COMPENSATION = ("comp_residual", "comp_filter")
+#: Fields a message gained after recordings of its stream had been written (output-rate
+#: streams): a file from before lacks them in its schema and its messages, and a block that
+#: does not know them (None: one read from such a file) writes none.
+ADDED_FIELDS: dict[str, tuple[str, ...]] = {"reading": ("reading_valid",)}
 #: Streams by topic name.
 BY_TOPIC: dict[str, TopicSpec] = {s.topic: s for s in STREAMS.values()}
 
@@ -138,7 +143,8 @@ _COMMENTS = {
     "DriveStatus": "Drive loop oscillator frequency, moment amplitude and lock, output rate.",
     "CasingAccel": "Casing acceleration a0 (Eq 3): translations m/s^2, rotations rad/s^2.",
     "DemodBlock": "Demodulated phasors y_act, y_cor (real and imaginary parts), metres.",
-    "ReadingBlock": "Phase difference (Eq 11) and the meter reading Phi = dphi / S.",
+    "ReadingBlock": "Phase difference (Eq 11), the meter reading Phi = dphi / S, and whether "
+                    "each reading was taken with the drive locked (false: no valid reading).",
     "TrueFlowBlock": "True mass flow through the tube, kg/s.",
     "ModalBlock": "Modal displacements, row-major float64 of shape (samples, n_modes).",
     "DensityBlock": "Fluid density read from the drive frequency (two-point calibration), kg/m^3.",
@@ -208,7 +214,10 @@ def check_schema(spec: TopicSpec, data: bytes) -> str | None:
             if msg.name != spec.message:
                 continue
             have = {f.name: (f.number, f.type, f.label) for f in msg.field}
+            added = ADDED_FIELDS.get(spec.stream, ())
             for name, kind in spec.fields:
+                if name in added and name not in have:  # a file from before the field
+                    continue
                 typ, label = _KINDS[kind]
                 if have.get(name) != (spec.numbers()[name], typ, label):
                     return f"field {name!r} of {spec.schema_name} differs"

@@ -73,7 +73,7 @@ from vmeter.files import claim, disk_reserve_bytes, free_bytes, mib, same_file
 from vmeter.instrument.block import MeterBlock
 from vmeter.io import schema as _schema
 from vmeter.io.fields import array_fields, block_sources
-from vmeter.io.schema import STREAMS
+from vmeter.io.schema import ADDED_FIELDS, STREAMS
 
 __all__ = ["Recorder", "default_recording_path", "metadata_crc"]
 
@@ -137,6 +137,9 @@ def _check_block(b: MeterBlock) -> None:
     if np.shape(c.values) != (n, len(c.axes)):
         shape = np.shape(c.values) if len(c.axes) == 6 else f"{np.shape(c.values)} (moving axes)"
         raise ValueError(f"block {b.seq}: a0 has shape {shape}, expected ({n}, 6)")
+    if b.reading_valid is not None and np.shape(b.reading_valid) != (m,):
+        raise ValueError(f"block {b.seq}: reading_valid has shape {np.shape(b.reading_valid)}, "
+                         f"expected ({m},)")
     for name in ("drive_freq_hz", "drive_gain_nm", "locked", "y_act", "y_cor",
                  "flow_reading_kg_s"):
         if np.shape(getattr(b, name)) != (m,):
@@ -388,11 +391,14 @@ class Recorder:
         if extra:
             raise ValueError(f"write_stream({stream!r}): unknown field(s) {sorted(extra)}; "
                              f"fields: {', '.join(wanted)}")
-        missing = [f for f in wanted if f not in fields]
+        added = ADDED_FIELDS.get(stream, ())
+        missing = [f for f in wanted if f not in fields and f not in added]
         if missing:
             raise ValueError(f"write_stream({stream!r}): missing field(s) {missing}")
         values: dict = {"seq": seq, "t0_ns": t0_ns, "dt_ns": dt_ns}
         for name, kind in spec.fields[3:]:
+            if kind.endswith("[]") and name not in fields:  # an added field left out: none
+                continue
             if kind.endswith("[]"):
                 a = np.asarray(fields[name], dtype=bool if kind == "bool[]" else "<f8")
                 if stream == "modal" and name == "z_modal" and a.ndim == 2:
