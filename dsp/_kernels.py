@@ -231,8 +231,8 @@ def demod_chunk(a, b, theta, hy, G, CA, AD, x, pend, count, out_a, out_b, out_dp
 
     Internally the chunk is mixed a block of whole groups at a time (mix, then the groups'
     dot products), which keeps both loops tight.  ``buf`` (4, :func:`demod_buffer_len`),
-    ``xn`` (n_state,) and ``y`` (4,) are scratch space, given by the caller (a kernel that
-    allocates makes numba import its array module, ~27 ms, when the cached kernel loads).
+    ``xn`` (n_state,) and ``y`` (4,) are scratch space, given by the caller (the kernel
+    allocates nothing per chunk).
 
     Returns
     -------

@@ -95,8 +95,7 @@ class MeterPlant(NamedTuple):
     ycor_re: np.ndarray  # (n,) output row of y_cor
     ycor_im: np.ndarray
     # (max(n_axes, 1), n) input rows of the casing axes that move in this chunk; one zero row
-    # when none does (the kernel allocates nothing: numba would import its array module, ~27 ms,
-    # when the cached kernel loads)
+    # when none does (the kernel allocates nothing)
     cas_re: np.ndarray
     cas_im: np.ndarray
     z_re: np.ndarray  # (n_modes, n) modal displacements
@@ -512,8 +511,7 @@ def _scan_casing(u, n):
 
     On the bits, so that it vectorises: a float is NaN or ±Inf exactly when its exponent bits
     are all ones, and non-zero (either sign) when any bit but the sign bit is set.  It makes
-    no array, nor reshapes or views one (numba would import its array module, ~27 ms, when the
-    cached kernel loads).
+    no array, nor reshapes or views one.
     """
     e = _EXP_MASK
     one = np.uint64(1)

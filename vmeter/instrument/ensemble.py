@@ -215,12 +215,27 @@ class _Job:
     model: object = None
 
     def with_model(self) -> _Job:
-        """The job with its model (from the cache when it has none)."""
+        """The job with its model (when it has none: one this process holds already, else
+        the on-disk cache's)."""
         if self.model is not None:
             return self
-        from vmeter.model.cache import cached_model
+        from vmeter.model.cache import cached_model, entry_key
 
-        return dataclasses.replace(self, model=cached_model(self.design))
+        model = _HELD_MODELS.get(entry_key("model", self.design))
+        return dataclasses.replace(self, model=model or cached_model(self.design))
+
+
+#: Models this process holds, by their model-cache key: the forkserver's (:data:`PRELOAD`),
+#: which every worker forked from it shares instead of reading its own from disk.
+_HELD_MODELS: dict = {}
+
+
+def hold_model(model) -> None:
+    """Keep ``model`` (a :class:`~vmeter.model.modal.ReducedModel`) for the ensembles' workers
+    of its design (see :data:`_HELD_MODELS`)."""
+    from vmeter.model.cache import entry_key
+
+    _HELD_MODELS[entry_key("model", model.design)] = model
 
 
 def _warm(job: _Job) -> None:
@@ -236,9 +251,7 @@ def _setup(job) -> _Job:
         import pickle
 
         job = pickle.loads(job)
-    job = job.with_model()
-    _warm(job)
-    return job
+    return job.with_model()  # (the kernels: loaded in the forkserver, else by the first seed)
 
 
 def _one(job: _Job, seed: int) -> RunSummary:
