@@ -438,3 +438,134 @@ def test_hdf5_timed_by_a_time_dataset(tmp_path):
     assert res["fs_hz"] == fs and res["samples"] == n
     assert res["source"]["resampled"] == {"ay": False, "az": False}
     assert np.array_equal(a0[:, 1:3], a[:, 1:3])
+
+
+# ---------------------------------------------------------------------------------------------
+# CSV as phone apps and spreadsheets export it
+
+def _r(v) -> str:
+    """The shortest text that reads back to the same float64."""
+    return repr(float(v))
+
+
+def _sensor_logger_csv(path, fs=100.0, n=3000, t0_ns=1_698_765_432_123_456_789):
+    """Sensor Logger's Accelerometer.csv: time (ns since 1970), seconds_elapsed, z, y, x."""
+    import csv
+
+    k = np.arange(n)
+    t_ns = t0_ns + (k * round(1e9 / fs)).astype(np.int64)
+    a = _accel(n, fs)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["time", "seconds_elapsed", "z", "y", "x"])
+        for i in range(n):
+            w.writerow([int(t_ns[i]), _r(k[i] / fs), _r(a[i, 2]), _r(a[i, 1]), _r(a[i, 0])])
+    return a
+
+
+def test_sensor_logger_time_in_ns_since_1970(tmp_path):
+    src = tmp_path / "Accelerometer.csv"
+    a = _sensor_logger_csv(src)
+    rc, out, err = _run("import", src, "--list", "--json")
+    assert rc == 0, err
+    notes = {c["name"]: c["note"] for c in json.loads(out)["channels"]}
+    assert notes["y"] == "timed by column 'time' (nanoseconds since 1970)"
+    rec_path = tmp_path / "sl.mcap"
+    rc, out, err = _run("import", src, "--record", rec_path, "--map", "ay=y", "--map", "az=z",
+                        "--json")
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["fs_hz"] == 100.0 and res["samples"] == 3000  # (was 1.2e8 s at 1e-7 Hz)
+    said = [n for n in res["notes"] if n.startswith("time column 'time'")]
+    assert said == ["time column 'time': nanoseconds since 1970-01-01 (the epoch), from "
+                    "2023-10-31T15:17:12Z; times are counted from that first sample"]
+    assert res["source"]["time_origin"] == "2023-10-31T15:17:12Z"
+    acc = open_recording(rec_path).stream("accel")
+    assert np.array_equal(acc["a0"][:, 1], a[:, 1]) and np.array_equal(acc["a0"][:, 2], a[:, 2])
+    assert acc["t_ns"][0] == 0 and np.all(np.diff(acc["t_ns"]) == 10_000_000)
+    rc, out, err = _run("info", rec_path)
+    assert rc == 0, err
+
+
+@pytest.mark.parametrize("header,stamp", [
+    ("timestamp", lambda ns: np.datetime_as_string(ns.astype("datetime64[ns]"), unit="ns")
+     .astype(str) + "Z"),
+    ("Time", lambda ns: np.char.replace(np.datetime_as_string(
+        ns.astype("datetime64[ns]"), unit="ms").astype(str), "T", " ")),
+    ("time [ms]", lambda ns: (ns // 1_000_000).astype(str)),
+    ("time_s", lambda ns: np.char.mod("%.3f", ns / 1e9)),
+], ids=["iso-ns-Z", "iso-space-ms", "epoch-ms", "epoch-s"])
+def test_epoch_and_iso_time_columns(tmp_path, header, stamp):
+    import csv
+
+    fs, n = 50.0, 1000
+    ns = 1_709_633_730_000_000_000 + np.arange(n, dtype=np.int64) * 20_000_000
+    ay = _accel(n, fs)[:, 1]
+    src = tmp_path / "log.csv"
+    cells = stamp(ns)
+    with src.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow([header, "ay"])
+        w.writerows(zip(cells, map(_r, ay)))
+    rc, out, err = _run("import", src, "--record", tmp_path / "r.mcap", "--map", "ay=ay",
+                        "--json")
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["fs_hz"] == fs and res["samples"] == n
+    assert any(m.startswith(f"time column {header.split(' [')[0]!r}: ")
+               for m in res["notes"]), res["notes"]
+    assert res["source"]["time_origin"].startswith("2024-03-05")
+    acc = open_recording(tmp_path / "r.mcap").stream("accel")
+    assert np.array_equal(acc["a0"][:, 1], ay) and acc["t_ns"][0] == 0
+
+
+def test_excel_sep_line_decimal_commas_and_an_empty_cell(tmp_path):
+    """Excel's CSV in a German locale: a first line sep=;, CR LF, decimal commas."""
+    fs, n = 200.0, 2000
+    a = _accel(n, fs)
+    lines = ["sep=;", "Zeit [s];ax [m/s2];ay [m/s2]"]
+    lines += [f"{_r(k / fs)};{_r(a[k, 0])};{_r(a[k, 1])}".replace(".", ",") for k in range(n)]
+    src = tmp_path / "Mappe1.csv"
+    src.write_bytes(("\r\n".join(lines) + "\r\n").encode())
+    rc, out, err = _run("import", src, "--record", tmp_path / "x.mcap", "--map", "ax=ax",
+                        "--map", "ay=ay", "--time", "Zeit", "--json")
+    assert rc == 0, err
+    assert json.loads(out)["fs_hz"] == fs
+    acc = open_recording(tmp_path / "x.mcap").stream("accel")
+    assert np.array_equal(acc["a0"][:, :2], a[:, :2])
+    lines[1500] = lines[1500].rsplit(";", 1)[0] + ";"  # line 1501: its ay cell left empty
+    src.write_bytes(("\r\n".join(lines) + "\r\n").encode())
+    line = _refused("import", src, "--record", tmp_path / "y.mcap", "--map", "ay=ay",
+                    "--time", "Zeit")
+    assert line.endswith("line 1501, column 3 ('ay'): an empty cell"), line
+
+
+def test_csv_blocks_agree_with_numpy_and_name_lines_past_a_block(tmp_path):
+    """A file of several parse blocks (~8 MB each) reads to the numbers numpy.loadtxt reads;
+    a comment line and a bad cell deep in it are found at their file line numbers."""
+    rng = np.random.default_rng(8)
+    n = 260_000
+    x = rng.standard_normal((n, 4)) * 10.0 ** rng.integers(-6, 3, (n, 4))
+    t = np.arange(n) / 1000.0
+    body = io.StringIO()
+    np.savetxt(body, np.column_stack([t, x]), delimiter=",", fmt="%.17g")
+    rows = body.getvalue().splitlines()
+    src = tmp_path / "big.csv"
+    head = "time_s,ax,ay,az,rx\n"
+    src.write_text(head + "\n".join(rows) + "\n")
+    assert src.stat().st_size > 2 * (1 << 23)
+    ref = np.loadtxt(src, delimiter=",", skiprows=1)
+    out = tmp_path / "big.mcap"
+    rc, _, err = _run("import", src, "--record", out, "--map", "ax=ax", "--map", "ay=ay",
+                      "--map", "az=az", "--map", "rx=rx")
+    assert rc == 0, err
+    a0 = open_recording(out).stream("accel")["a0"]
+    assert np.array_equal(a0[:, :4], ref[:, 1:5])
+    rows[200_000] = "# a note the logger wrote"
+    bad = 230_000
+    cells = rows[bad].split(",")
+    cells[2] = "1.2.3"
+    rows[bad] = ",".join(cells)
+    src.write_text(head + "\n".join(rows) + "\n")
+    line = _refused("import", src, "--record", tmp_path / "bad.mcap", "--map", "ay=ay")
+    assert line.endswith(f"line {bad + 2}, column 3 ('ay'): '1.2.3' is not a number"), line

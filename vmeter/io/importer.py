@@ -467,6 +467,8 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
     with open_source(src, fmt_name, time_column=time_column,
                      read_timeout_s=read_timeout_s) as source:
         channels = source.channels()
+        if getattr(source, "time_note", ""):
+            note(source.time_note)  # an epoch or date-time clock, recognised
         mapping = dict(mapping or {})
         if not mapping:
             mapping = _auto_map(channels)
@@ -547,6 +549,7 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
             "time_column": (source.names[source.time_index]
                             if getattr(source, "time_index", None) is not None
                             else getattr(source, "time_field", None)),
+            "time_origin": getattr(source, "time_origin", None),
         }
         config = {"design": design.to_dict(), "source": source_cfg, "version": __version__,
                   "meter": {"sensitivity_rad_s_kg": S}}

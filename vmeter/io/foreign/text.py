@@ -7,20 +7,29 @@
   cells: a row with more or fewer is refused with its line number.
 * Header cells may carry a unit: ``ay [g]``, ``ay (m/s2)``; a header-less file names its
   columns ``1``, ``2``, ... .  Lines starting with ``#`` and blank lines are skipped.
+* Excel's first line ``sep=;`` names the separator.
 * The time column is the one given with ``--time``, else the first named ``time``, ``t``,
   ``time_s``, ``t_s``, ``timestamp`` or ``seconds`` (any case; a unit ``s``/``ms``/``us``/``ns``
   in its header cell or name suffix is honoured).  Without one the rate comes from ``--fs``.
+  Times since the epoch are recognised by their size (1990-2100 in s, ms, us or ns; Sensor
+  Logger's ``time`` is ns since 1970), and so are ISO 8601 date-times
+  (``2024-03-05T10:15:30.125Z``); both are said in one line (:attr:`TextSource.time_note`)
+  and the times counted from the first sample, in whole nanoseconds where the file has them.
 
-Rows are parsed in blocks with :func:`numpy.loadtxt` (C parser; blocks with quoted cells with
-the :mod:`csv` module), so a file of any length streams.  Every error names the file's line
-number (counted from 1, header and comments included).
+Rows are parsed in blocks of about 8 MB cut at line ends with pyarrow's CSV reader
+(:func:`pyarrow.csv.read_csv`, one block at a time, so a file of any length streams).  A block
+that reader does not take whole (a comment or blank line, a ragged row, a bad or empty cell, a
+quoted cell that runs over a line, bytes that are not UTF-8, a line end that is only CR) is
+parsed again line by line with :func:`numpy.loadtxt` and the :mod:`csv` module, which name the
+fault: every error names the file's line number (counted from 1, header and comments
+included) and the column.
 """
 
 from __future__ import annotations
 
 import csv
+import datetime
 import io
-import itertools
 import re
 
 import numpy as np
@@ -32,8 +41,17 @@ TIME_NAMES = ("time", "t", "time_s", "t_s", "timestamp", "seconds", "zeit", "tim
 _TIME_UNITS = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
 _UNIT_RE = re.compile(r"^(.*?)\s*[\[(]\s*([^\])]*)\s*[\])]\s*$")
 _LOADTXT_AT = re.compile(r"at row (\d+), column (\d+)")
-_ROWS = 65536
 _QUOTE = '"'
+#: Bytes per parsed block (cut at a line end).
+_BLOCK_BYTES = 1 << 23
+_SEP_LINE = re.compile(r'^\s*"?sep=(.)"?\s*$', re.IGNORECASE)
+_ISO = re.compile(r"^\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?(Z|[+-]\d{2}:?\d{2})?$")
+_INTEGER = re.compile(r"^[+-]?\d+$")
+#: Seconds since 1970 of the years 1990 and 2100: a time column whose first value lies there,
+#: in s, ms, us or ns, counts from the epoch.
+_EPOCH_S = (631152000.0, 4102444800.0)
+_EPOCH_UNITS = (("s", 1.0, "seconds"), ("ms", 1e-3, "milliseconds"),
+                ("us", 1e-6, "microseconds"), ("ns", 1e-9, "nanoseconds"))
 
 
 def open(path, *, time_column=None):  # noqa: A001 - the reader protocol's name
@@ -88,16 +106,22 @@ class TextSource(Source):
     def _parse_header(self):
         self._skip = 0  # lines before the data
         line = ""
+        sep = None
         for line in self._f:
             self._skip += 1
-            if line.strip() and not line.lstrip().startswith("#"):
-                break
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            m = _SEP_LINE.match(line.rstrip("\r\n"))
+            if sep is None and m and self._skip == 1:  # Excel's "sep=;" line
+                sep = m.group(1)
+                continue
+            break
         else:
             raise self.error("no header or data lines")
         if "\x00" in line:
             raise self.error("not a text CSV file (NUL bytes)")
         head = line.rstrip("\r\n")
-        self.delimiter = "\t" if "\t" in head else (";" if ";" in head else ",")
+        self.delimiter = sep or ("\t" if "\t" in head else (";" if ";" in head else ","))
         cells = _split(head, self.delimiter)
         numeric = all(_is_number(c.strip().replace(",", ".")) for c in cells)
         if numeric:  # no header: columns are numbered; this line is data
@@ -148,35 +172,103 @@ class TextSource(Source):
                 raise self.error(f"time column {names[self.time_index]!r}: unknown time unit "
                                  f"{unit!r} (s, ms, us, ns)")
             self.time_factor = _TIME_UNITS[unit]
+            self._time_kind(_split(first_data, self.delimiter), unit if (u or suffix in
+                                                                          _TIME_UNITS) else None)
+        self.trailing = first_data.rstrip(" ").endswith(self.delimiter) and len(
+            first_data.split(self.delimiter)) == len(names) + 1
         self._f.seek(0)
+        self._data_offset = self._offset_of_line(self._skip)
+
+    def _offset_of_line(self, k: int) -> int:
+        """The byte offset of line ``k`` (from 0), lines counted as text mode counts them (LF,
+        CR LF or CR), after a UTF-8 byte order mark."""
+        with self.path.open("rb") as f:
+            buf = f.read(1 << 16)
+            pos = 3 if buf.startswith(b"\xef\xbb\xbf") else 0
+            eof = False
+            for _ in range(k):
+                while True:
+                    end = _line_end(buf, pos, eof)
+                    if end is not None:
+                        break
+                    more = f.read(1 << 16)
+                    eof = not more
+                    buf += more
+                pos = end
+        return pos
+
+    def _time_kind(self, cells, stated):
+        """How the time column's cells are read: ``time_kind`` ``float`` (seconds × factor),
+        ``int`` (a whole count of ``time_factor`` since the epoch) or ``iso`` (ISO 8601);
+        ``time_note`` says an epoch or date-time clock, ``time_origin`` its first sample."""
+        self.time_kind, self.time_note, self.time_origin = "float", "", None
+        self._t_origin = None  # raw value of the first time, subtracted from every time
+        name = self.names[self.time_index]
+        if self.time_index >= len(cells):
+            return  # (a short row: refused with its line when read)
+        cell = cells[self.time_index].strip().strip('"').strip()
+        if _ISO.match(cell):
+            self.time_kind = "iso"
+            zone = cell.endswith("Z") or bool(re.search(r"[+-]\d{2}:?\d{2}$", cell))
+            self._iso_utc = zone
+            self._clock = "ISO 8601 date-times"
+            self.time_note = (f"time column {name!r}: ISO 8601 date-times "
+                              f"({'UTC' if zone else 'no time zone'}), from {cell}; times "
+                              "are counted from that first sample")
+            self.time_origin = cell
+            return
+        try:
+            v = float(cell.replace(",", ".") if self.decimal_comma else cell)
+        except ValueError:
+            return  # (refused with its line when read)
+        units = [(u, f, w) for u, f, w in _EPOCH_UNITS if stated is None or
+                 _TIME_UNITS.get(u) == _TIME_UNITS[stated]]
+        for _, f, words in units:
+            if _EPOCH_S[0] <= v * f <= _EPOCH_S[1]:
+                self.time_factor = f
+                self.time_kind = "int" if _INTEGER.match(cell) else "float"
+                self._t_origin = int(cell) if self.time_kind == "int" else v
+                start = datetime.datetime.fromtimestamp(
+                    int(v * f), tz=datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+                self.time_origin = start
+                self._clock = f"{words} since 1970"
+                self.time_note = (f"time column {name!r}: {words} since 1970-01-01 (the "
+                                  f"epoch), from {start}; times are counted from that first "
+                                  "sample")
+                return
 
     def channels(self):
         """The columns other than the time column (length unknown until read)."""
         rate_note = ("timed by column " + repr(self.names[self.time_index])
                      if self.time_index is not None else "no time column: needs `fs_hz`")
+        if self.time_index is not None and self.time_note:
+            rate_note += f" ({self._clock})"
         return [ChannelInfo(n, None, None, u, rate_note)
                 for i, (n, u) in enumerate(zip(self.names, self.units)) if i != self.time_index]
 
-    def _rows(self):
-        """Blocks of data lines (comments and blank lines dropped), each with the file's line
-        number of every line."""
-        self._f.seek(0)
-        lines = iter(self._f)
+    def _chunks(self):
+        """``(line number of its first line, bytes)`` of blocks of whole lines of the data."""
         lineno = self._skip + 1
-        for _ in range(self._skip):
-            next(lines, None)
-        while True:
-            try:
-                chunk = list(itertools.islice(lines, _ROWS))
-            except UnicodeDecodeError:
-                raise self.error(f"not UTF-8 text after line {lineno}") from None
-            if not chunk:
-                return
-            kept = [(lineno + i, ln) for i, ln in enumerate(chunk)
-                    if ln.strip() and not ln.lstrip().startswith("#")]
-            lineno += len(chunk)
-            if kept:
-                yield [k for k, _ in kept], [ln for _, ln in kept]
+        with self.path.open("rb") as f:
+            f.seek(self._data_offset)
+            rest = b""
+            while True:
+                more = f.read(_BLOCK_BYTES)
+                buf = rest + more
+                if not buf:
+                    return
+                if more:
+                    cut = buf.rfind(b"\n") + 1 or buf.rfind(b"\r") + 1
+                    if not cut:
+                        rest = buf
+                        continue
+                    chunk, rest = buf[:cut], buf[cut:]
+                else:
+                    chunk, rest = buf, b""
+                yield lineno, chunk
+                lineno += chunk.count(b"\n") + chunk.count(b"\r") - chunk.count(b"\r\n")
+                if not more:
+                    return
 
     def blocks(self, names, block_samples):
         """Stream the columns ``names`` in blocks of rows (see :meth:`Source.blocks`)."""
@@ -184,32 +276,142 @@ class TextSource(Source):
             if n not in self.names or self.names.index(n) == self.time_index:
                 raise self.unknown_channel(n)
         cols = [self.names.index(n) for n in names]
-        use = cols + ([self.time_index] if self.time_index is not None else [])
-        for linenos, lines in self._rows():
-            text = "".join(lines)
-            if "\x00" in text:
-                i = next(k for k, ln in enumerate(lines) if "\x00" in ln)
-                raise self.error(f"line {linenos[i]}: NUL bytes: not a text CSV file")
-            if _QUOTE in text:
-                arr = self._parse_quoted(linenos, lines, use)
-            else:
-                self._check_cells(linenos, lines)
-                if self.decimal_comma:
-                    text = text.replace(",", ".")
-                try:
-                    arr = np.loadtxt(io.StringIO(text), delimiter=self.delimiter, usecols=use,
-                                     ndmin=2, dtype=np.float64, comments=None)
-                except ValueError as exc:
-                    raise self._loadtxt_error(exc, linenos, lines, use) from None
+        for lineno, chunk in self._chunks():
+            got = self._fast(chunk, cols)
+            if got is None:
+                got = self._slow(lineno, chunk, cols)
+                if got is None:  # only blank and comment lines
+                    continue
+            arr, t = got
             block = []
             for j, n in enumerate(names):
                 d = {"name": n, "data": arr[:, j], "unit_str": self.units[cols[j]]}
-                if self.time_index is not None:
-                    d["time"] = arr[:, -1] * self.time_factor
+                if t is not None:
+                    d["time"] = t
                 else:
                     d["fs"] = None
                 block.append(d)
             yield block
+
+    # -- times -----------------------------------------------------------------------------------
+    def _seconds(self, raw) -> np.ndarray:
+        """Seconds of the time column's values (``float`` array, or int64 counts / ISO
+        nanoseconds), from the first sample for an epoch or date-time clock."""
+        if self.time_kind == "float":
+            if self._t_origin is None:
+                return np.asarray(raw, dtype=np.float64) * self.time_factor
+            return (np.asarray(raw, dtype=np.float64) - self._t_origin) * self.time_factor
+        raw = np.asarray(raw, dtype=np.int64)
+        if self._t_origin is None:  # ISO: the first date-time read
+            self._t_origin = int(raw[0]) if raw.size else None
+        factor = 1e-9 if self.time_kind == "iso" else self.time_factor
+        return (raw - np.int64(self._t_origin)).astype(np.float64) * factor
+
+    def _slow_times(self, linenos, lines) -> np.ndarray:
+        """The time column of an ``int`` or ``iso`` clock, cell by cell (errors name the
+        line)."""
+        ti, out = self.time_index, np.empty(len(lines), dtype=np.int64)
+        for i, (k, ln) in enumerate(zip(linenos, lines)):
+            cells = _split(ln.rstrip("\r\n"), self.delimiter)
+            cell = cells[ti].strip() if ti < len(cells) else ""
+            v = (_iso_ns(cell) if self.time_kind == "iso"
+                 else int(cell) if _INTEGER.match(cell) else None)
+            if v is None:
+                what = ("not an ISO 8601 date-time" if self.time_kind == "iso"
+                        else "not a whole number like the first time")
+                raise self.error(f"line {k}, column {ti + 1} ({self.names[ti]!r}): "
+                                 + (f"{cell[:40]!r} is {what}" if cell else "an empty cell"))
+            out[i] = v
+        return out
+
+    # -- blocks: pyarrow's CSV reader, else line by line ------------------------------------------
+    def _fast(self, chunk: bytes, cols):
+        """``(values, seconds)`` of a block by pyarrow's CSV reader, or None where it does not
+        take the block whole (then :meth:`_slow` reads it and names the fault)."""
+        arrow = _arrow()
+        if (arrow is None or b"\x00" in chunk or b"#" in chunk
+                or chunk.count(b"\r") != chunk.count(b"\r\n")):
+            return None
+        pa, pacsv = arrow
+        ncol = len(self.names) + (1 if self.trailing else 0)
+        colnames = [f"c{i}" for i in range(ncol)]
+        types = {f"c{i}": pa.float64() for i in cols}
+        ti = self.time_index
+        if ti is not None:
+            types[f"c{ti}"] = {"float": pa.float64(), "int": pa.int64(),
+                               "iso": pa.timestamp("ns", "UTC" if getattr(
+                                   self, "_iso_utc", False) else None)}[self.time_kind]
+        include = [f"c{i}" for i in cols] + ([f"c{ti}"] if ti is not None else [])
+        if self.trailing:
+            types[colnames[-1]] = pa.string()
+            include.append(colnames[-1])
+        try:
+            tab = pacsv.read_csv(
+                pa.py_buffer(chunk),
+                read_options=pacsv.ReadOptions(column_names=colnames, use_threads=False,
+                                               block_size=1 << 22),
+                parse_options=pacsv.ParseOptions(delimiter=self.delimiter, quote_char=_QUOTE,
+                                                 ignore_empty_lines=True),
+                convert_options=pacsv.ConvertOptions(
+                    column_types=types, include_columns=include, null_values=[],
+                    strings_can_be_null=False, quoted_strings_can_be_null=False,
+                    decimal_point="," if self.decimal_comma else "."))
+        except (pa.ArrowException, ValueError):
+            return None
+        if tab.num_rows == 0:
+            return None
+        if self.trailing:
+            import pyarrow.compute as pc
+
+            longest = pc.max(pc.utf8_length(tab.column(colnames[-1]))).as_py()
+            if longest:
+                return None  # a cell after the last column: ragged (named by _slow)
+        arr = np.empty((tab.num_rows, len(cols)))
+        for j, c in enumerate(cols):
+            arr[:, j] = tab.column(f"c{c}").to_numpy()
+        t = None
+        if ti is not None:
+            col = tab.column(f"c{ti}")
+            if self.time_kind == "iso":
+                col = col.cast(pa.timestamp("ns")).cast(pa.int64())
+            t = self._seconds(col.to_numpy())
+        return arr, t
+
+    def _slow(self, lineno: int, chunk: bytes, cols):
+        """``(values, seconds)`` of a block read line by line (every fault named by line and
+        column), or None if it holds no data lines."""
+        try:
+            text = chunk.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            k = lineno + chunk[:exc.start].count(b"\n")
+            raise self.error(f"line {k}: not UTF-8 text") from None
+        kept = [(lineno + i, ln) for i, ln in enumerate(io.StringIO(text, newline=""))
+                if ln.strip() and not ln.lstrip().startswith("#")]
+        if not kept:
+            return None
+        linenos, lines = [k for k, _ in kept], [ln for _, ln in kept]
+        ti = self.time_index
+        float_time = ti is not None and self.time_kind == "float"
+        use = cols + ([ti] if float_time else [])
+        text = "".join(lines)
+        if "\x00" in text:
+            i = next(k for k, ln in enumerate(lines) if "\x00" in ln)
+            raise self.error(f"line {linenos[i]}: NUL bytes: not a text CSV file")
+        if _QUOTE in text:
+            arr = self._parse_quoted(linenos, lines, use)
+        else:
+            self._check_cells(linenos, lines)
+            if self.decimal_comma:
+                text = text.replace(",", ".")
+            try:
+                arr = np.loadtxt(io.StringIO(text), delimiter=self.delimiter, usecols=use,
+                                 ndmin=2, dtype=np.float64, comments=None)
+            except ValueError as exc:
+                raise self._loadtxt_error(exc, linenos, lines, use) from None
+        if ti is None:
+            return arr, None
+        raw = arr[:, -1] if float_time else self._slow_times(linenos, lines)
+        return (arr[:, :-1] if float_time else arr), self._seconds(raw)
 
     # -- rows: cell counts and numbers ---------------------------------------------------------
     def _ragged(self, lineno: int, got: int):
@@ -269,6 +471,61 @@ class TextSource(Source):
         if i + 1 != len(lines):  # a quoted cell that runs over a line end
             raise self.error(f"line {linenos[i]}: a quoted cell runs over the end of the line")
         return out
+
+
+def _line_end(buf: bytes, pos: int, eof: bool) -> int | None:
+    """Offset after the line starting at ``pos`` (LF, CR LF or CR), or None if ``buf`` ends
+    first and more may come."""
+    lf, cr = buf.find(b"\n", pos), buf.find(b"\r", pos)
+    ends = [i for i in (lf, cr) if i >= 0]
+    if not ends:
+        return len(buf) if eof else None
+    i = min(ends)
+    if buf[i:i + 1] == b"\r":
+        if i + 1 == len(buf) and not eof:
+            return None  # a CR LF may be cut here
+        if buf[i + 1:i + 2] == b"\n":
+            return i + 2
+    return i + 1
+
+
+_ISO_PARTS = re.compile(r"^(\d{4}-\d{2}-\d{2})[T ](\d{2}:\d{2}(?::\d{2})?)(?:\.(\d+))?"
+                        r"(Z|[+-]\d{2}:?\d{2})?$")
+
+
+def _iso_ns(cell: str) -> int | None:
+    """Nanoseconds since 1970 of an ISO 8601 date-time (UTC when it names no zone)."""
+    m = _ISO_PARTS.match(cell.strip('"'))
+    if not m:
+        return None
+    try:
+        base = datetime.datetime.fromisoformat(f"{m.group(1)}T{m.group(2)}")
+    except ValueError:
+        return None
+    seconds = int(base.replace(tzinfo=datetime.timezone.utc).timestamp())
+    frac = int((m.group(3) or "0")[:9].ljust(9, "0"))
+    zone = m.group(4)
+    if zone and zone != "Z":
+        sign = 1 if zone[0] == "+" else -1
+        hh, mm = int(zone[1:3]), int(zone[-2:])
+        seconds -= sign * (hh * 3600 + mm * 60)
+    return seconds * 1_000_000_000 + frac
+
+
+_ARROW: list = []
+
+
+def _arrow():
+    """``(pyarrow, pyarrow.csv)``, imported on first use, or None where it is not installed
+    (CSV is read without the formats extra too, line by line)."""
+    if not _ARROW:
+        try:
+            import pyarrow
+            import pyarrow.csv
+            _ARROW.append((pyarrow, pyarrow.csv))
+        except ImportError:
+            _ARROW.append(None)
+    return _ARROW[0]
 
 
 def _is_number(s: str) -> bool:
