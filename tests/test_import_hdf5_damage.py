@@ -207,3 +207,27 @@ def test_reader_process_ends_when_its_command_is_killed(damaged):
     while _alive(below) and time.monotonic() < end:
         time.sleep(0.2)
     assert not _alive(below), "a reader process outlived its killed command"
+
+
+def test_script_without_main_guard_reads_hdf5(tmp_path):
+    """A script calling the library at its top level (no ``if __name__ == "__main__"``) imports
+    an HDF5 file once: the reader process never re-runs the caller's script."""
+    src = tmp_path / "ok.h5"
+    t = np.arange(2000) / FS
+    with h5py.File(src, "w") as f:
+        ds = f.create_dataset("ay", data=np.sin(2 * np.pi * 7 * t))
+        ds.attrs["fs"] = FS
+    script = tmp_path / "convert.py"
+    script.write_text(
+        "import vmeter\n"
+        f"res = vmeter.import_file({str(src)!r}, {str(tmp_path / 'ok.mcap')!r}, "
+        "mapping={'ay': '/ay'})\n"
+        "print('imported', res.samples)\n")
+    r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=300, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == ["imported 2000"], r.stdout
+    from vmeter.io import open_recording
+
+    got = open_recording(tmp_path / "ok.mcap").stream("accel")["a0"][:, 1]
+    assert np.array_equal(got, np.sin(2 * np.pi * 7 * t))

@@ -241,6 +241,7 @@ class _Zygote:
     _proc: subprocess.Popen | None = None
     _ctl: socket.socket | None = None
     _preload: tuple[str, ...] = ()
+    _owner = 0  # the pid that started it (a forked copy of the caller starts its own)
 
     @classmethod
     def _start(cls, preload):
@@ -267,11 +268,14 @@ class _Zygote:
             raise ChildDied("the reader process did not start") from None
         ours.settimeout(None)
         cls._proc, cls._ctl, cls._preload = proc, ours, tuple(preload)
+        cls._owner = os.getpid()
 
     @classmethod
     def fork(cls, preload) -> tuple[int, socket.socket]:
         """A new reader: its pid and this end of its socket."""
         with cls._lock:
+            if cls._owner != os.getpid():  # inherited through a fork: not this process's
+                cls._proc = cls._ctl = None
             for attempt in (0, 1):
                 if cls._proc is None or cls._proc.poll() is not None or not set(
                         preload) <= set(cls._preload):
@@ -297,7 +301,7 @@ class _Zygote:
     def kill(cls, pid: int) -> None:
         """Kill and reap reader ``pid`` (if it is still the zygote's)."""
         with cls._lock:
-            if cls._ctl is None:
+            if cls._ctl is None or cls._owner != os.getpid():
                 return
             try:
                 cls._ctl.settimeout(10.0)
@@ -323,9 +327,11 @@ class _Zygote:
 
     @classmethod
     def stop(cls) -> None:
-        """End the zygote (at exit)."""
+        """End the zygote (at exit; in a forked copy of the caller, only forget it)."""
         with cls._lock:
-            cls._stop()
+            if cls._owner == os.getpid():
+                cls._stop()
+            cls._proc = cls._ctl = None
 
 
 atexit.register(_Zygote.stop)
