@@ -126,26 +126,43 @@ def model_curves(model, psd=None, axis: str = "ay", f_max_hz: float = 1000.0):
     return out
 
 
-def recording_model_view(rec) -> tuple:
-    """What a view shows of a recording's model: the tube and the model's spectra.
+def recording_model_view(rec, design=None):
+    """What a view shows of a recording besides its streams.
 
-    The model is rebuilt from the design file in the recording; the spectra use the Welch PSD
-    (about 1 Hz resolution) of the recorded casing acceleration along the run's axis.
+    A simulated run: the tube and the model's spectra, the model rebuilt from the design file
+    in the recording, the spectra from the Welch PSD (about 1 Hz resolution) of the recorded
+    casing acceleration along the run's axis.  An imported log (:func:`vmeter.view.
+    show_recording.recording_kind`): its casing acceleration through the one floor-log
+    assessment that ``vmeter site`` makes (:func:`vmeter.io.casing_log.read_floor_log`,
+    :func:`~vmeter.assessment.floor_log.floor_summary`,
+    :func:`~vmeter.assessment.floor_log.assess_design`) for every recorded axis and the
+    design, and, for a real meter's log, its output: s1, s2 demodulated offline
+    (:func:`vmeter.offline.recording_analysis.sensor_output`) or the recorded reading.
 
     Parameters
     ----------
     rec : vmeter.io.Recording
         An open recording.
+    design : Design, optional
+        The design to assess an imported log for (default: the one recorded with it).
 
     Returns
     -------
-    geometry : TubeGeometry or None
-        None when the recording has no design file or it does not build.
-    curves : dict
-        Keyword arguments of :meth:`vmeter.view.ViewSink.log_model` (see :func:`model_curves`).
-    notes : list of str
-        What could not be shown, and why (one line each).
+    vmeter.view.floor_view.ModelView
+        With ``notes`` saying what could not be shown, and why (one line each).
     """
+    from vmeter.view.floor_view import ModelView
+    from vmeter.view.show_recording import recording_kind
+
+    kind = recording_kind(rec)
+    if kind != "run":
+        return _imported_log_view(rec, kind, design)
+    geometry, curves, notes = _run_model_view(rec)
+    return ModelView(geometry=geometry, curves=curves, notes=tuple(notes))
+
+
+def _run_model_view(rec) -> tuple:
+    """A simulated run's tube (or None), its model spectra and the notes."""
     from dsp.spectra import welch_psd
     from vmeter.model.cache import cached_model
     from vmeter.model.design import loads_design
@@ -179,6 +196,89 @@ def recording_model_view(rec) -> tuple:
         notes.append(f"no model spectra ({_first_line(exc)})")
         curves = {}
     return geometry, curves, notes
+
+
+def _imported_log_view(rec, kind: str, design=None):
+    """:func:`recording_model_view` of a floor log (``kind="floor"``) or a meter's log."""
+    from vmeter.assessment.floor_log import assess_design, floor_summary, segment_samples
+    from vmeter.io.casing_log import read_floor_log, recorded_axes
+    from vmeter.model import build_model
+    from vmeter.model.design import default_design
+    from vmeter.offline.loading import recorded_design_or
+    from vmeter.view.floor_view import FloorReport, ModelView, OutputStreams
+
+    notes: list[str] = []
+    if design is None:
+        design = recorded_design_or(rec, None)
+        if design is None:
+            design = default_design()
+            notes.append("the recording holds no design: its figures are for the default "
+                         "design (give `design`)")
+    try:
+        from vmeter.frequency.design_check import check_design
+
+        check_design(design)  # (as every command that loads a design)
+        model = build_model(design)
+    except VmeterError as exc:
+        notes.append(f"no assessment and no model spectra: the design does not build "
+                     f"({_first_line(exc)})")
+        return ModelView(notes=tuple(notes))
+    floor = None
+    axes = recorded_axes(rec)
+    if axes:
+        try:
+            specs = read_floor_log(rec, axes, segment_samples(rec.acceleration_rate_hz(),
+                                                              [model]))
+            short = min(sp.n_samples for sp in specs.values())
+            if short < 16:  # (as vmeter site: a PSD needs 16 samples)
+                raise VmeterError(f"{rec.path}: only {short} acceleration samples; need at "
+                                  "least 16 for a PSD")
+            src = rec.config.get("source") if isinstance(rec.config, dict) else None
+            what = (f"{src.get('name', rec.path.name)} ({src.get('format', 'imported')})"
+                    if isinstance(src, dict) else rec.path.name)
+            floor = FloorReport(
+                design=design.name, source=what, spectra=specs,
+                summaries={a: floor_summary(sp) for a, sp in specs.items()},
+                assessments={a: assess_design(sp, model) for a, sp in specs.items()})
+        except VmeterError as exc:
+            notes.append(f"no floor assessment ({_first_line(exc)})")
+    if kind == "floor":
+        return ModelView(notes=tuple(notes), floor=floor)
+    # a real meter's log: its output, and the model's spectra for the recorded floor
+    S = float(transfer.sensitivity(model))
+    output, findings, curves = None, [], {}
+    try:
+        series = None
+        if rec.has_stream("sensors") and not rec.has_stream("demod"):
+            from vmeter.offline.recording_analysis import sensor_output
+
+            series, _chk, bad = sensor_output(rec, design, model, S)
+            if bad is not None:
+                findings.append(bad)
+        elif rec.has_stream("reading"):
+            from vmeter.offline.recording_analysis import recorded_output
+
+            series = recorded_output(rec, design, S)
+        if series is not None and series.t_ns.size:
+            output = OutputStreams(t_ns=series.t_ns, dphi_rad=series.dphi_rad,
+                                   flow_reading_kg_s=series.reading_kg_s, y_act=series.y_act,
+                                   y_cor=series.y_cor, flow_true_kg_s=series.flow_true_kg_s)
+            amp = (series.demodulation or {}).get("y_act_amplitude_m")
+            if amp:
+                curves["raw_amplitude_m"] = float(amp)
+    except VmeterError as exc:
+        notes.append(f"no meter output ({_first_line(exc)})")
+    run = rec.config.get("run", {}) if isinstance(rec.config, dict) else {}
+    axis = (run.get("axis") if isinstance(run, dict) and run.get("axis") in axes
+            else "ay" if "ay" in axes else axes[0] if axes else "ay")
+    psd = None
+    if floor is not None:
+        psd = (floor.spectra[axis].f_hz, floor.spectra[axis].psd)
+    amp = curves.get("raw_amplitude_m")
+    curves = model_curves(model, psd, axis)
+    curves["raw_amplitude_m"] = amp if amp else curves["raw_amplitude_m"]
+    return ModelView(curves=curves, notes=tuple(notes), floor=floor, output=output,
+                     findings=tuple(findings))
 
 
 def _first_line(exc: Exception) -> str:

@@ -27,10 +27,18 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "view", help="show a recording (.mcap or .rrd) in Rerun",
         description="Show a vmeter recording (.mcap) or a Rerun file (.rrd) with the vmeter "
-                    "layout: sensor signals, drive, phase difference and flow reading, casing "
-                    "acceleration and the moving tube, each sample at its own time.")
+                    "layout, each sample at its own time. A simulated run: sensor signals, "
+                    "drive, phase difference and flow reading, casing acceleration and the "
+                    "moving tube. A floor log (casing acceleration only): the acceleration "
+                    "about its mean, its PSD over the VC curves, the design's cumulative "
+                    "phase-difference RMS with its 95 %% interval and the warnings (the figures "
+                    "of vmeter site). A real meter's log: the panels it can fill (s1, s2, the "
+                    "phase difference demodulated offline, the acceleration).")
     p.add_argument("recording", metavar="REC.mcap|REC.rrd", type=Path)
     add_view_flags(p, default_live=True)
+    p.add_argument("--design", metavar="FILE",
+                   help="an imported log's figures for this design TOML (default: the design "
+                        "recorded with it)")
     p.add_argument("--serve-s", type=float, default=None, metavar="S",
                    help="with --live: serve for S seconds, then exit (default: until Ctrl-C)")
     p.set_defaults(func=_run)
@@ -48,13 +56,19 @@ def _run(args) -> int:
         raise VmeterError(f"--save {args.save}: is the recording being shown")
     if args.serve_s is not None and not args.serve_s >= 0:
         raise VmeterError(f"--serve-s {args.serve_s}: must be >= 0")
-    opened = open_for_view(src)  # a bad file is refused before any viewer starts
+    # a bad file is refused, and the layout chosen from what it holds, before a viewer starts
+    design = None
+    if args.design is not None:
+        from vmeter.model.design import load_design
+
+        design = load_design(args.design)
+    opened = open_for_view(src, model_view=lambda rec: recording_model_view(rec, design))
     live = args.live or not (args.connect or args.spawn or args.save)
     sink = open_view(live=live, connect=args.connect, spawn=args.spawn, save=args.save,
                      bind=args.bind, force=args.force, app_id="vmeter",
-                     warn=warner("view"))
+                     warn=warner("view"), blueprint=opened.blueprint)
     try:
-        n = show_recording(opened, sink, model_view=recording_model_view)
+        n = show_recording(opened, sink)
     except BaseException:
         sink.close(discard=True)
         raise

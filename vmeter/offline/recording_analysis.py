@@ -48,8 +48,8 @@ from vmeter.offline.sweep_analysis import (
 )
 from vmeter.paper import FIT_BAND_HZ  # the band of Fig 8 where the sweep meets the model
 
-__all__ = ["analyze", "demodulate_sensors", "OutputSeries", "error_stats", "table_rows",
-           "to_json", "FIT_BAND_HZ"]
+__all__ = ["analyze", "demodulate_sensors", "sensor_output", "OutputSeries", "error_stats",
+           "table_rows", "to_json", "FIT_BAND_HZ"]
 
 _TRANSLATIONS = AXES[:3]
 
@@ -283,6 +283,39 @@ def demodulate_sensors(rec, design, S: float, settle_s: float,
     return out
 
 
+def sensor_output(rec, design, model, S: float, settle_s: float | None = None):
+    """A real meter's s1, s2 demodulated offline (:func:`demodulate_sensors`), its drive tone
+    checked against the design's drive range.
+
+    Returns
+    -------
+    series : OutputSeries or None
+        None when the tone is no plausible drive.
+    drive_check : dict or None
+        :func:`drive_tone_check` of the tone.
+    finding : Finding or None
+        ``implausible_drive`` with the tone and its signal-to-noise, when it is not a drive.
+    """
+    from vmeter.instrument.drive_loop import DriveConfig
+
+    settle = _settle_s(design) if settle_s is None else settle_s
+    f3 = float(model.f_act_hz)
+    span = DriveConfig().freq_span_rel * f3
+    series = demodulate_sensors(rec, design, S, settle, (f3 - span, f3 + span))
+    chk = series.drive_check
+    if chk is None or chk["ok"]:
+        return series, chk, None
+    from vmeter.assessment.findings import Finding
+
+    lo, hi = chk["range_hz"]
+    return None, chk, Finding(
+        "implausible_drive",
+        f"s1, s2 hold no plausible drive: their strongest tone is at {chk['f_hz']:.2f} "
+        f"Hz, {chk['snr_db']:.1f} dB above the median of their spectrum (a drive needs "
+        f"≥ {MIN_DRIVE_SNR_DB:g} dB within the design's drive range {lo:.1f}–{hi:.1f} "
+        "Hz): no flow figure", ("flow",))
+
+
 def error_stats(t_s, dphi, reading, flow, S, settle_s, valid=None) -> tuple[dict, np.ndarray]:
     """Reading-error statistics after ``settle_s`` and the settled mask; with ``valid`` (per
     sample: taken with the drive locked) over the valid samples only."""
@@ -462,24 +495,7 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
     series = None
     drive_bad = None
     if has_stream(rec, "sensors") and not has_stream(rec, "demod"):
-        from vmeter.instrument.drive_loop import DriveConfig
-
-        f3 = float(model.f_act_hz)
-        span = DriveConfig().freq_span_rel * f3
-        series = demodulate_sensors(rec, design, S, settle, (f3 - span, f3 + span))
-        chk = series.drive_check
-        out["drive_check"] = chk
-        if chk is not None and not chk["ok"]:
-            from vmeter.assessment.findings import Finding
-
-            lo, hi = chk["range_hz"]
-            drive_bad = Finding(
-                "implausible_drive",
-                f"s1, s2 hold no plausible drive: their strongest tone is at {chk['f_hz']:.2f} "
-                f"Hz, {chk['snr_db']:.1f} dB above the median of their spectrum (a drive needs "
-                f"≥ {MIN_DRIVE_SNR_DB:g} dB within the design's drive range {lo:.1f}–{hi:.1f} "
-                "Hz): no flow figure", ("flow",))
-            series = None
+        series, out["drive_check"], drive_bad = sensor_output(rec, design, model, S, settle)
         if has_stream(rec, "reading"):
             notes.append("the recorded reading (/meter/reading) is not used: Δφ is demodulated "
                          "here from s1, s2")

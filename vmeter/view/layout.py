@@ -39,6 +39,15 @@ CUM_RMS = "spectra/cum_rms"
 COMPENSATION = "compensation"
 COMP_Y_COR = "compensation/y_cor"        # measured (s1 + s2)/2, µm, full rate
 COMP_RESIDUAL = "compensation/residual"  # y_cor after compensation, µm, full rate
+#: An imported log's casing acceleration about its mean, one entity per recorded axis (SI);
+#: the means (gravity, offsets) are stated in the series' names and in :data:`FLOOR_SUMMARY`.
+CASING_ABOUT_MEAN = "casing/about_mean"
+FLOOR = "floor"
+FLOOR_SUMMARY = "floor/summary"          # markdown: offsets, RMS, VC class, σΔφ, flow error
+FLOOR_VALUES = "floor/values"            # floor/values/<axis>: the same figures as numbers
+FLOOR_WARNINGS = "floor/warnings"        # one TextLog per finding, "code: message"
+FLOOR_PSD = "floor/psd"                  # 2D plot: PSD per axis over the VC curves
+FLOOR_CUM = "floor/cum_sigma_dphi"       # 2D plot: σ_Δφ(f) per axis and its 95 % interval
 
 # --- display units ------------------------------------------------------------------------
 UM_PER_M = 1e6
@@ -65,6 +74,16 @@ MODEL_ROW_SHARES = (1.0, 1.0, 1.0)
 #: Box the 2D spectral plots are drawn into (plot units).
 PLOT_W = 100.0
 PLOT_H = 60.0
+
+
+def casing_axis_path(axis: str) -> str:
+    """Entity path of one recorded axis of an imported log's acceleration about its mean."""
+    return f"{CASING_ABOUT_MEAN}/{axis}"
+
+
+def floor_values_path(axis: str) -> str:
+    """Entity path of one axis's floor figures as numbers (:data:`FLOOR_VALUES`)."""
+    return f"{FLOOR_VALUES}/{axis}"
 
 
 def tube_path(part: str, what: str) -> str:
@@ -183,5 +202,116 @@ def default_blueprint(raw_amplitude_m: float | None = None, tube_nodes_m=None,
     )
 
 
-__all__ = ["AXES", "TIMELINE", "default_blueprint", "raw_range_um", "tube_eye", "tube_offsets",
-           "tube_path"]
+#: Panels of a real meter's log (:func:`meter_log_blueprint`), each named by the entity it shows.
+METER_LOG_PANELS = ("raw", "demod", DPHI, "flow", CASING_ABOUT_MEAN, EVENTS, TRANSMISSIBILITY,
+                    PSD, CUM_RMS)
+
+
+def _blueprint(root) -> rrb.Blueprint:
+    return rrb.Blueprint(root, rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"), rrb.TimePanel(state="collapsed"),
+                         auto_views=False)
+
+
+def _column(views, shares):
+    """A column of the panels that are there (None: left out), or None when none is."""
+    kept = [(v, s) for v, s in zip(views, shares, strict=True) if v is not None]
+    if not kept:
+        return None
+    if len(kept) == 1:
+        return kept[0][0]
+    return rrb.Vertical(*(v for v, _ in kept), row_shares=[s for _, s in kept])
+
+
+def meter_log_blueprint(panels, raw_amplitude_m: float | None = None) -> rrb.Blueprint:
+    """The layout of a real meter's log: only the panels it can fill.
+
+    Parameters
+    ----------
+    panels : collection of str
+        The names in :data:`METER_LOG_PANELS` that have data: ``"raw"`` (s1, s2),
+        ``"demod"`` (y_act, y_cor), :data:`DPHI`, ``"flow"`` (reading, true flow),
+        :data:`CASING_ABOUT_MEAN`, :data:`EVENTS`, and the model's :data:`TRANSMISSIBILITY`,
+        :data:`PSD` and :data:`CUM_RMS`.
+    raw_amplitude_m : float, optional
+        Sets the raw panel's y range (:func:`raw_range_um`).
+    """
+    have = set(panels)
+    unknown = have - set(METER_LOG_PANELS)
+    if unknown:
+        raise ValueError(f"unknown panels {sorted(unknown)}")
+    recent = rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-RAW_WINDOW_S),
+        end=rrb.TimeRangeBoundary.cursor_relative())
+    bounds = rrb.VisualBounds2D(x_range=[-14.0, PLOT_W + 5.0], y_range=[-11.0, PLOT_H + 8.0])
+
+    def pick(name, view):
+        return view if name in have else None
+
+    cols = [
+        _column([pick("raw", rrb.TimeSeriesView(
+                    origin="raw", name="Sensors s1, s2 [µm] (recent)", time_ranges=recent,
+                    axis_y=rrb.ScalarAxis(range=raw_range_um(raw_amplitude_m),
+                                          zoom_lock=False))),
+                 pick("demod", rrb.TimeSeriesView(
+                     origin="demod", name="Demodulated offline: y_act, y_cor [µm]"))],
+                [1.0, 1.0]),
+        _column([pick(DPHI, rrb.TimeSeriesView(origin=DPHI, name="Δφ [mrad]")),
+                 pick("flow", rrb.TimeSeriesView(origin="flow", name="Flow reading [g/h]")),
+                 pick(CASING_ABOUT_MEAN, rrb.TimeSeriesView(
+                     origin=CASING_ABOUT_MEAN,
+                     name="Casing acceleration about its mean [m/s², rad/s²]")),
+                 pick(EVENTS, rrb.TextLogView(origin=EVENTS, name="Warnings"))],
+                [3.0, 3.0, 3.0, 1.0]),
+        _column([pick(TRANSMISSIBILITY, rrb.Spatial2DView(
+                    origin=TRANSMISSIBILITY, name="Transmissibility |T_Δφ,a0|(f) (Eq 14)",
+                    visual_bounds=bounds)),
+                 pick(PSD, rrb.Spatial2DView(origin=PSD, name="Disturbance PSD",
+                                             visual_bounds=bounds)),
+                 pick(CUM_RMS, rrb.Spatial2DView(origin=CUM_RMS, name="Cumulative RMS of Δφ",
+                                                 visual_bounds=bounds))],
+                [1.0, 1.0, 1.0]),
+    ]
+    cols = [c for c in cols if c is not None]
+    if not cols:
+        raise ValueError("a meter's log with nothing to show")
+    return _blueprint(cols[0] if len(cols) == 1 else rrb.Horizontal(*cols))
+
+
+#: Column and row shares of the floor layout (tests locate its panels on a screenshot).
+FLOOR_COLUMN_SHARES = (1.0, 1.0)
+FLOOR_LEFT_ROW_SHARES = (3.0, 2.0, 1.5)
+FLOOR_RIGHT_ROW_SHARES = (1.0, 1.0)
+
+
+def floor_blueprint(cumulative: bool = True) -> rrb.Blueprint:
+    """The layout of a floor log (casing acceleration, no meter streams).
+
+    Left: the acceleration about its mean (:data:`CASING_ABOUT_MEAN`), the figures
+    (:data:`FLOOR_SUMMARY`) and the warnings (:data:`FLOOR_WARNINGS`); right: the PSD over
+    the VC curves (:data:`FLOOR_PSD`) and, with ``cumulative`` (some axis has a σ_Δφ), the
+    cumulative σ_Δφ of the design with its 95 % interval (:data:`FLOOR_CUM`).
+    """
+    bounds = rrb.VisualBounds2D(x_range=[-14.0, PLOT_W + 5.0], y_range=[-11.0, PLOT_H + 8.0])
+    left = rrb.Vertical(
+        rrb.TimeSeriesView(origin=CASING_ABOUT_MEAN,
+                           name="Casing acceleration about its mean [m/s², rad/s²]"),
+        rrb.TextDocumentView(origin=FLOOR_SUMMARY, name="Floor log"),
+        rrb.TextLogView(origin=FLOOR_WARNINGS, name="Warnings"),
+        row_shares=list(FLOOR_LEFT_ROW_SHARES))
+    psd = rrb.Spatial2DView(origin=FLOOR_PSD, name="Acceleration PSD over the VC curves",
+                            visual_bounds=bounds)
+    if cumulative:
+        right = rrb.Vertical(
+            psd, rrb.Spatial2DView(origin=FLOOR_CUM,
+                                   name="Cumulative σ_Δφ of the design (Eq 16), 95 % interval",
+                                   visual_bounds=bounds),
+            row_shares=list(FLOOR_RIGHT_ROW_SHARES))
+    else:
+        right = psd
+    return _blueprint(rrb.Horizontal(left, right, column_shares=list(FLOOR_COLUMN_SHARES)))
+
+
+__all__ = ["AXES", "METER_LOG_PANELS", "TIMELINE", "casing_axis_path", "default_blueprint",
+           "floor_blueprint", "floor_values_path", "meter_log_blueprint", "raw_range_um",
+           "tube_eye", "tube_offsets", "tube_path"]

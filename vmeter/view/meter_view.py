@@ -281,6 +281,75 @@ class MeterView:
             rec.log(L.EVENTS, rr.TextLog(f"{ev.kind}: {ev.detail}" if ev.detail else ev.kind,
                                          level="WARN"))
 
+    # ---------------------------------------------------------------- an imported log
+    def _thin(self, t_ns: np.ndarray, max_hz: float | None) -> np.ndarray:
+        """The samples of ``t_ns`` (a regular grid) that a stream limited to ``max_hz`` keeps."""
+        t = np.asarray(t_ns, np.int64)
+        if t.size < 2 or max_hz is None:
+            return np.ones(t.size, dtype=bool)
+        dt = int(t[1] - t[0])
+        return keep_mask(int(t[0]), dt, t.size, decimation_step(1e9 / dt, max_hz))
+
+    def log_sensors(self, t_ns, s1_m, s2_m) -> None:
+        """A real meter's recorded s1, s2 (µm) at their own times."""
+        rec = self.rec
+        if not self._styles_logged:
+            self.log_styles()
+        keep = self._thin(t_ns, self.raw_max_hz)
+        t = np.asarray(t_ns, np.int64)[keep]
+        _scalars(rec, L.RAW_S1, t, np.asarray(s1_m)[keep] * L.UM_PER_M)
+        _scalars(rec, L.RAW_S2, t, np.asarray(s2_m)[keep] * L.UM_PER_M)
+
+    def log_casing_about_mean(self, t_ns, a0, means: dict[str, float]) -> None:
+        """The recorded axes of an imported log's acceleration (``a0`` of shape (n, 6)), each
+        about its mean (``means``, by axis: the axes shown); the other columns are stand-ins
+        and are not logged."""
+        keep = self._thin(t_ns, self.casing_max_hz)
+        t = np.asarray(t_ns, np.int64)[keep]
+        a = np.asarray(a0)
+        for ax, mean in means.items():
+            _scalars(self.rec, L.casing_axis_path(ax), t, a[keep, AXES.index(ax)] - mean)
+
+    def log_casing_styles(self, means: dict[str, float]) -> None:
+        """Series names of the recorded axes, each with the mean it is shown about."""
+        from vmeter.view.floor_view import AXIS_COLORS
+
+        for ax, mean in means.items():
+            unit = "rad/s²" if ax.startswith("r") else "m/s²"
+            self.rec.log(L.casing_axis_path(ax),
+                         rr.SeriesLines(names=f"{ax} − its mean {mean:.4g} {unit}",
+                                        colors=AXIS_COLORS[ax]), static=True)
+
+    def log_output(self, out) -> None:
+        """A real meter's output (:class:`vmeter.view.floor_view.OutputStreams`): Δφ, the
+        reading, y_act and y_cor when known, the true flow when recorded."""
+        if not self._styles_logged:
+            self.log_styles()
+        rec = self.rec
+        keep = self._thin(out.t_ns, self.out_max_hz)
+        t = np.asarray(out.t_ns, np.int64)[keep]
+        _scalars(rec, L.DPHI, t, np.asarray(out.dphi_rad)[keep] * L.MRAD_PER_RAD)
+        _scalars(rec, L.FLOW_READING, t,
+                 np.asarray(out.flow_reading_kg_s)[keep] * L.G_H_PER_KG_S)
+        if out.flow_true_kg_s is not None:
+            _scalars(rec, L.FLOW_TRUE, t, np.asarray(out.flow_true_kg_s)[keep] * L.G_H_PER_KG_S)
+        for path, z in ((L.Y_ACT, out.y_act), (L.Y_COR, out.y_cor)):
+            if z is not None:
+                z = np.asarray(z)[keep] * L.UM_PER_M
+                _scalars(rec, path, t, np.column_stack([z.real, z.imag]))
+
+    def log_floor(self, report, t0_ns: int = 0) -> None:
+        """A floor log's figures and plots (:func:`vmeter.view.floor_view.log_floor`)."""
+        from vmeter.view.floor_view import log_floor
+
+        log_floor(self.rec, report, t0_ns)
+
+    def log_warnings(self, findings, t0_ns: int = 0) -> None:
+        """Findings about a meter's log, one line each in the events panel."""
+        from vmeter.view.floor_view import log_findings
+
+        log_findings(self.rec, L.EVENTS, findings, t0_ns)
+
     def _log_tube(self, b: MeterBlock) -> None:
         g = self.geometry
         z = np.asarray(b.z_modal)

@@ -58,12 +58,21 @@ def nice_ticks(lo: float, hi: float, n: int = 6) -> np.ndarray:
 
 
 def log_plot(rec: rr.RecordingStream, origin: str, curves, *, y_scale: str = "db",
-             power: bool = False, title: str = "") -> None:
-    """Log a static plot of ``curves`` (name, f_hz, y, rgb) under ``origin``.
+             power: bool = False, title: str = "", marks=(), bars=(),
+             y_min: float | None = None) -> None:
+    """Log a static plot of ``curves`` (name, f_hz, y, rgb[, line radius]) under ``origin``.
 
     ``y_scale="db"`` plots 20·log10|y| (10·log10 with ``power=True``); ``"linear"`` plots y.
+    ``marks`` are vertical lines (f_hz, label, rgb) across the plot; ``bars`` are intervals
+    (f_hz, lo, hi, rgb, label) drawn as vertical bars with caps, in the curves' units (linear y
+    only), and held inside the y range.  ``y_min`` sets the bottom of a linear y range.
     """
-    (lx0, lx1), (ybot, ytop) = plot_ranges(curves, y_scale, power)
+    ranged = list(curves)
+    for f, lo, hi, *_ in bars:
+        ranged.append(("", np.array([f, f]), np.array([lo, hi]), None))
+    (lx0, lx1), (ybot, ytop) = plot_ranges(ranged, y_scale, power)
+    if y_min is not None and y_scale == "linear":
+        ybot = float(y_min)
 
     def to_xy(f, y):
         f = np.asarray(f, float)
@@ -100,9 +109,31 @@ def log_plot(rec: rr.RecordingStream, origin: str, curves, *, y_scale: str = "db
     label_xy.append([L.PLOT_W / 2, -6.0])
     rec.log(f"{origin}/labels", rr.Points2D(label_xy, labels=labels, radii=[0.01],
                                             colors=[_TEXT], show_labels=True), static=True)
-    for i, (name, f, y, color) in enumerate(curves):
+    for i, (name, f, y, color, *radius) in enumerate(curves):
         xy = to_xy(f, y)
         slug = "".join(ch if ch.isascii() and ch.isalnum() else "_" for ch in name).strip("_")
-        rec.log(f"{origin}/{i}_{slug}", rr.LineStrips2D([xy], colors=[color], radii=[0.45],
+        rec.log(f"{origin}/{i}_{slug}", rr.LineStrips2D([xy], colors=[color],
+                                                      radii=[radius[0] if radius else 0.45],
                                                       labels=[name], show_labels=True,
                                                       draw_order=10.0), static=True)
+    for i, (f, label, color) in enumerate(marks):
+        if not (f > 0 and lx0 <= math.log10(f) <= lx1):
+            continue
+        x = (math.log10(f) - lx0) / (lx1 - lx0) * L.PLOT_W
+        rec.log(f"{origin}/mark_{i}", rr.LineStrips2D(
+            [[[x, 0.0], [x, L.PLOT_H]]], colors=[color], radii=[0.2],
+            labels=[label] if label else None, show_labels=bool(label), draw_order=5.0),
+            static=True)
+    if bars and y_scale == "linear":
+        strips, colors, names = [], [], []
+        for f, lo, hi, color, label in bars:
+            x = (math.log10(f) - lx0) / (lx1 - lx0) * L.PLOT_W
+            y_lo = (ytop - max(lo, ybot)) / (ytop - ybot) * L.PLOT_H
+            y_hi = (ytop - min(hi, ytop)) / (ytop - ybot) * L.PLOT_H
+            strips += [[[x, y_lo], [x, y_hi]], [[x - 1.2, y_lo], [x + 1.2, y_lo]],
+                       [[x - 1.2, y_hi], [x + 1.2, y_hi]]]
+            colors += [color] * 3
+            names += [label, "", ""]
+        rec.log(f"{origin}/interval", rr.LineStrips2D(strips, colors=colors, radii=[0.35],
+                                                      labels=names, show_labels=True,
+                                                      draw_order=11.0), static=True)

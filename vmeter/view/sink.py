@@ -280,8 +280,10 @@ class ViewSink:
     """The destinations of one run's view; see :func:`open_view`."""
 
     def __init__(self, targets: list[_Target], *, final_paths: dict[str, tuple[Path, Path]] | None = None,
-                 warn=None, hold: bool = False, claims: dict | None = None):
+                 warn=None, hold: bool = False, claims: dict | None = None, blueprint=None):
         self._targets = targets
+        #: The layout the destinations were opened with.
+        self.blueprint = blueprint
         self._final_paths = final_paths or {}
         self._claims = claims or {}  # each file's vmeter.files.claim, by final path
         self._warn = warn or (lambda msg: print(f"vmeter view: warning: {msg}", file=sys.stderr))
@@ -361,6 +363,27 @@ class ViewSink:
                              axis=axis)
 
         self._each(one)
+
+    def use_blueprint(self, blueprint) -> None:
+        """Make ``blueprint`` every destination's active and default layout (a recording that
+        is not a simulated run: :func:`vmeter.view.layout.floor_blueprint`,
+        :func:`~vmeter.view.layout.meter_log_blueprint`)."""
+        self._each(lambda t: t.rec.send_blueprint(blueprint, make_active=True,
+                                                  make_default=True))
+
+    def each_view(self, fn: Callable[[MeterView], None], data_s: float = 0.0,
+                  t0_ns: int | None = None) -> None:
+        """Call ``fn(view)`` with every destination's :class:`MeterView` (each thins what it
+        logs as its destination needs): for an imported log's streams, ``data_s`` seconds of
+        data from ``t0_ns`` on (its disk reserve is checked as for :meth:`log_block`).
+        """
+        if data_s > 0:
+            self._check_room(data_s)
+        self._each(lambda t: fn(t.view))
+        if t0_ns is not None and data_s > 0:
+            if self._t0_ns is None:
+                self._t0_ns = t0_ns
+            self._t_end_ns = max(self._t_end_ns, t0_ns + int(round(data_s * 1e9)))
 
     def log_block(self, block: MeterBlock) -> None:
         """One block to every destination (thinned and batched for viewers).
@@ -568,7 +591,8 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
               save: Path | str | None = None, bind: str = "127.0.0.1", app_id: str = "vmeter",
               recording_id: str | None = None, grpc_port: int | None = None,
               web_port: int | None = None, quiet: bool = False, force: bool = False,
-              hold: bool = False, warn: Callable[[str], None] | None = None) -> ViewSink:
+              hold: bool = False, warn: Callable[[str], None] | None = None,
+              blueprint=None) -> ViewSink:
     """Open the view destinations of a run.
 
     Parameters
@@ -599,6 +623,9 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
     warn : callable, optional
         Called with each warning, one line that names parameters as :mod:`vmeter.errors`
         says (default: :func:`warnings.warn`).
+    blueprint : rerun.blueprint.Blueprint, optional
+        The layout every destination starts with (default:
+        :func:`vmeter.view.layout.default_blueprint`, a simulated run's).
 
     Returns
     -------
@@ -610,7 +637,7 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
             warnings.warn(msg, stacklevel=3)
 
     rid = recording_id or str(uuid.uuid4())
-    bp = default_blueprint()
+    bp = default_blueprint() if blueprint is None else blueprint
     targets: list[_Target] = []
     finals: dict[str, tuple[Path, Path]] = {}
     claims: dict = {}
@@ -697,4 +724,4 @@ def open_view(*, live: bool = False, connect: str | None = None, spawn: bool = F
                                        batch_s=LIVE_BATCH_S))
             except Exception as exc:
                 warn(f"`spawn=True`: could not start the native viewer ({exc})")
-    return ViewSink(targets, final_paths=finals, hold=hold and live, claims=claims)
+    return ViewSink(targets, final_paths=finals, hold=hold and live, claims=claims, blueprint=bp)
