@@ -247,8 +247,7 @@ class TextSource(Source):
                 for i, (n, u) in enumerate(zip(self.names, self.units)) if i != self.time_index]
 
     def _chunks(self):
-        """``(line number of its first line, bytes)`` of blocks of whole lines of the data."""
-        lineno = self._skip + 1
+        """Blocks of whole lines of the data (bytes)."""
         with self.path.open("rb") as f:
             f.seek(self._data_offset)
             rest = b""
@@ -265,8 +264,7 @@ class TextSource(Source):
                     chunk, rest = buf[:cut], buf[cut:]
                 else:
                     chunk, rest = buf, b""
-                yield lineno, chunk
-                lineno += chunk.count(b"\n") + chunk.count(b"\r") - chunk.count(b"\r\n")
+                yield chunk
                 if not more:
                     return
 
@@ -276,12 +274,16 @@ class TextSource(Source):
             if n not in self.names or self.names.index(n) == self.time_index:
                 raise self.unknown_channel(n)
         cols = [self.names.index(n) for n in names]
-        for lineno, chunk in self._chunks():
+        lineno = self._skip + 1  # of the block's first line
+        for chunk in self._chunks():
             got = self._fast(chunk, cols)
             if got is None:
-                got = self._slow(lineno, chunk, cols)
+                lines, got = self._slow(lineno, chunk, cols)
+                lineno += lines
                 if got is None:  # only blank and comment lines
                     continue
+            else:
+                lineno += len(got[0])  # every line a row (a blank line fails _fast)
             arr, t = got
             block = []
             for j, n in enumerate(names):
@@ -329,8 +331,8 @@ class TextSource(Source):
         """``(values, seconds)`` of a block by pyarrow's CSV reader, or None where it does not
         take the block whole (then :meth:`_slow` reads it and names the fault)."""
         arrow = _arrow()
-        if (arrow is None or b"\x00" in chunk or b"#" in chunk
-                or chunk.count(b"\r") != chunk.count(b"\r\n")):
+        if arrow is None or b"\x00" in chunk or b"#" in chunk or (
+                b"\r" in chunk and chunk.count(b"\r") != chunk.count(b"\r\n")):
             return None
         pa, pacsv = arrow
         ncol = len(self.names) + (1 if self.trailing else 0)
@@ -350,8 +352,9 @@ class TextSource(Source):
                 pa.py_buffer(chunk),
                 read_options=pacsv.ReadOptions(column_names=colnames, use_threads=False,
                                                block_size=1 << 22),
+                # a blank line fails the block (so its rows are its lines, for line numbers)
                 parse_options=pacsv.ParseOptions(delimiter=self.delimiter, quote_char=_QUOTE,
-                                                 ignore_empty_lines=True),
+                                                 ignore_empty_lines=False),
                 convert_options=pacsv.ConvertOptions(
                     column_types=types, include_columns=include, null_values=[],
                     strings_can_be_null=False, quoted_strings_can_be_null=False,
@@ -378,17 +381,18 @@ class TextSource(Source):
         return arr, t
 
     def _slow(self, lineno: int, chunk: bytes, cols):
-        """``(values, seconds)`` of a block read line by line (every fault named by line and
-        column), or None if it holds no data lines."""
+        """``(lines in the block, (values, seconds))`` of a block read line by line (every
+        fault named by line and column; None for a block of no data lines)."""
         try:
             text = chunk.decode("utf-8")
         except UnicodeDecodeError as exc:
             k = lineno + chunk[:exc.start].count(b"\n")
             raise self.error(f"line {k}: not UTF-8 text") from None
-        kept = [(lineno + i, ln) for i, ln in enumerate(io.StringIO(text, newline=""))
+        all_lines = io.StringIO(text, newline="").readlines()
+        kept = [(lineno + i, ln) for i, ln in enumerate(all_lines)
                 if ln.strip() and not ln.lstrip().startswith("#")]
         if not kept:
-            return None
+            return len(all_lines), None
         linenos, lines = [k for k, _ in kept], [ln for _, ln in kept]
         ti = self.time_index
         float_time = ti is not None and self.time_kind == "float"
@@ -409,9 +413,9 @@ class TextSource(Source):
             except ValueError as exc:
                 raise self._loadtxt_error(exc, linenos, lines, use) from None
         if ti is None:
-            return arr, None
+            return len(all_lines), (arr, None)
         raw = arr[:, -1] if float_time else self._slow_times(linenos, lines)
-        return (arr[:, :-1] if float_time else arr), self._seconds(raw)
+        return len(all_lines), ((arr[:, :-1] if float_time else arr), self._seconds(raw))
 
     # -- rows: cell counts and numbers ---------------------------------------------------------
     def _ragged(self, lineno: int, got: int):
