@@ -234,3 +234,17 @@ def test_recordings_from_before_the_flag_still_read():
     assert b.reading_valid is None
     assert np.array_equal(b.valid_readings(), b.locked)
     assert "reading_valid" not in rec.stream("reading")
+
+
+def test_an_ensemble_that_never_locks_says_so(capsys):
+    """1 s runs end before the drive locks (about 1.1 s): no valid reading in any seed, so the
+    ensemble gives no figure (not a NaN mean)."""
+    argv = ["run", "--seeds", "2", "--duration", "1", "--workers", "1"]
+    assert main(argv + ["--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["locked_fraction"] == [0.0, 0.0]
+    assert d["note"] == "drive not locked: no valid reading in 2 of 2 runs"
+    assert d["rms_error_stats_kg_s"]["mean"] is None
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "drive not locked: no valid reading (in none of the runs)" in out and "nan" not in out

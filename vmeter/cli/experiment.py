@@ -102,7 +102,10 @@ def _run(args) -> int:
     from vmeter.model.cache import cached_model
 
     model = cached_model(design)  # (bit for bit a fresh build)
-    res = run_experiment_named(args.name, design, model, opt)
+    from vmeter.cli._output import warning_lines
+
+    with warning_lines("experiment", design_warnings=True):  # (dropped modes: one line)
+        res = run_experiment_named(args.name, design, model, opt)
     if args.name == "table1":
         rows = table1_json_rows(res["rows"])
         if args.json:

@@ -217,8 +217,12 @@ def _run_ensemble(args, design, psd) -> int:
                          axis=args.axis, first_seed=args.seed, n_seeds=args.seeds,
                          workers=args.workers)
     st = e.stats("rms_error_kg_s")
+    unlocked = sum(1 for f in e.locked_fraction if f == 0)
     if args.json:
-        print(dumps_json(e.as_dict()))
+        d = e.as_dict()
+        if unlocked:
+            d["note"] = f"{NOT_LOCKED} in {unlocked} of {len(e.seeds)} runs"
+        print(dumps_json(d))
         return 0
     n = len(e.seeds)
     print(f"virtual meter ensemble: {design.name}, {design.fluid.name}, {n} seeds "
@@ -227,6 +231,12 @@ def _run_ensemble(args, design, psd) -> int:
     since = (f"statistics after {e.settle_s:g} s" if e.settle_s > 0 else
              "statistics over the whole runs, start-up included: shorter than the settling")
     print(f"  true flow        {e.flow_true_kg_s:.6g} kg/s  ({since})")
+    if unlocked == n:
+        print(f"  RMS error        {NOT_LOCKED} (in none of the runs)")
+        print(f"  speed            {e.realtime_factor:.0f}x real time (all runs, wall clock)")
+        return 0
+    if unlocked:
+        print(f"  {NOT_LOCKED} in {unlocked} of {n} runs: the figures below are of the others")
     print(f"  RMS error        mean {st['mean']:.4g} kg/s, std {st['std']:.3g} kg/s over seeds "
           f"({st['mean'] * 3.6e6:.4g} ± {st['std'] * 3.6e6:.3g} g/h)")
     print(f"                   median {st['median']:.4g}, min {st['min']:.4g}, max {st['max']:.4g} kg/s")

@@ -60,6 +60,9 @@ class EnsembleSummary:
         Processes (or threads) the runs were spread over.
     wall_s : float
         Wall time of the whole ensemble.
+    locked_fraction : tuple of float
+        Per seed, the share of its readings after settling taken with the drive locked
+        (:attr:`~vmeter.instrument.meter.RunSummary.locked_fraction`; at 0 its figures are NaN).
     """
 
     seeds: tuple[int, ...]
@@ -72,10 +75,15 @@ class EnsembleSummary:
     sensitivity_rad_s_kg: float
     workers: int
     wall_s: float
+    locked_fraction: tuple[float, ...] = ()
 
     def stats(self, key: str = "rms_error_kg_s") -> dict:
-        """Mean, sample standard deviation, min, median and max of a per-seed figure."""
+        """Mean, sample standard deviation, min, median and max of a per-seed figure, over
+        the seeds that have it (NaN: a run whose drive never locked); all NaN without any."""
         v = np.asarray(getattr(self, key), dtype=float)
+        v = v[~np.isnan(v)]
+        if not v.size:
+            return dict.fromkeys(("mean", "std", "min", "median", "max"), math.nan)
         return {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if v.size > 1 else 0.0,
                 "min": float(np.min(v)), "median": float(np.median(v)), "max": float(np.max(v))}
 
@@ -88,7 +96,7 @@ class EnsembleSummary:
         """Plain-data form with per-figure statistics and the realtime factor, JSON-ready."""
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
         d["seeds"] = list(self.seeds)
-        for k in ("rms_error_kg_s", "dphi_rms_rad", "reading_mean_kg_s"):
+        for k in ("rms_error_kg_s", "dphi_rms_rad", "reading_mean_kg_s", "locked_fraction"):
             d[k] = list(d[k])
         d["rms_error_stats_kg_s"] = self.stats("rms_error_kg_s")
         d["dphi_rms_stats_rad"] = self.stats("dphi_rms_rad")
@@ -348,6 +356,7 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
         reading_mean_kg_s=tuple(r.reading_mean_kg_s for r in res),
         flow_true_kg_s=r0.flow_true_kg_s, duration_s=float(duration_s), settle_s=r0.settle_s,
         sensitivity_rad_s_kg=r0.sensitivity_rad_s_kg, workers=n_pool, wall_s=wall,
+        locked_fraction=tuple(r.locked_fraction for r in res),
     )
 
 
