@@ -158,9 +158,13 @@ def test_damaged_hdf5_one_line(kind, command, damaged, tmp_path):
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to see the reader process")
-def test_ctrl_c_reaches_a_hanging_hdf5_read(damaged):
-    """SIGINT while the HDF5 library loops on the damaged heap: the command ends at once with
-    'interrupted' (exit 130), no traceback, and its reader processes are gone."""
+@pytest.mark.parametrize("sig,code,word", [(signal.SIGINT, 130, "interrupted"),
+                                           (signal.SIGTERM, 143, "terminated")],
+                         ids=["sigint", "sigterm"])
+def test_ctrl_c_reaches_a_hanging_hdf5_read(sig, code, word, damaged):
+    """SIGINT (Ctrl-C) or SIGTERM while the HDF5 library loops on the damaged heap: the command
+    ends at once (exit 130 or 143, one line), no traceback, and its reader processes are
+    gone."""
     src = damaged("hang")
     p = subprocess.Popen([sys.executable, "-m", "vmeter.cli", "import", str(src), "--list",
                           "--read-timeout", "100"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
@@ -173,14 +177,14 @@ def test_ctrl_c_reaches_a_hanging_hdf5_read(damaged):
         assert len(below) >= 2, "the reader process never started"
         time.sleep(3.0)  # well inside the library's loop
         assert p.poll() is None
-        p.send_signal(signal.SIGINT)
+        p.send_signal(sig)
         _, err = p.communicate(timeout=20)
     finally:
         if p.poll() is None:
             p.kill()
             p.wait()
-    assert p.returncode == 130, err
-    assert err.splitlines() == ["vmeter import: interrupted"], err
+    assert p.returncode == code, err
+    assert err.splitlines() == [f"vmeter import: {word}"], err
     end = time.monotonic() + 10
     while _alive(below) and time.monotonic() < end:
         time.sleep(0.1)
@@ -231,3 +235,14 @@ def test_script_without_main_guard_reads_hdf5(tmp_path):
 
     got = open_recording(tmp_path / "ok.mcap").stream("accel")["a0"][:, 1]
     assert np.array_equal(got, np.sin(2 * np.pi * 7 * t))
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
+def test_read_timeout_must_be_a_positive_number(value, tmp_path, capsys):
+    from vmeter.cli import main as cli_main
+
+    src = _write(tmp_path / "ok.h5")
+    rc = cli_main(["import", str(src), "--list", "--read-timeout", value])
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith("vmeter import: error: --read-timeout ") and "positive" in err[0]

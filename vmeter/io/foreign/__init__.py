@@ -20,6 +20,7 @@ optional extra (``pip install 'vmeter[formats]'``); a missing one is one line sa
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -167,6 +168,9 @@ def open_source(path, fmt: str | None = None, *, time_column: str | None = None,
         raise InputDataError(f"`time_column` {time_column}: only CSV/TSV files (a time column) and "
                              "MCAP files (a message field) are timed by one")
     module = importlib.import_module(f"{__name__}.{FORMATS[name][0]}")
+    if read_timeout_s is not None and not (read_timeout_s > 0 and math.isfinite(read_timeout_s)):
+        raise InputDataError(f"`read_timeout_s` {read_timeout_s}: must be a positive number of "
+                             "seconds")
     if read_timeout_s is not None and name == "hdf5":
         return module.open(p, time_column=time_column, read_timeout_s=read_timeout_s)
     return module.open(p, time_column=time_column)
