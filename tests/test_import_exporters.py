@@ -495,7 +495,10 @@ def test_sensor_logger_time_in_ns_since_1970(tmp_path):
     ("time [ms]", lambda ns: (ns // 1_000_000).astype(str)),
     ("time_s", lambda ns: np.char.mod("%.3f", ns / 1e9)),
 ], ids=["iso-ns-Z", "iso-space-ms", "epoch-ms", "epoch-s"])
-def test_epoch_and_iso_time_columns(tmp_path, header, stamp):
+@pytest.mark.parametrize("comment", [False, True], ids=["", "comment"])
+def test_epoch_and_iso_time_columns(tmp_path, header, stamp, comment):
+    """Each clock reads the same by pyarrow's reader and, where a comment line makes the block
+    go line by line, by the line reader."""
     import csv
 
     fs, n = 50.0, 1000
@@ -506,7 +509,10 @@ def test_epoch_and_iso_time_columns(tmp_path, header, stamp):
     with src.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow([header, "ay"])
-        w.writerows(zip(cells, map(_r, ay)))
+        w.writerows(zip(cells[:500], map(_r, ay[:500])))
+        if comment:
+            f.write("# the logger paused its upload here\n")
+        w.writerows(zip(cells[500:], map(_r, ay[500:])))
     rc, out, err = _run("import", src, "--record", tmp_path / "r.mcap", "--map", "ay=ay",
                         "--json")
     assert rc == 0, err
@@ -569,3 +575,31 @@ def test_csv_blocks_agree_with_numpy_and_name_lines_past_a_block(tmp_path):
     src.write_text(head + "\n".join(rows) + "\n")
     line = _refused("import", src, "--record", tmp_path / "bad.mcap", "--map", "ay=ay")
     assert line.endswith(f"line {bad + 2}, column 3 ('ay'): '1.2.3' is not a number"), line
+
+
+def test_csv_without_pyarrow_reads_the_same(tmp_path):
+    """Without pyarrow (CSV needs no extra) every block is read line by line, to the same
+    recording: a real process in which ``import pyarrow`` fails."""
+    import subprocess
+    import sys
+
+    src = tmp_path / "Accelerometer.csv"
+    _sensor_logger_csv(src, n=1500)
+    runs = {}
+    for arrow in (True, False):
+        out = tmp_path / f"arrow{arrow}.mcap"
+        code = ("import sys\n"
+                + ("" if arrow else "sys.modules['pyarrow'] = None\n")
+                + "from vmeter.cli import main\n"
+                f"rc = main(['import', {str(src)!r}, '--record', {str(out)!r}, '--map', 'ay=y'])\n"
+                "assert ('pyarrow' in sys.modules and sys.modules['pyarrow'] is not None) == "
+                f"{arrow}\n"
+                "sys.exit(rc)\n")
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr
+        assert "nanoseconds since 1970-01-01" in p.stderr
+        acc = open_recording(out).stream("accel")
+        runs[arrow] = (acc["t_ns"], acc["a0"])
+    assert np.array_equal(runs[True][0], runs[False][0])
+    assert np.array_equal(runs[True][1], runs[False][1])

@@ -113,7 +113,7 @@ class UffSource(Source):
 
 def _ends_with_closing_line(path) -> bool:
     """Whether the file ends with a closing ``    -1`` delimiter, blanks after it allowed
-    (catman pads every line to 80 columns)."""
+    (catman pads the closing line to 80 columns)."""
     size = path.stat().st_size
     with path.open("rb") as f:
         f.seek(max(0, size - 4096))  # the last line and any padding after it
