@@ -18,7 +18,7 @@ import vmeter
 ROOT = Path(__file__).resolve().parents[1]
 DESIGN = ROOT / "docs" / "design"
 PAGES = ("architecture", "model", "instrument", "recording", "import", "assessment",
-         "experiments", "outputs", "performance")
+         "view", "experiments", "outputs", "performance")
 
 
 def _public_modules() -> list[str]:
@@ -48,6 +48,16 @@ def test_the_design_pages_exist_and_the_contract_cites_one():
     assert cited, "pyproject.toml's layer contract cites no design page"
     for path in cited:
         assert (ROOT / path).is_file(), path
+
+
+def test_the_readme_is_short_and_its_links_and_pictures_exist():
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 250
+    targets = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", text)
+    local = [t for t in targets if "://" not in t]
+    assert any(t.startswith("docs/design/") for t in local)
+    for target in local:
+        assert (ROOT / target).exists(), target
 
 
 def test_architecture_names_every_layer_of_the_contract():
