@@ -603,3 +603,39 @@ def test_csv_without_pyarrow_reads_the_same(tmp_path):
         runs[arrow] = (acc["t_ns"], acc["a0"])
     assert np.array_equal(runs[True][0], runs[False][0])
     assert np.array_equal(runs[True][1], runs[False][1])
+
+
+def test_stamps_logged_out_of_order_fall_in_place(tmp_path):
+    """A 1 kHz IMU whose messages are logged 0-5 ms late (so out of stamp order), over more
+    than two reader blocks: timed by their stamps they import in stamp order, sample for
+    sample."""
+    from mcap.writer import Writer
+
+    fs, n = 1000.0, 140_000
+    k = np.arange(n)
+    stamp_ns = 1_735_000_000_000_000_000 + k * 1_000_000
+    late = np.random.default_rng(9).integers(0, 5_000_000, n)
+    ay = 0.01 * np.sin(2 * np.pi * 87.0 * k / fs) + 1e-4 * np.cos(k)
+    order = np.argsort(stamp_ns + late, kind="stable")  # the order they were logged in
+    assert (np.diff(stamp_ns[order]) < 0).sum() > 1000
+    src = tmp_path / "late.mcap"
+    with src.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("Imu", "jsonschema", b'{"type": "object"}')
+        cid = w.register_channel("/imu", "json", sid)
+        for i in order:
+            s = int(stamp_ns[i])
+            w.add_message(cid, s + int(late[i]), json.dumps(
+                {"header": {"stamp": {"sec": s // 10**9, "nanosec": s % 10**9}},
+                 "linear_acceleration": {"y": float(ay[i])}}).encode(), s + int(late[i]))
+        w.finish()
+    out = tmp_path / "r.mcap"
+    rc, stdout, err = _run("import", src, "--record", out, "--map",
+                           "ay=/imu:linear_acceleration.y", "--time", "header.stamp", "--json")
+    assert rc == 0, err
+    res = json.loads(stdout)
+    assert res["fs_hz"] == fs and res["samples"] == n
+    acc = open_recording(out).stream("accel")
+    assert np.array_equal(acc["a0"][:, 1], ay)
+    assert np.array_equal(acc["t_ns"], k * 1_000_000)

@@ -32,6 +32,9 @@ from vmeter.io.foreign import ChannelInfo, Source, require
 _PART = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 _MAX_LIST = 16  # numeric lists up to this long are listed element by element
 _SERVICE_EVENT = re.compile(r"/srv/\w+_Event$")
+#: Nanoseconds of stamps a message timed by its own field may be logged late by and still be
+#: put in its place (see :meth:`McapSource._flush`).
+REORDER_NS = 1_000_000_000
 #: (seconds, nanoseconds) field names of the time structs a time field may be.
 _STAMP_PARTS = (("sec", "nanosec"), ("secs", "nsecs"), ("sec", "nsec"), ("seconds", "nanos"))
 
@@ -269,8 +272,9 @@ class McapSource(Source):
                 t.append(when - origin)
                 x.append(v)
             if any(len(buf[n][0]) >= block_samples for n, _ in by_topic[channel.topic]):
-                yield self._flush(buf, by_topic[channel.topic])
-        yield self._flush(buf, [(n, None) for n in names])
+                yield self._flush(buf, by_topic[channel.topic], self._time_get is not None,
+                                  block_samples)
+        yield self._flush(buf, [(n, None) for n in names], self._time_get is not None, 0)
 
     def _stamp(self, topic: str, decoded) -> int:
         """The nanoseconds of the time field of one message of ``topic``."""
@@ -285,14 +289,31 @@ class McapSource(Source):
         return ns
 
     @staticmethod
-    def _flush(buf, chans):
+    def _flush(buf, chans, stamped: bool, block_samples: int):
+        """The buffered samples of ``chans`` as blocks.  Stamped samples (``time_field``) come
+        in log-time order, which a late delivery puts out of stamp order: they are sorted by
+        stamp and, but in the last flush (``block_samples`` 0), the last :data:`REORDER_NS` of
+        stamps (at most half a block) wait for the next block, so a message logged up to that
+        late still falls in its place."""
         out = []
         for n, _ in chans:
             t, x = buf[n]
-            if t:
-                out.append({"name": n, "data": np.asarray(x, dtype=np.float64),
-                            "time": np.asarray(t, dtype=np.int64) * 1e-9, "unit_str": ""})
-                buf[n] = ([], [])
+            if not t:
+                continue
+            t = np.asarray(t, dtype=np.int64)
+            x = np.asarray(x, dtype=np.float64)
+            keep: tuple[list, list] = ([], [])
+            if stamped:
+                order = np.argsort(t, kind="stable")
+                t, x = t[order], x[order]
+                cut = t.size if not block_samples else max(
+                    int(np.searchsorted(t, t[-1] - REORDER_NS, side="right")),
+                    t.size - block_samples // 2)
+                keep = (t[cut:].tolist(), x[cut:].tolist())
+                t, x = t[:cut], x[:cut]
+            buf[n] = keep
+            if t.size:
+                out.append({"name": n, "data": x, "time": t * 1e-9, "unit_str": ""})
         return out
 
 
