@@ -4,10 +4,11 @@
 :func:`~vmeter.instrument.simulation.simulate` and spreads the seeds over a
 :class:`concurrent.futures.ProcessPoolExecutor` whose processes are started by the
 :data:`START_METHOD` of :mod:`multiprocessing` — never a ``fork`` of this (possibly threaded)
-process.  The forkserver is started once per process with vmeter's instrument imported and its
-kernels loaded (:data:`PRELOAD`); each pool's workers are forked from it, build the meter's shared parts once
-and take the seeds one at a time, so a worker slowed by the machine leaves more seeds to the
-others.  :func:`process_map` is that pool for any picklable function.
+process.  The forkserver is started once per process with vmeter's instrument imported, its
+kernels loaded and the default design's model built (:data:`PRELOAD`); each ensemble's workers
+are forked from it, get their model (that one, else the on-disk model cache's) and take the
+seeds one at a time, so a worker slowed by the machine leaves more seeds to the others.
+:func:`process_map` is that pool for any picklable function.
 
 Stopping: Ctrl-C in the caller (``KeyboardInterrupt``) and the first seed that fails stop every
 worker at once (they ignore SIGINT themselves and end when the caller tells them, or when the
@@ -41,7 +42,7 @@ from vmeter.model.design import Design
 START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() \
     else "spawn"
 #: What the forkserver imports when it starts: the instrument, with a shaken meter's numba
-#: kernels loaded, so that each worker forked from it has them loaded already.
+#: kernels loaded and the default design's model held, which each worker forked from it shares.
 PRELOAD = ("vmeter.instrument._ensemble_preload",)
 #: How often a worker checks that its caller still runs (seconds).
 _WATCH_S = 0.2
@@ -182,11 +183,13 @@ def process_map(fn, items, workers: int, setup=None, setup_args=(), on_done=None
         # SIGINT waits while the workers start (they are started by the submits), so that an
         # interrupt finds each one known to the pool and stopped with it; the pool's threads,
         # started here too, keep it blocked and leave it to this one
-        masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        can_mask = hasattr(signal, "pthread_sigmask")
+        masked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if can_mask else None
         try:
             futures = {ex.submit(_call, fn, x): i for i, x in enumerate(items)}
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, masked)
+            if can_mask:
+                signal.pthread_sigmask(signal.SIG_SETMASK, masked)
         finished = 0
         for fut in concurrent.futures.as_completed(futures):
             out[futures[fut]] = fut.result()  # the first failure is raised here
@@ -209,9 +212,9 @@ def process_map(fn, items, workers: int, setup=None, setup_args=(), on_done=None
 class _Job:
     """What every seed of an ensemble shares (sent once to each worker).
 
-    ``model`` None: the design's model from the on-disk model cache
-    (:func:`~vmeter.model.cache.cached_model`, which the caller has just filled), so that a
-    worker reads ~1 MB from disk instead of being sent the whole model (~23 MB of pickle).
+    ``model`` None: the worker takes the design's model from what it holds (:func:`hold_model`)
+    or from the on-disk model cache (:func:`~vmeter.model.cache.cached_model`, which the caller
+    has just filled) instead of being sent the whole model (~23 MB of pickle).
     """
 
     design: Design
@@ -239,8 +242,9 @@ _HELD_MODELS: dict = {}
 
 
 def hold_model(model) -> None:
-    """Keep ``model`` (a :class:`~vmeter.model.modal.ReducedModel`) for the ensembles' workers
-    of its design (see :data:`_HELD_MODELS`)."""
+    """Keep ``model`` (a :class:`~vmeter.model.modal.ReducedModel`) in this process for the
+    ensemble workers of its design: held by the forkserver, it is shared by every worker forked
+    from it."""
     from vmeter.model.cache import entry_key
 
     _HELD_MODELS[entry_key("model", model.design)] = model
@@ -360,4 +364,4 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     )
 
 
-__all__ = ["EnsembleSummary", "START_METHOD", "process_map", "simulate_ensemble"]
+__all__ = ["EnsembleSummary", "START_METHOD", "hold_model", "process_map", "simulate_ensemble"]
