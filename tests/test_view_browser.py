@@ -344,12 +344,12 @@ def live_run(shaker_psd):
                 while not any("serving the finished run" in ln for ln in run.err) \
                         and run.proc.poll() is None:
                     await asyncio.sleep(0.5)
-                shots["after"] = await page.wait_filled(90.0)
+                shots["after"] = await page.wait_filled(240.0)  # (a deadline)
                 # the run has ended: a viewer opened now still gets all of it from the server
                 await page.blank()
                 await page.call("Page.navigate", url=url)
                 await asyncio.sleep(3.0)
-                shots["reopened"] = await page.wait_filled(90.0)
+                shots["reopened"] = await page.wait_filled(240.0)
                 shots["blank"] = await page.blank()
 
             browser.run(script)
@@ -433,7 +433,7 @@ def recording(tmp_path_factory, shaker_psd):
 
 
 def test_view_recording_fills_every_panel_in_chromium(recording, tmp_path):
-    view = Vmeter("view", recording, "--live", "--serve-s", 150)
+    view = Vmeter("view", recording, "--live", "--serve-s", 400)
     browser = None
     try:
         url = view.url()
@@ -448,7 +448,9 @@ def test_view_recording_fills_every_panel_in_chromium(recording, tmp_path):
             shots["empty"] = await page.shot()
             await page.call("Page.navigate", url=url)
             await asyncio.sleep(3.0)
-            shots["after"] = await page.wait_filled(60.0)
+            # (a deadline, not a timing check: Rerun 0.47's software-rendered viewer took ~80 s
+            # to ingest the 23 s shipped recording on the loaded 2-core machine)
+            shots["after"] = await page.wait_filled(240.0)
             shots["blank"] = await page.blank()
             return shots
 
