@@ -377,13 +377,22 @@ def test_import_analyses_like_native(native, reference, tmp_path, fmt, rel):
     assert _drive_frequency(got) == pytest.approx(_drive_frequency(ref), rel=rel)
 
 
+def _meter_dphi_rms_all(path) -> float:
+    """The meter's own Δφ RMS over every recorded reading sample (its flow is constant): what
+    the offline demodulation of a log without lock flags compares with.  ``analyze`` of the
+    native recording leaves out the readings taken before the drive locked; a log of s1, s2
+    alone cannot tell them, and these runs are shorter than the settling time."""
+    return float(np.std(open_recording(path).stream("reading")["dphi_rad"]))
+
+
 def test_reference_analysis_matches_the_virtual_meter(native, reference):
     """The offline demodulation of s1/s2 gives the meter's own Δφ RMS within 1 % and its drive
     frequency within 0.01 Hz (issue 12, a real-meter log)."""
     from vmeter import offline
 
-    got, nat = offline.analyze(reference), offline.analyze(native["path"])
-    assert got["error"]["dphi_rms_rad"] == pytest.approx(nat["error"]["dphi_rms_rad"], rel=0.01)
+    got = offline.analyze(reference)
+    assert got["error"]["dphi_rms_rad"] == pytest.approx(_meter_dphi_rms_all(native["path"]),
+                                                         rel=0.01)
     f_nat = float(np.median(open_recording(native["path"]).stream("drive_status")["drive_freq_hz"]))
     assert abs(_drive_frequency(got) - f_nat) < 0.01
 
@@ -408,7 +417,8 @@ def test_real_meter_log_in_volts(native, tmp_path):
                    "--scale", f"s1={1 / gain_v_per_m!r}", "--scale", f"s2={1 / gain_v_per_m!r}"])
     assert rc == 0
     _check(open_recording(out), native, ["s1", "s2", "ay"], 1e-9)
-    got, nat = offline.analyze(out), offline.analyze(native["path"])
-    assert got["error"]["dphi_rms_rad"] == pytest.approx(nat["error"]["dphi_rms_rad"], rel=0.01)
+    got = offline.analyze(out)
+    assert got["error"]["dphi_rms_rad"] == pytest.approx(_meter_dphi_rms_all(native["path"]),
+                                                         rel=0.01)
     f_nat = float(np.median(open_recording(native["path"]).stream("drive_status")["drive_freq_hz"]))
     assert abs(_drive_frequency(got) - f_nat) < 0.01
