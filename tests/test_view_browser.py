@@ -465,3 +465,88 @@ def test_view_recording_fills_every_panel_in_chromium(recording, tmp_path):
         assert not all_panels_filled(shots[name]), f"the check passes the {name} page"
         assert len(empty_panels(shots[name])) >= 8, (name, panel_counts(shots[name]))
     _check_and_keep(shots["after"], RECORDING_SHOT, tmp_path)
+
+
+# ------------------------------------------------------------------------------ a floor log
+
+FLOOR_SHOT = "view_floor_log.png"
+
+
+def floor_boxes(width: int = WIDTH, height: int = HEIGHT) -> dict[str, tuple[int, int, int, int]]:
+    """Pixel box of each plotted panel of the floor layout (layout.floor_blueprint)."""
+    cols = _split(0, width, L.FLOOR_COLUMN_SHARES)
+    top, bottom = TOP_PX, height - BOTTOM_PX
+    left = _split(top, bottom, L.FLOOR_LEFT_ROW_SHARES)
+    right = _split(top, bottom, L.FLOOR_RIGHT_ROW_SHARES)
+
+    def box(x, y):
+        return (int(x[0]) + 8, int(y[0]) + 30, int(x[1]) - 8, int(y[1]) - 8)
+
+    return {"acceleration": box(cols[0], left[0]), "psd": box(cols[1], right[0]),
+            "cumulative": box(cols[1], right[1])}
+
+
+def floor_counts(png: bytes) -> dict[str, int]:
+    c = colourful(_rgb(png))
+    return {k: int(c[y0:y1, x0:x1].sum()) for k, (x0, y0, x1, y1) in floor_boxes().items()}
+
+
+@pytest.fixture(scope="module")
+def floor_log(tmp_path_factory):
+    """A floor log as an accelerometer logger writes it: a CSV of ax, ay, az (1 g on z) at
+    1 kHz for 30 s, imported by ``vmeter import``."""
+    from test_view_floor import write_floor_csv
+
+    d = tmp_path_factory.mktemp("floor")
+    src = write_floor_csv(d / "floor.csv", fs_hz=1000.0, duration_s=30.0)
+    out = d / "floor.mcap"
+    r = subprocess.run([sys.executable, "-m", "vmeter.cli", "import", str(src), "--record",
+                        str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_view_floor_log_in_chromium(floor_log, tmp_path):
+    """``vmeter view`` of a floor log in the web viewer: the floor layout, its acceleration,
+    PSD and cumulative σ_Δφ panels drawn (and, as negative controls, not on a blank page or
+    in the viewer without the recording)."""
+    view = Vmeter("view", floor_log, "--live", "--serve-s", 240)
+    browser = None
+    try:
+        url = view.url()
+        view.wait_line("serving", timeout_s=120)
+        browser = Chromium()
+        base = url.split("?", 1)[0]
+
+        async def script(page):
+            shots = {}
+            await page.call("Page.navigate", url=base)
+            await asyncio.sleep(15.0)
+            shots["empty"] = await page.shot()
+            await page.call("Page.navigate", url=url)
+            await asyncio.sleep(3.0)
+            t_end = time.monotonic() + 120.0
+            png = await page.shot()
+            while min(floor_counts(png).values()) < MIN_PIXELS and time.monotonic() < t_end:
+                await asyncio.sleep(2.5)
+                png = await page.shot()
+            shots["after"] = png
+            shots["blank"] = await page.blank()
+            return shots
+
+        shots = browser.run(script)
+    finally:
+        if browser is not None:
+            browser.close()
+        view.stop()
+    for name, png in shots.items():
+        (tmp_path / f"floor_{name}.png").write_bytes(png)
+    for name in ("empty", "blank"):
+        assert min(floor_counts(shots[name]).values()) < MIN_PIXELS, (name,
+                                                                      floor_counts(shots[name]))
+    after = shots["after"]
+    assert min(floor_counts(after).values()) >= MIN_PIXELS, (floor_counts(after),
+                                                             tmp_path / "floor_after.png")
+    keep = os.environ.get("VMETER_SCREENSHOT_DIR")
+    if keep:
+        Path(keep, FLOOR_SHOT).write_bytes(after)

@@ -24,7 +24,11 @@ __all__ = ["FloorReport", "ModelView", "OutputStreams", "log_floor", "log_findin
 #: Colours of the recorded axes (the same as the simulated run's casing panel).
 AXIS_COLORS = {"ax": (31, 119, 180), "ay": (255, 127, 14), "az": (44, 160, 44),
                "rx": (214, 39, 40), "ry": (148, 103, 189), "rz": (140, 86, 75)}
+_COLOR_NAMES = {"ax": "blue", "ay": "orange", "az": "green", "rx": "red", "ry": "purple",
+                "rz": "brown"}
 _CURVE_GREY = (150, 150, 150)
+#: The cumulative plot leaves out an axis whose σ_Δφ is below this share of the largest.
+NEGLIGIBLE_SHARE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -148,31 +152,31 @@ def _reason(findings) -> str:
 
 
 def summary_markdown(report: FloorReport) -> str:
-    """The floor's figures as a markdown table, one row per recorded axis."""
+    """The floor's figures as two markdown tables, one row per recorded axis: the floor (its
+    offset, RMS and VC class) and the design (its error band, σ_Δφ and flow error)."""
     first = next(iter(report.spectra.values()))
     unit = {a: "rad/s²" if a.startswith("r") else "m/s²" for a in report.axes}
-    lines = [f"**{report.source}**: {first.duration_s:.4g} s at {first.fs_hz:.6g} Hz; "
-             f"σ_Δφ and flow error for the design **{report.design}**", "",
-             "| axis | mean (offset) | RMS about the mean | VC class | error band "
-             "| σ_Δφ (Eq 16) | flow error RMS |", "|---|---|---|---|---|---|---|"]
+    floor = [f"**{report.source}**: {first.duration_s:.4g} s at {first.fs_hz:.6g} Hz", "",
+             "| axis | mean (offset) | RMS about the mean | VC class |", "|---|---|---|---|"]
+    design = ["", f"**{report.design}** on this floor:", "",
+              "| axis | error band | σ_Δφ (Eq 16) | flow error RMS |", "|---|---|---|---|"]
     for a in report.axes:
         s, d = report.summaries[a], report.assessments[a]
         vc = ("cannot be told" if s["vc_class"] is None else s["vc_class"]
               + ("" if s["vc_margin"] is None else f" (margin {s['vc_margin']:.3g}×)"))
+        floor.append(f"| {a} | {s['mean_m_s2']:.4g} {unit[a]} | "
+                     f"{_with_ci(s['rms_m_s2'], s['rms_ci95_m_s2'], 1.0, unit[a])} | {vc} |")
         if d["sigma_dphi_rad"] is None:
-            why = _reason(d["warnings"])
-            sig = err = f"cannot be told from this log ({why})"
+            sig = err = f"cannot be told from this log ({_reason(d['warnings'])})"
         else:
             sig = _with_ci(d["sigma_dphi_rad"], d["sigma_dphi_ci95_rad"], 1e3, "mrad", 4)
             err = _with_ci(d["flow_error_g_h"], d["flow_error_g_h_ci95"], 1.0, "g/h", 4)
         lo, hi = d["error_band_hz"]
-        lines.append(f"| {a} | {s['mean_m_s2']:.4g} {unit[a]} | "
-                     f"{_with_ci(s['rms_m_s2'], s['rms_ci95_m_s2'], 1.0, unit[a])} | {vc} | "
-                     f"{lo:.1f}–{hi:.1f} Hz | {sig} | {err} |")
-    lines += ["", "The error band holds 99 % of the design's Eq 16 integral for a flat floor "
-              "along that axis. The acceleration is shown about its mean; the mean is the "
-              "offset above (gravity, the sensor's zero)."]
-    return "\n".join(lines)
+        design.append(f"| {a} | {lo:.1f}–{hi:.1f} Hz | {sig} | {err} |")
+    note = ["", "The acceleration is shown about its mean, the offset above (gravity, the "
+            "sensor's zero). The error band holds 99 % of the design's Eq 16 integral for a "
+            "flat floor along that axis."]
+    return "\n".join(floor + design + note)
 
 
 def _values(summary: dict, assessment: dict) -> dict:
@@ -209,8 +213,9 @@ def log_floor(rec: rr.RecordingStream, report: FloorReport, t0_ns: int = 0) -> N
 
     The PSD plot holds each recorded axis's Welch PSD over vmeter.floor's criterion curves
     (as acceleration PSDs, band-flat) and marks the design's error band; the cumulative plot
-    holds σ_Δφ(f) (Eq 16 from the recorded PSD, on its fine grid) for each axis that has one,
-    with its 95 % interval as a bar at the end.
+    holds σ_Δφ(f) (Eq 16 from the recorded PSD, on its fine grid) for each axis that has one
+    (not below :data:`NEGLIGIBLE_SHARE` of the largest), with its 95 % interval as a bar at
+    the end.
     """
     from vmeter.floor import CURVES, floor_curve
     from vmeter.view.plot2d import log_plot
@@ -232,32 +237,34 @@ def log_floor(rec: rr.RecordingStream, report: FloorReport, t0_ns: int = 0) -> N
     for a in shown:
         sp = report.spectra[a]
         ok = sp.f_hz > 0
-        curves.append((a, sp.f_hz[ok], sp.psd[ok], AXIS_COLORS[a]))
+        curves.append((a, sp.f_hz[ok], sp.psd[ok], AXIS_COLORS[a], 0.45, "none"))
         f_hi = max(f_hi, float(sp.f_hz[-1]))
     f_lo = min(float(report.spectra[a].f_hz[1]) for a in shown)
     if trans:
-        for name in CURVES:
+        for name in CURVES:  # (named at their low end, clear of the measured PSD's middle)
             f, p = floor_curve(name, f_min_hz=max(1.0, f_lo), f_max_hz=min(1000.0, f_hi))
             keep = p > 0
             if np.count_nonzero(keep) >= 2:
-                curves.append((name, f[keep], p[keep], _CURVE_GREY, 0.15))
+                curves.append((name, f[keep], p[keep], _CURVE_GREY, 0.15, "start"))
     main = report.main_axis()
     band = report.assessments[main]["error_band_hz"]
     unit = "(m/s²)²/Hz" if trans else "(rad/s²)²/Hz"
     log_plot(rec, L.FLOOR_PSD, curves, y_scale="db", power=True,
-             title=f"PSD [dB re 1 {unit}]; grey: VC criteria",
+             title=f"PSD of {', '.join(f'{a} ({_COLOR_NAMES[a]})' for a in shown)} "
+                   f"[dB re 1 {unit}]; grey: VC criteria",
              marks=[(band[0], f"error band ({main})", (214, 39, 40)),
                     (band[1], "", (214, 39, 40))])
     cum = []
     bars = []
+    top = max((report.assessments[a]["sigma_dphi_rad"] or 0.0) for a in report.axes)
     for a in report.axes:
         d = report.assessments[a]
-        if d["sigma_dphi_rad"] is None:
-            continue
+        if d["sigma_dphi_rad"] is None or d["sigma_dphi_rad"] < NEGLIGIBLE_SHARE * top:
+            continue  # (an axis the design hardly feels: its figure is in the summary)
         grid, sig = d["cumulative_grid"]
         ok = grid > 0
         lo, hi = d["sigma_dphi_ci95_rad"]
-        cum.append((a, grid[ok], sig[ok] * L.MRAD_PER_RAD, AXIS_COLORS[a]))
+        cum.append((a, grid[ok], sig[ok] * L.MRAD_PER_RAD, AXIS_COLORS[a], 0.45, "none"))
         bars.append((float(grid[ok][-1]), lo * L.MRAD_PER_RAD, hi * L.MRAD_PER_RAD,
                      AXIS_COLORS[a],
                      f"{a}: " + _with_ci(d["sigma_dphi_rad"], (lo, hi), 1e3, "mrad", 3)))

@@ -280,7 +280,7 @@ def meter_log_blueprint(panels, raw_amplitude_m: float | None = None) -> rrb.Blu
 
 #: Column and row shares of the floor layout (tests locate its panels on a screenshot).
 FLOOR_COLUMN_SHARES = (1.0, 1.0)
-FLOOR_LEFT_ROW_SHARES = (3.0, 2.0, 1.5)
+FLOOR_LEFT_ROW_SHARES = (2.5, 2.5, 1.0)
 FLOOR_RIGHT_ROW_SHARES = (1.0, 1.0)
 
 

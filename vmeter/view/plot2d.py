@@ -60,7 +60,9 @@ def nice_ticks(lo: float, hi: float, n: int = 6) -> np.ndarray:
 def log_plot(rec: rr.RecordingStream, origin: str, curves, *, y_scale: str = "db",
              power: bool = False, title: str = "", marks=(), bars=(),
              y_min: float | None = None) -> None:
-    """Log a static plot of ``curves`` (name, f_hz, y, rgb[, line radius]) under ``origin``.
+    """Log a static plot of ``curves`` (name, f_hz, y, rgb[, line radius[, label]]) under
+    ``origin``; the name is drawn as the line's label (``label="strip"``, the default), at its
+    low-frequency end (``"start"``) or not at all (``"none"``).
 
     ``y_scale="db"`` plots 20·log10|y| (10·log10 with ``power=True``); ``"linear"`` plots y.
     ``marks`` are vertical lines (f_hz, label, rgb) across the plot; ``bars`` are intervals
@@ -109,13 +111,22 @@ def log_plot(rec: rr.RecordingStream, origin: str, curves, *, y_scale: str = "db
     label_xy.append([L.PLOT_W / 2, -6.0])
     rec.log(f"{origin}/labels", rr.Points2D(label_xy, labels=labels, radii=[0.01],
                                             colors=[_TEXT], show_labels=True), static=True)
-    for i, (name, f, y, color, *radius) in enumerate(curves):
+    starts, start_names = [], []
+    for i, (name, f, y, color, *opts) in enumerate(curves):
         xy = to_xy(f, y)
+        radius = opts[0] if opts else 0.45
+        how = opts[1] if len(opts) > 1 else "strip"
         slug = "".join(ch if ch.isascii() and ch.isalnum() else "_" for ch in name).strip("_")
-        rec.log(f"{origin}/{i}_{slug}", rr.LineStrips2D([xy], colors=[color],
-                                                      radii=[radius[0] if radius else 0.45],
-                                                      labels=[name], show_labels=True,
+        rec.log(f"{origin}/{i}_{slug}", rr.LineStrips2D([xy], colors=[color], radii=[radius],
+                                                      labels=[name], show_labels=how == "strip",
                                                       draw_order=10.0), static=True)
+        if how == "start" and len(xy):
+            starts.append([xy[0, 0] - 5.0, xy[0, 1]])
+            start_names.append(name)
+    if starts:
+        rec.log(f"{origin}/curve_names", rr.Points2D(starts, labels=start_names, radii=[0.01],
+                                                     colors=[_TEXT], show_labels=True),
+                static=True)
     for i, (f, label, color) in enumerate(marks):
         if not (f > 0 and lx0 <= math.log10(f) <= lx1):
             continue
