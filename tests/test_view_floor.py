@@ -281,6 +281,8 @@ def test_real_meter_log_gets_the_panels_it_can_fill(meter_log):
     assert origins == {"raw", "demod", L.DPHI, "flow", L.CASING_ABOUT_MEAN, L.TRANSMISSIBILITY,
                        L.PSD, L.CUM_RMS}
     assert not any(covered(p, have) for p in RUN_ONLY)
+    assert covered(L.FLOW_READING, have)
+    assert not covered(L.FLOW_TRUE, have)  # the log records none: no made-up "true" flow
 
 
 def test_real_meter_log_dphi_is_the_meters_own(meter_log):
@@ -354,3 +356,28 @@ def test_simulated_run_keeps_the_full_layout(tmp_path):
     for p in (L.RAW_S1, L.Y_ACT, L.DRIVE_FREQ, L.DRIVE_LOCK, L.DPHI, L.FLOW_READING, L.CASING,
               L.tube_path("total", "line"), L.TRANSMISSIBILITY):
         assert covered(p, have), p
+
+
+def test_floor_log_too_short_to_assess_is_shown_as_recorded(tmp_path, capsys):
+    """Ten samples: no PSD (site refuses it), so no figures; the view says why in one
+    warning line and shows the samples alone, as recorded, in the one panel that has data."""
+    from vmeter.io.importer import import_file
+
+    rec = tmp_path / "short.mcap"
+    import_file(write_floor_csv(tmp_path / "short.csv", fs_hz=100.0, duration_s=0.1,
+                                axes=("ay",)), rec, say=lambda *_: None)
+    rrd = tmp_path / "short.rrd"
+    capsys.readouterr()
+    assert main(["view", str(rec), "--save", str(rrd)]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert len(err) == 1 and "no floor assessment" in err[0] and "10 acceleration" in err[0]
+    views, have = assert_every_panel_has_data(rrd)
+    assert {o for _, o in views} == {L.CASING_ABOUT_MEAN}
+    assert not covered(L.FLOOR, have)
+    style = static_values(rrd, "/" + L.casing_axis_path("ay"))
+    assert style["SeriesLines:names"] == ["ay as recorded"]
+    from vmeter.io import open_recording
+
+    _, a0, _ = open_recording(rec).acceleration()
+    t, v = scalars(rrd, "/" + L.casing_axis_path("ay"))
+    np.testing.assert_array_equal(v[:, 0], a0[:, AXES.index("ay")])

@@ -260,9 +260,11 @@ def _imported_log_view(rec, kind: str, design=None):
 
             series = recorded_output(rec, design, S)
         if series is not None and series.t_ns.size:
+            # the true flow only when the log records one (not the configuration's figure)
+            true = series.flow_true_kg_s if rec.has_stream("flow_true") else None
             output = OutputStreams(t_ns=series.t_ns, dphi_rad=series.dphi_rad,
                                    flow_reading_kg_s=series.reading_kg_s, y_act=series.y_act,
-                                   y_cor=series.y_cor, flow_true_kg_s=series.flow_true_kg_s)
+                                   y_cor=series.y_cor, flow_true_kg_s=true)
             amp = (series.demodulation or {}).get("y_act_amplitude_m")
             if amp:
                 curves["raw_amplitude_m"] = float(amp)

@@ -310,15 +310,17 @@ class MeterView:
         for ax, mean in means.items():
             _scalars(self.rec, L.casing_axis_path(ax), t, a[keep, AXES.index(ax)] - mean)
 
-    def log_casing_styles(self, means: dict[str, float]) -> None:
-        """Series names of the recorded axes, each with the mean it is shown about."""
+    def log_casing_styles(self, means: dict[str, float] | None, axes=()) -> None:
+        """Series names of the recorded axes, each with the mean it is shown about (``means``
+        None: the ``axes`` shown as recorded, their means unknown)."""
         from vmeter.view.floor_view import AXIS_COLORS
 
-        for ax, mean in means.items():
+        for ax in (means or dict.fromkeys(axes)):
             unit = "rad/s²" if ax.startswith("r") else "m/s²"
+            name = (f"{ax} as recorded" if means is None else
+                    f"{ax} − its mean {means[ax]:.4g} {unit}")
             self.rec.log(L.casing_axis_path(ax),
-                         rr.SeriesLines(names=f"{ax} − its mean {mean:.4g} {unit}",
-                                        colors=AXIS_COLORS[ax]), static=True)
+                         rr.SeriesLines(names=name, colors=AXIS_COLORS[ax]), static=True)
 
     def log_output(self, out) -> None:
         """A real meter's output (:class:`vmeter.view.floor_view.OutputStreams`): Δφ, the

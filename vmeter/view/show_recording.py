@@ -258,9 +258,12 @@ def _casing_means(rec, mv) -> dict[str, float]:
     return {a: 0.0 for a in recorded_axes(rec)}
 
 
-def _log_casing(rec, sink: ViewSink, means: dict[str, float]) -> int:
-    """Stream the recorded axes of the casing acceleration, each about its mean."""
-    sink.each_view(lambda v: v.log_casing_styles(means))
+def _log_casing(rec, sink: ViewSink, mv) -> int:
+    """Stream the recorded axes of the casing acceleration, each about its mean (as recorded
+    when the floor assessment could not be made)."""
+    means = _casing_means(rec, mv)
+    known = mv.floor is not None
+    sink.each_view(lambda v: v.log_casing_styles(means if known else None, tuple(means)))
     n = 0
     for t_ns, a0 in rec.iter_acceleration():
         if t_ns.size == 0:
@@ -285,7 +288,7 @@ def _show_floor(rec, sink: ViewSink, mv) -> int:
     if mv.floor is not None:
         t0 = _t0_ns(rec, "accel")
         sink.each_view(lambda v: v.log_floor(mv.floor, t0))
-    return _log_casing(rec, sink, _casing_means(rec, mv))
+    return _log_casing(rec, sink, mv)
 
 
 def _show_meter_log(rec, sink: ViewSink, mv) -> int:
@@ -316,7 +319,7 @@ def _show_meter_log(rec, sink: ViewSink, mv) -> int:
     if out is not None and out.t_ns.size:
         sink.each_view(lambda v: v.log_output(out))
     if "accel" in present:
-        n += _log_casing(rec, sink, _casing_means(rec, mv))
+        n += _log_casing(rec, sink, mv)
     return n
 
 
