@@ -315,3 +315,11 @@ def test_analyze_of_a_run_whose_drive_never_locked_gives_no_reading(tmp_path, ca
     w = [x for x in doc["warnings"] if x["code"] == "drive_not_locked"]
     assert w and "no valid reading" in w[0]["message"]
     assert cli_main(["analyze", str(rec), "--strict"]) == 3
+
+
+def test_the_vc_class_uses_only_the_bands_the_record_resolves(tmp_path, capsys):
+    rng = np.random.default_rng(13)
+    rec = _import(tmp_path, "short-vc", 10000.0, {"ay": rng.normal(0, 0.1, 400)}, 0.04)
+    rc, doc = _site_json(capsys, str(rec))
+    assert doc["vc_class"] is None  # 25 Hz bins: no one-third-octave band of 1–80 Hz
+    assert "record_too_short" in [w["code"] for w in doc["warnings"]]

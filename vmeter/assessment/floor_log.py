@@ -37,6 +37,9 @@ __all__ = ["LogSpectrum", "FloorLogBuilder", "segment_samples", "assess_design",
 #: A record must span this many periods of the reading's low-pass cut-off (5 Hz: 1 s).
 MIN_LOWPASS_PERIODS = 5.0
 
+#: Welch bins a one-third-octave band must hold for its level to count in the VC class.
+VC_BINS_PER_BAND = 1.0
+
 #: A signal is clipped when more than this share of its samples sit at its extreme value.
 CLIP_SHARE = 1e-3
 
@@ -196,7 +199,7 @@ def _checks(spec: LogSpectrum, band: ErrorBand, model: ReducedModel) -> list[Fin
     e = model.design.electronics
     lo, hi = spec.band_hz
     if band.f_hi_hz > hi or band.f_lo_hz < 0.5 * lo:
-        what = (f"Nyquist frequency of {spec.fs_hz:g} Hz" if hi >= 0.5 * spec.fs_hz
+        what = (f"Nyquist frequency, at {spec.fs_hz:g} Hz sampling" if hi >= 0.5 * spec.fs_hz
                 else "stated anti-alias cut-off")
         out.append(Finding(
             "bandwidth",
@@ -319,8 +322,20 @@ def floor_summary(spec: LogSpectrum) -> dict:
         out["warnings"].append(Finding(
             "bandwidth", f"{spec.axis}: the VC class uses the bands up to "
             f"{spec.band_hz[1]:.4g} Hz only (the criteria span 1–80 Hz)"))
+    # a one-third-octave band (0.23·f_c wide) counts when it holds at least one Welch bin
+    f_lo = max(1.0, VC_BINS_PER_BAND * spec.resolution_hz / 0.2316)
+    if f_lo >= 80.0:
+        out["warnings"].append(Finding(
+            "record_too_short", f"{spec.axis}: {spec.duration_s:.3g} s of record "
+            f"({spec.resolution_hz:.3g} Hz bins) resolves no one-third-octave band of 1–80 Hz",
+            ("vc_class",)))
+        return out
+    if f_lo > 1.0:
+        out["warnings"].append(Finding(
+            "resolution", f"{spec.axis}: the VC class uses the bands from {f_lo:.3g} Hz up "
+            f"only ({spec.duration_s:.3g} s of record resolves none below)"))
     try:
-        vc, margin = classify_psd(f, p)
+        vc, margin = classify_psd(f, p, f_lo_hz=f_lo)
         out["vc_class"] = vc
         out["vc_margin"] = margin if math.isfinite(margin) else None
     except InputDataError as exc:
