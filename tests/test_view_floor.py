@@ -175,9 +175,11 @@ def test_floor_figures_equal_site_json(floor, capsys):
 
     rec, rrd = floor
     t_rec, a0, _ = open_recording(rec).acceleration()
+    warned = []
     for axis in ("ax", "ay", "az"):
         doc = _site_json(capsys, rec, axis)
         d = doc["designs"][0]
+        warned += [f"{w['code']}: {w['message']}" for w in doc["warnings"] + d["warnings"]]
         got = static_values(rrd, "/" + L.floor_values_path(axis))
         want = {"mean_m_s2": [doc["mean_m_s2"]], "rms_m_s2": [doc["rms_m_s2"]],
                 "rms_ci95_m_s2": doc["rms_ci95_m_s2"], "vc_margin": [doc["vc_margin"]],
@@ -196,8 +198,9 @@ def test_floor_figures_equal_site_json(floor, capsys):
     summary = static_values(rrd, "/" + L.FLOOR_SUMMARY)["TextDocument:text"][0]
     doc = _site_json(capsys, rec, "az")
     assert f"{doc['mean_m_s2']:.4g} m/s²" in summary and doc["vc_class"] in summary
-    assert text_log(rrd, "/" + L.FLOOR_WARNINGS) == [
-        "no warnings: the log supports every figure"]
+    # the warnings panel: site's findings for every axis, each once, with their codes
+    assert text_log(rrd, "/" + L.FLOOR_WARNINGS) == (
+        list(dict.fromkeys(warned)) or ["no warnings: the log supports every figure"])
 
 
 def test_design_flag_gives_sites_figures_for_that_design(floor, tmp_path, capsys):
@@ -278,8 +281,9 @@ def test_real_meter_log_gets_the_panels_it_can_fill(meter_log):
     _, _, rrd = meter_log
     views, have = assert_every_panel_has_data(rrd)
     origins = {o for _, o in views}
-    assert origins == {"raw", "demod", L.DPHI, "flow", L.CASING_ABOUT_MEAN, L.TRANSMISSIBILITY,
-                       L.PSD, L.CUM_RMS}
+    # (the warnings panel only when the log's acceleration has findings: then it holds them)
+    assert origins - {L.EVENTS} == {"raw", "demod", L.DPHI, "flow", L.CASING_ABOUT_MEAN,
+                                    L.TRANSMISSIBILITY, L.PSD, L.CUM_RMS}
     assert not any(covered(p, have) for p in RUN_ONLY)
     assert covered(L.FLOW_READING, have)
     assert not covered(L.FLOW_TRUE, have)  # the log records none: no made-up "true" flow
