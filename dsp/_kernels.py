@@ -193,7 +193,7 @@ def _filter_group(hy, G, CA, AD, x, buf, off, xn, y):
 
 @njit(cache=True, fastmath={"reassoc", "contract"}, inline="always")
 def _dots5(u0, u1, u2, u3, u4, v, n):
-    # five dot products with one vector: v is loaded once (~1.7x the five separate sums)
+    # five dot products with one vector: v is loaded once (faster than five separate sums)
     a0 = a1 = a2 = a3 = a4 = 0.0
     for i in range(n):
         vi = v[i]
@@ -430,7 +430,7 @@ def normal_pair(s):
 def normal_fill(s, out):
     """Fill ``out`` (1-D, any length) with standard normals from ``s``: the numbers
     :func:`normal` gives in turn.  The state stays in registers through the loop (stored
-    back once): ~1.5× the loop through ``s`` (issue 11, docs/notes.md)."""
+    back once), faster than a loop through ``s``."""
     s0, s1, s2, s3 = s[0], s[1], s[2], s[3]
     for k in range(out.shape[0]):
         x, s0, s1, s2, s3 = _normal(s0, s1, s2, s3)

@@ -31,7 +31,7 @@ class StreamingResampler:
             raise ValueError("up and down must be positive integers")
         g = math.gcd(up, down)
         self.up, self.down = up // g, down // g
-        import scipy.signal as ss  # (~1 s to import: only a run that resamples pays it)
+        import scipy.signal as ss  # (slow to import: only a run that resamples pays it)
 
         max_rate = max(self.up, self.down)
         half_len = 10 * max_rate

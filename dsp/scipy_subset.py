@@ -5,12 +5,8 @@ Each is held to the scipy function it replaces by ``tests/test_scipy_subset.py``
 over orders, cut-offs, rates, lengths and brackets); everything else in vmeter calls scipy.
 
 Why: none of these scipy modules is imported on those commands' paths otherwise, and each
-would cost more than the command itself.  Measured (``python -X importtime``, and the wall time
-of the command run with the module imported first; fastest of 7 interleaved runs on the
-project's shared 2-core machine): a warm ``vmeter run --duration 1 --no-record`` (budget
-1.0 s) took 0.69 s, 3.1 s with ``scipy.signal`` imported (it imports ``scipy.integrate``,
-``scipy.optimize`` and ``scipy.linalg``), 2.2 s with ``scipy.integrate``, 1.2 s with
-``scipy.optimize``; ``vmeter estimate`` took 0.38 s, 4.2 s, 2.2 s and 1.3 s.
+would cost more than the command itself (``python -X importtime`` and the commands' wall
+times; the measurement is in docs/design/architecture.md).
 
 * :func:`butter_lowpass_sos` — ``scipy.signal.butter(N, fc, fs=fs, output="sos")``: the
   demodulator's low-pass, designed at every meter start (``vmeter run``).

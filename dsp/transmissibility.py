@@ -180,7 +180,7 @@ def h1_estimate(x, y, fs_hz: float, nperseg: int | None = None,
     if nperseg is None:
         nperseg = min(x.size, int(2 ** np.ceil(np.log2(max(fs_hz, 2.0)))))
     nperseg = int(min(nperseg, x.size))
-    import scipy.signal as ss  # (~1 s to import: only the commands that estimate pay it)
+    import scipy.signal as ss  # (slow to import: only the commands that estimate pay it)
 
     kw = dict(fs=fs_hz, window=window, nperseg=nperseg)
     f, pxx = ss.welch(x, **kw)

@@ -1,7 +1,7 @@
 """The host's speed now: a fixed numba loop timed beside the benchmarks (``tools/bench``).
 
-This machine is a shared VM whose speed per core swings by up to ~1.5× between runs, and from
-one process to the next (docs/notes.md, "Performance, round 6").  The probe is the plant's
+This machine is a shared VM whose speed per core swings between runs, and from one process
+to the next.  The probe is the plant's
 shape of work without any of vmeter's code: 16 independent complex one-pole recursions in
 split real/imaginary arrays, stepped 2·10⁵ times (vectorised multiply-adds, loads and stores,
 one sample's state feeding the next).  Its time moves with the host, not with vmeter: timed

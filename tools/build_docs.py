@@ -19,10 +19,18 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: A build that takes longer than this has hung (it takes a few minutes on a loaded 2-core host).
+TIMEOUT_S = 1800
 
 
 def build(out: Path, python: str = sys.executable) -> subprocess.CompletedProcess:
-    """Run sphinx-build into ``out``; its output is captured and returned."""
+    """Run sphinx-build into ``out``; its output is captured and returned.
+
+    Raises
+    ------
+    subprocess.TimeoutExpired
+        The build ran longer than :data:`TIMEOUT_S`.
+    """
     with tempfile.TemporaryDirectory(prefix="vmeter-docs-") as work:
         work_dir = Path(work)
         ignore = shutil.ignore_patterns("__pycache__", "_build")
@@ -33,7 +41,7 @@ def build(out: Path, python: str = sys.executable) -> subprocess.CompletedProces
         return subprocess.run(
             [python, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
              "-d", str(work_dir / "doctrees"), str(work_dir / "docs"), str(out)],
-            cwd=work_dir, env=env, capture_output=True, text=True)
+            cwd=work_dir, env=env, capture_output=True, text=True, timeout=TIMEOUT_S)
 
 
 def main(argv: list[str]) -> int:
@@ -41,7 +49,11 @@ def main(argv: list[str]) -> int:
         print("usage: python tools/build_docs.py OUT_DIR", file=sys.stderr)
         return 2
     out = Path(argv[0]).resolve()
-    done = build(out)
+    try:
+        done = build(out)
+    except subprocess.TimeoutExpired:
+        print(f"tools/docs: the build took more than {TIMEOUT_S} s: stopped", file=sys.stderr)
+        return 1
     sys.stdout.write(done.stdout)
     sys.stderr.write(done.stderr)
     if done.returncode:

@@ -1,6 +1,6 @@
 """Vibration compensation under Table 1 experiment 4's disturbance: the reduction of the RMS Δφ
-(time domain) for the four cases of issue 13, model and adaptive side by side, beside the
-frequency-domain estimate (Eq 16 with T_res = T_true − T_model·H_acc plus the accelerometer
+(time domain) for the four cases of :mod:`vmeter.experiments.compensation_trial`, model and
+adaptive side by side, beside the frequency-domain estimate (Eq 16 with T_res = T_true − T_model·H_acc plus the accelerometer
 noise through T_model).
 
     tools/compensation_table.py [--periods N] [--json] [--range {unlimited,design,both}]

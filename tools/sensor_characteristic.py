@@ -1,4 +1,4 @@
-"""Table 1 with a sensor characteristic, and the spectrum of y_cor that shows why (issue 13).
+"""Table 1 with a sensor characteristic, and the spectrum of y_cor that shows why.
 
     python tools/sensor_characteristic.py [--k2 PER_M] [--k3 PER_M2] [--range M] [--periods N]
                                           [--png FILE] [--scan] [--json]

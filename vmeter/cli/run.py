@@ -135,7 +135,7 @@ def _run(args) -> int:
         _report(args, design, result, meter, written)
     finally:
         # with --live: the finished run stays in the viewer until Ctrl-C (a run that opened no
-        # view never imported vmeter.view, and rerun's import costs ~0.3 s)
+        # view never imported vmeter.view, whose import of rerun is slow)
         view = sys.modules.get("vmeter.view")
         if view is not None:
             view.serve_held()

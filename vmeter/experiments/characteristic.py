@@ -1,4 +1,4 @@
-"""The sensor characteristic and Table 1 experiment 5 (issue 13 item 3).
+"""The sensor characteristic and Table 1 experiment 5.
 
 The paper's measured σ_Δφ of experiment 5 is 11 % above its model ("non-linear effects… due to
 the limited sensor range, resulting in a higher measurement value"); a symmetric hard clip makes
@@ -55,7 +55,7 @@ class Characteristic:
         return d
 
 
-#: The characteristic chosen for issue 13 (see docs/notes.md): 2.5 % low at +70 µm and 2.5 % high
+#: The characteristic chosen (docs/design/experiments.md): 2.5 % low at +70 µm and 2.5 % high
 #: at −70 µm (an asymmetric sensor whose gain falls as the gap grows), with the range at 110 µm.
 #: With the shipped 85 µm hard range no characteristic within 3 % of linear lifts experiment 5
 #: above Eq 16: the clip removes the large Coriolis-mode excursions whose squares make the 84 Hz.

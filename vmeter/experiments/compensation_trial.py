@@ -1,7 +1,7 @@
 """Vibration compensation under Table 1 experiment 4's disturbance: the time-domain reduction of
 the RMS Δφ beside the frequency-domain estimate (:mod:`vmeter.frequency.compensated`).
 
-Four cases (issue 13): an ideal accelerometer with the exact model; accelerometer noise of
+Four cases: an ideal accelerometer with the exact model; accelerometer noise of
 1e-4 m/s²/√Hz; a compensation model with 1 % error in the tube's Young's modulus; both.  Each is
 run with the model and the adaptive filter, and once uncompensated.  The runs have the
 displacement sensors' noise off, so the RMS Δφ is the vibration's alone (their noise floor,

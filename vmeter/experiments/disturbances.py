@@ -106,8 +106,8 @@ class Disturbance:
     def multisine(self, fs_hz: float, f_drive_hz: float, seed: int | None = None) -> Multisine:
         """The multisine generator at ``fs_hz`` with the tone grid a quarter spacing off f₃.
 
-        Its phases (40 crest-factor iterations, two FFTs of a period each: ~0.7 s here, the
-        period's length being a prime's multiple) are made once per process and kept in the
+        Its phases (40 crest-factor iterations, two FFTs of a period each, slow ones: the
+        period's length is a prime's multiple) are made once per process and kept in the
         on-disk cache (:mod:`vmeter.model.cache`); the generator from them is the same, bit for
         bit (:func:`_phases`)."""
         seed = self.experiment if seed is None else int(seed)

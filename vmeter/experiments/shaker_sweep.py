@@ -208,7 +208,7 @@ def run_sweep(design: Design, config: SweepConfig = SweepConfig(), *, model=None
 def analyse_sweep(run: SweepRun, model) -> SweepEstimate:
     """Lock-in, H1 and RMS-ratio estimates of |T_Δφ,ay| from a :class:`SweepRun` beside the
     model (Eq 14 with the demodulation), with the noise floor from the still run."""
-    import scipy.signal as ss  # (~1 s to import: table1 and the others do not need it)
+    import scipy.signal as ss  # (slow to import: table1 and the others do not need it)
 
     c = run.config
     fs_out = run.fs_out_hz

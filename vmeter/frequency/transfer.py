@@ -72,7 +72,7 @@ def frequency_response(model: ReducedModel, f_hz, mass_flow_kg_s: float = 0.0,
     if output is not None and input is not None:
         c = m.CW[OUTPUTS.index(output)]
         b = m.WiB[:, INPUTS.index(input)]
-        # einsum, not ``@``: a multi-threaded BLAS gemv is ~10× slower at this size
+        # einsum, not ``@``: a multi-threaded BLAS gemv is much slower at this size
         return np.einsum("fs,s->f", r, c * b)
     return np.einsum("os,fs,si->foi", m.CW, r, m.WiB)
 

@@ -2,8 +2,8 @@
 
 The names below load their modules on first use (:func:`lazy_loader.attach`): importing the
 light :mod:`vmeter.instrument.block` (the MeterBlock contract, which the recording reader and
-writer use) must not import numba and the kernels: that would double the time of
-``vmeter info`` (measured with ``python -X importtime`` and the command's wall time).
+writer use) must not import numba and the kernels: that would make ``vmeter info`` much
+slower (measured with ``python -X importtime`` and the command's wall time).
 """
 
 import lazy_loader

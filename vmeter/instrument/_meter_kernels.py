@@ -210,8 +210,8 @@ def plant_open_loop(lr0, li0, gr0, gi0, cr0, ci0, xr0, xi0, u, y, width):
     LLVM vectorises the mode loop across modes only when it has a constant trip count and
     touches no array that might alias another: the coefficients and the state are copied into
     arrays of this call (a few hundred numbers), the 7 inputs and 4 outputs of a sample are
-    scalars, and ``n`` is a compile-time constant (``len(width)``).  About 2.5× the general
-    loop (issue 11, docs/notes.md).
+    scalars, and ``n`` is a compile-time constant (``len(width)``): faster than the general
+    loop.
     """
     n = len(width)
     lr = np.empty(n)
@@ -480,8 +480,8 @@ _EXP_MASK = np.uint64(0x7FF0000000000000)
 
 def all_finite_c(x) -> bool:
     """True when no element of the C-contiguous float64 array is NaN or ±Inf: one
-    vectorised pass over its bits (:func:`_finite_bits`): 14 µs per 40 000 values here, against
-    35 µs for a loop over the values that stops at the first bad one."""
+    vectorised pass over its bits (:func:`_finite_bits`), faster than a loop over the values
+    that stops at the first bad one."""
     return bool(_finite_bits(x.reshape(-1).view(np.uint64)))
 
 

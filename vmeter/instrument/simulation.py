@@ -220,8 +220,8 @@ def run_meter(meter: VirtualMeter, duration_s: float, *, flow_kg_s: float | Call
         density) while the next chunk's plant runs here (the kernels release the GIL).
         Default: when this process may use two or more cores, the run is not paced
         (``realtime``) and no sink runs a thread of its own (``runs_a_thread``: a recorder's
-        writer, which then gets the second core: on 2 cores a recorded 60 s run took 77 ms
-        that way against 84 ms with both).  Ensembles, which fill the cores with runs, turn it
+        writer, which then gets the second core: on 2 cores a recorded run is faster that way
+        than with both).  Ensembles, which fill the cores with runs, turn it
         off.  The numbers are the same either way.
     """
     check_duration_s(duration_s)

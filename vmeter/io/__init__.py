@@ -14,7 +14,7 @@
 The reader's and the writer's names load their modules on first use
 (:func:`lazy_loader.attach`): ``vmeter.io.record_run``, on the path of every ``vmeter run``
 (``--no-record`` too), must not import the reader, the writer and the MCAP/protobuf parts
-(a fifth of that command's time budget, measured with ``python -X importtime``).
+(a large part of that command's time budget, measured with ``python -X importtime``).
 
 ``docs/design/recording.md`` gives the format and why each part is what it is.
 """

@@ -1,6 +1,6 @@
 """On-disk cache of built models, so that a warm ``vmeter run`` does not redo the FE assembly
-and the eigen-solution (about 0.15 s per model; a meter builds three: its own and the air and
-water models of its density calibration).
+and the eigen-solution (a meter builds three models: its own and the air and water models of
+its density calibration).
 
 A cache entry is an uncompressed ``.npz`` file (no pickles) named by the SHA-256 of everything
 it depends on (:func:`platform_facts`: the vmeter, numpy and scipy versions, the machine's

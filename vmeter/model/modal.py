@@ -180,7 +180,7 @@ def build_model(design: Design) -> ReducedModel:
 
     See :func:`vmeter.model.cache.cached_model` for the same model from the on-disk cache.
     """
-    import scipy.linalg  # ~0.2 s to import: only when a model is built
+    import scipy.linalg  # slow to import: only when a model is built
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):

@@ -91,7 +91,7 @@ def resample_accel(a0: np.ndarray, fs_from_hz: float, fs_to_hz: float) -> np.nda
     """Resample casing acceleration (n, 6) by a rational factor (scipy.signal.resample_poly)."""
     if abs(fs_from_hz - fs_to_hz) <= 1e-9 * fs_to_hz:
         return a0
-    import scipy.signal as ss  # (~1 s to import: only a replay that resamples pays it)
+    import scipy.signal as ss  # (slow to import: only a replay that resamples pays it)
 
     ratio = _ratio(fs_from_hz, fs_to_hz)
     return ss.resample_poly(a0, ratio.numerator, ratio.denominator, axis=0)

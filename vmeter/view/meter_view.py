@@ -382,7 +382,7 @@ class MeterView:
             self.rec.send_columns(L.tube_path(part, "line"), indexes=_time(t),
                                   columns=rr.LineStrips3D.columns(strips=pos))  # (m, N, 3):
             # one strip per instant, through rerun's numpy path (a list of m arrays goes strip
-            # by strip through Python: ~0.5 s of a 60 s demo)
+            # by strip through Python, much slower)
             pts = pos[:, np.concatenate([self._sensor_nodes, self._actuator_nodes]), :]
             self.rec.send_columns(
                 L.tube_path(part, "markers"), indexes=_time(t),
