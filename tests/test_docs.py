@@ -5,6 +5,7 @@ must cover are fast and read the tree itself: the layer contract in pyproject.to
 public modules on disk, ``vmeter.__all__``.
 """
 
+import importlib
 import importlib.util
 import re
 import sys
@@ -64,6 +65,33 @@ def test_architecture_names_every_layer_of_the_contract():
     text = (DESIGN / "architecture.md").read_text()
     missing = [m for m in _layers() if f"`{m}`" not in text]
     assert not missing, f"docs/design/architecture.md does not name {missing}"
+
+
+def _resolves(name: str) -> bool:
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attr in parts[i:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return True
+    return False
+
+
+def test_every_module_and_name_the_design_pages_cite_exists():
+    # `vmeter.x.y` and `dsp.x` in backquotes: a module, or a name in one.  (`vmeter.SensorBlock`
+    # and the like, a capital after the root, are protobuf message types of the recordings.)
+    cited = re.compile(r"`((?:vmeter|dsp)(?:\.[a-z_][A-Za-z0-9_]*)(?:\.[A-Za-z_][A-Za-z0-9_]*)*)")
+    missing = []
+    for page in sorted(DESIGN.glob("*.md")):
+        for name in sorted(set(cited.findall(page.read_text()))):
+            if not _resolves(name):
+                missing.append(f"{page.name}: {name}")
+    assert not missing, missing
 
 
 def test_the_reference_reaches_every_public_module():
