@@ -249,10 +249,12 @@ def test_view_shows_an_imported_log(tmp_path):
     tr, raw = scal(data, L.RAW_S1)
     k = np.rint(tr * 1e-9 * fs).astype(int)
     assert k.size > 100 and np.allclose(raw[:, 0], s1[k] * 1e6, rtol=1e-12, atol=0)
-    tc, acc = scal(data, L.CASING)
+    # the one recorded axis, about its mean (a real meter's log layout); no stand-in axes
+    tc, acc = scal(data, L.casing_axis_path("ay"))
     kc = np.rint(tc * 1e-9 * fs).astype(int)
-    assert np.allclose(acc[:, 1], ay[kc], rtol=1e-12, atol=0) and not acc[:, 0].any()
-    assert ("/" + L.DPHI, "Scalars:scalars") not in data  # no reading recorded, none shown
+    assert np.allclose(acc[:, 0], ay[kc] - ay.mean(), rtol=1e-9, atol=1e-15)
+    assert ("/" + L.CASING, "Scalars:scalars") not in data
+    assert ("/" + L.casing_axis_path("ax"), "Scalars:scalars") not in data
 
 
 def _peak_rss_kb_of_import(src, out, maps) -> int:

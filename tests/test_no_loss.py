@@ -110,13 +110,18 @@ def _run_args(rec: Path, seed: int, duration_s: float):
 
 # -- one writer per file -----------------------------------------------------------------------
 
+def _has_data(rec) -> bool:
+    """The recording exists and holds its first chunks (a chunk is closed every 0.5 s)."""
+    return rec.exists() and rec.stat().st_size > 64 * 1024
+
+
 def test_second_run_to_the_same_recording_is_refused(tmp_path):
     """Two ``vmeter run --record same.mcap --force`` at once: the second is refused in one
     line (exit 2, no "wrote"), and the first one's recording survives whole."""
     rec = tmp_path / "same.mcap"
     a = _start(_run_args(rec, 1, 600), tmp_path)
     try:
-        _wait_for(rec.exists, a, "the first run created its recording")
+        _wait_for(lambda: _has_data(rec), a, "the first run wrote its first chunks")
         b = _vmeter(["run", "--duration", "1", "--record", rec, "--force", "--seed", "2"],
                     tmp_path)
     finally:
@@ -139,7 +144,7 @@ def test_import_over_a_recording_being_written_is_refused(tmp_path):
     rec = tmp_path / "Y.mcap"
     a = _start(_run_args(rec, 3, 600), tmp_path)
     try:
-        _wait_for(rec.exists, a, "the run created its recording")
+        _wait_for(lambda: _has_data(rec), a, "the run wrote its first chunks")
         b = _vmeter(["import", src, "--record", rec, "--force", "--fs", "1000"], tmp_path)
     finally:
         rc_a, _, err_a = _stop(a)
