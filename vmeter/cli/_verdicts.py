@@ -44,10 +44,12 @@ def print_findings(findings, indent: str = "  ") -> None:
 
 
 def all_findings(report: dict) -> list:
-    """Every finding of a site/analyze report: its own and its designs'."""
+    """Every finding of a site/analyze report: its own, its designs' and (``site --mount``)
+    those of each design on the isolator."""
     out = list(report.get("warnings") or [])
     for d in report.get("designs") or []:
         out += list(d.get("warnings") or [])
+        out += list((d.get("isolated") or {}).get("warnings") or [])
     return out
 
 

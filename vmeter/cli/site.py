@@ -18,6 +18,10 @@ def register(sub) -> None:
                    help="design TOML (repeatable; default: the default design)")
     p.add_argument("--axis", default="ay", help="casing axis of the floor acceleration (default ay)")
     p.add_argument("--json", action="store_true", help="print JSON on stdout")
+    p.add_argument("--mount", metavar="CORNER_HZ[,ZETA]", default=None,
+                   help="also the error with the casing on an isolator of this corner frequency "
+                        "(Hz) and damping ratio (default 0.05) on every axis; the casing is the "
+                        "design's [casing], else 1 kg with 1e-3 kg·m² about each axis")
     _verdicts.strict_flag(p)
     _studies.compensate_flags(p)
     p.set_defaults(func=_site)
@@ -39,8 +43,21 @@ def _site(args) -> int:
         check_design(d)
     for _, d in designs:
         comp, err = _studies.compensation(args, d)
-    spectrum = load_spectrum(args.floor, args.axis, [build_model(d) for _, d in designs])
-    rep = assess_site(spectrum, designs, args.axis, comp, err or 0.0)
+    mount = None if args.mount is None else _mount(args.mount)
+    if mount is not None and comp != "off":
+        raise VmeterError("--mount: the isolator is weighed without compensation; drop --compensate")
+    models = [build_model(d) for _, d in designs]
+    if mount is not None:
+        from vmeter.errors import DesignError
+        from vmeter.studies.site import isolated
+
+        try:
+            iso = [isolated(d, mount) for _, d in designs]
+        except DesignError as exc:
+            raise VmeterError(f"--mount: {str(exc).removeprefix('mount.')}") from None
+        models += [build_model(d) for d in iso]
+    spectrum = load_spectrum(args.floor, args.axis, models)
+    rep = assess_site(spectrum, designs, args.axis, comp, err or 0.0, mount)
     findings = _verdicts.all_findings(rep)
     if args.json:
         print(dumps_json(rep))
@@ -68,4 +85,36 @@ def _site(args) -> int:
             print(f"    90% of it between {d['f05_hz']:.1f} and {d['f95_hz']:.1f} Hz (median "
                   f"{d['f50_hz']:.1f} Hz, peak {d['peak_hz']:.1f} Hz); bands: {bands}")
         _verdicts.print_findings([f for f in d["warnings"] if f.message != why], "    ")
+        if "isolated" in d:
+            _print_isolated(d)
     return _verdicts.exit_code(args, findings)
+
+
+def _mount(text: str):
+    """``CORNER_HZ[,ZETA]`` as a :class:`~vmeter.model.design.Mount` (VmeterError: one line)."""
+    from vmeter.model.design import Mount
+
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        if not 1 <= len(parts) <= 2:
+            raise ValueError
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise VmeterError(f"--mount: expected CORNER_HZ or CORNER_HZ,ZETA (numbers), got {text!r}") from None
+    return Mount(corner_hz=vals[0], **({"damping_ratio": vals[1]} if len(vals) == 2 else {}))
+
+
+def _print_isolated(d) -> None:
+    iso, spec = d["isolated"], d["isolator"]
+    why = _verdicts.reason_for(iso["warnings"])
+    print(f"    on an isolator at {spec['corner_hz']:g} Hz, damping ratio {spec['damping_ratio']:g} "
+          f"(casing {spec['casing_mass_kg']:g} kg): S {iso['sensitivity_rad_s_kg']:.4g} rad·s/kg, "
+          f"error band {iso['error_band_hz'][0]:.1f}–{iso['error_band_hz'][1]:.1f} Hz")
+    if iso["sigma_dphi_rad"] is None:
+        print(f"      error: cannot be told from this log: {why}")
+    else:
+        ratio = ("" if not d["sigma_dphi_rad"] else
+                 f", {iso['sigma_dphi_rad'] / d['sigma_dphi_rad']:.3g}x without the isolator")
+        print(f"      error {_verdicts.with_ci(iso['flow_error_g_h'], iso['flow_error_g_h_ci95'], unit='g/h RMS', digits=4)}, "
+              f"σΔφ {_verdicts.with_ci(iso['sigma_dphi_rad'], iso['sigma_dphi_ci95_rad'], 1e3, 'mrad', 4)}{ratio}")
+    _verdicts.print_findings([f for f in iso["warnings"] if f.message != why], "      ")

@@ -48,10 +48,23 @@ def _demod_weight(model: ReducedModel, f, mass_flow_kg_s: float) -> np.ndarray:
     return transfer.lowpass_response(f - f3, e.lpf_cutoff_hz, e.lpf_order, e.fs_hz)
 
 
+def check_rigid_mount(model: ReducedModel) -> None:
+    """:class:`~vmeter.errors.DesignError` when the design's casing sits on a compliant mount:
+    the accelerometer then measures the casing, not the floor, which this estimate does not model."""
+    from vmeter.errors import DesignError
+    from vmeter.model.mount import has_mount
+
+    if has_mount(model.design):
+        raise DesignError(f"design {model.design.name!r}: compensation is estimated for a rigidly "
+                          "mounted casing only (drop [mount])")
+
+
 def residual_transmissibility(model: ReducedModel, comp_model: ReducedModel, acc: Accelerometer,
                               f_hz, axis: str = "ay", mass_flow_kg_s: float = 0.0,
                               demod: bool = True) -> np.ndarray:
-    """T_res of one casing axis after compensation, rad per unit acceleration (see the module)."""
+    """T_res of one casing axis after compensation, rad per unit acceleration (see the module);
+    a rigidly mounted casing only (:func:`check_rigid_mount`)."""
+    check_rigid_mount(model)
     f = np.atleast_1d(np.asarray(f_hz, dtype=float))
     h = transfer.frequency_response(model, f, mass_flow_kg_s, "y_cor", axis)
     if axis in acc.axes:
@@ -118,6 +131,7 @@ def compensation_models(model: ReducedModel, youngs_error_rel: float = 0.0):
     d = model.design
     if d.accelerometer is None:
         raise DesignError(f"design {d.name!r} has no [accelerometer]: compensation needs one")
+    check_rigid_mount(model)
     if not youngs_error_rel:
         return model, d.accelerometer
     m = d.material

@@ -10,6 +10,11 @@
 
 Responses are evaluated from one eigendecomposition of A, so 10⁴ frequencies cost a few
 hundred microseconds.
+
+On a design whose casing sits on a mount (``[casing]`` and ``[mount]``), the state space is
+that of :func:`vmeter.model.mount.mounted_state_space`: the inputs a0 are then the floor's
+acceleration, which reaches the tube through the mount and the casing (with the tube's reaction
+on the casing); otherwise a0 is the casing's acceleration, which is the floor's on a rigid mount.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from dsp import spectra
 from dsp.filters import lowpass_response, lowpass_sos
 from dsp.scipy_subset import bisect
 from vmeter.errors import check_accel_m_s2
+from vmeter.model import mount
 from vmeter.model.modal import AXES, INPUTS, OUTPUTS, ReducedModel
 
 
@@ -43,7 +49,7 @@ def _modal(model: ReducedModel, mass_flow_kg_s: float) -> _Modal:
     hit = _CACHE.get(key)
     if hit is not None and hit[0]() is model:
         return hit[1]
-    ss = model.state_space(mass_flow_kg_s)
+    ss = mount.mounted_state_space(model, mass_flow_kg_s)
     lam, W = np.linalg.eig(ss.A)
     WiB = np.linalg.solve(W, ss.B)
     out = _Modal(lam=lam, CW=ss.C @ W, WiB=WiB)
@@ -160,13 +166,16 @@ def integration_grid(model: ReducedModel, f_hz, demod: bool = True) -> np.ndarra
     """The PSD's frequencies plus enough points between them to resolve every peak of |T|².
 
     Near mode i, |T|² changes on the scale max(ζ_i·f_i, |f − f_i|) (a resonance); with the
-    demodulator also on max(f_c, |f − f₃|) (its low-pass).  Every interval of the PSD's grid is
+    demodulator also on max(f_c, |f − f₃|) (its low-pass); on a mounted casing also near each
+    resonance of the casing on its mount.  Every interval of the PSD's grid is
     split so that its steps are at most 1/8 of the smallest of these scales, taken at its ends
     and at any resonance inside it; at most :data:`MAX_GRID_POINTS` points in all.
     """
     f = np.asarray(f_hz, dtype=float)
     centres = model.frequencies_hz
     widths = np.maximum(model.zeta * centres, 1e-9)
+    f_mount, w_mount = mount.resonances(model.design)
+    centres, widths = np.append(centres, f_mount), np.append(widths, w_mount)
     if demod:
         e = model.design.electronics
         centres = np.append(centres, model.f_act_hz)

@@ -18,6 +18,7 @@ from vmeter.errors import DesignError, DesignWarning
 from vmeter.frequency.design_check import ZOH_LIMIT, zoh_modes
 from vmeter.instrument import _meter_kernels
 from vmeter.model.modal import ReducedModel
+from vmeter.model.mount import has_mount
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,12 +125,18 @@ class DiscretePlant:
     Parameters
     ----------
     model : ReducedModel
+        A design whose casing is rigidly mounted (:class:`~vmeter.errors.DesignError` for a
+        compliant ``[mount]``).
     fs_hz : float
     flow_tol_kg_s : float
         A flow change smaller than this keeps the current discretisation.
     """
 
     def __init__(self, model: ReducedModel, fs_hz: float, flow_tol_kg_s: float | None = None):
+        if has_mount(model.design):
+            raise DesignError("mount: the time-domain meter holds the casing rigid; a casing on a "
+                              "compliant mount is modelled in the frequency domain only (estimate, "
+                              "site, response)")
         self.model = check_nyquist(model, fs_hz)
         self.fs_hz = float(fs_hz)
         self.flow_tol_kg_s = (

@@ -37,7 +37,7 @@ from vmeter.model.design import Design
 _FORMAT = "vmeter-model-cache-1"
 #: The sources an entry depends on (relative to the vmeter package): the model layer, and the
 #: frequency-domain and calibration code behind the cached density-calibration points.
-_SOURCES = ("model/design.py", "model/fe.py", "model/modal.py", "model/cache.py",
+_SOURCES = ("model/design.py", "model/fe.py", "model/modal.py", "model/mount.py", "model/cache.py",
             "model/geometry.py", "frequency/transfer.py", "instrument/density.py")
 
 

@@ -172,6 +172,54 @@ class Accelerometer:
 
 
 @dataclass(frozen=True)
+class Casing:
+    """The casing as a rigid body: its mass and its moments of inertia about the model's
+    reference point (``model.reference_point_m``), principal along x, y, z."""
+
+    mass_kg: float = 1.0
+    #: Moments of inertia about x, y and z through the reference point, kg·m².
+    inertia_kg_m2: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)
+
+
+@dataclass(frozen=True)
+class Mount:
+    """The casing's mount on the floor: a spring and a damper on each casing axis, acting
+    between the floor and the casing at the model's reference point.
+
+    Given either as an isolator (``corner_hz`` and ``damping_ratio``: on each axis the
+    stiffness ``m·(2π·f_c)²`` and damping ``2·ζ·m·2π·f_c``, m the casing's mass or moment of
+    inertia on that axis) or per axis (``stiffness_n_m`` and ``damping_n_s_m`` for ax, ay, az;
+    ``stiffness_n_m_rad`` and ``damping_n_m_s_rad`` for rx, ry, rz).  The axes in
+    ``rigid_axes`` are held rigid: the casing follows the floor on them.
+    """
+
+    corner_hz: float | None = None
+    damping_ratio: float = 0.05
+    stiffness_n_m: tuple[float, float, float] | None = None
+    damping_n_s_m: tuple[float, float, float] | None = None
+    stiffness_n_m_rad: tuple[float, float, float] | None = None
+    damping_n_m_s_rad: tuple[float, float, float] | None = None
+    #: Casing axes on which the mount is rigid (names of :data:`CASING_AXES`).
+    rigid_axes: tuple[str, ...] = ()
+
+    def per_axis(self, casing: Casing) -> tuple[np.ndarray, np.ndarray]:
+        """Stiffness and damping on each casing axis [ax, ay, az, rx, ry, rz] (N/m, N·s/m on
+        translations; N·m/rad, N·m·s/rad on rotations); ``inf`` stiffness on a rigid axis."""
+        m = np.r_[[casing.mass_kg] * 3, casing.inertia_kg_m2]
+        if self.corner_hz is not None:
+            w = 2.0 * np.pi * self.corner_hz
+            k, c = m * w**2, 2.0 * self.damping_ratio * m * w
+        else:
+            nan3 = (np.nan,) * 3
+            k = np.r_[self.stiffness_n_m or nan3, self.stiffness_n_m_rad or nan3]
+            c = np.r_[self.damping_n_s_m or nan3, self.damping_n_m_s_rad or nan3]
+        rigid = [CASING_AXES.index(a) for a in self.rigid_axes]
+        k, c = k.astype(float), c.astype(float)
+        k[rigid], c[rigid] = np.inf, 0.0
+        return k, c
+
+
+@dataclass(frozen=True)
 class Electronics:
     """Sampling and demodulation: full rate, output rate and the demodulation low-pass, Hz."""
 
@@ -206,6 +254,10 @@ class Design:
     model: Model = field(default_factory=Model)
     #: Casing accelerometer for vibration compensation (None: the meter has none).
     accelerometer: Accelerometer | None = None
+    #: The casing as a rigid body (None: infinitely heavy).
+    casing: Casing | None = None
+    #: The casing's mount on the floor (None: rigid, the casing moves with the floor).
+    mount: Mount | None = None
 
     def path(self) -> np.ndarray:
         """The tube's centre line as an (n, 3) polyline, metres."""
@@ -294,6 +346,8 @@ _SECTIONS = {
     "electronics": Electronics,
     "model": Model,
     "accelerometer": Accelerometer,
+    "casing": Casing,
+    "mount": Mount,
 }
 
 
@@ -400,6 +454,14 @@ def _coerce(key: str, f: dataclasses.Field, v: Any):
         if not isinstance(v, list) or not all(isinstance(a, str) for a in v):
             raise DesignError(f"{key}: must be a list of axis names ({', '.join(CASING_AXES)})")
         return tuple(v)
+    if key == "mount.rigid_axes":
+        if not isinstance(v, list) or not all(isinstance(a, str) for a in v):
+            raise DesignError(f"{key}: must be a list of axis names ({', '.join(CASING_AXES)})")
+        return tuple(v)
+    if t.startswith("tuple[float, float, float]"):
+        if not isinstance(v, list) or len(v) != 3:
+            raise DesignError(f"{key}: must be a list of three numbers")
+        return tuple(_number(key, x) for x in v)
     if key == "damping.ratio":
         vals = v if isinstance(v, list) else [v]
         if not vals:
@@ -543,6 +605,66 @@ def validate(d: Design) -> None:
     coordinates("model.reference_point_m", d.model.reference_point_m)
     if d.accelerometer is not None:
         _validate_accelerometer(d.accelerometer, e.fs_hz)
+    if d.casing is not None:
+        _validate_casing(d.casing)
+    if d.mount is not None:
+        if d.casing is None:
+            raise DesignError("mount: needs a [casing] (its mass_kg and inertia_kg_m2)")
+        _validate_mount(d.mount)
+
+
+#: Largest casing mass and moment of inertia a design may give (a larger one is a typo).
+MAX_CASING_MASS_KG = 1e15
+MAX_CASING_INERTIA_KG_M2 = 1e15
+#: Highest mount corner frequency, Hz.
+MAX_MOUNT_CORNER_HZ = 1e6
+
+
+def _validate_casing(c: Casing) -> None:
+    if not 0 < c.mass_kg <= MAX_CASING_MASS_KG:
+        raise DesignError(f"casing.mass_kg: must be in (0, {MAX_CASING_MASS_KG:g}] kg, got {c.mass_kg:g}")
+    for i in c.inertia_kg_m2:
+        if not 0 < i <= MAX_CASING_INERTIA_KG_M2:
+            raise DesignError(f"casing.inertia_kg_m2: each must be in (0, {MAX_CASING_INERTIA_KG_M2:g}] "
+                              f"kg·m², got {i:g}")
+
+
+def _validate_mount(m: Mount) -> None:
+    for ax in m.rigid_axes:
+        if ax not in CASING_AXES:
+            raise DesignError(f"mount.rigid_axes: unknown axis {ax!r} (use {', '.join(CASING_AXES)})")
+    if len(set(m.rigid_axes)) != len(m.rigid_axes):
+        raise DesignError("mount.rigid_axes: an axis is listed twice")
+    per_axis = {"stiffness_n_m": m.stiffness_n_m, "damping_n_s_m": m.damping_n_s_m,
+                "stiffness_n_m_rad": m.stiffness_n_m_rad, "damping_n_m_s_rad": m.damping_n_m_s_rad}
+    if m.corner_hz is not None:
+        given = [k for k, v in per_axis.items() if v is not None]
+        if given:
+            raise DesignError(f"mount.{given[0]}: give either corner_hz (with damping_ratio) or the "
+                              "per-axis stiffness and damping, not both")
+        if not 0 < m.corner_hz <= MAX_MOUNT_CORNER_HZ:
+            raise DesignError(f"mount.corner_hz: must be in (0, {MAX_MOUNT_CORNER_HZ:g}] Hz, got {m.corner_hz:g}")
+        if not 0 < m.damping_ratio <= 10:
+            raise DesignError(f"mount.damping_ratio: must be in (0, 10], got {m.damping_ratio:g}")
+        return
+    groups = (("stiffness_n_m", "damping_n_s_m", CASING_AXES[:3]),
+              ("stiffness_n_m_rad", "damping_n_m_s_rad", CASING_AXES[3:]))
+    for k_key, c_key, axes in groups:
+        if all(a in m.rigid_axes for a in axes):
+            continue
+        for key in (k_key, c_key):
+            if per_axis[key] is None:
+                free = ", ".join(a for a in axes if a not in m.rigid_axes)
+                raise DesignError(f"mount.{key}: needed for the axes {free} (or give corner_hz, or "
+                                  "list the axes in rigid_axes)")
+        for j, a in enumerate(axes):
+            if a in m.rigid_axes:
+                continue
+            k, c = per_axis[k_key][j], per_axis[c_key][j]
+            if not k > 0:
+                raise DesignError(f"mount.{k_key}: must be > 0 on {a}, got {k:g}")
+            if not c > 0:
+                raise DesignError(f"mount.{c_key}: must be > 0 on {a}, got {c:g}")
 
 
 def _validate_accelerometer(a: Accelerometer, fs_hz: float) -> None:

@@ -54,8 +54,20 @@ def dominant_frequencies(f_hz, cumulative_rms, n_bands: int = 3) -> dict:
     return out
 
 
+def isolated(design, mount):
+    """``design`` with its casing on ``mount`` in place of its own mount (its own ``[casing]``,
+    else the default :class:`~vmeter.model.design.Casing`)."""
+    import dataclasses
+
+    from vmeter.model.design import Casing, validate
+
+    d = dataclasses.replace(design, casing=design.casing or Casing(), mount=mount)
+    validate(d)
+    return d
+
+
 def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str = "off",
-                youngs_error_rel: float = 0.0) -> dict:
+                youngs_error_rel: float = 0.0, mount=None) -> dict:
     """The floor's class and, per design, the predicted flow error and its dominant frequencies.
 
     A recording's spectrum (``spectrum.log``) goes through the one floor-log assessment
@@ -72,6 +84,11 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
         ``"model"``: what the model compensation filter leaves (each design's own casing
         accelerometer, its model off by ``youngs_error_rel`` in Young's modulus); the dominant
         frequencies are then those of the disturbance's part (the accelerometer noise is white).
+    mount : Mount, optional
+        An isolator to weigh: each design's result then also holds ``isolated``, the same
+        assessment of the design on this mount (:func:`isolated`), with its own warnings, and
+        ``isolator`` (its corner frequency, damping ratio and the casing's mass).  Not with
+        ``compensate``.
 
     Returns
     -------
@@ -101,15 +118,30 @@ def assess_site(spectrum: Spectrum, designs, axis: str = "ay", compensate: str =
            "vc_margin": margin if margin is None or np.isfinite(margin) else None,
            "compensate": compensate, "compensate_youngs_error": youngs_error_rel,
            "designs": [], "warnings": warnings}
-    for label, design in designs:
-        model = build_model(design)
+    if mount is not None and compensate != "off":
+        raise ValueError("an isolator (mount) is weighed without compensation")
+
+    def one(model, label):
         if spectrum.log is not None:
             r = assess_design(spectrum.log, model, label=label)
         else:
             r = assess_psd(spectrum.f_hz, spectrum.psd, axis, model, label=label,
                            source=f"the spectrum {spectrum.name}")
         r.pop("cumulative")
-        grid_cum = r.pop("cumulative_grid")
+        return r, r.pop("cumulative_grid")
+
+    for label, design in designs:
+        model = build_model(design)
+        r, grid_cum = one(model, label)
+        if mount is not None:
+            d_iso = isolated(design, mount)
+            iso, iso_grid = one(build_model(d_iso), label)
+            if iso_grid is not None:
+                iso.update(dominant_frequencies(*iso_grid))
+            r["isolated"] = iso
+            r["isolator"] = {"corner_hz": mount.corner_hz, "damping_ratio": mount.damping_ratio,
+                             "casing_mass_kg": d_iso.casing.mass_kg,
+                             "casing_inertia_kg_m2": list(d_iso.casing.inertia_kg_m2)}
         if compensate != "off" and r["sigma_dphi_rad"] is not None:
             from vmeter.frequency.compensated import compensated_cumulative_rms_on_grid
 
