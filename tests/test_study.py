@@ -134,10 +134,14 @@ def test_example_specs_load():
     from pathlib import Path
 
     from vmeter.studies.spec import load_spec
+    from vmeter.studies.tolerances import load_tolerance_spec
 
     specs = sorted((Path(__file__).resolve().parents[1] / "examples" / "studies").glob("*.toml"))
     assert specs
     for p in specs:
+        if "[tolerances." in p.read_text():
+            assert load_tolerance_spec(p).draws()
+            continue
         spec = load_spec(p)
         assert spec.points()
 

@@ -22,6 +22,8 @@ CODES = {
     "clipped_input": "the signal sits at its extreme values: clipped at the sensor's range",
     "time_irregular": "the log's sample times are irregular: it was resampled",
     "drive_not_locked": "the meter's drive was not locked for part of the record",
+    "invalid_samples": "some designs of a tolerance study are not valid meters (they count as failing)",
+    "few_samples": "a tolerance study has too few valid samples for its P95 to mean much",
 }
 
 

@@ -17,7 +17,7 @@ FLAGS = {
     "read_timeout_s": "--read-timeout", "rms_m_s2": "--rms", "save": "--save",
     "scales": "--scale", "scheduler": "--scheduler",
     "scheduler_timeout_s": "--scheduler-timeout",
-    "spawn": "--spawn", "time_column": "--time", "unit_override": "--unit-override",
+    "spawn": "--spawn", "time_column": "--time", "tolerances": "--tolerances", "unit_override": "--unit-override",
     "units": "--unit", "window_s": "--window",
     "workers": "--workers", "youngs_error_rel": "--youngs-error",
 }

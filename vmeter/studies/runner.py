@@ -186,9 +186,57 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
     if out.exists() and not out.is_dir():
         raise StudyRunError(f"`out_dir` {out}: exists and is not a directory")
     param_keys = [p.key for p in spec.parameters]
-    # read what is there; nothing is written to out_dir before the cluster has answered
-    table = ResultsTable(out / RESULTS_FILE, result_columns(param_keys, names), create=False)
     points = study_points(spec, spectra)
+    table, done_before, computed, run_id = evaluate_points(
+        spec, spectra, points, result_columns(param_keys, names), out, {
+            "name": spec.name, "axis": spec.axis, "spectra": list(spec.spectra),
+            "spectrum_names": names, "parameters": param_keys, "method": spec.method,
+            "n": spec.n, "seed": spec.seed, "min_separation_hz": spec.min_separation_hz,
+            "points": len(points), "compensate": spec.compensate,
+            "compensate_youngs_error": spec.compensate_youngs_error,
+            "base_design": spec.base.to_dict(),
+        }, client, scheduler, workers, progress, scheduler_timeout_s)
+    rows = [table.rows[k] for k, _ in points]
+    primary = names[0]
+    front = pareto_front(rows, primary)
+    res = StudyResult(out_dir=out, results_path=table.path, n_points=len(points),
+                      n_done_before=done_before, n_computed=computed, run_id=run_id,
+                      rows=rows, pareto=front, primary=primary)
+    res.plots = write_outputs(out, rows, front, param_keys, names, primary, plots=plots)
+    return res
+
+
+def evaluate_points(spec, spectra: list[Spectrum], points: list[tuple[str, dict]],
+                    columns: list[str], out_dir: str | Path, meta: dict, client=None,
+                    scheduler: str | None = None, workers: int = 2, progress: bool = True,
+                    scheduler_timeout_s: float = SCHEDULER_TIMEOUT_S
+                    ) -> tuple[ResultsTable, int, int, str]:
+    """Evaluate the ``points`` (key, overrides) of a study on Dask, resuming ``results.csv``.
+
+    Parameters
+    ----------
+    spec
+        What every point shares: ``name``, ``base`` (a Design), ``axis``,
+        ``min_separation_hz``, ``compensate`` and ``compensate_youngs_error``
+        (a :class:`StudySpec`, or a tolerance spec with the same fields).
+    spectra : list of Spectrum
+    points : list of (key, overrides)
+        Distinct keys; a key already in ``out_dir/results.csv`` is not computed again.
+    columns : list of str
+        The results table's columns (:func:`~vmeter.studies.evaluate.result_columns`).
+    out_dir : path
+        Gets ``results.csv``, ``compute.log`` and ``study.json`` (``meta``); nothing is
+        written there before the cluster has answered.
+
+    Returns
+    -------
+    (ResultsTable, int, int, str)
+        The table, the points already done before, the points computed and the run id.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise StudyRunError(f"`out_dir` {out}: exists and is not a directory")
+    table = ResultsTable(out / RESULTS_FILE, columns, create=False)
     keys = {k for k, _ in points}
     done_before = sum(1 for k in keys if k in table.rows)
     todo = [(k, ov) for k, ov in points if k not in table.rows]
@@ -199,25 +247,11 @@ def run_study(spec: StudySpec, out_dir: str | Path, client=None, scheduler: str 
             client = stack.enter_context(dask_client(scheduler, workers, scheduler_timeout_s))
         make_dirs(out)
         table.create()
-        (out / "study.json").write_text(json.dumps({
-            "name": spec.name, "axis": spec.axis, "spectra": list(spec.spectra),
-            "spectrum_names": names, "parameters": param_keys, "method": spec.method,
-            "n": spec.n, "seed": spec.seed, "min_separation_hz": spec.min_separation_hz,
-            "points": len(points), "compensate": spec.compensate,
-            "compensate_youngs_error": spec.compensate_youngs_error,
-            "base_design": spec.base.to_dict(),
-        }, indent=2))
+        (out / "study.json").write_text(json.dumps(meta, indent=2))
         if todo:
             computed = _compute(client, spec, spectra, todo, table, run_id, out, progress,
                                 done_before, len(points))
-    rows = [table.rows[k] for k, _ in points]
-    primary = names[0]
-    front = pareto_front(rows, primary)
-    res = StudyResult(out_dir=out, results_path=table.path, n_points=len(points),
-                      n_done_before=done_before, n_computed=computed, run_id=run_id,
-                      rows=rows, pareto=front, primary=primary)
-    res.plots = write_outputs(out, rows, front, param_keys, names, primary, plots=plots)
-    return res
+    return table, done_before, computed, run_id
 
 
 def _compute(client, spec, spectra, todo, table, run_id, out, progress, done_before, total) -> int:

@@ -43,6 +43,8 @@ from vmeter.model.modal import AXES
 
 #: Convenience keys: both points of the pair at x = ±offset on the top bar.
 OFFSET_KEYS = ("sensors.offset_m", "actuator.offset_m")
+#: One point of a pair moved along the tube by a distance, m (its own placement error).
+SHIFT_KEYS = tuple(f"{part}.point{i}_shift_m" for part in ("sensors", "actuator") for i in (1, 2))
 #: Bumped when the per-point computation changes meaning (invalidates old results on resume).
 EVALUATION_VERSION = 1
 
@@ -128,6 +130,8 @@ def spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
     """A :class:`StudySpec` from parsed TOML; :class:`StudySpecError` names a bad key."""
     known = {"name", "base", "axis", "spectra", "min_separation_hz", "sampling", "parameters",
              "compensate", "compensate_youngs_error"}
+    if "tolerances" in raw:
+        raise StudySpecError("a tolerance spec (it has [tolerances]): give it as `tolerances`")
     for k in raw:
         if k not in known:
             raise StudySpecError(f"unknown key {k!r} (known: {', '.join(sorted(known))})")
@@ -241,6 +245,9 @@ def apply_overrides(design: Design, overrides: dict[str, float], check: bool = T
       such as ``damping.ratio`` becomes a one-element tuple).
     * ``"sensors.offset_m"`` / ``"actuator.offset_m"``: both points of the pair move to
       ``x = ±offset`` on the top bar (y = 0, z = top bar).
+    * ``"sensors.point1_shift_m"`` … ``"actuator.point2_shift_m"`` (:data:`SHIFT_KEYS`): that
+      one point moves by the given distance along the tube (the direction of the path segment
+      nearest to it, in the path's direction), after the offsets and the top bar are applied.
     * When the window's height changes, sensor and actuator points keep their x and follow the
       top bar (their z becomes the new top-bar height), so they stay on the tube.
 
@@ -251,10 +258,14 @@ def apply_overrides(design: Design, overrides: dict[str, float], check: bool = T
     """
     d = design
     z_before = top_bar_z_m(design)
-    offsets = {}
+    offsets, shifts = {}, {}
     for key, value in overrides.items():
         if key in OFFSET_KEYS:
             offsets[key.split(".")[0]] = float(value)
+            continue
+        if key in SHIFT_KEYS:
+            part_name, point = key.split(".")
+            shifts[(part_name, int(point[len("point")]) - 1)] = float(value)
             continue
         d = _replace_path(d, key.split("."), float(value), key)
     z_after = top_bar_z_m(d)
@@ -268,11 +279,28 @@ def apply_overrides(design: Design, overrides: dict[str, float], check: bool = T
             pts = ((x, 0.0, z_after), (-x, 0.0, z_after))
         elif z_before is not None and z_after is not None and z_after != z_before:
             pts = tuple((p[0], p[1], z_after if abs(p[2] - z_before) < 1e-9 else p[2]) for p in pts)
+        if any(p == part_name for p, _ in shifts):
+            path = d.path()
+            pts = tuple(_shifted(path, p, shifts.get((part_name, i), 0.0))
+                        for i, p in enumerate(pts))
         if pts != part.points_m:
             d = dataclasses.replace(d, **{part_name: dataclasses.replace(part, points_m=pts)})
     if check:
         validate(d)
     return d
+
+
+def _shifted(path: np.ndarray, point, distance_m: float) -> tuple[float, float, float]:
+    """``point`` moved by ``distance_m`` along the segment of ``path`` nearest to it."""
+    p = np.asarray(point, dtype=float)
+    if distance_m == 0.0:
+        return tuple(float(x) for x in p)
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    s = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    k = int(np.argmin(np.linalg.norm(a + s[:, None] * ab - p, axis=1)))
+    t = ab[k] / np.linalg.norm(ab[k])
+    return tuple(float(x) for x in p + distance_m * t)
 
 
 def _replace_path(obj, path: list[str], value: float, full: str):
