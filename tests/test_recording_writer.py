@@ -273,3 +273,32 @@ def test_import_on_a_small_disk_writes_nothing(small_disk, tmp_path):
     assert p.returncode == 2 and "Traceback" not in err and err.count("\n") == 0, err
     assert f"{out}: not enough disk space" in err and "nothing was written" in err
     assert list(small_disk.iterdir()) == []
+
+
+def test_metadata_at_close_holds_the_config_given_last(tmp_path):
+    """A recorder that writes its metadata at the close (an import, whose source digest is
+    known only then) stores the configuration given last: mcap's own reader and
+    open_recording both read it, after the data; without the option the record is written
+    first and cannot be changed."""
+    import json
+
+    blocks = synthetic_blocks(n_blocks=3, n=200, decim=20)
+    path = tmp_path / "late.mcap"
+    with Recorder(path, config={"sha256": None}, design_toml=None, seed=None,
+                  metadata_at_close=True) as rec:
+        for b in blocks:
+            rec.write(b)
+        rec.update_config({"sha256": "ab" * 32})
+    with path.open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        metas = list(reader.iter_metadata())
+        chunk_ends = [c.chunk_start_offset + c.chunk_length
+                      for c in reader.get_summary().chunk_indexes]
+        meta_offsets = [m.offset for m in reader.get_summary().metadata_indexes]
+    assert [m.name for m in metas] == ["vmeter"]
+    assert json.loads(metas[0].metadata["config_json"]) == {"sha256": "ab" * 32}
+    assert min(meta_offsets) >= max(chunk_ends)  # after the data
+    assert open_recording(path).config == {"sha256": "ab" * 32}
+    with Recorder(tmp_path / "early.mcap", config={}, design_toml=None, seed=None) as rec:
+        with pytest.raises(ValueError, match="metadata_at_close"):
+            rec.update_config({"x": 1})

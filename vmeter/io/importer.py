@@ -53,6 +53,8 @@ from __future__ import annotations
 
 import hashlib
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -142,14 +144,16 @@ def parse_pairs(items, what: str, *, numbers: bool = False) -> dict:
     return out
 
 
-def sha256_file(path: Path) -> str:
+def sha256_file(path: Path, stop: threading.Event | None = None) -> str | None:
+    """Hex sha256 of a file's bytes (None when ``stop`` is set before the end)."""
     h = hashlib.sha256()
     with Path(path).open("rb") as f:
-        while True:
-            b = f.read(1 << 20)
+        while stop is None or not stop.is_set():
+            b = f.read(1 << 22)
             if not b:
                 return h.hexdigest()
             h.update(b)
+    return None
 
 
 def list_channels(path, fmt: str | None = None, *, time_column: str | None = None,
@@ -532,7 +536,6 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
                     note(f"{name}: no unit in the file or `units`; taken as {si}")
             factors[name] = f * scale
             unit_used[name] = u
-        digest = sha256_file(src)
         S = None
         if "reading" in mapping:
             from vmeter.frequency.transfer import sensitivity
@@ -542,7 +545,7 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
         chans = {n: _Chan(n, ch, factors[n], fs_hz) for n, ch in mapping.items()}
         by_channel = {ch: chans[n] for n, ch in mapping.items()}
         source_cfg = {
-            "file": str(src), "name": src.name, "sha256": digest, "format": source.format,
+            "file": str(src), "name": src.name, "sha256": None, "format": source.format,
             "size_bytes": src.stat().st_size, "mapping": dict(mapping), "units": unit_used,
             "file_units": file_units, "unit_overrides": overrides,
             "scales": {n: scales.get(n, 1.0) for n in mapping}, "fs_option_hz": fs_hz,
@@ -561,12 +564,19 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
             nonlocal rec
             source_cfg.update(grid_facts)
             rec = Recorder(tmp, config=config, design_toml=design.to_toml(), seed=None,
-                           command=command, streams=(), lock=False)
+                           command=command, streams=(), lock=False, metadata_at_close=True)
             return rec
 
+        # the source's digest, on a thread of its own while the file converts (hashlib
+        # releases the GIL); it goes into the metadata record, written at the close
+        hashing, stop_hashing = ThreadPoolExecutor(1, thread_name_prefix="vmeter-sha256"), \
+            threading.Event()
+        digest = hashing.submit(sha256_file, src, stop_hashing)
         try:
             try:
                 res = _convert(source, chans, by_channel, start, block_s, S, note)
+                source_cfg["sha256"] = digest.result()
+                rec.update_config(config)
                 rec.close()
             except DiskSpaceError as exc:  # the part file goes (below): nothing is written
                 raise DiskSpaceError(
@@ -577,6 +587,8 @@ def _import_claimed(src: Path, owner, notes, note, mapping, units, scales, fs_hz
             rec = None
             owner.replace(tmp)  # (refused when another program wrote OUT meanwhile)
         finally:
+            stop_hashing.set()
+            hashing.shutdown(wait=True)
             if rec is not None:
                 try:
                     rec.close()

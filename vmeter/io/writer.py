@@ -13,7 +13,9 @@ Topic names and message layouts are listed in :mod:`vmeter.io.schema`; the mappi
 * a Metadata record ``vmeter`` with ``config_json`` (the full resolved configuration),
   ``version``, ``seed``, ``command``, ``created_utc``, ``format``, for a simulated run
   ``kernel_target`` (numba and the CPU kind the kernels ran on) and ``crc32`` (of the other
-  entries, so that the reader can tell a damaged record);
+  entries, so that the reader can tell a damaged record); written before the data, or for an
+  import at the close (``metadata_at_close``: the source file's digest is computed beside the
+  conversion);
 * the design file as an attachment ``design.toml`` (media type ``application/toml``, with the
   MCAP attachment CRC).
 
@@ -203,6 +205,11 @@ class Recorder:
         the caller holds the claim of the file this one becomes (an importer's temporary file).
     say : callable, optional
         Where the claim's one-line note about removed stale temporary files goes.
+    metadata_at_close : bool
+        Write the ``vmeter`` metadata record when the recording closes instead of before the
+        data, with the configuration given last (:meth:`update_config`): an importer learns
+        the source file's digest while it converts.  A file that is never closed has then no
+        metadata (an importer's temporary file is removed in that case).
 
     Raises
     ------
@@ -216,7 +223,8 @@ class Recorder:
                  command: str = "", force: bool = False, flush_interval_s: float = 0.5,
                  flush_data_s: float = 0.5, compression: str = "lz4",
                  streams: Iterable[str] | None = None, kernel_target: str | None = None,
-                 min_free_bytes: int | None = None, lock: bool = True, say=None):
+                 min_free_bytes: int | None = None, lock: bool = True, say=None,
+                 metadata_at_close: bool = False):
         if not flush_interval_s > 0 or not flush_data_s > 0:
             raise ValueError("flush_interval_s and flush_data_s must be > 0")
         if compression not in _COMPRESSION:
@@ -249,7 +257,7 @@ class Recorder:
                          compression=_COMPRESSION[compression])
         self._w.start(library=f"vmeter {__version__}")
         self._encoder = _schema.PackedEncoder()
-        meta = {
+        self._meta = {
             "format": f"vmeter-mcap/{_schema.FORMAT_VERSION}",
             "version": __version__,
             "seed": "" if seed is None else str(int(seed)),
@@ -258,9 +266,10 @@ class Recorder:
             "config_json": config_json,
         }
         if kernel_target is not None:
-            meta["kernel_target"] = str(kernel_target)
-        meta["crc32"] = metadata_crc(meta)
-        self._w.add_metadata(METADATA_NAME, meta)
+            self._meta["kernel_target"] = str(kernel_target)
+        self._metadata_at_close = bool(metadata_at_close)
+        if not self._metadata_at_close:
+            self._add_metadata()
         if design_toml:
             self._w.add_attachment(create_time=0, log_time=0, name=DESIGN_ATTACHMENT,
                                    media_type="application/toml",
@@ -434,6 +443,19 @@ class Recorder:
                 self._cv.wait()
             self._check_usable()
 
+    def update_config(self, config: dict) -> None:
+        """The configuration the metadata record holds, given again before :meth:`close`
+        (only with ``metadata_at_close``; the record is written once, at the close)."""
+        if not self._metadata_at_close:
+            raise ValueError("update_config needs metadata_at_close=True: the metadata record "
+                             "is already written")
+        self._meta["config_json"] = json.dumps(config, default=_json_default)
+
+    def _add_metadata(self) -> None:
+        meta = dict(self._meta)
+        meta["crc32"] = metadata_crc(meta)
+        self._w.add_metadata(METADATA_NAME, meta)
+
     def close(self, *, discard: bool = False) -> None:
         """Write the last chunk, the summary and the footer; close the file.  Idempotent.
 
@@ -452,6 +474,8 @@ class Recorder:
             try:
                 if not discard and (self._error is None
                                     or isinstance(self._error, DiskSpaceError)):
+                    if self._metadata_at_close:
+                        self._add_metadata()
                     self._w.finish()  # (stopped for the disk: a complete file up to there)
             except OSError as exc:
                 self._error = exc

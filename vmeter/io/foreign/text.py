@@ -17,7 +17,8 @@
   and the times counted from the first sample, in whole nanoseconds where the file has them.
 
 Rows are parsed in blocks of about 8 MB cut at line ends with pyarrow's CSV reader
-(:func:`pyarrow.csv.read_csv`, one block at a time, so a file of any length streams).  A block
+(:func:`pyarrow.csv.read_csv`, one block at a time, so a file of any length streams; within a
+block on pyarrow's threads).  A block
 that reader does not take whole (a comment or blank line, a ragged row, a bad or empty cell, a
 quoted cell that runs over a line, bytes that are not UTF-8, a line end that is only CR) is
 parsed again line by line with :func:`numpy.loadtxt` and the :mod:`csv` module, which name the
@@ -247,25 +248,28 @@ class TextSource(Source):
                 for i, (n, u) in enumerate(zip(self.names, self.units)) if i != self.time_index]
 
     def _chunks(self):
-        """Blocks of whole lines of the data (bytes)."""
+        """Blocks of whole lines of the data (``bytearray``, each a new buffer)."""
         with self.path.open("rb") as f:
             f.seek(self._data_offset)
             rest = b""
             while True:
-                more = f.read(_BLOCK_BYTES)
-                buf = rest + more
+                buf = bytearray(len(rest) + _BLOCK_BYTES)
+                buf[:len(rest)] = rest
+                got = f.readinto(memoryview(buf)[len(rest):])
+                del buf[len(rest) + got:]
                 if not buf:
                     return
-                if more:
+                if got:
                     cut = buf.rfind(b"\n") + 1 or buf.rfind(b"\r") + 1
                     if not cut:
-                        rest = buf
+                        rest = bytes(buf)
                         continue
-                    chunk, rest = buf[:cut], buf[cut:]
+                    rest = bytes(buf[cut:])
+                    del buf[cut:]
                 else:
-                    chunk, rest = buf, b""
-                yield chunk
-                if not more:
+                    rest = b""
+                yield buf
+                if not got:
                     return
 
     def blocks(self, names, block_samples):
@@ -283,11 +287,12 @@ class TextSource(Source):
                 if got is None:  # only blank and comment lines
                     continue
             else:
-                lineno += len(got[0])  # every line a row (a blank line fails _fast)
-            arr, t = got
+                rows, got = got
+                lineno += rows  # every line a row (a blank line fails _fast)
+            data, t = got
             block = []
             for j, n in enumerate(names):
-                d = {"name": n, "data": arr[:, j], "unit_str": self.units[cols[j]]}
+                d = {"name": n, "data": data[j], "unit_str": self.units[cols[j]]}
                 if t is not None:
                     d["time"] = t
                 else:
@@ -328,8 +333,8 @@ class TextSource(Source):
 
     # -- blocks: pyarrow's CSV reader, else line by line ------------------------------------------
     def _fast(self, chunk: bytes, cols):
-        """``(values, seconds)`` of a block by pyarrow's CSV reader, or None where it does not
-        take the block whole (then :meth:`_slow` reads it and names the fault)."""
+        """``(rows, (columns, seconds))`` of a block by pyarrow's CSV reader, or None where it
+        does not take the block whole (then :meth:`_slow` reads it and names the fault)."""
         arrow = _arrow()
         if arrow is None or b"\x00" in chunk or b"#" in chunk or (
                 b"\r" in chunk and chunk.count(b"\r") != chunk.count(b"\r\n")):
@@ -350,8 +355,9 @@ class TextSource(Source):
         try:
             tab = pacsv.read_csv(
                 pa.py_buffer(chunk),
-                read_options=pacsv.ReadOptions(column_names=colnames, use_threads=False,
-                                               block_size=1 << 22),
+                # blocks of 2 MB: an 8 MB block of the file is parsed on up to four threads
+                read_options=pacsv.ReadOptions(column_names=colnames, use_threads=True,
+                                               block_size=1 << 21),
                 # a blank line fails the block (so its rows are its lines, for line numbers)
                 parse_options=pacsv.ParseOptions(delimiter=self.delimiter, quote_char=_QUOTE,
                                                  ignore_empty_lines=False),
@@ -369,19 +375,17 @@ class TextSource(Source):
             longest = pc.max(pc.utf8_length(tab.column(colnames[-1]))).as_py()
             if longest:
                 return None  # a cell after the last column: ragged (named by _slow)
-        arr = np.empty((tab.num_rows, len(cols)))
-        for j, c in enumerate(cols):
-            arr[:, j] = tab.column(f"c{c}").to_numpy()
+        data = [tab.column(f"c{c}").to_numpy() for c in cols]
         t = None
         if ti is not None:
             col = tab.column(f"c{ti}")
             if self.time_kind == "iso":
                 col = col.cast(pa.timestamp("ns")).cast(pa.int64())
             t = self._seconds(col.to_numpy())
-        return arr, t
+        return tab.num_rows, (data, t)
 
     def _slow(self, lineno: int, chunk: bytes, cols):
-        """``(lines in the block, (values, seconds))`` of a block read line by line (every
+        """``(lines in the block, (columns, seconds))`` of a block read line by line (every
         fault named by line and column; None for a block of no data lines)."""
         try:
             text = chunk.decode("utf-8")
@@ -413,9 +417,9 @@ class TextSource(Source):
             except ValueError as exc:
                 raise self._loadtxt_error(exc, linenos, lines, use) from None
         if ti is None:
-            return len(all_lines), (arr, None)
+            return len(all_lines), (arr.T, None)
         raw = arr[:, -1] if float_time else self._slow_times(linenos, lines)
-        return len(all_lines), ((arr[:, :-1] if float_time else arr), self._seconds(raw))
+        return len(all_lines), ((arr[:, :-1] if float_time else arr).T, self._seconds(raw))
 
     # -- rows: cell counts and numbers ---------------------------------------------------------
     def _ragged(self, lineno: int, got: int):
