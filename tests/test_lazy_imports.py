@@ -20,6 +20,19 @@ def test_the_run_path_does_not_load_the_recording_reader_and_writer():
     assert not any(loaded.values()), loaded
 
 
+def test_an_unrecorded_run_does_not_load_the_recording_libraries(tmp_path):
+    """``vmeter run --no-record`` writes no file: neither MCAP nor protobuf is imported."""
+    code = ("import sys; sys.argv = ['vmeter', 'run', '--duration', '0.2', '--no-record']\n"
+            "from vmeter.cli import main\n"
+            "assert main(sys.argv[1:]) == 0\n"
+            "print(sorted(m for m in ('vmeter.io.reader', 'vmeter.io.writer', 'mcap', "
+            "'google.protobuf') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
+
+
 def test_the_meter_block_contract_does_not_load_numba():
     loaded = _loaded_after("import vmeter.instrument.block",
                            ("numba", "vmeter.instrument.meter", "vmeter.instrument.simulation"))

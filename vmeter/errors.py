@@ -44,6 +44,10 @@ class DesignWarning(UserWarning):
     """A design the meter runs with less than it describes (e.g. modes it cannot sample)."""
 
 
+class RecoveredRecordingWarning(UserWarning):
+    """A recording was read from a truncated or damaged file: says what was recovered."""
+
+
 class InputDataError(VmeterError):
     """A data file (CSV, PSD, signal) that cannot be used."""
 

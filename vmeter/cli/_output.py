@@ -19,7 +19,7 @@ def warning_lines(command: str, design_warnings: bool = False):
     parameters a warning names are shown as flags (:func:`vmeter.cli._flags.flagged`).
     """
     from vmeter.cli._flags import flagged
-    from vmeter.io import RecoveredRecordingWarning
+    from vmeter.errors import RecoveredRecordingWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveredRecordingWarning)

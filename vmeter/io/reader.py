@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vmeter.errors import RecordingError
+from vmeter.errors import RecordingError, RecoveredRecordingWarning
 from vmeter.instrument.block import CompensationBlock, MeterBlock, MeterEvent
 from vmeter.io import _mcap
 from vmeter.io import schema as _schema
@@ -42,10 +42,6 @@ __all__ = ["Recording", "RecoveredRecordingWarning", "info", "open_recording"]
 
 #: Decompressed chunks kept per open recording (bounded memory: a few MB).
 _CACHED_CHUNKS = 4
-
-
-class RecoveredRecordingWarning(UserWarning):
-    """A recording was read from a truncated or damaged file: says what was recovered."""
 
 
 def open_recording(path) -> Recording:
