@@ -3,7 +3,8 @@
 Chain per input sample ``k``::
 
     X_a = 2·a[k]·e^{-iθ[k]},  X_b = 2·b[k]·e^{-iθ[k]}      (I/Q mixing: A·cos(θ+φ) → A·e^{iφ})
-    A, B = LPF(X_a), LPF(X_b)                              (Butterworth SOS on Re and Im)
+    A, B = LPF(X_a), LPF(X_b)                              (Butterworth SOS on Re and Im,
+                                                            then the optional notches)
     every D-th sample: output A, B and Δφ = 2·Im(B / A)    (Eq 11)
 
 Output ``j`` is produced after input sample ``(j+1)·D − 1`` overall (counting across chunks).
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsp import _kernels
-from dsp.filters import lowpass_sos
+from dsp.filters import chain_sos
 
 __all__ = ["DemodResult", "PhaseDemodulator", "reference_chain", "sos_state_space",
            "decimating_blocks"]
@@ -69,6 +70,11 @@ class PhaseDemodulator:
     amp_floor : float
         While |A| is below this (a channel still building up), Δφ divides by the floor instead
         of |A|² so it stays bounded; 0 (default) is plain Eq 11.
+    notches_hz : sequence of float
+        Second-order notches after the low-pass, at these baseband frequencies (a disturbance
+        at ``f₃ ± f`` is mixed to ``f``); none by default (:func:`dsp.filters.chain_sos`).
+    notch_q : float
+        Quality factor of every notch (bandwidth ``f/notch_q``).
 
     Notes
     -----
@@ -80,7 +86,8 @@ class PhaseDemodulator:
     """
 
     def __init__(self, fs_hz: float, cutoff_hz: float = 5.0, order: int = 4,
-                 decimation: int = 100, amp_floor: float = 0.0):
+                 decimation: int = 100, amp_floor: float = 0.0, notches_hz=(),
+                 notch_q: float = 10.0):
         if int(decimation) != decimation or decimation < 1:
             raise ValueError(f"decimation must be a positive integer, got {decimation}")
         self.fs_hz = float(fs_hz)
@@ -90,7 +97,9 @@ class PhaseDemodulator:
         if not amp_floor >= 0:
             raise ValueError(f"amp_floor must be >= 0, got {amp_floor}")
         self.amp_floor = float(amp_floor)
-        self.sos = lowpass_sos(cutoff_hz, order, fs_hz)
+        self.notches_hz = tuple(float(f) for f in notches_hz)
+        self.notch_q = float(notch_q)
+        self.sos = chain_sos(cutoff_hz, order, fs_hz, self.notches_hz, self.notch_q)
         self._blocks = decimating_blocks(self.sos, self.decimation)
         n_state = self._blocks[3].shape[0]
         self._x = np.zeros((4, n_state))
@@ -215,7 +224,7 @@ def decimating_blocks(sos, decimation: int):
 
 
 def reference_chain(a, b, theta, fs_hz: float, cutoff_hz: float = 5.0, order: int = 4,
-                    decimation: int = 100) -> DemodResult:
+                    decimation: int = 100, notches_hz=(), notch_q: float = 10.0) -> DemodResult:
     """The demodulator in plain numpy + ``scipy.signal.sosfilt`` (one shot, zero initial state).
 
     Same chain as :class:`PhaseDemodulator`; used by tests and as the benchmark baseline.
@@ -223,7 +232,7 @@ def reference_chain(a, b, theta, fs_hz: float, cutoff_hz: float = 5.0, order: in
     import scipy.signal as ss
 
     a, b, theta = _check_inputs(a, b, theta)
-    sos = lowpass_sos(cutoff_hz, order, fs_hz)
+    sos = chain_sos(cutoff_hz, order, fs_hz, notches_hz, notch_q)
     c = np.cos(theta)
     s = np.sin(theta)
     x = np.stack([2.0 * a * c, -2.0 * a * s, 2.0 * b * c, -2.0 * b * s])

@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from dsp import _kernels
-from dsp.scipy_subset import butter_lowpass_sos, sosfreqz
+from dsp.scipy_subset import butter_lowpass_sos, iirnotch_sos, sosfreqz
 
 __all__ = ["lowpass_sos", "lowpass_response", "sos_response", "SosFilter", "step_rise_time_10_90",
-           "check_sos"]
+           "check_sos", "notch_sos", "chain_sos", "chain_response"]
 
 
 def _check_lowpass(cutoff_hz, order, fs_hz):
@@ -57,6 +57,49 @@ def lowpass_response(f_hz, cutoff_hz: float, order: int, fs_hz: float) -> np.nda
     Evaluated by :func:`sos_response`.
     """
     return sos_response(lowpass_sos(cutoff_hz, order, fs_hz), f_hz, fs_hz)
+
+
+def notch_sos(f0_hz: float, q: float, fs_hz: float) -> np.ndarray:
+    """Second-order notch at ``f0_hz`` with quality factor ``q`` (−3 dB bandwidth ``f0/q``),
+    unity gain at DC (scipy.signal.iirnotch's, computed by :func:`dsp.scipy_subset.iirnotch_sos`).
+
+    Returns
+    -------
+    sos : ndarray, shape (1, 6)
+    """
+    if not np.isfinite(fs_hz) or fs_hz <= 0:
+        raise ValueError(f"fs_hz must be positive and finite, got {fs_hz}")
+    if not (0 < f0_hz < fs_hz / 2):
+        raise ValueError(f"notch frequency must be in (0, fs_hz/2) = (0, {fs_hz / 2:g}), got {f0_hz}")
+    if not (np.isfinite(q) and q > 0):
+        raise ValueError(f"notch q must be positive and finite, got {q}")
+    return iirnotch_sos(float(f0_hz), float(q), float(fs_hz))
+
+
+def chain_sos(cutoff_hz: float, order: int, fs_hz: float, notches_hz=(),
+              notch_q: float = 10.0) -> np.ndarray:
+    """The demodulation chain's filter: :func:`lowpass_sos` followed by a :func:`notch_sos` at
+    each of ``notches_hz`` (all with ``notch_q``).
+
+    Without notches this is :func:`lowpass_sos`'s array itself.
+    """
+    sos = lowpass_sos(cutoff_hz, order, fs_hz)
+    if len(notches_hz) == 0:
+        return sos
+    return np.vstack([sos, *(notch_sos(f, notch_q, fs_hz) for f in notches_hz)])
+
+
+def chain_response(f_hz, cutoff_hz: float, order: int, fs_hz: float, notches_hz=(),
+                   notch_q: float = 10.0) -> np.ndarray:
+    """Complex frequency response of :func:`chain_sos` at ``f_hz`` (negative: the conjugate).
+
+    Without notches this is :func:`lowpass_response`; with them, that times each notch's
+    response.
+    """
+    h = lowpass_response(f_hz, cutoff_hz, order, fs_hz)
+    for f0 in notches_hz:
+        h = h * sos_response(notch_sos(f0, notch_q, fs_hz), f_hz, fs_hz)
+    return h
 
 
 def sos_response(sos, f_hz, fs_hz: float) -> np.ndarray:

@@ -10,6 +10,8 @@ times; the measurement is in docs/design/architecture.md).
 
 * :func:`butter_lowpass_sos` — ``scipy.signal.butter(N, fc, fs=fs, output="sos")``: the
   demodulator's low-pass, designed at every meter start (``vmeter run``).
+* :func:`iirnotch_sos` — ``scipy.signal.iirnotch(f0, Q, fs=fs)`` as one second-order section:
+  the notches of the demodulation chain, designed with its low-pass.
 * :func:`bisect` — ``scipy.optimize.bisect``: the drive frequency ω₃ (Eq 12) at every meter
   start.
 * :func:`sosfreqz` — ``scipy.signal.sosfreqz(sos, worN=f, fs=fs)``: the low-pass response in
@@ -24,7 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["butter_lowpass_sos", "bisect", "sosfreqz", "cumulative_trapezoid"]
+__all__ = ["butter_lowpass_sos", "iirnotch_sos", "bisect", "sosfreqz", "cumulative_trapezoid"]
 
 
 def butter_lowpass_sos(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray:
@@ -72,6 +74,24 @@ def butter_lowpass_sos(order: int, cutoff_hz: float, fs_hz: float) -> np.ndarray
         sos[-1, :3] = [1.0, 1.0, 0.0]
     sos[0, :3] *= gain
     return sos
+
+
+def iirnotch_sos(f0_hz: float, q: float, fs_hz: float) -> np.ndarray:
+    """Second-order IIR notch as one section, ``scipy.signal.iirnotch(f0_hz, q, fs=fs_hz)``'s
+    ``b, a`` in the layout ``[b0, b1, b2, 1, a1, a2]``.
+
+    With ``w₀ = 2π·f0/fs`` and ``g = 1/(1 + tan(w₀/(2q)))``: ``b = g·[1, −2cos w₀, 1]``,
+    ``a = [1, −2g·cos w₀, 2g − 1]`` — zeros on the unit circle at ±w₀, unity gain at DC and at
+    fs/2, −3 dB bandwidth ``f0/q``.
+
+    Returns
+    -------
+    sos : ndarray, shape (1, 6)
+    """
+    w0 = 2.0 * np.pi * float(f0_hz) / float(fs_hz)
+    g = 1.0 / (1.0 + np.tan(w0 / float(q) / 2.0))
+    c = np.cos(w0)
+    return np.array([[g, -2.0 * g * c, g, 1.0, -2.0 * g * c, 2.0 * g - 1.0]])
 
 
 def sosfreqz(sos, f_hz, fs_hz: float) -> np.ndarray:

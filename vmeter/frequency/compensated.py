@@ -23,6 +23,7 @@ import scipy.integrate
 import scipy.signal
 
 from vmeter.frequency import transfer
+from vmeter.frequency.demod_filter import demod_response
 from vmeter.model.design import Accelerometer
 from vmeter.model.modal import ReducedModel
 
@@ -45,7 +46,7 @@ def accelerometer_response(acc: Accelerometer, f_hz, fs_hz: float) -> np.ndarray
 def _demod_weight(model: ReducedModel, f, mass_flow_kg_s: float) -> np.ndarray:
     e = model.design.electronics
     f3 = transfer.actuation_frequency_hz(model, mass_flow_kg_s)
-    return transfer.lowpass_response(f - f3, e.lpf_cutoff_hz, e.lpf_order, e.fs_hz)
+    return demod_response(e, f - f3)
 
 
 def check_rigid_mount(model: ReducedModel) -> None:

@@ -25,9 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsp import spectra
-from dsp.filters import lowpass_response, lowpass_sos
+from dsp.filters import lowpass_response, lowpass_sos  # noqa: F401  (lowpass_response re-exported)
 from dsp.scipy_subset import bisect
 from vmeter.errors import check_accel_m_s2
+from vmeter.frequency.demod_filter import demod_response, demod_sos
 from vmeter.model import mount
 from vmeter.model.modal import AXES, INPUTS, OUTPUTS, ReducedModel
 
@@ -117,12 +118,12 @@ def sensitivity(model: ReducedModel, mass_flow_kg_s: float | None = None) -> flo
 
 
 def lowpass_delay_s(design) -> float:
-    """Group delay at DC of the demodulator's low-pass (s): the reading lags its input by it
-    (the sweep estimates, live and offline, align with it)."""
+    """Group delay at DC of the demodulator's filter (low-pass and notches, s): the reading lags
+    its input by it (the sweep estimates, live and offline, align with it)."""
     from dsp.transmissibility import dc_group_delay_s  # (not on a meter run's import path)
 
     e = design.electronics
-    return dc_group_delay_s(lowpass_sos(e.lpf_cutoff_hz, e.lpf_order, e.fs_hz), e.fs_hz)
+    return dc_group_delay_s(demod_sos(e), e.fs_hz)
 
 
 def transmissibility(model: ReducedModel, f_hz, axis: str = "ay", demod: bool = True,
@@ -131,7 +132,8 @@ def transmissibility(model: ReducedModel, f_hz, axis: str = "ay", demod: bool = 
 
     ``T = 2/|y_act| · T_ycor,a0`` with |y_act| the actuation amplitude the drive loop holds.
     With ``demod`` the phase demodulation shifts a disturbance at f to |f − f₃| and its
-    low-pass weighs it by H(f − f₃) (Fig 6).
+    filter (low-pass and notches, :func:`vmeter.frequency.demod_filter.demod_response`) weighs
+    it by H(f − f₃) (Fig 6).
     """
     f = np.atleast_1d(np.asarray(f_hz, dtype=float))
     t = 2.0 / model.design.actuator.amplitude_m * frequency_response(
@@ -140,7 +142,7 @@ def transmissibility(model: ReducedModel, f_hz, axis: str = "ay", demod: bool = 
     if demod:
         e = model.design.electronics
         f3 = actuation_frequency_hz(model, mass_flow_kg_s) if f_drive_hz is None else f_drive_hz
-        t = t * lowpass_response(f - f3, e.lpf_cutoff_hz, e.lpf_order, e.fs_hz)
+        t = t * demod_response(e, f - f3)
     return t
 
 
@@ -166,8 +168,9 @@ def integration_grid(model: ReducedModel, f_hz, demod: bool = True) -> np.ndarra
     """The PSD's frequencies plus enough points between them to resolve every peak of |T|².
 
     Near mode i, |T|² changes on the scale max(ζ_i·f_i, |f − f_i|) (a resonance); with the
-    demodulator also on max(f_c, |f − f₃|) (its low-pass); on a mounted casing also near each
-    resonance of the casing on its mount.  Every interval of the PSD's grid is
+    demodulator also on max(f_c, |f − f₃|) (its low-pass) and, for a notch at f_n of quality q,
+    on max(f_n/q, |f − f₃ ∓ f_n|); on a mounted casing also near each resonance of the casing
+    on its mount.  Every interval of the PSD's grid is
     split so that its steps are at most 1/8 of the smallest of these scales, taken at its ends
     and at any resonance inside it; at most :data:`MAX_GRID_POINTS` points in all.
     """
@@ -180,6 +183,9 @@ def integration_grid(model: ReducedModel, f_hz, demod: bool = True) -> np.ndarra
         e = model.design.electronics
         centres = np.append(centres, model.f_act_hz)
         widths = np.append(widths, e.lpf_cutoff_hz)
+        for fn in e.lpf_notches_hz:
+            centres = np.append(centres, [model.f_act_hz - fn, model.f_act_hz + fn])
+            widths = np.append(widths, [fn / e.lpf_notch_q] * 2)
 
     def scale(x):
         out = np.full(x.shape, np.inf)

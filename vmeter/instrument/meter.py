@@ -81,9 +81,11 @@ class VirtualMeter:
         self._init_design(design, model)
         # Below half the actuation amplitude (start-up) Δφ uses that floor instead of |Y_act|²:
         # the electronics' guard against dividing by a drive that has not built up yet.
+        e = design.electronics
         self._demod = PhaseDemodulator(
-            self.fs_hz, design.electronics.lpf_cutoff_hz, design.electronics.lpf_order,
-            self.decimation, amp_floor=0.5 * design.actuator.amplitude_m,
+            self.fs_hz, e.lpf_cutoff_hz, e.lpf_order, self.decimation,
+            amp_floor=0.5 * design.actuator.amplitude_m, notches_hz=e.lpf_notches_hz,
+            notch_q=e.lpf_notch_q,
         )
         self._events_buf = K.empty_events()
         # vibration compensation (vmeter.instrument.compensation): built from the model here,

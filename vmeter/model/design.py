@@ -227,6 +227,11 @@ class Electronics:
     output_rate_hz: float = 100.0
     lpf_cutoff_hz: float = 5.0
     lpf_order: int = 4
+    #: Notches after the low-pass, at baseband frequencies (Hz): a disturbance at f₃ ± f is
+    #: demodulated to f, so a notch at |f_i − f₃| takes out what mode i leaks (none by default).
+    lpf_notches_hz: tuple[float, ...] = ()
+    #: Quality factor of every notch: centre frequency / −3 dB bandwidth.
+    lpf_notch_q: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -280,8 +285,19 @@ class Design:
         return d
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data form (the resolved configuration that gets recorded)."""
-        return _strip_none(dataclasses.asdict(self))
+        """Plain-data form (the resolved configuration that gets recorded).
+
+        A design without notches has no ``electronics.lpf_notches_hz`` key (nor
+        ``lpf_notch_q`` at its default): it reads back the same and keeps the text of a file
+        that never named them.
+        """
+        out = _strip_none(dataclasses.asdict(self))
+        e = out["electronics"]
+        if not self.electronics.lpf_notches_hz:
+            e.pop("lpf_notches_hz", None)
+            if self.electronics.lpf_notch_q == Electronics.lpf_notch_q:
+                e.pop("lpf_notch_q", None)
+        return out
 
     def to_toml(self) -> str:
         """TOML text that :func:`loads_design` reads back to an equal design."""
@@ -462,6 +478,10 @@ def _coerce(key: str, f: dataclasses.Field, v: Any):
         if not isinstance(v, list) or len(v) != 3:
             raise DesignError(f"{key}: must be a list of three numbers")
         return tuple(_number(key, x) for x in v)
+    if key == "electronics.lpf_notches_hz":
+        if not isinstance(v, list):
+            raise DesignError(f"{key}: must be a list of frequencies in Hz (may be empty)")
+        return tuple(_number(key, x) for x in v)
     if key == "damping.ratio":
         vals = v if isinstance(v, list) else [v]
         if not vals:
@@ -600,6 +620,12 @@ def validate(d: Design) -> None:
         raise DesignError("electronics.lpf_cutoff_hz: must be below half the output rate")
     if not 1 <= e.lpf_order <= 12:
         raise DesignError(f"electronics.lpf_order: must be 1..12, got {e.lpf_order}")
+    if not (math.isfinite(e.lpf_notch_q) and e.lpf_notch_q > 0):
+        raise DesignError(f"electronics.lpf_notch_q: must be a finite number > 0, got {e.lpf_notch_q!r}")
+    for f in e.lpf_notches_hz:
+        if not (math.isfinite(f) and 0 < f < e.fs_hz / 2):
+            raise DesignError(f"electronics.lpf_notches_hz: each must be in (0, fs_hz/2) = "
+                              f"(0, {e.fs_hz / 2:g}) Hz, got {f!r}")
     if not 1 <= d.model.n_modes <= 60:
         raise DesignError(f"model.n_modes: must be 1..60, got {d.model.n_modes}")
     coordinates("model.reference_point_m", d.model.reference_point_m)

@@ -240,7 +240,8 @@ def demodulate_sensors(rec, design, S: float, settle_s: float,
     # point); a real meter may drive less than the design says: not above half its own
     a_meas = math.sqrt(2.0) * amp.rms if amp.n else design.actuator.amplitude_m
     floor = 0.5 * min(design.actuator.amplitude_m, a_meas)
-    demod = PhaseDemodulator(fs, e.lpf_cutoff_hz, e.lpf_order, dec, amp_floor=floor)
+    demod = PhaseDemodulator(fs, e.lpf_cutoff_hz, e.lpf_order, dec, amp_floor=floor,
+                             notches_hz=e.lpf_notches_hz, notch_q=e.lpf_notch_q)
     a_parts, b_parts, d_parts = [], [], []
     k = 0
     cyc = f_ref / fs
@@ -280,6 +281,8 @@ def demodulate_sensors(rec, design, S: float, settle_s: float,
         "f_ref_hz": f_ref, "fs_hz": fs, "output_rate_hz": fo,
         "lpf_cutoff_hz": e.lpf_cutoff_hz, "lpf_order": e.lpf_order, "decimation": dec,
         "y_act_amplitude_m": a_meas, "amplitude_floor_m": floor}
+    if e.lpf_notches_hz:
+        out.demodulation.update(lpf_notches_hz=list(e.lpf_notches_hz), lpf_notch_q=e.lpf_notch_q)
     return out
 
 
