@@ -1,7 +1,8 @@
 """The casing on its mount: one axis against the closed-form single-degree-of-freedom
 transmissibility, the rigidly mounted heavy casing against the rigid-casing model (Eq 10 by a
 linear solve per frequency), the tube's reaction against the coupled FE model's eigenfrequencies (scipy.linalg.eigh,
-no modal reduction), the design sections and ``vmeter site --mount``."""
+no modal reduction), the time-domain plant and meter on a mount against scipy's ZOH and Eq 16,
+the design sections and ``vmeter site --mount``."""
 
 import dataclasses
 import json
@@ -12,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.signal
 
 from vmeter.errors import DesignError
 from vmeter.frequency import transfer
@@ -121,7 +123,7 @@ def _coupled_fe_frequencies_hz(model):
 
 def test_the_tube_reaction_moves_the_modes_as_the_coupled_fe_model(air):
     """A light casing (10 g, its inertia comparable to the tube's): the mounted state space's
-    eigenfrequencies (12 tube modes, lightly damped) are the coupled FE model's within 0.2 %,
+    eigenfrequencies (12 tube modes, lightly damped) are the coupled FE model's within 1e-5,
     where a casing that ignored the tube's reaction would be off by far more."""
     d = dataclasses.replace(air.design, damping=dataclasses.replace(air.design.damping, ratio=(1e-4,)))
     model = dataclasses.replace(air, design=d, zeta=np.full(air.n_modes, 1e-4))
@@ -129,7 +131,7 @@ def test_the_tube_reaction_moves_the_modes_as_the_coupled_fe_model(air):
     lam = np.linalg.eigvals(mounted_state_space(model).A)
     f = np.sort(np.abs(lam[lam.imag > 0])) / (2 * np.pi)
     ref = _coupled_fe_frequencies_hz(model)
-    assert np.max(np.abs(f[:10] / ref[:10] - 1)) < 2e-3, (f[:10], ref[:10])
+    assert np.max(np.abs(f[:10] / ref[:10] - 1)) < 1e-5, (f[:10], ref[:10])
     bare = np.sort(np.r_[air.frequencies_hz, [30.0] * 6])
     assert np.max(np.abs(bare[:10] / ref[:10] - 1)) > 10 * np.max(np.abs(f[:10] / ref[:10] - 1))
 
@@ -174,11 +176,66 @@ def test_the_model_cache_tells_a_mounted_design_apart():
     assert len(keys) == 3
 
 
-def test_the_time_domain_meter_refuses_a_compliant_mount(air):
+def test_the_mounted_plant_is_scipy_zoh_of_the_mounted_state_space(air):
+    """The time-domain plant of a casing on an isolator (18 complex states) equals
+    cont2discrete(zoh) + dlsim of the mounted state space, 1e-9 of each output's peak."""
     from vmeter.instrument.plant import DiscretePlant
 
-    with pytest.raises(DesignError, match="frequency domain only"):
-        DiscretePlant(_on(air, Casing(), Mount(corner_hz=10.0)), 10_000.0)
+    model = _on(air, Casing(0.5, (5e-4,) * 3), Mount(corner_hz=40.0, damping_ratio=0.1))
+    fs = model.design.electronics.fs_hz
+    ss = mounted_state_space(model, 3e-4)
+    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((ss.A, ss.B, ss.C, ss.D), 1 / fs, "zoh")
+    u = np.random.default_rng(1).standard_normal((4000, 7)) * np.array([1e-6, 0.1, 0.1, 0.1, 1, 1, 1])
+    _, y_ref, _ = scipy.signal.dlsim((Ad, Bd, Cd, Dd, 1 / fs), u)
+    plant = DiscretePlant(model, fs)
+    plant.set_flow(3e-4)
+    assert plant.n_states == air.n_modes + 6
+    y = plant.run_open_loop(u)
+    assert np.max(np.abs(y - y_ref) / np.max(np.abs(y_ref), axis=0)) < 1e-9
+
+
+def test_the_time_domain_meter_on_an_isolator_agrees_with_eq16():
+    """A 0.5 kg casing on a 40 Hz isolator under the paper's exp 4 floor (0.149 m/s², 10–500 Hz,
+    60 s): the reading's Δφ RMS (less the sensor-noise floor) is Eq 16 of the mounted model
+    within 10 %, and well below the rigid casing's."""
+    from vmeter.instrument import simulate
+    from vmeter.model import build_model
+
+    d = dataclasses.replace(default_design(), casing=Casing(0.5, (5e-4,) * 3),
+                            mount=Mount(corner_hz=40.0, damping_ratio=0.1))
+    m = build_model(d)
+    f, p = transfer.flat_psd(0.1492, 10.0, 500.0, n=4000)
+    est = transfer.sigma_dphi(m, f, p)
+    s = simulate(d, 60.0, 0.0, psd=(f, p), seed=2, model=m)
+    noise = simulate(d, 60.0, 0.0, seed=102, model=m).dphi_rms_rad
+    measured = np.sqrt(max(s.dphi_rms_rad**2 - noise**2, 0.0))
+    assert abs(measured / est - 1) < 0.10, (measured, est)
+    assert est < 0.5 * transfer.sigma_dphi(build_model(default_design()), f, p)
+
+
+def test_a_mounted_meter_changes_fluid_and_refuses_compensation(air):
+    """set_fluid carries the casing's states over; compensation (its accelerometer would
+    measure the casing, not the a0 it is given) and an overdamped mount are one-line refusals."""
+    from vmeter.instrument import MeterConfig, VirtualMeter
+    from vmeter.instrument.compensation import CompensationConfig
+    from vmeter.instrument.plant import DiscretePlant
+
+    d = dataclasses.replace(default_design(), casing=Casing(0.5, (5e-4,) * 3),
+                            mount=Mount(corner_hz=40.0, damping_ratio=0.1))
+    meter = VirtualMeter(d)
+    a0 = np.zeros((2000, 6))
+    a0[:, 1] = 0.1 * np.sin(2 * np.pi * 30.0 * np.arange(2000) / d.electronics.fs_hz)
+    meter.process(a0)
+    x = meter.plant.physical_state()
+    meter.set_fluid("water")
+    n = meter.model.n_modes
+    assert np.allclose(meter.plant.physical_state()[2 * n:], x[2 * n:], rtol=1e-9, atol=1e-18)
+    assert np.any(x[2 * n:] != 0)
+    meter.process(a0)
+    with pytest.raises(DesignError, match="rigidly mounted casing only"):
+        VirtualMeter(d, MeterConfig(compensation=CompensationConfig(kind="model")))
+    with pytest.raises(DesignError, match="overdamped"):
+        DiscretePlant(_on(air, Casing(), Mount(corner_hz=10.0, damping_ratio=2.0)), 10_000.0)
 
 
 def _site(*args):
@@ -201,6 +258,10 @@ def test_site_mount_on_a_recorded_floor():
     assert iso["sigma_dphi_rad"] / d["sigma_dphi_rad"] == pytest.approx(expect, rel=0.1)
     lo, hi = iso["sigma_dphi_ci95_rad"]
     assert lo < iso["sigma_dphi_rad"] < hi
+    import vmeter
+
+    api = vmeter.site(str(RECORDING), mount=Mount(corner_hz=10.0))["designs"][0]
+    assert api["isolated"]["sigma_dphi_rad"] == pytest.approx(iso["sigma_dphi_rad"], rel=1e-12)
     text = _site("--mount", "10,0.05")
     assert text.returncode == 0, text.stderr
     assert "on an isolator at 10 Hz, damping ratio 0.05" in text.stdout

@@ -401,7 +401,8 @@ def analyze(recording: PathLike | Recording, *, window_s: float = 1.0,
 
 
 def site(floor: PathLike, designs: Sequence[Design | PathLike] | None = None, *,
-         axis: str = "ay", compensate: str = "off", youngs_error_rel: float = 0.0) -> dict:
+         axis: str = "ay", compensate: str = "off", youngs_error_rel: float = 0.0,
+         mount=None) -> dict:
     """A floor's vibration class and, per design, the flow error it would cause
     (:func:`vmeter.studies.site.assess_site`, as ``vmeter site`` prints it).
 
@@ -418,6 +419,9 @@ def site(floor: PathLike, designs: Sequence[Design | PathLike] | None = None, *,
     compensate : str
         ``"model"``: what the model compensation filter leaves with each design's casing
         accelerometer, its model off by ``youngs_error_rel`` in Young's modulus.
+    mount : Mount, optional
+        An isolator (:class:`vmeter.model.design.Mount`) to weigh as ``vmeter site --mount``
+        does: each design also on it (``isolated``, ``isolator``).
 
     Returns
     -------
@@ -447,4 +451,11 @@ def site(floor: PathLike, designs: Sequence[Design | PathLike] | None = None, *,
     for _, d in labelled:
         if compensate == "model" and d.accelerometer is None:
             raise DesignError(f"`compensate` 'model': design {d.name!r} has no [accelerometer]")
-    return assess_site(load_spectrum(str(floor), axis), labelled, axis, compensate, error_rel)
+    models = ()
+    if mount is not None:
+        from vmeter.model import build_model
+        from vmeter.studies.site import isolated
+
+        models = [build_model(x) for _, d in labelled for x in (d, isolated(d, mount))]
+    return assess_site(load_spectrum(str(floor), axis, models), labelled, axis, compensate,
+                       error_rel, mount)

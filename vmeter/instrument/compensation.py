@@ -366,10 +366,18 @@ def build_compensator(config: CompensationConfig, design: Design, model: Reduced
     """The compensation stage a meter of ``design`` runs (None when ``config.kind`` is off).
 
     ``model`` is the meter's own model (used for an exact filter); ``model_of(design)`` builds
-    the model of ``config.model_design`` when one is given.
+    the model of ``config.model_design`` when one is given.  A design whose casing sits on a
+    compliant mount has none (:class:`~vmeter.errors.DesignError`).
     """
     if config.kind == "off":
         return None
+    from vmeter.errors import DesignError
+    from vmeter.model.mount import has_mount
+
+    if has_mount(design):
+        raise DesignError("mount: vibration compensation runs on a rigidly mounted casing only "
+                          "(its accelerometer would measure the casing, not the floor the meter's "
+                          "a0 gives)")
     acc = accelerometer_of(design)
     filt = _filter_for(config, design, model, fs_hz, f_drive_hz, decimation, model_of)
     return Compensator(CasingAccelerometer(acc, fs_hz, seed), filt, config, model_of)

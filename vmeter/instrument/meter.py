@@ -197,7 +197,8 @@ class VirtualMeter:
         x = old_plant.physical_state()
         n = old_model.n_modes
         q = old_model.V @ x[:n]
-        qd = old_model.V @ x[n:]
+        qd = old_model.V @ x[n:2 * n]
+        casing = x[2 * n:]  # a mounted casing's states (the mount does not change)
         new_design = self.design.with_fluid(fluid)
         flow = old_plant.flow_kg_s
         drive_state = self.drive_state
@@ -206,7 +207,7 @@ class VirtualMeter:
         M = self.model.fe.M
         Vt_M = self.model.V.T @ M
         self.plant.set_flow(flow)
-        self.plant.set_physical_state(np.concatenate([Vt_M @ q, Vt_M @ qd]))
+        self.plant.set_physical_state(np.concatenate([Vt_M @ q, Vt_M @ qd, casing]))
         # The drive electronics keep their tuning and state (frequency and gain included): the
         # loop has to find the new ω₃ by itself.  The reading's S follows the new fluid, as a
         # meter that infers density from its drive frequency would.
@@ -224,7 +225,8 @@ class VirtualMeter:
         Parameters
         ----------
         a0 : array_like, shape (n, 6), or AxisChunk, optional
-            Casing acceleration [ax, ay, az, rx, ry, rz] per sample (m/s², rad/s²), or only
+            Casing acceleration [ax, ay, az, rx, ry, rz] per sample (m/s², rad/s²; the
+            floor's when the design's casing sits on a mount), or only
             the axes that move (:class:`~vmeter.instrument.block.AxisChunk`: the same numbers,
             without the scan and copy of the still columns); ``None`` for a still casing (then
             give ``n``).

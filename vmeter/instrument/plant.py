@@ -4,6 +4,10 @@
 eigenvalues with Im λ > 0 are kept (the others are their conjugates), so a 12-mode model is 12
 complex states.  When the mass flow changes, the plant is re-discretised and its state carried
 over through the physical modal state x = [z, ż] (``x = 2·Re(W_h ξ)``).
+
+A design whose casing sits on a mount is discretised with the casing's states too
+(:func:`vmeter.model.mount.mounted_state_space`: x = [z, ż, w, ẇ], one more complex state per
+compliant axis, the inputs a0 the floor's acceleration).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from vmeter.errors import DesignError, DesignWarning
 from vmeter.frequency.design_check import ZOH_LIMIT, zoh_modes
 from vmeter.instrument import _meter_kernels
 from vmeter.model.modal import ReducedModel
-from vmeter.model.mount import has_mount
+from vmeter.model.mount import has_mount, mounted_state_space
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,13 +79,18 @@ class DiscreteModal:
 
 
 def discretise(model: ReducedModel, fs_hz: float, mass_flow_kg_s: float = 0.0) -> DiscreteModal:
-    """Exact ZOH discretisation of ``model.state_space(mass_flow_kg_s)`` at ``fs_hz``."""
-    ss = model.state_space(mass_flow_kg_s)
+    """Exact ZOH discretisation of the model's state space at ``mass_flow_kg_s`` and ``fs_hz``
+    (:func:`~vmeter.model.mount.mounted_state_space`: Eq 10, with the casing's states when it
+    sits on a mount)."""
+    ss = mounted_state_space(model, mass_flow_kg_s)
     lam, W = np.linalg.eig(ss.A)
     Winv = np.linalg.inv(W)
     keep = np.flatnonzero(lam.imag > 0)
     n = model.n_modes
-    if keep.size != n:
+    if keep.size != ss.A.shape[0] // 2:
+        if has_mount(model.design):
+            raise DesignError("mount: overdamped on an axis; the time-domain meter needs every "
+                              "mode of the casing on its mount oscillatory (damping ratio below 1)")
         raise ValueError(
             "the plant has overdamped (real) modes; the complex-diagonal form needs light damping"
         )
@@ -125,18 +134,12 @@ class DiscretePlant:
     Parameters
     ----------
     model : ReducedModel
-        A design whose casing is rigidly mounted (:class:`~vmeter.errors.DesignError` for a
-        compliant ``[mount]``).
     fs_hz : float
     flow_tol_kg_s : float
         A flow change smaller than this keeps the current discretisation.
     """
 
     def __init__(self, model: ReducedModel, fs_hz: float, flow_tol_kg_s: float | None = None):
-        if has_mount(model.design):
-            raise DesignError("mount: the time-domain meter holds the casing rigid; a casing on a "
-                              "compliant mount is modelled in the frequency domain only (estimate, "
-                              "site, response)")
         self.model = check_nyquist(model, fs_hz)
         self.fs_hz = float(fs_hz)
         self.flow_tol_kg_s = (
@@ -146,7 +149,7 @@ class DiscretePlant:
         self.d = self._get(0.0)
         #: complex modal state ξ as rows [Re ξ, Im ξ] (contiguous rows for the kernels), padded
         #: with zeros (modes that never move) to a multiple of the kernels' vector width
-        self.state = np.zeros((2, _meter_kernels.padded(self.model.n_modes)))
+        self.state = np.zeros((2, _meter_kernels.padded(self.n_states)))
 
     def _get(self, flow: float) -> DiscreteModal:
         d = self._cache.get(flow)
@@ -158,6 +161,11 @@ class DiscretePlant:
         return d
 
     @property
+    def n_states(self) -> int:
+        """Complex states: one per mode, and one per compliant axis of a mounted casing."""
+        return int(self.d.lam.shape[0])
+
+    @property
     def flow_kg_s(self) -> float:
         """Mass flow of the discretisation in use, kg/s."""
         return self.d.mass_flow_kg_s
@@ -165,17 +173,18 @@ class DiscretePlant:
     @property
     def xi(self) -> np.ndarray:
         """The complex modal state ξ (a copy)."""
-        n = self.model.n_modes
+        n = self.n_states
         return self.state[0, :n] + 1j * self.state[1, :n]
 
     def physical_state(self) -> np.ndarray:
-        """x = [z, ż] (real)."""
+        """x = [z, ż] (real; [z, ż, w, ẇ] on a mounted casing)."""
         return 2.0 * np.real(self.d.W_h @ self.xi)
 
     def set_physical_state(self, x: np.ndarray) -> None:
-        """Set the modal state from a physical state x = [z, ż] (real), at the current flow."""
+        """Set the modal state from a physical state x = [z, ż] (real; [z, ż, w, ẇ] on a
+        mounted casing), at the current flow."""
         xi = self.d.W_inv_h @ np.asarray(x, dtype=float)
-        n = self.model.n_modes
+        n = self.n_states
         self.state[0, :n] = xi.real
         self.state[1, :n] = xi.imag
 
