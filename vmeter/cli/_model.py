@@ -47,6 +47,16 @@ def model_from_args(args):
 
 
 
+def cached(design):
+    """The model of another design (a pair's single tube), from the on-disk cache."""
+    from vmeter.model.cache import cached_model
+
+    try:
+        return cached_model(design)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise VmeterError(f"{design.name}: cannot build the model ({exc})") from None
+
+
 def sensitivity(model, flow):
     """S at the given flow (or 1 % of full scale); None when the tube holds no fluid."""
     from vmeter.frequency import transfer

@@ -195,12 +195,12 @@ def store_entry(key: str, arrays: dict) -> None:
 
 # ------------------------------------------------------------------------------ models
 
-_MESH = ("nodes_m", "actuator_nodes", "sensor_nodes")
+_MESH = ("nodes_m", "actuator_nodes", "sensor_nodes", "tube_starts")
 _FE = ("mesh", "free", "M", "K", "G_per_flow", "N_per_flow2", "R", "b_act", "c_s1", "c_s2",
        "fluid_mass_per_m")
 _RED = ("design", "fe", "V", "omega_rad_s", "zeta", "G_red", "N_red", "B_act", "B_a0", "C_s",
         "modes", "act_mode")
-_MODE = ("index", "frequency_hz", "plane", "symmetry", "role")
+_MODE = ("index", "frequency_hz", "plane", "symmetry", "role", "tubes")
 
 
 def _layout_known() -> bool:
@@ -239,9 +239,9 @@ def _model_from(design: Design, a: dict):
     from vmeter.model.fe import FEModel, Mesh
     from vmeter.model.modal import ModeInfo, ReducedModel
 
-    def ints(x, n):
+    def ints(x, *n):
         x = np.asarray(x)
-        if x.dtype.kind not in "iu" or x.shape != (n,):
+        if x.dtype.kind not in "iu" or x.ndim != 1 or x.shape[0] not in n:
             raise ValueError("bad index field")
         return tuple(int(v) for v in x)
 
@@ -256,8 +256,10 @@ def _model_from(design: Design, a: dict):
         out.ravel()[idx] = val
         return out
 
-    mesh = Mesh(nodes_m=a["mesh.nodes_m"], actuator_nodes=ints(a["mesh.actuator_nodes"], 2),
-                sensor_nodes=ints(a["mesh.sensor_nodes"], 2))
+    starts = ints(a["mesh.tube_starts"], 1, 2)
+    n_pts = 2 * len(starts)
+    mesh = Mesh(nodes_m=a["mesh.nodes_m"], actuator_nodes=ints(a["mesh.actuator_nodes"], n_pts),
+                sensor_nodes=ints(a["mesh.sensor_nodes"], n_pts), tube_starts=starts)
     fe = FEModel(mesh=mesh, **{k: a["fe." + k] for k in _FE
                                if k not in ("mesh", "fluid_mass_per_m") + _SPARSE},
                  **{k: dense(k) for k in _SPARSE}, fluid_mass_per_m=float(a["fe.fluid_mass_per_m"]))
@@ -272,7 +274,8 @@ def _model_from(design: Design, a: dict):
     cols = [a["modes." + k] for k in _MODE]
     if any(c.shape != (n,) for c in cols):
         raise ValueError("bad mode table")
-    modes = tuple(ModeInfo(int(i), float(f), str(p), str(s), str(r)) for i, f, p, s, r in zip(*cols))
+    modes = tuple(ModeInfo(int(i), float(f), str(p), str(s), str(r), str(t))
+                  for i, f, p, s, r, t in zip(*cols))
     return ReducedModel(design=design, fe=fe, modes=modes, act_mode=int(a["act_mode"]),
                         **{k: a[k] for k in _RED if k not in ("design", "fe", "modes", "act_mode")})
 

@@ -8,6 +8,11 @@ The tube path is either an explicit polyline (``[tube] path_m = [[x, y, z], ...]
 paper's tube-window (``[tube.window]``), built by :func:`window_path`.  Coordinates: the window
 lies in the x–z plane, z up, the sensors measure along y (the casing direction a_y of the paper),
 the twist axis is the z axis through the middle of the window.
+
+A design may hold two tubes side by side (:class:`Pair`, ``[pair]``; or ``tube.count = 2`` with
+``tube.spacing_m``; or two ``[[tubes]]`` tables for two different tubes): each tube's path is
+the one given, shifted by half the spacing along ``actuator.direction`` (tube A forward, tube B
+back), and the actuator and sensor points are given once, in the tube's own coordinates.
 """
 
 from __future__ import annotations
@@ -244,6 +249,39 @@ class Model:
 
 
 @dataclass(frozen=True)
+class Pair:
+    """A second tube beside the first: a dual-tube meter.
+
+    Both tubes are clamped at their ends to the inlet and outlet manifolds, which are rigid and
+    move with the casing.  Tube A is the design's ``[tube]`` shifted by ``spacing_m / 2`` along
+    ``actuator.direction`` (the drive direction, normal to the tube's plane), tube B is
+    ``tube_b`` (a copy of ``[tube]`` when not given) shifted back by as much.  The flow splits
+    by ``flow_fractions``; each actuator point pushes tube A and tube B with equal and opposite
+    forces; each sensor reads tube A's displacement less tube B's at its point.  Brace bars
+    (nodal plates) join the tubes at ``brace_bars_m``: positions along the tube from the inlet
+    (a negative one counts back from the outlet), each a solid bar of the tube's material,
+    ``brace_bar_diameter_m`` thick, from tube A's node there to tube B's.
+    """
+
+    #: Centre-to-centre distance of the two tubes along the drive direction, m.
+    spacing_m: float = 0.01
+    #: The second tube when it differs from ``[tube]`` (None: a copy of it).
+    tube_b: Tube | None = None
+    #: Share of the mass flow through tube A and tube B (they sum to 1).
+    flow_fractions: tuple[float, ...] = (0.5, 0.5)
+    #: Brace-bar positions along the tube, m from the inlet (negative: back from the outlet).
+    brace_bars_m: tuple[float, ...] = ()
+    brace_bar_diameter_m: float = 1.5e-3
+    #: A point mass on tube B (a deposit, a mismatch), kg, at ``added_mass_at_m`` along it.
+    added_mass_kg: float = 0.0
+    added_mass_at_m: float = 0.0
+
+    def tube_b_or(self, tube: Tube) -> Tube:
+        """Tube B: ``tube_b``, or ``tube`` (tube A) when the pair holds two equal tubes."""
+        return tube if self.tube_b is None else self.tube_b
+
+
+@dataclass(frozen=True)
 class Design:
     """A whole meter design, one section per part; loaded from TOML (:func:`load_design`)."""
 
@@ -263,12 +301,17 @@ class Design:
     casing: Casing | None = None
     #: The casing's mount on the floor (None: rigid, the casing moves with the floor).
     mount: Mount | None = None
+    #: A second tube (None: a single-tube meter).
+    pair: Pair | None = None
+
+    @property
+    def n_tubes(self) -> int:
+        """Number of tubes: 1, or 2 with a :class:`Pair`."""
+        return 1 if self.pair is None else 2
 
     def path(self) -> np.ndarray:
-        """The tube's centre line as an (n, 3) polyline, metres."""
-        if self.tube.path_m is not None:
-            return np.asarray(self.tube.path_m, dtype=float)
-        return window_path(self.tube.window or Window())
+        """The tube's centre line as an (n, 3) polyline, metres (tube A's, in its own plane)."""
+        return tube_path(self.tube)
 
     def with_fluid(self, fluid: str | float) -> "Design":
         """A copy with another fluid, by name or by density in kg/m³, validated."""
@@ -302,6 +345,74 @@ class Design:
     def to_toml(self) -> str:
         """TOML text that :func:`loads_design` reads back to an equal design."""
         return dumps_toml(self.to_dict())
+
+
+def with_pair_mismatch(design: Design, wall_rel: float = 0.0, added_mass_kg: float = 0.0,
+                       added_mass_at_m: float | None = None) -> Design:
+    """A copy of a pair design whose tube B is tube A with its wall ``(1 + wall_rel)`` times as
+    thick, and (with ``added_mass_kg`` > 0) a point mass on tube B, validated.
+
+    Parameters
+    ----------
+    design : Design
+        A dual-tube design (its own tube B, if any, is replaced).
+    wall_rel : float
+        Relative wall mismatch of tube B (0.01: 1 % thicker); 0 keeps the two tubes equal.
+    added_mass_kg, added_mass_at_m : float
+        The point mass on tube B and where along it, m from the inlet (default: the pair's
+        ``added_mass_at_m``).
+
+    Raises
+    ------
+    DesignError
+        For a single-tube design, or a mismatch that makes an invalid tube.
+    """
+    if design.pair is None:
+        raise DesignError("tube.count: a tube mismatch needs a dual-tube design")
+    pr = design.pair
+    tube_b = None
+    if wall_rel != 0:
+        tube_b = dataclasses.replace(design.tube, wall_m=design.tube.wall_m * (1.0 + float(wall_rel)))
+    at = pr.added_mass_at_m if added_mass_at_m is None else float(added_mass_at_m)
+    pair = dataclasses.replace(pr, tube_b=tube_b, added_mass_kg=float(added_mass_kg),
+                               added_mass_at_m=at)
+    d = dataclasses.replace(design, pair=pair)
+    validate(d)
+    return d
+
+
+def single_tube_of(design: Design) -> Design:
+    """Tube A of a pair as a single-tube meter (the same sensors, actuator and electronics, half
+    the modes), carrying the whole flow: the reference a pair is compared with."""
+    if design.pair is None:
+        return design
+    n = max(1, design.model.n_modes // 2)
+    return dataclasses.replace(design, pair=None,
+                               model=dataclasses.replace(design.model, n_modes=n))
+
+
+def tube_path(tube: Tube) -> np.ndarray:
+    """A tube's centre line as an (n, 3) polyline, metres: its ``path_m`` or its window."""
+    if tube.path_m is not None:
+        return np.asarray(tube.path_m, dtype=float)
+    return window_path(tube.window or Window())
+
+
+def path_length_m(path: np.ndarray) -> float:
+    """Length of a polyline, m."""
+    return float(np.sum(np.linalg.norm(np.diff(np.asarray(path, float), axis=0), axis=1)))
+
+
+def point_at_length(path: np.ndarray, s_m: float) -> np.ndarray:
+    """The point of a polyline at ``s_m`` along it from its start (negative: back from its end)."""
+    path = np.asarray(path, float)
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    total = float(np.sum(seg))
+    s = s_m + total if s_m < 0 else s_m
+    s = min(max(s, 0.0), total)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    i = int(min(np.searchsorted(cum, s, side="right") - 1, len(seg) - 1))
+    return path[i] + (s - cum[i]) / seg[i] * (path[i + 1] - path[i])
 
 
 def window_path(w: Window) -> np.ndarray:
@@ -364,6 +475,7 @@ _SECTIONS = {
     "accelerometer": Accelerometer,
     "casing": Casing,
     "mount": Mount,
+    "pair": Pair,
 }
 
 
@@ -371,6 +483,12 @@ def default_design() -> Design:
     """The shipped design that looks like the paper's instrument."""
     text = resources.files("vmeter").joinpath("designs/default.toml").read_text()
     return loads_design(text, source="default.toml")
+
+
+def dual_design() -> Design:
+    """The shipped dual-tube design: two of the default tube-windows with brace bars."""
+    text = resources.files("vmeter").joinpath("designs/dual.toml").read_text()
+    return loads_design(text, source="dual.toml")
 
 
 def load_design(path: str | Path | None) -> Design:
@@ -403,23 +521,101 @@ def loads_design(text: str, source: str = "<design>") -> Design:
 
 def _from_dict(raw: dict[str, Any]) -> Design:
     kwargs: dict[str, Any] = {}
+    count = spacing = None
+    tubes = None
     for key, value in raw.items():
         if key == "name":
             kwargs["name"] = str(value)
             continue
+        if key == "tubes":
+            tubes = _tubes_from(value)
+            continue
         if key not in _SECTIONS:
-            raise DesignError(f"unknown key {key!r} (known: name, {', '.join(_SECTIONS)})")
+            raise DesignError(f"unknown key {key!r} (known: name, tubes, {', '.join(_SECTIONS)})")
         if not isinstance(value, dict):
             raise DesignError(f"{key}: must be a table")
         if key == "fluid":
             kwargs["fluid"] = _fluid_from(value)
         elif key == "tube":
+            value = dict(value)
+            count, spacing = value.pop("count", None), value.pop("spacing_m", None)
             kwargs["tube"] = _tube_from(value)
+        elif key == "pair":
+            kwargs["pair"] = _pair_from(value)
         else:
             kwargs[key] = _section(_SECTIONS[key], key, value)
+    if tubes is not None:
+        if "tube" in kwargs:
+            raise DesignError("tubes: give either [tube] or [[tubes]], not both")
+        kwargs["tube"] = tubes[0]
+        if len(tubes) == 2:
+            pair = kwargs.get("pair")
+            if pair is None:
+                raise DesignError("tubes: two tubes need [pair] with their spacing_m")
+            if pair.tube_b is not None:
+                raise DesignError("tubes: give the second tube as [[tubes]] or [pair.tube_b], "
+                                  "not both")
+            kwargs["pair"] = dataclasses.replace(pair, tube_b=tubes[1])
+        elif "pair" in kwargs:
+            raise DesignError("pair: one [[tubes]] table and a [pair]: give the second tube too")
+    if count is not None:
+        kwargs["pair"] = _count_pair(count, spacing, kwargs.get("pair"))
+    elif spacing is not None:
+        raise DesignError("tube.spacing_m: a spacing needs tube.count = 2")
     if "tube" not in kwargs:
         kwargs["tube"] = Tube(window=Window())
     return Design(**kwargs)
+
+
+def _tubes_from(value: Any) -> list[Tube]:
+    """``[[tubes]]``: one or two tube tables."""
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise DesignError("tubes: must be an array of tables ([[tubes]])")
+    if not 1 <= len(value) <= 2:
+        raise DesignError(f"tubes: a meter holds one or two tubes, got {len(value)}")
+    out = []
+    for i, v in enumerate(value):
+        if "count" in v or "spacing_m" in v:
+            raise DesignError(f"tubes[{i}]: count and spacing_m belong in [pair] with [[tubes]]")
+        try:
+            out.append(_tube_from(v))
+        except DesignError as exc:
+            raise DesignError(str(exc).replace("tube", f"tubes[{i}]", 1)) from None
+    return out
+
+
+def _count_pair(count: Any, spacing: Any, pair: "Pair | None") -> "Pair | None":
+    """``tube.count`` (1 or 2) and ``tube.spacing_m``, as the design's :class:`Pair`."""
+    if isinstance(count, bool) or not isinstance(count, int) or count not in (1, 2):
+        raise DesignError(f"tube.count: must be 1 or 2, got {count!r}")
+    if count == 1:
+        if spacing is not None or pair is not None:
+            raise DesignError("tube.count: 1 tube has no spacing_m and no [pair]")
+        return None
+    if pair is not None and pair.tube_b is not None:
+        raise DesignError("tube.count: two equal tubes have no [pair.tube_b]; use [[tubes]] "
+                          "for two different tubes")
+    if spacing is None:
+        if pair is None:
+            raise DesignError("tube.spacing_m: two tubes need their spacing")
+        return pair
+    spacing = _number("tube.spacing_m", spacing)
+    return dataclasses.replace(pair if pair is not None else Pair(), spacing_m=spacing)
+
+
+def _pair_from(value: dict[str, Any]) -> "Pair":
+    value = dict(value)
+    tube_b = value.pop("tube_b", None)
+    pair = _section(Pair, "pair", value)
+    if tube_b is not None:
+        if not isinstance(tube_b, dict):
+            raise DesignError("pair.tube_b: must be a table")
+        try:
+            tb = _tube_from(tube_b)
+        except DesignError as exc:
+            raise DesignError(str(exc).replace("tube", "pair.tube_b", 1)) from None
+        pair = dataclasses.replace(pair, tube_b=tb)
+    return pair
 
 
 def _fluid_from(value: dict[str, Any]) -> Fluid:
@@ -487,6 +683,10 @@ def _coerce(key: str, f: dataclasses.Field, v: Any):
         if not vals:
             raise DesignError(f"{key}: needs at least one value")
         return tuple(_number(key, x) for x in vals)
+    if key in ("pair.flow_fractions", "pair.brace_bars_m"):
+        if not isinstance(v, list):
+            raise DesignError(f"{key}: must be a list of numbers")
+        return tuple(_number(key, x) for x in v)
     if "int" in t and "float" not in t:
         if isinstance(v, bool) or not isinstance(v, int):
             raise DesignError(f"{key}: must be an integer, got {v!r}")
@@ -543,34 +743,38 @@ def validate(d: Design) -> None:
         if np.linalg.norm(a) < 1e-9:
             raise DesignError(f"{key}: must not be zero")
 
-    length("tube.outer_diameter_m", t.outer_diameter_m)
-    length("tube.wall_m", t.wall_m)
-    if t.wall_m >= t.outer_diameter_m / 2:
-        raise DesignError(
-            f"tube.wall_m: wall {t.wall_m:g} m must be less than the outer radius {t.outer_diameter_m / 2:g} m"
-        )
-    length("tube.element_length_m", t.element_length_m)
-    length("tube.bend_radius_m", t.bend_radius_m, zero_ok=True)
-    if t.window is not None and t.path_m is None:
-        w = t.window
-        for name in ("leg_height_m", "bottom_width_m", "top_width_m", "height_m"):
-            length(f"tube.window.{name}", getattr(w, name))
-        length("tube.window.leg_gap_m", w.leg_gap_m, zero_ok=True)
-        if w.leg_gap_m >= w.bottom_width_m:
-            raise DesignError("tube.window.leg_gap_m: must be less than bottom_width_m")
-    path = d.path()
-    key = "tube.path_m" if t.path_m is not None else "tube.window"
-    if path.shape[0] < 2:
-        raise DesignError(f"{key}: needs at least two points")
-    coordinates(key, path)
-    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    if np.any(seg < 1e-9):
-        i = int(np.argmin(seg))
-        raise DesignError(f"{key}: repeated point {i + 1} ({path[i].tolist()})")
-    n_el = float(np.sum(np.ceil(seg / t.element_length_m)))
-    if n_el > MAX_ELEMENTS:
-        raise DesignError(f"tube.element_length_m: {t.element_length_m:g} m makes {n_el:.3g} "
-                          f"elements along the tube (max {MAX_ELEMENTS}); use longer elements")
+    def check_tube(prefix: str, t: Tube) -> np.ndarray:
+        length(f"{prefix}.outer_diameter_m", t.outer_diameter_m)
+        length(f"{prefix}.wall_m", t.wall_m)
+        if t.wall_m >= t.outer_diameter_m / 2:
+            raise DesignError(
+                f"{prefix}.wall_m: wall {t.wall_m:g} m must be less than the outer radius {t.outer_diameter_m / 2:g} m"
+            )
+        length(f"{prefix}.element_length_m", t.element_length_m)
+        length(f"{prefix}.bend_radius_m", t.bend_radius_m, zero_ok=True)
+        if t.window is not None and t.path_m is None:
+            w = t.window
+            for name in ("leg_height_m", "bottom_width_m", "top_width_m", "height_m"):
+                length(f"{prefix}.window.{name}", getattr(w, name))
+            length(f"{prefix}.window.leg_gap_m", w.leg_gap_m, zero_ok=True)
+            if w.leg_gap_m >= w.bottom_width_m:
+                raise DesignError(f"{prefix}.window.leg_gap_m: must be less than bottom_width_m")
+        path = tube_path(t)
+        key = f"{prefix}.path_m" if t.path_m is not None else f"{prefix}.window"
+        if path.shape[0] < 2:
+            raise DesignError(f"{key}: needs at least two points")
+        coordinates(key, path)
+        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        if np.any(seg < 1e-9):
+            i = int(np.argmin(seg))
+            raise DesignError(f"{key}: repeated point {i + 1} ({path[i].tolist()})")
+        n_el = float(np.sum(np.ceil(seg / t.element_length_m)))
+        if n_el > MAX_ELEMENTS:
+            raise DesignError(f"{prefix}.element_length_m: {t.element_length_m:g} m makes {n_el:.3g} "
+                              f"elements along the tube (max {MAX_ELEMENTS}); use longer elements")
+        return path
+
+    path = check_tube("tube", t)
     m = d.material
     within("material.youngs_modulus_pa", m.youngs_modulus_pa, *MODULUS_RANGE_PA, "Pa")
     within("material.density_kg_m3", m.density_kg_m3, *SOLID_DENSITY_RANGE_KG_M3, "kg/m3")
@@ -637,6 +841,8 @@ def validate(d: Design) -> None:
         if d.casing is None:
             raise DesignError("mount: needs a [casing] (its mass_kg and inertia_kg_m2)")
         _validate_mount(d.mount)
+    if d.pair is not None:
+        _validate_pair(d, path, check_tube)
 
 
 #: Largest casing mass and moment of inertia a design may give (a larger one is a typo).
@@ -691,6 +897,39 @@ def _validate_mount(m: Mount) -> None:
                 raise DesignError(f"mount.{k_key}: must be > 0 on {a}, got {k:g}")
             if not c > 0:
                 raise DesignError(f"mount.{c_key}: must be > 0 on {a}, got {c:g}")
+
+
+def _validate_pair(d: Design, path_a: np.ndarray, check_tube) -> None:
+    """The checks a :class:`Pair` adds: tube B as a tube, the points on it, the spacing, the
+    flow split, the brace bars and the added mass."""
+    pr = d.pair
+    tb = pr.tube_b_or(d.tube)
+    path_b = path_a if pr.tube_b is None else check_tube("pair.tube_b", tb)
+    for name, part in (("actuator", d.actuator), ("sensors", d.sensors)):
+        for i, p in enumerate(part.points_m):
+            dist = distance_to_path(path_b, np.asarray(p))
+            if dist > max(1e-6, 0.5 * tb.outer_diameter_m):
+                raise DesignError(f"{name}.points_m: point {i + 1} {list(p)} is not on tube B "
+                                  f"({dist * 1e3:.3g} mm away)")
+    gap = 0.5 * (d.tube.outer_diameter_m + tb.outer_diameter_m)
+    if not gap < pr.spacing_m <= MAX_SIZE_M:
+        raise DesignError(f"pair.spacing_m: must be above the tubes' outer diameter ({gap:g} m) "
+                          f"and at most {MAX_SIZE_M:g} m, got {pr.spacing_m:g}")
+    ff = pr.flow_fractions
+    if len(ff) != 2 or any(not 0.0 <= f <= 1.0 for f in ff) or abs(sum(ff) - 1.0) > 1e-9:
+        raise DesignError(f"pair.flow_fractions: two shares in [0, 1] that sum to 1, got {list(ff)}")
+    if not 0 < pr.brace_bar_diameter_m <= MAX_SIZE_M:
+        raise DesignError(f"pair.brace_bar_diameter_m: must be in (0, {MAX_SIZE_M:g}] m, "
+                          f"got {pr.brace_bar_diameter_m:g}")
+    short = min(path_length_m(path_a), path_length_m(path_b))
+    for s in pr.brace_bars_m:
+        if not 0 < abs(s) < short:
+            raise DesignError(f"pair.brace_bars_m: {s:g} m is not along the tube (0 < |s| < "
+                              f"{short:.4g} m; negative counts back from the outlet)")
+    if not 0 <= pr.added_mass_kg <= 1e3:
+        raise DesignError(f"pair.added_mass_kg: must be in [0, 1000] kg, got {pr.added_mass_kg:g}")
+    if pr.added_mass_kg > 0 and not 0 < abs(pr.added_mass_at_m) < path_length_m(path_b):
+        raise DesignError(f"pair.added_mass_at_m: {pr.added_mass_at_m:g} m is not along tube B")
 
 
 def _validate_accelerometer(a: Accelerometer, fs_hz: float) -> None:

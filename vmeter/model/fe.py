@@ -15,6 +15,14 @@ mass to the translational mass; the flow adds
   critical velocity.  One rule for both.
 
 Both flow-dependent stiffness terms scale with Φ², so the model stores them per unit Φ².
+
+A dual-tube design (:class:`~vmeter.model.design.Pair`) assembles both tubes' matrices side by
+side (tube A's nodes first, then tube B's), each tube with its share of the flow in G and N,
+joins them with the brace bars (frame elements from a node of tube A to the node of tube B at
+the same position along the tube), clamps all four ends to the casing (rigid manifolds), and
+turns the actuator and sensors into differential ones: the actuator vector is tube A's less
+tube B's (equal and opposite forces between the tubes), each sensor row is tube A's
+displacement less tube B's at its point.  The model keeps the single tube's inputs and outputs.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vmeter.errors import DesignError
-from vmeter.model.design import Design
+from vmeter.model.design import Design, point_at_length, tube_path
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)
 _GAUSS_X = 0.5 * (_GAUSS_X + 1.0)  # on [0, 1]
@@ -34,12 +42,21 @@ _GAUSS_W = 0.5 * _GAUSS_W
 
 @dataclass(frozen=True)
 class Mesh:
-    """Nodes along the tube and the elements between consecutive nodes."""
+    """Nodes along the tube (or each tube of a pair) and the elements between consecutive nodes
+    of one tube."""
 
     nodes_m: np.ndarray  # (N, 3)
-    #: Index of the node at each actuator point and each sensor point.
-    actuator_nodes: tuple[int, int]
-    sensor_nodes: tuple[int, int]
+    #: Index of the node at each actuator point and each sensor point (tube A's two, then tube
+    #: B's two for a pair).
+    actuator_nodes: tuple[int, ...]
+    sensor_nodes: tuple[int, ...]
+    #: Index of each tube's first node: (0,) for one tube, (0, n_A) for a pair.
+    tube_starts: tuple[int, ...] = (0,)
+
+    def tube_slices(self) -> list[slice]:
+        """The node range of each tube."""
+        ends = list(self.tube_starts[1:]) + [len(self.nodes_m)]
+        return [slice(a, b) for a, b in zip(self.tube_starts, ends)]
 
 
 @dataclass(frozen=True)
@@ -93,13 +110,81 @@ def build_mesh(design: Design) -> Mesh:
     """Split the tube path into elements no longer than ``tube.element_length_m``.
 
     Corners are filleted with arcs when ``tube.bend_radius_m > 0``; actuator and sensor points
-    become nodes.
+    become nodes.  For a pair: both tubes' meshes, tube A's nodes shifted by half the spacing
+    along the drive direction and tube B's back by as much (:func:`pair_layout`).
     """
-    path = design.path()
-    if design.tube.bend_radius_m > 0:
-        path = _fillet(path, design.tube.bend_radius_m, design.tube.element_length_m)
+    if design.pair is None:
+        return _tube_mesh(design, design.tube, ())
+    return pair_layout(design)[0]
+
+
+def tube_centre_line(tube) -> np.ndarray:
+    """The polyline a tube is meshed along (its path, its corners filleted), m."""
+    path = tube_path(tube)
+    if tube.bend_radius_m > 0:
+        path = _fillet(path, tube.bend_radius_m, tube.element_length_m)
+    return path
+
+
+@dataclass(frozen=True)
+class PairLayout:
+    """Where a pair's couplings sit on its mesh.
+
+    Attributes
+    ----------
+    offset_m : ndarray, shape (3,)
+        Tube A's shift from the given path (tube B's is its negative).
+    brace_nodes : tuple of (int, int)
+        Tube A's and tube B's node of each brace bar.
+    added_mass_node : int or None
+        Tube B's node carrying ``pair.added_mass_kg``.
+    """
+
+    offset_m: np.ndarray
+    brace_nodes: tuple[tuple[int, int], ...]
+    added_mass_node: int | None
+
+
+def pair_layout(design: Design) -> tuple[Mesh, PairLayout]:
+    """The mesh of a pair's two tubes and where its brace bars and added mass sit."""
+    pr = design.pair
+    tube_a, tube_b = design.tube, pr.tube_b_or(design.tube)
+    line_a, line_b = tube_centre_line(tube_a), tube_centre_line(tube_b)
+    braces_a = [point_at_length(line_a, s) for s in pr.brace_bars_m]
+    braces_b = [point_at_length(line_b, s) for s in pr.brace_bars_m]
+    mass_b = [point_at_length(line_b, pr.added_mass_at_m)] if pr.added_mass_kg > 0 else []
+    mesh_a = _tube_mesh(design, tube_a, braces_a)
+    mesh_b = _tube_mesh(design, tube_b, braces_b + mass_b)
+    e = np.asarray(design.actuator.direction, float)
+    offset = 0.5 * pr.spacing_m * e / np.linalg.norm(e)
+    n_a = len(mesh_a.nodes_m)
+    nodes = np.vstack([mesh_a.nodes_m + offset, mesh_b.nodes_m - offset])
+    mesh = Mesh(nodes_m=nodes,
+                actuator_nodes=mesh_a.actuator_nodes + tuple(n_a + i for i in mesh_b.actuator_nodes),
+                sensor_nodes=mesh_a.sensor_nodes + tuple(n_a + i for i in mesh_b.sensor_nodes),
+                tube_starts=(0, n_a))
+
+    def nearest(m, p):
+        return int(np.argmin(np.linalg.norm(m.nodes_m - np.asarray(p), axis=1)))
+
+    ends = {0, n_a - 1, n_a, len(nodes) - 1}
+    brace = tuple((nearest(mesh_a, pa), n_a + nearest(mesh_b, pb))
+                  for pa, pb in zip(braces_a, braces_b))
+    if any(i in ends for b in brace for i in b):
+        raise DesignError("pair.brace_bars_m: a brace bar sits on a clamped end of a tube; "
+                          "move it along the tube")
+    mass = n_a + nearest(mesh_b, mass_b[0]) if mass_b else None
+    if mass in ends:
+        raise DesignError("pair.added_mass_at_m: the mass sits on a clamped end of tube B")
+    return mesh, PairLayout(offset_m=offset, brace_nodes=brace, added_mass_node=mass)
+
+
+def _tube_mesh(design: Design, tube, extra_points) -> Mesh:
+    """One tube's mesh: actuator and sensor points and ``extra_points`` become nodes."""
+    path = tube_centre_line(tube)
     specials = [np.asarray(p, float) for p in design.actuator.points_m + design.sensors.points_m]
-    h = design.tube.element_length_m
+    specials += [np.asarray(p, float) for p in extra_points]
+    h = tube.element_length_m
     nodes = [path[0]]
     for a, b in zip(path[:-1], path[1:]):
         ab = b - a
@@ -108,7 +193,7 @@ def build_mesh(design: Design) -> Mesh:
         cuts = [0.0, 1.0]
         for p in specials:
             s = float(np.dot(p - a, ab) / length**2)
-            if 1e-9 < s < 1 - 1e-9 and np.linalg.norm(a + s * ab - p) < 1e-6 + 0.5 * design.tube.outer_diameter_m:
+            if 1e-9 < s < 1 - 1e-9 and np.linalg.norm(a + s * ab - p) < 1e-6 + 0.5 * tube.outer_diameter_m:
                 cuts.append(s)
         cuts = sorted(set(cuts))
         for s0, s1 in zip(cuts[:-1], cuts[1:]):
@@ -230,9 +315,83 @@ def _rotation(e1: np.ndarray) -> np.ndarray:
 
 def build_fe(design: Design, mesh: Mesh | None = None) -> FEModel:
     """Assemble M11, K11, G, N(Φ²), M12 (via R), Γ_act and Γ_s for a design."""
+    if design.pair is not None:
+        return _build_pair_fe(design)
     mesh = build_mesh(design) if mesh is None else mesh
-    t, mat = design.tube, design.material
-    ro, ri = t.outer_diameter_m / 2, t.inner_diameter_m / 2
+    X = mesh.nodes_m
+    n_nodes = len(X)
+    ndof = 6 * n_nodes
+    K, M, G, N_per_flow2, m_f = tube_matrices(design, design.tube, X)
+    free = np.r_[6:ndof - 6]
+    R = _casing_influence(design, X)
+
+    a1, a2 = mesh.actuator_nodes
+    r_M = float(np.linalg.norm(X[a1] - X[a2]))
+    b_act = (_point_vector(ndof, a1, design.actuator.direction)
+             - _point_vector(ndof, a2, design.actuator.direction)) / r_M
+    s1, s2 = mesh.sensor_nodes
+    c_s1 = _point_vector(ndof, s1, design.sensors.direction)
+    c_s2 = _point_vector(ndof, s2, design.sensors.direction)
+
+    fx = np.ix_(free, free)
+    return FEModel(
+        mesh=mesh,
+        free=free,
+        M=M[fx],
+        K=K[fx],
+        G_per_flow=G[fx],
+        N_per_flow2=N_per_flow2[fx],
+        R=R[free],
+        b_act=b_act[free],
+        c_s1=c_s1[free],
+        c_s2=c_s2[free],
+        fluid_mass_per_m=m_f,
+    )
+
+
+def _point_vector(ndof: int, node: int, direction) -> np.ndarray:
+    """A unit force at (or the displacement along ``direction`` of) one node, full DOFs."""
+    v = np.zeros(ndof)
+    d = np.asarray(direction, float)
+    v[6 * node : 6 * node + 3] = d / np.linalg.norm(d)
+    return v
+
+
+def _casing_influence(design: Design, X: np.ndarray) -> np.ndarray:
+    """R, full DOFs × 6: the rigid-body motion of every node for a0 = [a_x … α_z] about the
+    design's reference point."""
+    r0 = np.asarray(design.model.reference_point_m, float)
+    n_nodes = len(X)
+    R = np.zeros((6 * n_nodes, 6))
+    for j in range(n_nodes):
+        dx, dy, dz = X[j] - r0
+        R[6 * j : 6 * j + 3, 0:3] = np.eye(3)
+        # u = θ × d = −[d]× θ
+        R[6 * j : 6 * j + 3, 3:6] = -np.array([[0, -dz, dy], [dz, 0, -dx], [-dy, dx, 0]])
+        R[6 * j + 3 : 6 * j + 6, 3:6] = np.eye(3)
+    return R
+
+
+def tube_matrices(design: Design, tube, X: np.ndarray):
+    """One tube's K, M, G (per unit Φ) and N (per unit Φ²) on all its nodes' DOFs, clamped at
+    both ends for the pre-stress solve, and its fluid mass per metre.
+
+    Parameters
+    ----------
+    design : Design
+        Material and fluid.
+    tube : Tube
+        Section (outer diameter, wall).
+    X : ndarray, shape (N, 3)
+        The tube's nodes, in order along it.
+
+    Returns
+    -------
+    K, M, G_per_flow, N_per_flow2 : ndarray, shape (6N, 6N)
+    fluid_mass_per_m : float
+    """
+    mat = design.material
+    ro, ri = tube.outer_diameter_m / 2, tube.inner_diameter_m / 2
     A = np.pi * (ro**2 - ri**2)
     I = np.pi / 4 * (ro**4 - ri**4)
     J = 2 * I
@@ -242,7 +401,6 @@ def build_fe(design: Design, mesh: Mesh | None = None) -> FEModel:
     mass_per_m = mat.density_kg_m3 * A + m_f
     rot_inertia = mat.density_kg_m3 * J
 
-    X = mesh.nodes_m
     n_nodes = len(X)
     ndof = 6 * n_nodes
     K = np.zeros((ndof, ndof))
@@ -297,41 +455,91 @@ def build_fe(design: Design, mesh: Mesh | None = None) -> FEModel:
         N_per_flow2 -= Kc / m_f  # centrifugal: −m_f·v² = −Φ²/m_f
     # Coriolis: C(Φ) = 2Φ·∫NᵀN′
     G *= 2.0
+    return K, M, G, N_per_flow2, m_f
 
-    # Casing motion a0 = [a_x, a_y, a_z, α_x, α_y, α_z] about the reference point.
-    r0 = np.asarray(design.model.reference_point_m, float)
-    R = np.zeros((ndof, 6))
-    for j in range(n_nodes):
-        dx, dy, dz = X[j] - r0
-        R[6 * j : 6 * j + 3, 0:3] = np.eye(3)
-        # u = θ × d = −[d]× θ
-        R[6 * j : 6 * j + 3, 3:6] = -np.array([[0, -dz, dy], [dz, 0, -dx], [-dy, dx, 0]])
-        R[6 * j + 3 : 6 * j + 6, 3:6] = np.eye(3)
 
-    def point_vector(node: int, direction) -> np.ndarray:
-        v = np.zeros(ndof)
-        d = np.asarray(direction, float)
-        v[6 * node : 6 * node + 3] = d / np.linalg.norm(d)
-        return v
+def _build_pair_fe(design: Design) -> FEModel:
+    """Both tubes of a pair, side by side, joined by the brace bars (module docstring)."""
+    pr = design.pair
+    mesh, layout = pair_layout(design)
+    X = mesh.nodes_m
+    ndof = 6 * len(X)
+    K = np.zeros((ndof, ndof))
+    M = np.zeros((ndof, ndof))
+    G = np.zeros((ndof, ndof))
+    N_per_flow2 = np.zeros((ndof, ndof))
+    m_fs = []
+    for tube, sl, frac in zip((design.tube, pr.tube_b_or(design.tube)), mesh.tube_slices(),
+                              pr.flow_fractions):
+        k, m, g, n, m_f = tube_matrices(design, tube, X[sl])
+        dofs = np.r_[6 * sl.start : 6 * sl.stop]
+        ix = np.ix_(dofs, dofs)
+        K[ix], M[ix] = k, m
+        G[ix] = frac * g  # the tube's flow is frac·Φ
+        N_per_flow2[ix] = frac**2 * n
+        m_fs.append(m_f)
+    # brace bars: a solid round bar of the tube's material from tube A's node to tube B's
+    mat = design.material
+    dia = pr.brace_bar_diameter_m
+    A = np.pi * dia**2 / 4
+    I = np.pi * dia**4 / 64
+    for ia, ib in layout.brace_nodes:
+        d = X[ib] - X[ia]
+        L = float(np.linalg.norm(d))
+        k, m, _, _ = element_matrices(L, mat.youngs_modulus_pa * A, mat.youngs_modulus_pa * I,
+                                      mat.shear_modulus_pa * 2 * I, mat.density_kg_m3 * A,
+                                      mat.density_kg_m3 * 2 * I)
+        T = np.kron(np.eye(4), _rotation(d / L))
+        dofs = np.r_[6 * ia : 6 * ia + 6, 6 * ib : 6 * ib + 6]
+        ix = np.ix_(dofs, dofs)
+        K[ix] += T.T @ k @ T
+        M[ix] += T.T @ m @ T
+    if layout.added_mass_node is not None:
+        j = layout.added_mass_node
+        M[6 * j : 6 * j + 3, 6 * j : 6 * j + 3] += pr.added_mass_kg * np.eye(3)
+    clamped = set()
+    for sl in mesh.tube_slices():  # rigid manifolds: every tube end moves with the casing
+        clamped.update(range(6 * sl.start, 6 * sl.start + 6))
+        clamped.update(range(6 * (sl.stop - 1), 6 * sl.stop))
+    free = np.array([i for i in range(ndof) if i not in clamped])
+    R = _casing_influence(design, X)
 
-    a1, a2 = mesh.actuator_nodes
+    a_dir, s_dir = design.actuator.direction, design.sensors.direction
+    a1, a2, b1, b2 = mesh.actuator_nodes
     r_M = float(np.linalg.norm(X[a1] - X[a2]))
-    b_act = (point_vector(a1, design.actuator.direction) - point_vector(a2, design.actuator.direction)) / r_M
-    s1, s2 = mesh.sensor_nodes
-    c_s1 = point_vector(s1, design.sensors.direction)
-    c_s2 = point_vector(s2, design.sensors.direction)
-
+    b_act = (_point_vector(ndof, a1, a_dir) - _point_vector(ndof, a2, a_dir)
+             - _point_vector(ndof, b1, a_dir) + _point_vector(ndof, b2, a_dir)) / r_M
+    s1, s2, t1, t2 = mesh.sensor_nodes
+    c_s1 = _point_vector(ndof, s1, s_dir) - _point_vector(ndof, t1, s_dir)
+    c_s2 = _point_vector(ndof, s2, s_dir) - _point_vector(ndof, t2, s_dir)
     fx = np.ix_(free, free)
-    return FEModel(
-        mesh=mesh,
-        free=free,
-        M=M[fx],
-        K=Kf,
-        G_per_flow=G[fx],
-        N_per_flow2=N_per_flow2[fx],
-        R=R[free],
-        b_act=b_act[free],
-        c_s1=c_s1[free],
-        c_s2=c_s2[free],
-        fluid_mass_per_m=m_f,
-    )
+    return FEModel(mesh=mesh, free=free, M=M[fx], K=K[fx], G_per_flow=G[fx],
+                   N_per_flow2=N_per_flow2[fx], R=R[free], b_act=b_act[free], c_s1=c_s1[free],
+                   c_s2=c_s2[free], fluid_mass_per_m=float(m_fs[0]))
+
+
+def pair_reflection(design: Design, fe: FEModel) -> np.ndarray | None:
+    """The mirror symmetry of an exactly symmetric pair, or None.
+
+    A pair of two equal tubes, each in a plane normal to the drive direction e, with equal
+    flows and no added mass, is its own mirror image in the mid-plane between the tubes: tube
+    A's node j maps to tube B's node j, a displacement u to H·u and a rotation θ to −H·θ (a
+    pseudovector), H = I − 2·e·eᵀ.  Returns ``D`` (h × h, h = tube A's free DOFs) with the free
+    DOFs of tube B's mirror image of ``x_A`` equal to ``D @ x_A``.
+    """
+    pr = design.pair
+    if pr is None or (pr.tube_b is not None and pr.tube_b != design.tube):
+        return None
+    if pr.flow_fractions[0] != pr.flow_fractions[1] or pr.added_mass_kg > 0:
+        return None
+    e = np.asarray(design.actuator.direction, float)
+    e = e / np.linalg.norm(e)
+    if np.ptp(tube_centre_line(design.tube) @ e) > 1e-12:  # not a planar tube normal to e
+        return None
+    h = fe.free.size // 2
+    if fe.free.size != 2 * h:
+        return None
+    H = np.eye(3) - 2.0 * np.outer(e, e)
+    node = np.zeros((6, 6))
+    node[:3, :3], node[3:, 3:] = H, -H
+    return np.kron(np.eye(h // 6), node)

@@ -17,13 +17,18 @@ class TubeGeometry:
         FE node positions, in order along the tube (one line strip).
     mode_shapes_xyz : ndarray, shape (n_modes, N, 3)
         Node translation per unit modal coordinate.
-    sensor_points_m, actuator_points_m : ndarray, shape (2, 3)
+    sensor_points_m, actuator_points_m : ndarray, shape (k, 3)
+        Two points for one tube; for a pair tube A's two, then tube B's.
+    strip_starts : tuple of int
+        Index of the first node of each tube: ``(0,)`` for one tube, ``(0, n_A)`` for a pair
+        (each tube is its own line strip).
     """
 
     node_xyz_m: np.ndarray
     mode_shapes_xyz: np.ndarray
     sensor_points_m: np.ndarray
     actuator_points_m: np.ndarray
+    strip_starts: tuple[int, ...] = (0,)
 
     def __post_init__(self):
         nodes = np.asarray(self.node_xyz_m, dtype=float)
@@ -37,6 +42,12 @@ class TubeGeometry:
             p = np.asarray(getattr(self, name), dtype=float)
             if p.ndim != 2 or p.shape[1] != 3:
                 raise ValueError(f"{name} must have shape (k, 3), got {p.shape}")
+
+    def strips(self) -> list[slice]:
+        """The node range of each tube (one line strip each)."""
+        n = np.asarray(self.node_xyz_m).shape[0]
+        ends = list(self.strip_starts[1:]) + [n]
+        return [slice(a, b) for a, b in zip(self.strip_starts, ends)]
 
     @property
     def n_modes(self) -> int:

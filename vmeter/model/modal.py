@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vmeter.model.design import Design
-from vmeter.model.fe import FEModel, build_fe
+from vmeter.model.fe import FEModel, build_fe, pair_reflection
 from vmeter.model.geometry import TubeGeometry
 
 #: Casing-motion axis names, in the order of the columns of ``a0`` (Eq 10): translations in
@@ -35,16 +35,22 @@ class ModeInfo:
     plane: str  # 'in-plane' | 'out-of-plane'
     symmetry: str  # 'symmetric' | 'antisymmetric' (about the twist axis)
     role: str  # 'actuation' | 'coriolis' | 'other'
+    #: How a pair's two tubes move in the mode: 'in-phase', 'anti-phase', 'tube A', 'tube B'
+    #: (one tube alone) or 'mixed'; '' for a single tube.
+    tubes: str = ""
 
     def as_dict(self) -> dict:
-        """Plain-data form."""
-        return {
+        """Plain-data form (``tubes`` only for a pair)."""
+        out = {
             "index": self.index,
             "frequency_hz": self.frequency_hz,
             "plane": self.plane,
             "symmetry": self.symmetry,
             "role": self.role,
         }
+        if self.tubes:
+            out["tubes"] = self.tubes
+        return out
 
 
 @dataclass(frozen=True)
@@ -172,6 +178,7 @@ class ReducedModel:
             mode_shapes_xyz=np.ascontiguousarray(shapes),
             sensor_points_m=mesh.nodes_m[list(mesh.sensor_nodes)].copy(),
             actuator_points_m=mesh.nodes_m[list(mesh.actuator_nodes)].copy(),
+            strip_starts=tuple(int(i) for i in mesh.tube_starts),
         )
 
 
@@ -186,7 +193,11 @@ def build_model(design: Design) -> ReducedModel:
     with threadpool_limits(limits=1):
         fe = build_fe(design)
         n = min(design.model.n_modes, fe.M.shape[0])
-        w2, V = scipy.linalg.eigh(fe.K, fe.M, subset_by_index=[0, n - 1], driver="gvx")
+        D = pair_reflection(design, fe)
+        if D is None:
+            w2, V = scipy.linalg.eigh(fe.K, fe.M, subset_by_index=[0, n - 1], driver="gvx")
+        else:
+            w2, V = _symmetric_pair_modes(fe, D, n)
         # deterministic sign: largest component positive
         for i in range(n):
             j = int(np.argmax(np.abs(V[:, i])))
@@ -206,6 +217,32 @@ def build_model(design: Design) -> ReducedModel:
         design=design, fe=fe, V=V, omega_rad_s=omega, zeta=zeta, G_red=G_red, N_red=N_red,
         B_act=B_act, B_a0=B_a0, C_s=C_s, modes=modes, act_mode=act,
     )
+
+
+def _symmetric_pair_modes(fe: FEModel, D: np.ndarray, n: int):
+    """The first n modes of an exactly symmetric pair, each mirror-symmetric or antisymmetric
+    by construction.
+
+    With ``x = [z, ±D z]/√2`` (tube B the mirror image of tube A, or its negative) the
+    eigenproblem splits into two of half the size; solving them apart keeps the two classes
+    exactly apart, so a casing motion of one class cannot reach a sensor of the other through
+    the round-off of a near-degenerate pair of modes.
+    """
+    import scipy.linalg
+
+    h = D.shape[0]
+    found = []
+    for sign in (1.0, -1.0):
+        Q = np.vstack([np.eye(h), sign * D]) / np.sqrt(2.0)
+        Kq, Mq = Q.T @ fe.K @ Q, Q.T @ fe.M @ Q
+        Kq, Mq = 0.5 * (Kq + Kq.T), 0.5 * (Mq + Mq.T)
+        k = min(n, h)
+        w2, Z = scipy.linalg.eigh(Kq, Mq, subset_by_index=[0, k - 1], driver="gvx")
+        found.append((w2, Q @ Z))
+    w2 = np.concatenate([found[0][0], found[1][0]])
+    V = np.hstack([found[0][1], found[1][1]])
+    order = np.argsort(w2, kind="stable")[:n]
+    return w2[order], V[:, order]
 
 
 def _mirror(fe: FEModel):
@@ -262,6 +299,7 @@ def classify_modes(design, fe, V, omega, G_red, B_act, C_s):
     act = int(np.argmax(score))
     g = np.abs(G_red[:, act])
     coupled = g > 1e-3 * max(g.max(), 1e-300)
+    tubes = pair_phases(fe, V)
     modes = []
     for i in range(n):
         if i == act:
@@ -270,5 +308,40 @@ def classify_modes(design, fe, V, omega, G_red, B_act, C_s):
             role = "coriolis"
         else:
             role = "other"
-        modes.append(ModeInfo(i + 1, float(omega[i] / (2 * np.pi)), planes[i], syms[i], role))
+        modes.append(ModeInfo(i + 1, float(omega[i] / (2 * np.pi)), planes[i], syms[i], role,
+                              tubes[i]))
     return tuple(modes), act
+
+
+def pair_phases(fe: FEModel, V: np.ndarray) -> list[str]:
+    """How the two tubes of a pair move in each mode ('' for each mode of a single tube).
+
+    With u_A, u_B the node translations of tube A and tube B (nodes at the same place along
+    both tubes): 'tube A' or 'tube B' when the other tube holds less than 5 % of the motion
+    (Σ|u|²), else by the correlation ρ = Σ u_A·u_B / sqrt(Σ|u_A|²·Σ|u_B|²): 'in-phase' for
+    ρ > 0.5 (the tubes move together), 'anti-phase' for ρ < −0.5 (they move against each other:
+    the measuring modes), 'mixed' between.
+    """
+    mesh = fe.mesh
+    n = V.shape[1]
+    if len(mesh.tube_starts) < 2:
+        return [""] * n
+    full = np.zeros((6 * len(mesh.nodes_m), n))
+    full[fe.free] = V
+    u = full.reshape(len(mesh.nodes_m), 6, n)[:, :3, :]
+    sa, sb = mesh.tube_slices()
+    ua, ub = u[sa], u[sb]
+    if ua.shape != ub.shape:  # two tubes meshed differently: resample tube B onto tube A's nodes
+        idx = np.rint(np.linspace(0, ub.shape[0] - 1, ua.shape[0])).astype(int)
+        ub = ub[idx]
+    out = []
+    for i in range(n):
+        ea, eb = float(np.sum(ua[..., i] ** 2)), float(np.sum(ub[..., i] ** 2))
+        if eb < 0.05 * (ea + eb):
+            out.append("tube A")
+        elif ea < 0.05 * (ea + eb):
+            out.append("tube B")
+        else:
+            rho = float(np.sum(ua[..., i] * ub[..., i])) / np.sqrt(ea * eb)
+            out.append("in-phase" if rho > 0.5 else "anti-phase" if rho < -0.5 else "mixed")
+    return out
