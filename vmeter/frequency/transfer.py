@@ -68,7 +68,7 @@ def _axis_index(axis: str) -> int:
 
 def frequency_response(model: ReducedModel, f_hz, mass_flow_kg_s: float = 0.0,
                        output: str | None = None, input: str | None = None) -> np.ndarray:
-    """H(j2πf) of Eq 10.
+    """H(j2πf) of Eq 10 (of the meter on its mount when the design has one: a0 the floor's).
 
     Returns an array of shape (nf, 4, 7) (outputs × inputs, see ``OUTPUTS``/``INPUTS``), or
     (nf,) when both ``output`` and ``input`` are named.
@@ -128,7 +128,8 @@ def lowpass_delay_s(design) -> float:
 
 def transmissibility(model: ReducedModel, f_hz, axis: str = "ay", demod: bool = True,
                      mass_flow_kg_s: float = 0.0, f_drive_hz: float | None = None) -> np.ndarray:
-    """T_Δφ,a0 (Eq 14) for one casing axis, rad per (m/s²) (or per rad/s² for rotations).
+    """T_Δφ,a0 (Eq 14) for one casing axis, rad per (m/s²) (or per rad/s² for rotations); the
+    floor's axis when the design's casing sits on a mount.
 
     ``T = 2/|y_act| · T_ycor,a0`` with |y_act| the actuation amplitude the drive loop holds.
     With ``demod`` the phase demodulation shifts a disturbance at f to |f − f₃| and its

@@ -5,7 +5,7 @@ the floor's VC class, and per design S, σ_Δφ (Eq 16), the flow error σ_Δφ/
 frequencies that dominate it, read off the cumulative mean square
 ``σ²(f) = ∫₀^f |T_Δφ,a0|²·Φ dν``: the frequencies where it reaches 5 %, 50 % and 95 % of its
 total, the frequency of the largest contribution density, and the one-third-octave bands with
-the largest shares.
+the largest shares.  With an isolator (``mount``) each design is also assessed on it.
 """
 
 from __future__ import annotations
