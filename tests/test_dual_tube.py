@@ -258,3 +258,31 @@ def test_time_domain_on_a_mismatched_pair_matches_eq16():
     r = run_one(d, dist, model=cached_model(d), periods=6, no_range=False, progress=False)
     assert r.measure_s > 119.0
     assert abs(r.ratio - 1) < 0.05, (r.measured_rms_rad, r.model_rad)
+
+
+def test_view_draws_both_tubes_moving(tmp_path, capsys):
+    """``vmeter run --save`` on the pair: the 3-D tube is two line strips at rest and at every
+    output instant, each tube its own, moving as its modal coordinates say."""
+    from test_view_rrd import read_rrd
+
+    from vmeter.cli import main
+    from vmeter.view import layout as L
+
+    rrd = tmp_path / "pair.rrd"
+    assert main(["run", "--design", str(_shipped("dual.toml")), "--duration", "0.5",
+                 "--no-record", "--save", str(rrd), "--json"]) == 0
+    capsys.readouterr()
+    data, static = read_rrd(rrd)
+    g = cached_model(dual_design()).geometry()
+    a, b = g.strips()
+    rest = static["/" + L.tube_path("total", "rest")]["LineStrips3D:strips"][0]
+    assert len(rest) == 2
+    np.testing.assert_allclose(np.asarray(rest[0], float), g.node_xyz_m[a], atol=1e-7)
+    np.testing.assert_allclose(np.asarray(rest[1], float), g.node_xyz_m[b], atol=1e-7)
+    _, strips = data[("/" + L.tube_path("total", "line"), "LineStrips3D:strips")]
+    assert len(strips) > 0 and all(len(s) == 2 for s in strips)
+    moved = np.asarray(strips[-1][0], float) - g.node_xyz_m[a]
+    moved_b = np.asarray(strips[-1][1], float) - g.node_xyz_m[b]
+    # the drive mode moves the tubes against each other along y
+    assert np.max(np.abs(moved[:, 1])) > 0
+    assert np.dot(moved[:, 1], moved_b[:, 1]) < 0

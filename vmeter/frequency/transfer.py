@@ -331,15 +331,18 @@ class StabilityOnset:
 
 
 def flow_velocity_u(model: ReducedModel, mass_flow_kg_s: float) -> float:
-    """Païdoussis' dimensionless flow velocity u = v·L·sqrt(m_f/EI) = Φ·L/sqrt(m_f·EI)."""
+    """Païdoussis' dimensionless flow velocity u = v·L·sqrt(m_f/EI) = Φ·L/sqrt(m_f·EI) (of
+    tube A, with its share of the flow, for a dual-tube design)."""
     d = model.design
     m_f = model.fe.fluid_mass_per_m
     if m_f <= 0:
         return 0.0
     ro, ri = d.tube.outer_diameter_m / 2, d.tube.inner_diameter_m / 2
     ei = d.material.youngs_modulus_pa * np.pi / 4 * (ro**4 - ri**4)
-    length = float(np.sum(np.linalg.norm(np.diff(model.fe.mesh.nodes_m, axis=0), axis=1)))
-    return float(mass_flow_kg_s) * length / np.sqrt(m_f * ei)
+    nodes = model.fe.mesh.nodes_m[model.fe.mesh.tube_slices()[0]]  # tube A's (a pair's first)
+    length = float(np.sum(np.linalg.norm(np.diff(nodes, axis=0), axis=1)))
+    share = 1.0 if d.pair is None else float(d.pair.flow_fractions[0])  # tube A's flow
+    return float(mass_flow_kg_s) * share * length / np.sqrt(m_f * ei)
 
 
 def _eig_upper(model: ReducedModel, phi: float):

@@ -221,7 +221,8 @@ class MeterView:
         rec.log(L.TUBE, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for part, off in self._offsets.items():
             rec.log(L.tube_path(part, "rest"),
-                    rr.LineStrips3D([nodes + off], colors=[(170, 170, 170)], radii=[2e-4]),
+                    rr.LineStrips3D([nodes[sl] + off for sl in geometry.strips()],
+                                    colors=[(170, 170, 170)], radii=[2e-4]),
                     static=True)
             # sensors (yellow) then actuator points (magenta), one entity: one chunk per update
             colors = ([(255, 190, 0)] * len(self._sensor_nodes)
@@ -380,14 +381,27 @@ class MeterView:
         for part, ex in zip(L.TUBE_PARTS, self._exaggeration, strict=True):
             pos = nodes[None] + ex * d[part] + self._offsets[part]      # (m, N, 3)
             self.rec.send_columns(L.tube_path(part, "line"), indexes=_time(t),
-                                  columns=rr.LineStrips3D.columns(strips=pos))  # (m, N, 3):
-            # one strip per instant, through rerun's numpy path (a list of m arrays goes strip
-            # by strip through Python, much slower)
+                                  columns=_tube_strips(pos, g.strips()))
             pts = pos[:, np.concatenate([self._sensor_nodes, self._actuator_nodes]), :]
             self.rec.send_columns(
                 L.tube_path(part, "markers"), indexes=_time(t),
                 columns=rr.Points3D.columns(positions=pts.reshape(-1, 3)).partition(
                     np.full(pts.shape[0], pts.shape[1])))
+
+
+def _tube_strips(pos: np.ndarray, strips: list[slice]):
+    """The line-strip columns of the tube(s) at m instants, ``pos`` (m, N, 3): one strip per
+    instant, or one per tube and instant for a pair, through rerun's numpy path (a list of
+    arrays goes strip by strip through Python, much slower)."""
+    if len(strips) == 1:
+        return rr.LineStrips3D.columns(strips=pos)
+    m = pos.shape[0]
+    lengths = {sl.stop - sl.start for sl in strips}
+    if len(lengths) == 1:  # tubes of equal node counts: one (m·k, n, 3) array
+        per = np.stack([pos[:, sl] for sl in strips], axis=1).reshape(m * len(strips), -1, 3)
+    else:
+        per = [pos[i, sl] for i in range(m) for sl in strips]
+    return rr.LineStrips3D.columns(strips=per).partition(np.full(m, len(strips)))
 
 
 def _true_flow_at(b: MeterBlock, t_out_ns: np.ndarray) -> np.ndarray | None:
