@@ -91,3 +91,12 @@ def test_filter_rise_time_is_that_of_scipys_sections_filtering_a_step():
         assert abs(filter_rise_time_s(d.electronics) - ref) < 1e-3 / cutoff
         assert abs(rise_time_10_90_s(t, y) - ref) < 1e-9
 
+
+
+def test_the_apis_rise_time_is_the_meters():
+    import vmeter
+
+    d = default_design().with_fluid("water")
+    t, y = _meter_step(d, build_model(d), T_STEP_S)
+    got = vmeter.Model(d).rise_time_s()
+    assert abs(rise_time_10_90_s(t[t > 0], y[t > 0]) / got - 1) < 0.02

@@ -216,6 +216,24 @@ class Model:
         except ValueError as exc:
             raise InputDataError(f"`psd`: {exc}") from None
 
+    def rise_time_s(self) -> float:
+        """10–90 % rise time of the reading to a flow step, s: the tube's response to the
+        flow through the design's demodulation filter (low-pass and notches), predicted in
+        the frequency domain (:func:`vmeter.frequency.reading_response.reading_rise_time_s`,
+        linearised at the flow :meth:`sensitivity` is taken at).
+
+        Raises
+        ------
+        vmeter.errors.DesignError
+            When the tube holds no fluid (no Coriolis force: the reading does not respond).
+        """
+        from vmeter.errors import DesignError
+        from vmeter.frequency.reading_response import reading_rise_time_s
+
+        if self.reduced.fe.fluid_mass_per_m <= 0:
+            raise DesignError(f"{self.design.name}: the tube holds no fluid: no reading")
+        return float(reading_rise_time_s(self.reduced, self.mass_flow_kg_s or None))
+
 
 def run(design: Design | PathLike | None = None, duration_s: float = 10.0, *,
         psd: tuple[Any, Any] | PathLike | None = None, axis: str = "ay", seed: int = 0,

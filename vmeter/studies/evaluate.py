@@ -46,7 +46,8 @@ def result_columns(param_keys, spectrum_names) -> list[str]:
 
 
 def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float = 10.0,
-                    compensate: str = "off", youngs_error_rel: float = 0.0) -> dict:
+                    compensate: str = "off", youngs_error_rel: float = 0.0,
+                    model=None) -> dict:
     """Modes, S, σ_Δφ and σ_Δφ/S for one design (no overrides, no bookkeeping).
 
     Parameters
@@ -61,6 +62,9 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
         ``"model"``: σ_Δφ is what the model compensation filter leaves with the design's casing
         accelerometer (:func:`vmeter.frequency.compensated.sigma_dphi_with`), its model off by
         ``youngs_error_rel`` in Young's modulus.
+    model : ReducedModel, optional
+        The model of ``design`` (its ``design`` is ``design``) when the caller has it; built
+        here otherwise.
 
     Returns
     -------
@@ -75,7 +79,7 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
     from vmeter.model import build_model
 
     row: dict = {}
-    model = build_model(design)
+    model = build_model(design) if model is None else model
     freqs = [m.frequency_hz for m in model.modes]
     for i in range(N_MODE_COLUMNS):
         row[f"f{i + 1}_hz"] = float(freqs[i]) if i < len(freqs) else math.nan

@@ -99,3 +99,18 @@ def write_outputs(out_dir: Path, rows: list[dict], front: list[dict], param_keys
         plt.close(fig)
         paths.append(p)
     return paths
+
+
+def rise_time_front(rows: list[dict], spectrum: str) -> list[dict]:
+    """Valid rows not dominated in (lower rise time ``rise_time_s``, lower flow error for
+    ``spectrum``); in order of increasing rise time."""
+    col = f"flow_error_kg_s:{spectrum}"
+    pts = [r for r in rows if r.get("valid") and math.isfinite(r.get(col, math.nan))
+           and math.isfinite(r.get("rise_time_s", math.nan))]
+    pts.sort(key=lambda r: (r["rise_time_s"], r[col]))
+    front, best = [], math.inf
+    for r in pts:
+        if r[col] < best:
+            front.append(r)
+            best = r[col]
+    return front
