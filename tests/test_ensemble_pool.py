@@ -244,7 +244,9 @@ def test_ctrl_c_ends_an_ensemble_with_one_line(tmp_path):
     """Ctrl-C (SIGINT to the terminal's process group) during ``vmeter run --seeds``: one line,
     exit code 130, no worker left."""
     vmeter = Path(sys.executable).parent / "vmeter"
-    proc = subprocess.Popen([str(vmeter), "run", "--seeds", "4", "--duration", "3000",
+    # (4 seeds of 30000 s: minutes of work, so that the ensemble is still running when the
+    # signal comes however slow the host is)
+    proc = subprocess.Popen([str(vmeter), "run", "--seeds", "4", "--duration", "30000",
                              "--no-record"], cwd=tmp_path, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:

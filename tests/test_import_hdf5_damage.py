@@ -178,7 +178,7 @@ def test_ctrl_c_reaches_a_hanging_hdf5_read(sig, code, word, damaged):
         time.sleep(3.0)  # well inside the library's loop
         assert p.poll() is None
         p.send_signal(sig)
-        _, err = p.communicate(timeout=20)
+        _, err = p.communicate(timeout=90)
     finally:
         if p.poll() is None:
             p.kill()

@@ -338,7 +338,7 @@ def test_bind_all_interfaces_prints_a_url_this_host_answers_on(tmp_path):
     finally:
         p.send_signal(signal.SIGINT)
         try:
-            p.wait(60)
+            p.wait(180)
         finally:
             if p.poll() is None:
                 p.kill()

@@ -169,12 +169,40 @@ def test_scheduler_without_workers_is_one_line_after_the_deadline(tmp_path, caps
         assert "has no workers" in line
 
 
+def test_local_cluster_leaves_port_8787_alone():
+    """Another program on 8787 (Dask's default dashboard port) changes nothing: the local
+    cluster starts without a warning and its HTTP server is on the loopback."""
+    import warnings
+
+    from vmeter.studies.cluster import dask_client
+
+    other = socket.socket()
+    try:
+        other.bind(("", 8787))
+        other.listen()
+    except OSError:
+        pass  # (in use already: by another program, which is the case tested)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with dask_client(workers=1) as client:
+                assert client.submit(sum, [1, 2]).result(timeout=120) == 3
+                http = client.scheduler_info()["services"]["dashboard"]
+        assert not [w for w in caught if "8787" in str(w.message)], [str(w.message) for w in caught]
+        with socket.create_connection(("127.0.0.1", 8787), timeout=5):
+            pass  # (8787 is still the other program's)
+        assert http != 8787
+    finally:
+        other.close()
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("after_s", [1.0, 8.0])  # while the cluster starts; while it works
+@pytest.mark.parametrize("after_s", [1.0, 4.0])  # while the cluster starts; while it works
 def test_ctrl_c_of_analyze_on_dask_prints_only_interrupted(tmp_path, after_s):
-    """Two recordings on a local Dask cluster, SIGINT ``after_s`` after its worker processes
-    appeared: the one line ``interrupted``, exit 130, nothing from Dask's shutdown."""
-    recs = [ROOT / "recordings" / "table1-exp1.mcap", ROOT / "recordings" / "table1-exp5.mcap"]
+    """Table 1's five recordings on a local Dask cluster (work for well over ``after_s`` on
+    two workers), SIGINT ``after_s`` after its worker processes appeared: the one line
+    ``interrupted``, exit 130, nothing from Dask's shutdown."""
+    recs = [ROOT / "recordings" / f"table1-exp{k}.mcap" for k in range(1, 6)]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "vmeter.cli", "analyze", *map(str, recs),
                              "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

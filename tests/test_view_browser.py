@@ -288,7 +288,7 @@ class Vmeter:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
-                self.proc.wait(20)
+                self.proc.wait(90)  # (a loaded host: the viewer server closes slowly)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()

@@ -114,7 +114,8 @@ def dask_client(scheduler: str | None = None, workers: int = 2,
     (:func:`probe_scheduler`) and connected to, each within ``scheduler_timeout_s``; a scheduler with no
     worker is a :class:`StudyRunError` once ``scheduler_timeout_s`` has passed without one joining.  The
     local cluster has ``workers`` worker processes with one thread each (the per-point work is
-    single-threaded numpy; BLAS is limited to one thread per process) and no dashboard.  A
+    single-threaded numpy; BLAS is limited to one thread per process) and no dashboard (the
+    scheduler's HTTP server listens on a free port of the loopback).  A
     Ctrl-C inside closes the client and cluster without their shutdown errors.
     """
     distributed = require("distributed", "dask", "vmeter study")
@@ -143,8 +144,10 @@ def dask_client(scheduler: str | None = None, workers: int = 2,
     parts: list = []  # the cluster, then its client
     with _quiet_on_interrupt(parts):
         with _interrupt_deferred():  # a cluster half started cannot be closed: Ctrl-C waits
+            # (distributed's HTTP server runs even without a dashboard: on a free port of
+            # the loopback, not on 8787 of every interface, where another cluster may be)
             parts.append(LocalCluster(n_workers=workers, threads_per_worker=1,
-                                      processes=True, dashboard_address=None,
+                                      processes=True, dashboard_address="127.0.0.1:0",
                                       silence_logs=logging.CRITICAL))
             parts.append(Client(parts[0]))
         yield parts[1]

@@ -365,6 +365,9 @@ class TextSource(Source):
                     column_types=types, include_columns=include, null_values=[],
                     strings_can_be_null=False, quoted_strings_can_be_null=False,
                     decimal_point="," if self.decimal_comma else "."))
+        except pa.ArrowCancelled:
+            # Ctrl-C while pyarrow parsed: its own handler took the signal
+            raise KeyboardInterrupt from None
         except (pa.ArrowException, ValueError):
             return None
         if tab.num_rows == 0:
