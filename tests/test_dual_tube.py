@@ -286,3 +286,76 @@ def test_view_draws_both_tubes_moving(tmp_path, capsys):
     # the drive mode moves the tubes against each other along y
     assert np.max(np.abs(moved[:, 1])) > 0
     assert np.dot(moved[:, 1], moved_b[:, 1]) < 0
+
+
+# --------------------------------------------------------------------------- flexible manifolds
+
+def flexible(design, k_n_m: float, k_n_m_rad: float, mass_kg: float = 0.05,
+             inertia_kg_m2: float = 5e-6):
+    return dataclasses.replace(design, pair=dataclasses.replace(
+        design.pair, manifold_stiffness_n_m=(k_n_m,) * 3, manifold_stiffness_n_m_rad=(k_n_m_rad,) * 3,
+        manifold_mass_kg=mass_kg, manifold_inertia_kg_m2=(inertia_kg_m2,) * 3))
+
+
+def test_stiff_manifolds_are_the_rigid_ones():
+    d = dual_design().with_fluid("water")
+    rigid = cached_model(d)
+    stiff = build_model(flexible(d, 1e9, 1e7))
+    assert np.allclose(stiff.frequencies_hz, rigid.frequencies_hz, rtol=1e-6)
+    assert transfer.sensitivity(stiff) == pytest.approx(transfer.sensitivity(rigid), rel=1e-6)
+
+
+def test_manifold_springs_carry_the_whole_mass_at_dc():
+    """A steady a_y: the manifolds' springs hold the pair's whole mass, tubes (steel and water),
+    brace bars and manifolds (the design's dimensions, not the FE matrices)."""
+    from vmeter.model.design import path_length_m
+    from vmeter.model.fe import build_fe
+
+    d = flexible(dual_design().with_fluid("water"), 1e4, 1e2)
+    fe = build_fe(d)
+    q = np.linalg.solve(fe.K, -fe.M @ fe.R[:, 1])        # a_y = 1 m/s², static
+    mesh = fe.mesh
+    k_y = d.pair.manifold_stiffness_n_m[1]
+    first = len(mesh.nodes_m) - 2
+    pos = {int(g): i for i, g in enumerate(fe.free)}
+    force = sum(k_y * q[pos[6 * n + 1]] for n in (first, first + 1))
+    t, mat = d.tube, d.material
+    ro, ri = t.outer_diameter_m / 2, t.inner_diameter_m / 2
+    per_m = mat.density_kg_m3 * np.pi * (ro**2 - ri**2) + d.fluid.density_kg_m3 * np.pi * ri**2
+    bar = mat.density_kg_m3 * np.pi * d.pair.brace_bar_diameter_m**2 / 4 * d.pair.spacing_m
+    total = 2 * per_m * path_length_m(d.path()) + 2 * bar + 2 * d.pair.manifold_mass_kg
+    assert force == pytest.approx(-total, rel=1e-9)
+
+
+def test_flexible_manifolds_keep_the_common_mode_out(tmp_path):
+    d = flexible(dual_design(), 1e3, 10.0)
+    m = build_model(d)
+    single = cached_model(single_tube_of(d))
+    f = np.linspace(10.0, 500.0, 2000)
+    t_pair = np.abs(transfer.transmissibility(m, f, "ay", demod=False))
+    t_single = np.abs(transfer.transmissibility(single, f, "ay", demod=False))
+    assert np.max(t_pair) <= 1e-6 * np.max(t_single)
+    # the manifolds' own modes (both tubes riding on them) are in-phase ones, in the band
+    assert m.frequencies_hz[0] < 30.0 and m.modes[0].tubes == "in-phase"
+    again = cached_model(d)
+    assert np.array_equal(again.V, m.V)
+    assert again.fe.mesh.n_manifold_nodes == 2 and loads_design(d.to_toml()) == d
+    g = m.geometry()
+    assert g.node_xyz_m.shape[0] == len(m.fe.mesh.nodes_m) - 2
+    # the tubes' ends ride on the manifolds: in the manifolds' first mode they move
+    ends = [s.start for s in g.strips()]
+    assert np.max(np.abs(g.mode_shapes_xyz[0, ends])) > 0
+
+
+@pytest.mark.parametrize("extra,key", [
+    ("manifold_stiffness_n_m = [1e4, 1e4, 1e4]", "pair.manifold_stiffness_n_m"),
+    ("manifold_stiffness_n_m = [1e4, 1e4]\nmanifold_stiffness_n_m_rad = [1, 1, 1]\n"
+     "manifold_mass_kg = 0.1\nmanifold_inertia_kg_m2 = [1e-5, 1e-5, 1e-5]",
+     "pair.manifold_stiffness_n_m"),
+    ("manifold_stiffness_n_m = [1e4, 1e4, 1e4]\nmanifold_stiffness_n_m_rad = [1, 1, 1]",
+     "pair.manifold_mass_kg"),
+])
+def test_bad_manifold_keys(extra, key):
+    with pytest.raises(DesignError) as exc:
+        loads_design(f"[tube]\ncount = 2\nspacing_m = 0.01\n[pair]\n{extra}\n", source="m.toml")
+    assert str(exc.value).startswith(f"m.toml: {key}"), str(exc.value)

@@ -195,7 +195,7 @@ def store_entry(key: str, arrays: dict) -> None:
 
 # ------------------------------------------------------------------------------ models
 
-_MESH = ("nodes_m", "actuator_nodes", "sensor_nodes", "tube_starts")
+_MESH = ("nodes_m", "actuator_nodes", "sensor_nodes", "tube_starts", "n_manifold_nodes")
 _FE = ("mesh", "free", "M", "K", "G_per_flow", "N_per_flow2", "R", "b_act", "c_s1", "c_s2",
        "fluid_mass_per_m")
 _RED = ("design", "fe", "V", "omega_rad_s", "zeta", "G_red", "N_red", "B_act", "B_a0", "C_s",
@@ -259,7 +259,8 @@ def _model_from(design: Design, a: dict):
     starts = ints(a["mesh.tube_starts"], 1, 2)
     n_pts = 2 * len(starts)
     mesh = Mesh(nodes_m=a["mesh.nodes_m"], actuator_nodes=ints(a["mesh.actuator_nodes"], n_pts),
-                sensor_nodes=ints(a["mesh.sensor_nodes"], n_pts), tube_starts=starts)
+                sensor_nodes=ints(a["mesh.sensor_nodes"], n_pts), tube_starts=starts,
+                n_manifold_nodes=ints(a["mesh.n_manifold_nodes"].reshape(1), 1)[0])
     fe = FEModel(mesh=mesh, **{k: a["fe." + k] for k in _FE
                                if k not in ("mesh", "fluid_mass_per_m") + _SPARSE},
                  **{k: dense(k) for k in _SPARSE}, fluid_mass_per_m=float(a["fe.fluid_mass_per_m"]))

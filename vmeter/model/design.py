@@ -252,15 +252,18 @@ class Model:
 class Pair:
     """A second tube beside the first: a dual-tube meter.
 
-    Both tubes are clamped at their ends to the inlet and outlet manifolds, which are rigid and
-    move with the casing.  Tube A is the design's ``[tube]`` shifted by ``spacing_m / 2`` along
+    Both tubes are clamped at their ends to the inlet and outlet manifolds, which move with the
+    casing (rigid) or on springs to it (flexible).  Tube A is the design's ``[tube]`` shifted by ``spacing_m / 2`` along
     ``actuator.direction`` (the drive direction, normal to the tube's plane), tube B is
     ``tube_b`` (a copy of ``[tube]`` when not given) shifted back by as much.  The flow splits
     by ``flow_fractions``; each actuator point pushes tube A and tube B with equal and opposite
     forces; each sensor reads tube A's displacement less tube B's at its point.  Brace bars
     (nodal plates) join the tubes at ``brace_bars_m``: positions along the tube from the inlet
     (a negative one counts back from the outlet), each a solid bar of the tube's material,
-    ``brace_bar_diameter_m`` thick, from tube A's node there to tube B's.
+    ``brace_bar_diameter_m`` thick, from tube A's node there to tube B's.  Both manifolds are
+    rigid and part of the casing, or (``manifold_stiffness_n_m`` and
+    ``manifold_stiffness_n_m_rad``) each is a rigid body holding both tubes' ends, on springs to
+    the casing.
     """
 
     #: Centre-to-centre distance of the two tubes along the drive direction, m.
@@ -275,6 +278,19 @@ class Pair:
     #: A point mass on tube B (a deposit, a mismatch), kg, at ``added_mass_at_m`` along it.
     added_mass_kg: float = 0.0
     added_mass_at_m: float = 0.0
+    #: Flexible manifolds: each (inlet, outlet) a rigid body holding both tubes' ends, on
+    #: springs to the casing along x, y, z (N/m) and about x, y, z (N·m/rad); None: rigid
+    #: manifolds (the tubes' ends clamped to the casing).
+    manifold_stiffness_n_m: tuple[float, ...] | None = None
+    manifold_stiffness_n_m_rad: tuple[float, ...] | None = None
+    #: Each manifold's mass, kg, and moments of inertia about x, y, z, kg·m².
+    manifold_mass_kg: float = 0.0
+    manifold_inertia_kg_m2: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+    @property
+    def flexible_manifolds(self) -> bool:
+        """True when the manifolds sit on springs (else they are rigid, part of the casing)."""
+        return self.manifold_stiffness_n_m is not None
 
     def tube_b_or(self, tube: Tube) -> Tube:
         """Tube B: ``tube_b``, or ``tube`` (tube A) when the pair holds two equal tubes."""
@@ -683,7 +699,8 @@ def _coerce(key: str, f: dataclasses.Field, v: Any):
         if not vals:
             raise DesignError(f"{key}: needs at least one value")
         return tuple(_number(key, x) for x in vals)
-    if key in ("pair.flow_fractions", "pair.brace_bars_m"):
+    if key in ("pair.flow_fractions", "pair.brace_bars_m", "pair.manifold_stiffness_n_m",
+               "pair.manifold_stiffness_n_m_rad", "pair.manifold_inertia_kg_m2"):
         if not isinstance(v, list):
             raise DesignError(f"{key}: must be a list of numbers")
         return tuple(_number(key, x) for x in v)
@@ -930,6 +947,23 @@ def _validate_pair(d: Design, path_a: np.ndarray, check_tube) -> None:
         raise DesignError(f"pair.added_mass_kg: must be in [0, 1000] kg, got {pr.added_mass_kg:g}")
     if pr.added_mass_kg > 0 and not 0 < abs(pr.added_mass_at_m) < path_length_m(path_b):
         raise DesignError(f"pair.added_mass_at_m: {pr.added_mass_at_m:g} m is not along tube B")
+    ks, kr = pr.manifold_stiffness_n_m, pr.manifold_stiffness_n_m_rad
+    if (ks is None) != (kr is None):
+        raise DesignError("pair.manifold_stiffness_n_m: flexible manifolds need both "
+                          "manifold_stiffness_n_m and manifold_stiffness_n_m_rad")
+    for key, vals in (("manifold_stiffness_n_m", ks), ("manifold_stiffness_n_m_rad", kr)):
+        if vals is not None and (len(vals) != 3 or any(not 0 < v <= 1e15 for v in vals)):
+            raise DesignError(f"pair.{key}: three stiffnesses (x, y, z) in (0, 1e15], got {list(vals)}")
+    if not 0 <= pr.manifold_mass_kg <= 1e3:
+        raise DesignError(f"pair.manifold_mass_kg: must be in [0, 1000] kg, got {pr.manifold_mass_kg:g}")
+    mi = pr.manifold_inertia_kg_m2
+    if len(mi) != 3 or any(not 0 <= v <= 1e3 for v in mi):
+        raise DesignError(f"pair.manifold_inertia_kg_m2: three values in [0, 1000], got {list(mi)}")
+    if ks is not None and (pr.manifold_mass_kg <= 0 or min(mi) <= 0):
+        # a massless body on stiff springs puts modes at ~1e10 Hz beside the tube's: the
+        # eigen-solution cannot hold both
+        raise DesignError("pair.manifold_mass_kg: flexible manifolds need a mass > 0 and "
+                          "manifold_inertia_kg_m2 > 0 on every axis")
 
 
 def _validate_accelerometer(a: Accelerometer, fs_hz: float) -> None:

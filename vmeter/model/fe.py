@@ -52,11 +52,22 @@ class Mesh:
     sensor_nodes: tuple[int, ...]
     #: Index of each tube's first node: (0,) for one tube, (0, n_A) for a pair.
     tube_starts: tuple[int, ...] = (0,)
+    #: Nodes after the tubes' that are the flexible manifolds (inlet, outlet): 0 or 2.
+    n_manifold_nodes: int = 0
 
     def tube_slices(self) -> list[slice]:
         """The node range of each tube."""
-        ends = list(self.tube_starts[1:]) + [len(self.nodes_m)]
+        ends = list(self.tube_starts[1:]) + [len(self.nodes_m) - self.n_manifold_nodes]
         return [slice(a, b) for a, b in zip(self.tube_starts, ends)]
+
+    def manifold_links(self) -> list[tuple[int, int]]:
+        """(tube end node, manifold node) for each tube end held by a flexible manifold: the
+        inlet ends by the first manifold node, the outlet ends by the second; [] when rigid."""
+        if not self.n_manifold_nodes:
+            return []
+        m_in = len(self.nodes_m) - self.n_manifold_nodes
+        return ([(sl.start, m_in) for sl in self.tube_slices()]
+                + [(sl.stop - 1, m_in + 1) for sl in self.tube_slices()])
 
 
 @dataclass(frozen=True)
@@ -159,15 +170,22 @@ def pair_layout(design: Design) -> tuple[Mesh, PairLayout]:
     offset = 0.5 * pr.spacing_m * e / np.linalg.norm(e)
     n_a = len(mesh_a.nodes_m)
     nodes = np.vstack([mesh_a.nodes_m + offset, mesh_b.nodes_m - offset])
+    n_tube_nodes = len(nodes)
+    n_man = 0
+    if pr.flexible_manifolds:  # each manifold midway between the two tubes' ends it holds
+        inlet = 0.5 * (nodes[0] + nodes[n_a])
+        outlet = 0.5 * (nodes[n_a - 1] + nodes[-1])
+        nodes = np.vstack([nodes, inlet, outlet])
+        n_man = 2
     mesh = Mesh(nodes_m=nodes,
                 actuator_nodes=mesh_a.actuator_nodes + tuple(n_a + i for i in mesh_b.actuator_nodes),
                 sensor_nodes=mesh_a.sensor_nodes + tuple(n_a + i for i in mesh_b.sensor_nodes),
-                tube_starts=(0, n_a))
+                tube_starts=(0, n_a), n_manifold_nodes=n_man)
 
     def nearest(m, p):
         return int(np.argmin(np.linalg.norm(m.nodes_m - np.asarray(p), axis=1)))
 
-    ends = {0, n_a - 1, n_a, len(nodes) - 1}
+    ends = {0, n_a - 1, n_a, n_tube_nodes - 1}
     brace = tuple((nearest(mesh_a, pa), n_a + nearest(mesh_b, pb))
                   for pa, pb in zip(braces_a, braces_b))
     if any(i in ends for b in brace for i in b):
@@ -498,11 +516,13 @@ def _build_pair_fe(design: Design) -> FEModel:
         j = layout.added_mass_node
         M[6 * j : 6 * j + 3, 6 * j : 6 * j + 3] += pr.added_mass_kg * np.eye(3)
     clamped = set()
-    for sl in mesh.tube_slices():  # rigid manifolds: every tube end moves with the casing
+    for sl in mesh.tube_slices():  # every tube end: moves with the casing, or its manifold
         clamped.update(range(6 * sl.start, 6 * sl.start + 6))
         clamped.update(range(6 * (sl.stop - 1), 6 * sl.stop))
     free = np.array([i for i in range(ndof) if i not in clamped])
     R = _casing_influence(design, X)
+    if mesh.n_manifold_nodes:
+        _manifold_springs(pr, mesh, K, M)
 
     a_dir, s_dir = design.actuator.direction, design.sensors.direction
     a1, a2, b1, b2 = mesh.actuator_nodes
@@ -512,20 +532,73 @@ def _build_pair_fe(design: Design) -> FEModel:
     s1, s2, t1, t2 = mesh.sensor_nodes
     c_s1 = _point_vector(ndof, s1, s_dir) - _point_vector(ndof, t1, s_dir)
     c_s2 = _point_vector(ndof, s2, s_dir) - _point_vector(ndof, t2, s_dir)
-    fx = np.ix_(free, free)
+    if mesh.n_manifold_nodes:  # each end rides rigidly on its manifold: condense it out
+        T = manifold_condensation(mesh, free)
+        M, K, G, N_per_flow2 = (np.asarray(T.T @ (T.T @ A.T).T) for A in (M, K, G, N_per_flow2))
+        fx = slice(None)
+    else:
+        fx = np.ix_(free, free)
     return FEModel(mesh=mesh, free=free, M=M[fx], K=K[fx], G_per_flow=G[fx],
                    N_per_flow2=N_per_flow2[fx], R=R[free], b_act=b_act[free], c_s1=c_s1[free],
                    c_s2=c_s2[free], fluid_mass_per_m=float(m_fs[0]))
 
 
-def pair_reflection(design: Design, fe: FEModel) -> np.ndarray | None:
+def _rigid_link(x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
+    """6×6: the DOFs of a point at ``x_to`` rigidly joined to a node at ``x_from``
+    (u = u₀ + θ₀ × d, θ = θ₀)."""
+    dx, dy, dz = x_to - x_from
+    L = np.eye(6)
+    L[0:3, 3:6] = -np.array([[0, -dz, dy], [dz, 0, -dx], [-dy, dx, 0]])
+    return L
+
+
+def manifold_condensation(mesh: Mesh, free: np.ndarray):
+    """T (all DOFs × free DOFs, sparse): every DOF from the free ones, each tube end held by
+    its flexible manifold as a rigid link (``q_all = T @ q_free``)."""
+    import scipy.sparse
+
+    ndof = 6 * len(mesh.nodes_m)
+    pos = -np.ones(ndof, dtype=int)
+    pos[free] = np.arange(free.size)
+    rows, cols, vals = list(free), list(range(free.size)), [1.0] * free.size
+    X = mesh.nodes_m
+    for end, man in mesh.manifold_links():
+        L = _rigid_link(X[man], X[end])
+        for i in range(6):
+            for j in range(6):
+                if L[i, j] != 0.0:
+                    rows.append(6 * end + i)
+                    cols.append(int(pos[6 * man + j]))
+                    vals.append(float(L[i, j]))
+    return scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(ndof, free.size))
+
+
+def _manifold_springs(pr, mesh: Mesh, K: np.ndarray, M: np.ndarray) -> None:
+    """Each flexible manifold's springs to the casing and its mass and inertia (in place)."""
+    k = np.concatenate([pr.manifold_stiffness_n_m, pr.manifold_stiffness_n_m_rad])
+    m = np.concatenate([np.full(3, pr.manifold_mass_kg), pr.manifold_inertia_kg_m2])
+    first = len(mesh.nodes_m) - mesh.n_manifold_nodes
+    for node in range(first, len(mesh.nodes_m)):
+        d = np.arange(6 * node, 6 * node + 6)
+        K[d, d] += k
+        M[d, d] += m
+
+
+def pair_reflection(design: Design, fe: FEModel) -> tuple[np.ndarray, np.ndarray] | None:
     """The mirror symmetry of an exactly symmetric pair, or None.
 
     A pair of two equal tubes, each in a plane normal to the drive direction e, with equal
     flows and no added mass, is its own mirror image in the mid-plane between the tubes: tube
     A's node j maps to tube B's node j, a displacement u to H·u and a rotation θ to −H·θ (a
-    pseudovector), H = I − 2·e·eᵀ.  Returns ``D`` (h × h, h = tube A's free DOFs) with the free
-    DOFs of tube B's mirror image of ``x_A`` equal to ``D @ x_A``.
+    pseudovector), H = I − 2·e·eᵀ; a flexible manifold (on the mid-plane) maps to itself.
+
+    Returns
+    -------
+    D : ndarray, shape (h, h)
+        With h tube A's free DOFs: tube B's free DOFs of the mirror image of ``x_A`` are
+        ``D @ x_A``.
+    D_shared : ndarray, shape (k, k)
+        The same for the manifolds' DOFs (the last k free DOFs; k = 0 for rigid manifolds).
     """
     pr = design.pair
     if pr is None or (pr.tube_b is not None and pr.tube_b != design.tube):
@@ -536,10 +609,11 @@ def pair_reflection(design: Design, fe: FEModel) -> np.ndarray | None:
     e = e / np.linalg.norm(e)
     if np.ptp(tube_centre_line(design.tube) @ e) > 1e-12:  # not a planar tube normal to e
         return None
-    h = fe.free.size // 2
-    if fe.free.size != 2 * h:
+    k = 6 * fe.mesh.n_manifold_nodes
+    h = (fe.free.size - k) // 2
+    if fe.free.size != 2 * h + k:
         return None
     H = np.eye(3) - 2.0 * np.outer(e, e)
     node = np.zeros((6, 6))
     node[:3, :3], node[3:, 3:] = H, -H
-    return np.kron(np.eye(h // 6), node)
+    return np.kron(np.eye(h // 6), node), np.kron(np.eye(k // 6), node)

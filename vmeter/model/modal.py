@@ -172,9 +172,14 @@ class ReducedModel:
         n_nodes = len(mesh.nodes_m)
         full = np.zeros((6 * n_nodes, self.n_modes))
         full[self.fe.free] = self.V
-        shapes = full.reshape(n_nodes, 6, self.n_modes)[:, :3, :].transpose(2, 0, 1)
+        full = full.reshape(n_nodes, 6, self.n_modes)
+        for end, man in mesh.manifold_links():  # the tube's ends ride on their manifolds
+            d = mesh.nodes_m[end] - mesh.nodes_m[man]
+            full[end, :3] = full[man, :3] + np.cross(full[man, 3:].T, d).T
+        n_tube = n_nodes - mesh.n_manifold_nodes  # the tubes only (a manifold is no tube)
+        shapes = full[:n_tube, :3, :].transpose(2, 0, 1)
         return TubeGeometry(
-            node_xyz_m=mesh.nodes_m.copy(),
+            node_xyz_m=mesh.nodes_m[:n_tube].copy(),
             mode_shapes_xyz=np.ascontiguousarray(shapes),
             sensor_points_m=mesh.nodes_m[list(mesh.sensor_nodes)].copy(),
             actuator_points_m=mesh.nodes_m[list(mesh.actuator_nodes)].copy(),
@@ -193,11 +198,11 @@ def build_model(design: Design) -> ReducedModel:
     with threadpool_limits(limits=1):
         fe = build_fe(design)
         n = min(design.model.n_modes, fe.M.shape[0])
-        D = pair_reflection(design, fe)
-        if D is None:
+        mirror = pair_reflection(design, fe)
+        if mirror is None:
             w2, V = scipy.linalg.eigh(fe.K, fe.M, subset_by_index=[0, n - 1], driver="gvx")
         else:
-            w2, V = _symmetric_pair_modes(fe, D, n)
+            w2, V = _symmetric_pair_modes(fe, mirror, n)
         # deterministic sign: largest component positive
         for i in range(n):
             j = int(np.argmax(np.abs(V[:, i])))
@@ -219,25 +224,33 @@ def build_model(design: Design) -> ReducedModel:
     )
 
 
-def _symmetric_pair_modes(fe: FEModel, D: np.ndarray, n: int):
+def _symmetric_pair_modes(fe: FEModel, reflection, n: int):
     """The first n modes of an exactly symmetric pair, each mirror-symmetric or antisymmetric
     by construction.
 
-    With ``x = [z, ±D z]/√2`` (tube B the mirror image of tube A, or its negative) the
-    eigenproblem splits into two of half the size; solving them apart keeps the two classes
-    exactly apart, so a casing motion of one class cannot reach a sensor of the other through
-    the round-off of a near-degenerate pair of modes.
+    With ``x = [z, ±D z]/√2`` (tube B the mirror image of tube A, or its negative; a flexible
+    manifold's DOFs in the matching eigenspace of its own reflection) the eigenproblem splits
+    into two of half the size; solving them apart keeps the two classes exactly apart, so a
+    casing motion of one class cannot reach a sensor of the other through the round-off of a
+    near-degenerate pair of modes.
     """
     import scipy.linalg
 
-    h = D.shape[0]
+    D, D_shared = reflection
+    h, k = D.shape[0], D_shared.shape[0]
+    if k:
+        lam, E = np.linalg.eigh(D_shared)  # eigenvalues ±1
     found = []
     for sign in (1.0, -1.0):
         Q = np.vstack([np.eye(h), sign * D]) / np.sqrt(2.0)
+        if k:
+            Es = E[:, np.abs(lam - sign) < 0.5]
+            Q = np.block([[Q, np.zeros((2 * h, Es.shape[1]))],
+                          [np.zeros((k, h)), Es]])
         Kq, Mq = Q.T @ fe.K @ Q, Q.T @ fe.M @ Q
         Kq, Mq = 0.5 * (Kq + Kq.T), 0.5 * (Mq + Mq.T)
-        k = min(n, h)
-        w2, Z = scipy.linalg.eigh(Kq, Mq, subset_by_index=[0, k - 1], driver="gvx")
+        w2, Z = scipy.linalg.eigh(Kq, Mq, subset_by_index=[0, min(n, Q.shape[1]) - 1],
+                                  driver="gvx")
         found.append((w2, Q @ Z))
     w2 = np.concatenate([found[0][0], found[1][0]])
     V = np.hstack([found[0][1], found[1][1]])
