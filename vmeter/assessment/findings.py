@@ -24,6 +24,7 @@ CODES = {
     "drive_not_locked": "the meter's drive was not locked for part of the record",
     "invalid_samples": "some designs of a tolerance study are not valid meters (they count as failing)",
     "few_samples": "a tolerance study has too few valid samples for its P95 to mean much",
+    "noise_floor": "the estimate lies below the reading's sensor noise: a run bounds it, not measures it",
 }
 
 

@@ -11,7 +11,7 @@ from vmeter.cli import _args
 from vmeter.errors import VmeterError, check_duration_s
 from vmeter.files import dumps_json
 
-NAMES = ("sweep", "table1", "fig6", "fig9", "all")
+NAMES = ("sweep", "table1", "fig6", "fig9", "designs", "all")
 
 
 def register(subparsers) -> None:
@@ -24,7 +24,10 @@ def register(subparsers) -> None:
                     "on a_y -> Fig 8 (sweep and H1 estimates over the model, noise floor marked); "
                     "table1: the five multisine disturbances -> measured RMS of the reading vs "
                     "Eq 16; fig6: the transmissibility with and without demodulation; fig9: the "
-                    "disturbance PSDs over the VC curves; all: everything plus report.md. Files go "
+                    "disturbance PSDs over the VC curves; designs: single tube, symmetric pair, "
+                    "mismatched pair and pair on an isolator under the five disturbances, Eq 16 "
+                    "and time domain -> designs.md (--design is not used: the step brings its "
+                    "designs); all: everything plus report.md. Files go "
                     "to --out (default report/); runs are recorded as full-rate MCAPs in "
                     "OUT/recordings/ unless --no-record.")
     p.add_argument("name", choices=NAMES, metavar="NAME", help="one of: " + ", ".join(NAMES))
@@ -32,7 +35,8 @@ def register(subparsers) -> None:
     p.add_argument("--out", metavar="DIR", type=Path, default=Path("report"),
                    help="folder for figures, CSV, JSON, recordings (default report/)")
     p.add_argument("--duration", metavar="S", type=float,
-                   help="sweep duration T of Eq 15 (default 600 s for sweep, 120 s in all)")
+                   help="sweep duration T of Eq 15 (default 600 s for sweep, 120 s in all); for "
+                        "designs: each run's measuring window (default one multisine period, ~20 s)")
     p.add_argument("--f1", metavar="HZ", type=float, default=10.0, help="sweep start (default 10 Hz)")
     p.add_argument("--f2", metavar="HZ", type=float, default=200.0, help="sweep end (default 200 Hz)")
     p.add_argument("--amplitude", metavar="M_S2", type=float,
@@ -98,6 +102,10 @@ def _run(args) -> int:
                   sweep=SweepConfig(f1_hz=args.f1, f2_hz=args.f2, duration_s=duration,
                                     amplitude_m_s2=args.amplitude, seed=args.seed),
                   periods=periods)
+    if args.name == "designs" and args.duration is not None:
+        opt.designs_measure_s = args.duration
+        opt.sweep = SweepConfig(f1_hz=args.f1, f2_hz=args.f2, amplitude_m_s2=args.amplitude,
+                                seed=args.seed)
     opt.sweep.validate()
     from vmeter.model.cache import cached_model
 
@@ -114,6 +122,13 @@ def _run(args) -> int:
             _print_table1(res["rows"])
             _print_files(res["files"])
         return 0
+    if args.name == "designs":
+        if args.json:
+            print(dumps_json(res["summary"]))
+        else:
+            _print_designs(res)
+            _print_files(res["files"])
+        return 0
     if args.name == "sweep":
         if args.json:
             print(dumps_json(res))
@@ -124,12 +139,14 @@ def _run(args) -> int:
     if args.name == "all":
         if args.json:
             out = {"table1": table1_json_rows(res["table1"]["rows"]), "sweep": res["sweep"],
-                   "fig6": res["fig6"], "fig9": res["fig9"], "times_s": res["times_s"],
+                   "fig6": res["fig6"], "fig9": res["fig9"],
+                   "designs": res["designs"]["summary"], "times_s": res["times_s"],
                    "report": res["files"]["report"]}
             print(dumps_json(out))
         else:
             _print_table1(res["table1"]["rows"])
             _print_sweep(res["sweep"])
+            _print_designs(res["designs"])
             t = res["times_s"]
             print("times: " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items())
                   + f", total {sum(t.values()):.1f} s")
@@ -161,6 +178,17 @@ def _print_table1(rows) -> None:
                  "paper meas.", "paper Eq 16"])
     print("(rows 1-2: the disturbance shapes are fitted to the paper's Eq 16 column, so 'Eq 16' "
           "matches 'paper Eq 16' there by construction; rows 3-5 are flat and compare independently)")
+
+
+def _print_designs(res: dict) -> None:
+    from vmeter.experiments.design_comparison import terminal_lines
+
+    print("four designs under Table 1's disturbances (Eq 16 / time domain less the sensor noise, "
+          "ok: Eq 16 within its 95 % interval):")
+    for line in terminal_lines(res["rows"]):
+        print("  " + line)
+    for w in res["summary"]["warnings"]:
+        print(f"  warning [{w['code']}]: {w['message']}")
 
 
 def _print_sweep(s: dict) -> None:

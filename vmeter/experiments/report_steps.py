@@ -28,7 +28,7 @@ from vmeter.paper import FIT_BAND_HZ, SWEEP_DURATION_S, TABLE1
 
 #: Sweep duration of ``all`` without ``--full`` (s).
 ALL_SWEEP_S = 120.0
-NAMES = ("sweep", "table1", "fig6", "fig9", "all")
+NAMES = ("sweep", "table1", "fig6", "fig9", "designs", "all")
 
 
 @dataclass
@@ -42,6 +42,8 @@ class Options:
     command: str = ""
     sweep: SweepConfig = field(default_factory=SweepConfig)
     periods: int = DEFAULT_PERIODS
+    #: Measuring window of each ``designs`` run (s; default ``periods`` multisine periods).
+    designs_measure_s: float | None = None
 
     @property
     def rec_dir(self) -> Path:
@@ -57,10 +59,11 @@ def planned_outputs(name: str, opt: Options) -> list[Path]:
         "table1": [o / "table1.csv", o / "table1.json", o / "table1.png"],
         "fig6": [o / "fig6.png", o / "fig6.csv"],
         "fig9": [o / "fig9.png", o / "fig9.csv"],
+        "designs": [o / "designs.md", o / "designs.json", o / "designs.png"],
     }
     recs = {"sweep": [opt.rec_dir / "sweep.mcap", opt.rec_dir / "sweep-noise.mcap"],
             "table1": [opt.rec_dir / table1_recording_name(i) for i in range(1, 6)]}
-    names = ("sweep", "table1", "fig6", "fig9") if name == "all" else (name,)
+    names = ALL_STEPS if name == "all" else (name,)
     out = [p for n in names for p in files[n]]
     if opt.record:
         out += [p for n in names for p in recs.get(n, [])]
@@ -131,7 +134,29 @@ def do_table1(design: Design, model, opt: Options) -> dict:
                       "png": str(paths["png"])}}
 
 
-STEPS = {"sweep": do_sweep, "table1": do_table1, "fig6": do_fig6, "fig9": do_fig9}
+def do_designs(design: Design, model, opt: Options) -> dict:
+    """The design comparison step (:mod:`vmeter.experiments.design_comparison`): four designs
+    under the five disturbances; its own page ``designs.md`` (``design`` and ``model`` are not
+    used: the step brings its own designs)."""
+    from vmeter.experiments import design_comparison as dc
+
+    t0 = time.perf_counter()
+    rows = dc.run_designs(periods=opt.periods, measure_s=opt.designs_measure_s, log=_log)
+    wall = time.perf_counter() - t0
+    s = dc.summary(rows)
+    png = dc.write_figure(rows, opt.out)
+    write_text_atomic(opt.out / "designs.json", json.dumps(s, indent=2) + "\n")
+    write_text_atomic(opt.out / "designs.md",
+                      dc.designs_markdown(rows, command=opt.command, wall_s=wall))
+    return {"rows": rows, "summary": s, "wall_s": wall,
+            "files": {"md": str(opt.out / "designs.md"), "json": str(opt.out / "designs.json"),
+                      "png": str(png)}}
+
+
+STEPS = {"sweep": do_sweep, "table1": do_table1, "fig6": do_fig6, "fig9": do_fig9,
+         "designs": do_designs}
+#: The steps of ``all``, in their order.
+ALL_STEPS = ("fig6", "fig9", "table1", "sweep", "designs")
 
 
 def run_experiment_named(name: str, design: Design, model, opt: Options) -> dict:
@@ -143,7 +168,7 @@ def run_experiment_named(name: str, design: Design, model, opt: Options) -> dict
     if name != "all":
         return STEPS[name](design, model, opt)
     res, times = {}, {}
-    for step in ("fig6", "fig9", "table1", "sweep"):
+    for step in ALL_STEPS:
         _log(f"vmeter experiment all: {step} ...")
         t0 = time.perf_counter()
         res[step] = STEPS[step](design, model, opt)
@@ -231,6 +256,14 @@ def report_markdown(design: Design, model, opt: Options, res: dict, times: dict)
     L += ["## Fig 9: the disturbance PSDs and the VC curves", "",
           "Welch PSD (1 Hz resolution) of the generated a_y. The VC curves are extended above 100 Hz "
           "with constant band acceleration (see `vmeter.floor`).", "", "![Fig 9](fig9.png)", ""]
+    if "designs" in res:
+        from vmeter.experiments.design_comparison import markdown_table
+
+        L += ["## Four designs under the five disturbances", "",
+              "Single tube, symmetric pair, a pair with a 1 % wall mismatch and that pair on an "
+              "isolator: [designs.md](designs.md) (how each is made, the warnings).", ""]
+        L += markdown_table(res["designs"]["rows"])
+        L += ["", "![Four designs](designs.png)", ""]
     L += ["## Notes", "",
           "* Shapes of the disturbances: experiments 3–5 flat 10–500 Hz; experiments 1 and 2 hold "
           "the fraction (paper model/RMS) / (paper model/RMS of the flat experiments 4, 5) of their "

@@ -101,13 +101,16 @@ def _window_rms_ci95(t_s: np.ndarray, x: np.ndarray, t0: float, t1: float):
 def run_one(design: Design, dist: Disturbance, *, model=None, periods: int = DEFAULT_PERIODS,
             seed: int | None = None, record: Path | None = None, command: str = "",
             force: bool = False, progress: bool | None = None,
-            no_range: bool = True) -> Table1Result:
+            no_range: bool = True, measure_s: float | None = None) -> Table1Result:
     """Run one Table 1 experiment on a fresh meter of ``design``.
 
     Parameters
     ----------
     periods : int
         Measurement periods (≈ 20 s each) after the settling time.
+    measure_s : float, optional
+        Measure this long instead (s; shorter than a period, the tones' sum is no longer exact
+        and the RMS scatters with the random tone phases).
     record : Path, optional
         Full-rate MCAP of the run.
     no_range : bool
@@ -121,7 +124,9 @@ def run_one(design: Design, dist: Disturbance, *, model=None, periods: int = DEF
     f_drive = transfer.actuation_frequency_hz(model)
     fs = float(design.electronics.fs_hz)
     period = measurement_period_s(fs, f_drive)
-    measure = periods * period
+    measure = periods * period if measure_s is None else float(measure_s)
+    if not measure > 0:
+        raise VmeterError(f"measure_s must be > 0 s, got {measure:g}")
     duration = settle + measure + 0.02
     f, p = dist.psd()
     excitation = {"kind": "multisine", "table1_experiment": dist.experiment, "axis": "ay",
@@ -168,6 +173,22 @@ def run_one(design: Design, dist: Disturbance, *, model=None, periods: int = DEF
         band_fraction=dist.band_fraction, shape=dist.shape, measure_s=measure,
         recording=None if record is None else str(record), measured_ci95_rad=measured_ci,
     )
+
+
+def still_rms(design: Design, measure_s: float, *, model=None, seed: int = 0) -> float:
+    """The RMS of Δφ over the window :func:`run_one` measures (``measure_s`` after the settling
+    time) of a meter whose casing is still: the sensor-noise floor of the reading, rad.
+
+    With the ``seed`` of a :func:`run_one` run (its experiment number by default) the sensors
+    draw the same noise samples, so ``sqrt(measured² − still²)`` is that run's RMS without its
+    sensor noise, up to the cross term between the two (which averages out over the window).
+    """
+    settle = settle_time_s(design)
+    model = model if model is not None else _model(design)
+    res, _ = run_experiment(design, settle + float(measure_s) + 0.02,
+                            lambda meter: DelayedSource(None, 2**62, "ay"), model=model,
+                            seed=int(seed), progress=False)
+    return _window_rms(res.t_s, res.dphi_rad, settle, settle + float(measure_s))
 
 
 def run_table1(design: Design, *, model=None, periods: int = DEFAULT_PERIODS,
