@@ -100,3 +100,18 @@ def test_the_apis_rise_time_is_the_meters():
     t, y = _meter_step(d, build_model(d), T_STEP_S)
     got = vmeter.Model(d).rise_time_s()
     assert abs(rise_time_10_90_s(t[t > 0], y[t > 0]) / got - 1) < 0.02
+
+
+@pytest.mark.slow
+def test_a_dual_tube_meters_flow_step_matches_the_prediction():
+    """The shipped dual-tube design: the meter's four flow steps (optimize's step check)
+    against the prediction, within 2 %."""
+    from pathlib import Path
+
+    import vmeter
+    from vmeter.model import load_design
+    from vmeter.studies.optimize import step_check
+
+    d = load_design(Path(vmeter.__file__).parent / "designs" / "dual.toml")
+    r = step_check(d)
+    assert abs(r["simulated_rise_s"] / r["predicted_rise_s"] - 1) < 0.02, r

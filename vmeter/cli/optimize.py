@@ -116,7 +116,7 @@ def _optimize(args) -> int:
     col = f"flow_error_kg_s:{sp.name}"
     _, front = filter_front(problem, res.design)
     check = step = None
-    if args.check_duration > 0:
+    if args.check_duration > 0 and res.row["valid"]:  # (the meter refuses an invalid one)
         check = time_domain_check(res.design, problem.spectrum, res.row[col], duration_s=args.check_duration,
                                   seed=args.seed, compensate=comp, youngs_error_rel=err or 0.0)
         step = step_check(res.design)
@@ -158,6 +158,8 @@ def _optimize(args) -> int:
         if check is not None:
             print(f"time domain ({check['duration_s']:g} s): {check['simulated_kg_s'] * 3.6e6:.4g} g/h, "
                   f"{check['ratio']:.3f}x the prediction ({'within' if check['within_15pct'] else 'NOT within'} 15%)")
+        if args.check_duration > 0 and not res.row["valid"]:
+            print(f"time domain: not run (the best design is not valid: {res.row['reason']})")
         if step is not None:
             print(f"flow step (time domain, 4 steps): rise {step['simulated_rise_s'] * 1e3:.4g} ms, "
                   f"{step['ratio']:.4f}x the prediction ({'within' if step['within_2pct'] else 'NOT within'} 2%)")

@@ -144,13 +144,21 @@ class Problem:
     def evaluate(self, design, model=None) -> dict:
         """:func:`evaluate_design` of ``design`` on this problem's spectrum and compensation,
         with the reading's flow-step response (``rise_time_s``, ``overshoot``) and filter
-        (``lpf_cutoff_hz``, ``lpf_order``, ``lpf_notches_hz``)."""
+        (``lpf_cutoff_hz``, ``lpf_order``, ``lpf_notches_hz``); a design that
+        :func:`vmeter.frequency.design_check.check_design` refuses (the meter would not run it)
+        is not ``valid``."""
+        from vmeter.frequency.design_check import check_design
         from vmeter.frequency.reading_response import reading_step_response
         from vmeter.model import build_model
 
         model = build_model(design) if model is None else model
         row = evaluate_design(design, [self.spectrum], self.axis, self.min_separation_hz,
                               self.compensate, self.compensate_youngs_error, model=model)
+        if row["valid"]:  # the time-domain meter refuses what check_design refuses
+            try:
+                check_design(design, model)
+            except DesignError as exc:
+                row.update(valid=False, reason=f"design check: {exc}")
         e = design.electronics
         try:
             step = reading_step_response(model)
