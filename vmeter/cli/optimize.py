@@ -30,7 +30,8 @@ def register(sub) -> None:
                         "(default: the base design's, when the filter varies)")
     p.add_argument("--fixed-filter", action="store_true",
                    help="keep the base design's demodulation filter (default: its cut-off, order "
-                        "and notches are design variables)")
+                        "and notches are design variables); the Pareto front still spans the "
+                        "filters the next four flags give")
     p.add_argument("--cutoff-range", metavar="LO,HI", default="1,20",
                    help="bounds of the low-pass cut-off, Hz (default 1,20)")
     p.add_argument("--order-range", metavar="LO,HI", default="1,8",
@@ -90,12 +91,12 @@ def _optimize(args) -> int:
         check_duration_s(args.check_duration, "--check-duration")
     if args.max_rise_s is not None and not (math.isfinite(args.max_rise_s) and args.max_rise_s > 0):
         raise VmeterError(f"--max-rise-s: must be a time > 0 s, got {args.max_rise_s}")
-    space = None if args.fixed_filter else _filter_space(args)
+    space = _filter_space(args)  # (with --fixed-filter: the front's filters only)
     base = load_design(args.base)
     from vmeter.frequency.design_check import check_design
 
     check_design(base)  # the check every command makes when it loads a design
-    if space is not None and space.cutoff_hz[1] >= base.electronics.output_rate_hz / 2:
+    if space.cutoff_hz[1] >= base.electronics.output_rate_hz / 2:
         raise VmeterError(f"--cutoff-range: must stay below half the output rate "
                           f"({base.electronics.output_rate_hz / 2:g} Hz), got {space.cutoff_hz[1]:g}")
     comp, err = _studies.compensation(args, base)
@@ -103,18 +104,18 @@ def _optimize(args) -> int:
     sp = load_spectrum(args.spectrum, "ay", (base_model,))
     s_min = args.min_sensitivity if args.min_sensitivity is not None else float(sensitivity(base_model))
     max_rise = args.max_rise_s
-    if max_rise is None and space is not None:
+    if max_rise is None and not args.fixed_filter:
         max_rise = reading_rise_time_s(base_model)
     problem = Problem(base=base, keys=tuple(DEFAULT_BOUNDS), bounds=tuple(DEFAULT_BOUNDS.values()),
                       spectrum=(sp.name, sp.f_hz, sp.psd, sp.log), min_sensitivity=s_min,
                       min_separation_hz=args.min_separation, max_f_act_hz=args.max_f_act,
-                      compensate=comp, compensate_youngs_error=err or 0.0, filter=space,
-                      max_rise_s=max_rise)
+                      compensate=comp, compensate_youngs_error=err or 0.0,
+                      filter=None if args.fixed_filter else space, max_rise_s=max_rise)
     problem.check_spectrum()  # a floor that cannot tell the base design's error: one line
     with dask_client(args.scheduler, args.workers, args.scheduler_timeout) as client:
         res = optimize_design(problem, client, maxiter=args.maxiter, popsize=args.popsize, seed=args.seed)
     col = f"flow_error_kg_s:{sp.name}"
-    _, front = filter_front(problem, res.design)
+    _, front = filter_front(problem, res.design, space=space)
     check = step = None
     if args.check_duration > 0 and res.row["valid"]:  # (the meter refuses an invalid one)
         check = time_domain_check(res.design, problem.spectrum, res.row[col], duration_s=args.check_duration,
@@ -132,9 +133,9 @@ def _optimize(args) -> int:
         "improvement": res.improvement, "time_domain": check, "compensate": comp,
         "compensate_youngs_error": err or 0.0,
         "max_rise_s": max_rise,
-        "filter_space": None if space is None else {
-            "cutoff_hz": list(space.cutoff_hz), "order": list(space.order),
-            "n_notches": space.n_notches, "notch_q": space.notch_q},
+        "filter_varies": not args.fixed_filter,
+        "filter_space": {"cutoff_hz": list(space.cutoff_hz), "order": list(space.order),
+                         "n_notches": space.n_notches, "notch_q": space.notch_q},
         "pareto_front": [_front_row(r, col) for r in front],
         "step_response": step,
         "warnings": as_dicts(found),

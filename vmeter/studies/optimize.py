@@ -317,12 +317,14 @@ def time_domain_check(design, spectrum, predicted_kg_s: float, axis: str = "ay",
             "dphi_rms_rad": float(getattr(summary, "dphi_rms_rad", math.nan)), "duration_s": duration_s}
 
 
-def filter_front(problem: Problem, design, n_cutoffs: int = 9) -> tuple[list[dict], list[dict]]:
-    """σ_Δφ against the reading's rise time for ``design``'s geometry over the filter space.
+def filter_front(problem: Problem, design, n_cutoffs: int = 9,
+                 space: FilterSpace | None = None) -> tuple[list[dict], list[dict]]:
+    """σ_Δφ against the reading's rise time for ``design``'s geometry over a filter space.
 
     Every filter of a grid — ``n_cutoffs`` cut-offs spaced evenly in log over
     :attr:`FilterSpace.cutoff_hz`, every order, every on/off pattern of the notches — is
-    evaluated with :meth:`Problem.evaluate` (one model: the filter changes no mode).
+    evaluated with :meth:`Problem.evaluate` (one model: the filter changes no mode).  The space
+    is ``space``, else the problem's, else :class:`FilterSpace`'s defaults.
 
     Returns
     -------
@@ -334,7 +336,7 @@ def filter_front(problem: Problem, design, n_cutoffs: int = 9) -> tuple[list[dic
     from vmeter.model import build_model
     from vmeter.studies.pareto import rise_time_front
 
-    space = problem.filter or FilterSpace()
+    space = space or problem.filter or FilterSpace()
     model = build_model(design)
     lo, hi = space.cutoff_hz
     cutoffs = np.geomspace(lo, hi, n_cutoffs) if hi > lo else np.array([lo])
