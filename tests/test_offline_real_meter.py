@@ -205,3 +205,29 @@ def test_a_meter_driven_below_the_design_amplitude(shaken, tmp_path):
         0.3 * a["demodulation"]["y_act_amplitude_m"], rel=1e-9)
     assert b["error"]["dphi_rms_rad"] == pytest.approx(a["error"]["dphi_rms_rad"], rel=1e-6)
     assert b["drive_frequency_hz"] == pytest.approx(a["drive_frequency_hz"], abs=1e-9)
+
+
+def test_a_notched_meters_log_is_demodulated_with_its_notches(tmp_path):
+    """A meter with notches at its modes 1 and 2's leak offsets, shaken where those modes
+    are (30–55 Hz along a_y): its stripped log, demodulated offline with the design, gives the
+    meter's own Δφ RMS; the same log without the notches reads several times more."""
+    import dataclasses
+
+    from vmeter.frequency.demod_filter import leak_offsets_hz
+    from vmeter.model import build_model
+
+    d2k = design_2k()  # (sensors with room for the swing modes' resonant motion: no clipping)
+    plain = dataclasses.replace(d2k, sensors=dataclasses.replace(d2k.sensors, range_m=2e-3))
+    notches = leak_offsets_hz(build_model(plain))[:2]
+    d = dataclasses.replace(plain, electronics=dataclasses.replace(
+        plain.electronics, lpf_notches_hz=notches, lpf_notch_q=5.0))
+    path = tmp_path / "native.mcap"
+    req = RunRequest(design=d, duration_s=20.0, psd=transfer.flat_psd(0.3, 30.0, 55.0, 500),
+                     seed=5, record=path, progress=False)
+    result, _, _ = execute_run(req)
+    log = strip_recording(path, tmp_path / "lab-log.mcap", LOG_TOPICS)
+    got = offline.analyze(log, design=d)
+    assert got["demodulation"]["lpf_notches_hz"] == list(notches)
+    assert got["error"]["dphi_rms_rad"] == pytest.approx(result.summary.dphi_rms_rad, rel=0.01)
+    without = offline.analyze(log, design=plain)
+    assert without["error"]["dphi_rms_rad"] > 3 * got["error"]["dphi_rms_rad"]
