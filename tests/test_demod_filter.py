@@ -157,3 +157,21 @@ def test_notch_keys_round_trip_and_bad_ones_name_the_key():
         with pytest.raises(DesignError, match="electronics") as exc:
             loads_design(text.replace("[electronics]\n", "[electronics]\n" + bad + "\n"))
         assert word in str(exc.value)
+
+
+def test_the_meters_settling_time_waits_for_a_slow_notch_to_ring_down():
+    """The extra settling a notch adds covers the time scipy's iirnotch takes to ring down
+    below 1 % of its impulse response's ringing."""
+    from vmeter.instrument.meter import settle_time_s
+
+    plain = default_design()
+    fs = plain.electronics.fs_hz
+    for f0, q in ((5.0, 50.0), (43.4, 5.0), (2.0, 200.0)):
+        b, a = ss.iirnotch(f0, q, fs=fs)
+        n = int(20 * q / f0 * fs)
+        x = np.zeros(n)
+        x[0] = 1.0
+        ring = np.abs(ss.lfilter(b, a, x)[1:])
+        t_1pct = (np.flatnonzero(ring > 0.01 * ring.max())[-1] + 1) / fs
+        extra = settle_time_s(_with_notches(plain, (f0,), q)) - settle_time_s(plain)
+        assert t_1pct <= extra <= 1.2 * t_1pct, (f0, q, t_1pct, extra)

@@ -491,5 +491,11 @@ class RunSummary:
 
 
 def settle_time_s(design: Design) -> float:
-    """Time after which the drive has locked and the low-pass has settled (for statistics)."""
-    return 3.0 + 2.0 / design.electronics.lpf_cutoff_hz
+    """Time after which the drive has locked and the low-pass has settled (for statistics).
+
+    A notch of quality q at f₀ rings down with the time constant q/(π·f₀) (its −3 dB bandwidth
+    f₀/q); five of them are added for the slowest notch.
+    """
+    e = design.electronics
+    ring = max((5.0 * e.lpf_notch_q / (math.pi * f) for f in e.lpf_notches_hz), default=0.0)
+    return 3.0 + 2.0 / e.lpf_cutoff_hz + ring
