@@ -767,8 +767,18 @@ def validate(d: Design) -> None:
             raise DesignError(
                 f"{prefix}.wall_m: wall {t.wall_m:g} m must be less than the outer radius {t.outer_diameter_m / 2:g} m"
             )
+        ro, ri = t.outer_diameter_m / 2, t.inner_diameter_m / 2
+        if not (ro**4 - ri**4) > 1e-9 * ro**4:
+            raise DesignError(f"{prefix}.wall_m: a wall of {t.wall_m:g} m is too thin to carry "
+                              f"a section (its area and stiffness round to nothing)")
         length(f"{prefix}.element_length_m", t.element_length_m)
+        if t.element_length_m < MIN_POINT_SEPARATION_M:
+            raise DesignError(f"{prefix}.element_length_m: {t.element_length_m:g} m is below "
+                              f"{MIN_POINT_SEPARATION_M:g} m, too short for an element")
         length(f"{prefix}.bend_radius_m", t.bend_radius_m, zero_ok=True)
+        if 0 < t.bend_radius_m < MIN_POINT_SEPARATION_M:
+            raise DesignError(f"{prefix}.bend_radius_m: {t.bend_radius_m:g} m: give 0 (sharp "
+                              f"corners) or at least {MIN_POINT_SEPARATION_M:g} m")
         if t.window is not None and t.path_m is None:
             w = t.window
             for name in ("leg_height_m", "bottom_width_m", "top_width_m", "height_m"):

@@ -191,6 +191,9 @@ def pair_layout(design: Design) -> tuple[Mesh, PairLayout]:
     if any(i in ends for b in brace for i in b):
         raise DesignError("pair.brace_bars_m: a brace bar sits on a clamped end of a tube; "
                           "move it along the tube")
+    if len(set(brace)) != len(brace):
+        raise DesignError("pair.brace_bars_m: two brace bars fall on one FE node (or on one "
+                          "place where the tube passes twice); move them apart")
     mass = n_a + nearest(mesh_b, mass_b[0]) if mass_b else None
     if mass in ends:
         raise DesignError("pair.added_mass_at_m: the mass sits on a clamped end of tube B")
@@ -201,7 +204,7 @@ def _tube_mesh(design: Design, tube, extra_points) -> Mesh:
     """One tube's mesh: actuator and sensor points and ``extra_points`` become nodes."""
     path = tube_centre_line(tube)
     specials = [np.asarray(p, float) for p in design.actuator.points_m + design.sensors.points_m]
-    specials += [np.asarray(p, float) for p in extra_points]
+    extras = [np.asarray(p, float) for p in extra_points]
     h = tube.element_length_m
     nodes = [path[0]]
     for a, b in zip(path[:-1], path[1:]):
@@ -212,6 +215,11 @@ def _tube_mesh(design: Design, tube, extra_points) -> Mesh:
         for p in specials:
             s = float(np.dot(p - a, ab) / length**2)
             if 1e-9 < s < 1 - 1e-9 and np.linalg.norm(a + s * ab - p) < 1e-6 + 0.5 * tube.outer_diameter_m:
+                cuts.append(s)
+        for p in extras:  # a brace bar or mass: a node of its own unless one is within 1 µm
+            s = float(np.dot(p - a, ab) / length**2)
+            if (1e-9 < s < 1 - 1e-9 and np.linalg.norm(a + s * ab - p) < 1e-6
+                    and min(abs(s - c) for c in cuts) * length > 1e-6):
                 cuts.append(s)
         cuts = sorted(set(cuts))
         for s0, s1 in zip(cuts[:-1], cuts[1:]):
