@@ -226,6 +226,15 @@ def test_modes_reports_the_pair(capsys):
     assert "anti-phase" in text and "wall mismatch" in text and "rz" in text
 
 
+def test_estimate_says_where_the_axes_are(capsys):
+    from vmeter.cli import main
+
+    assert main(["estimate", "--design", str(_shipped("dual.toml"))]) == 0
+    assert "vmeter modes" in capsys.readouterr().out.splitlines()[-1]
+    assert main(["estimate"]) == 0
+    assert "dual-tube" not in capsys.readouterr().out
+
+
 def _shipped(name):
     from importlib import resources
 

@@ -111,6 +111,7 @@ def cmd_estimate(args) -> int:
                   f"noise {c['sigma_noise_rad'] * 1e3:.4g} mrad; reduction {_db(c['reduction_db'])}")
         print(f"sigma_dphi (Eq 16{', compensated' if comp_rows else ''}): {sig * 1e3:.4g} mrad")
         print("sigma_flow: " + ("n/a (no fluid)" if sflow is None else f"{sflow:.4g} kg/s ({sflow * 3.6e6:.4g} g/h)"))
+        _pair_line(model)
         return 0
 
     cases = []
@@ -143,7 +144,16 @@ def cmd_estimate(args) -> int:
                 if comp_rows else "")
         print(f"{c['experiment']:>3}  {c['rms_m_s2']:10.4g}  {c['sigma_dphi_rad'] * 1e3:12.4g}  "
               f"{c['paper_model_mrad']:11.4g}  {c['paper_measured_mrad']:11.4g}  {fl:>16}" + tail)
+    _pair_line(model)
     return 0
+
+
+def _pair_line(model) -> None:
+    """For a dual-tube design: why one axis says little, and where every axis is."""
+    if model.design.pair is not None:
+        print("dual-tube design: each sensor reads tube A less tube B, so what moves both tubes "
+              "alike does not reach Δφ; `vmeter modes` lists every casing axis and the "
+              "wall-mismatch slope")
 
 
 def _compensation(args, model):
