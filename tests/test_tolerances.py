@@ -216,6 +216,11 @@ def test_a_killed_tolerance_study_resumes_to_the_same_result(tmp_path):
     ({"n": 5, "floor": ["VC-C", "VC-A"],
       "tolerances": {"tube.wall_m": {"dist": "normal", "sigma": 1e-6}}}, "floor"),
     ({"n": 5, "colour": 1, "tolerances": {"tube.wall_m": {"dist": "normal", "sigma": 1e-6}}}, "unknown key"),
+    ({"n": 5, "base": "dual", "tolerances": {"tube.wall_m": {"dist": "normal", "sigma": 1e-6},
+                                             "tubes.wall_m": {"dist": "normal", "sigma": 1e-6}}},
+     "replaces the shared one"),
+    ({"n": 5, "base": "dual", "tolerances": {
+        "pair.wall_mismatch_rel": {"dist": "normal", "sigma_rel": 0.01}}}, "itself relative"),
 ])
 def test_bad_tolerance_specs_name_the_key(raw, match):
     with pytest.raises(StudySpecError, match=match):
@@ -248,7 +253,62 @@ def test_cli_bad_tolerance_specs_are_one_line_and_exit_2(tmp_path):
     assert r.returncode == 2 and "--tolerances" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_shipped_tolerance_spec_loads():
-    spec = load_tolerance_spec(Path(__file__).resolve().parents[1] / "examples/studies/tolerances.toml")
+def test_shipped_tolerance_specs_load():
+    ex = Path(__file__).resolve().parents[1] / "examples/studies"
+    spec = load_tolerance_spec(ex / "tolerances.toml")
     assert spec.n == 1000 and spec.limits.given() and len(spec.draw(0)) == 7
     assert all(math.isfinite(v) for v in spec.draw(999).values())
+    dual = load_tolerance_spec(ex / "tolerances-dual.toml")
+    assert dual.base.pair is not None and len(dual.draw(0)) == 9
+    assert {"tube_a.wall_m", "tube_b.wall_m"} <= set(dual.draw(0))
+
+
+def test_per_tube_keys_and_the_mismatch_on_a_dual_tube_design():
+    """``pair.wall_mismatch_rel`` makes the design the dual-tube model's own mismatch helper
+    makes; ``tube_a.``/``tube_b.`` change one tube; ``tubes.`` draws each tube apart."""
+    from vmeter.model.design import dual_design, with_pair_mismatch
+    from vmeter.studies.spec import apply_overrides
+
+    d = dual_design()
+    assert apply_overrides(d, {"pair.wall_mismatch_rel": 0.013}) == with_pair_mismatch(d, wall_rel=0.013)
+    a = apply_overrides(d, {"tube_a.wall_m": 1.02e-4})
+    assert a.tube.wall_m == 1.02e-4 and a.pair.tube_b == d.tube
+    b = apply_overrides(d, {"tube_b.outer_diameter_m": 0.71e-3, "tube.wall_m": 0.9e-4})
+    assert b.tube.wall_m == 0.9e-4 and b.pair.tube_b.wall_m == 0.9e-4  # tube. keys: both, first
+    assert b.tube.outer_diameter_m == 0.70e-3 and b.pair.tube_b.outer_diameter_m == 0.71e-3
+    spec = tolerance_spec_from_dict({"base": "dual", "n": 400, "tolerances": {
+        "tubes.wall_m": {"dist": "normal", "sigma_rel": 0.01},
+        "pair.wall_mismatch_rel": {"dist": "uniform", "half_width": 0.004}}})
+    dr = spec.draws()
+    wa = np.array([x["tube_a.wall_m"] for x in dr])
+    wb = np.array([x["tube_b.wall_m"] for x in dr])
+    mm = np.array([x["pair.wall_mismatch_rel"] for x in dr])
+    assert abs(np.corrcoef(wa, wb)[0, 1]) < 0.15 and np.all(np.abs(mm) <= 0.004)
+    assert stats.kstest(wb, stats.norm(1e-4, 1e-6).cdf).pvalue > 1e-3
+    for key in ("tubes.wall_m", "tube_b.wall_m", "pair.wall_mismatch_rel"):
+        with pytest.raises(StudySpecError, match="dual-tube"):
+            tolerance_spec_from_dict({"n": 2, "tolerances": {key: {"dist": "normal", "sigma": 1e-6}}})
+
+
+@pytest.mark.slow
+def test_dual_tube_tolerance_study_against_direct_computations(tmp_path):
+    """A mismatch-only study of the shipped dual-tube design: each sample's S and σ_Δφ equal a
+    direct build of the dual-tube model's own mismatched design, and the symmetric nominal
+    pair is a valid meter whose σ_Δφ the mismatch raises."""
+    from vmeter.floor import floor_curve
+    from vmeter.frequency.transfer import sensitivity, sigma_dphi
+    from vmeter.model import build_model
+    from vmeter.model.design import dual_design, with_pair_mismatch
+    from vmeter.studies.tolerances import run_tolerance_study
+
+    spec = tolerance_spec_from_dict({"base": "dual", "n": 2, "seed": 3, "tolerances": {
+        "pair.wall_mismatch_rel": {"dist": "normal", "sigma": 0.01}}})
+    res = run_tolerance_study(spec, tmp_path / "out", workers=1, progress=False, plots=False)
+    rep = res.report()
+    assert rep["nominal"]["valid"] and rep["valid"] == 2
+    f, psd = floor_curve("VC-C")
+    for r in res.rows:
+        m = build_model(with_pair_mismatch(dual_design(), wall_rel=r["pair.wall_mismatch_rel"]))
+        assert r["sensitivity_rad_s_kg"] == pytest.approx(sensitivity(m), rel=1e-12)
+        assert r["sigma_dphi_rad:VC-C"] == pytest.approx(sigma_dphi(m, f, psd), rel=1e-12)
+        assert r["sigma_dphi_rad:VC-C"] > 1e3 * rep["nominal"]["sigma_dphi_rad"]

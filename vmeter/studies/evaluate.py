@@ -7,6 +7,10 @@ Validity (column ``valid``, reason in ``reason``):
 * the overrides give a valid design (:func:`vmeter.model.design.validate`);
 * the model has an actuation mode, it is the lowest out-of-plane antisymmetric (twist) mode —
   mode 3 of the paper's meter — and there is at least one Coriolis mode;
+* a dual-tube design's in-phase modes (both tubes moving together,
+  :attr:`~vmeter.model.modal.ModeInfo.tubes`) take no part in the two rules that follow: the
+  actuator between the tubes and the relative sensors see them only through a mismatch, whose
+  leak σ_Δφ (Eq 16) holds;
 * **separation**: no other mode lies within ``f_act ± max(min_separation_hz, 2·lpf_cutoff_hz)``.
   The demodulator passes disturbances within ±lpf_cutoff of f_act straight into the reading
   (Fig 6), and a neighbouring mode inside twice that band would also pull the drive loop's lock;
@@ -84,18 +88,19 @@ def evaluate_design(design, spectra, axis: str = "ay", min_separation_hz: float 
     for i in range(N_MODE_COLUMNS):
         row[f"f{i + 1}_hz"] = float(freqs[i]) if i < len(freqs) else math.nan
     reasons = []
+    seen = [m for m in model.modes if m.tubes != "in-phase"]
     act = [m for m in model.modes if m.role == "actuation"]
     if not act:
         reasons.append("no actuation mode")
     if not any(m.role == "coriolis" for m in model.modes):
         reasons.append("no Coriolis mode")
     else:
-        twist = [m for m in model.modes if m.plane == "out-of-plane" and m.symmetry == "antisymmetric"]
+        twist = [m for m in seen if m.plane == "out-of-plane" and m.symmetry == "antisymmetric"]
         if twist and twist[0].index != act[0].index:
             reasons.append(f"actuation mode is mode {act[0].index}, not the lowest twist mode {twist[0].index}")
     f_act = float(model.f_act_hz)
     row["f_act_hz"] = f_act
-    others = [m for m in model.modes if m.role != "actuation"]
+    others = [m for m in seen if m.role != "actuation"]
     if others:
         nearest = min(others, key=lambda m: abs(m.frequency_hz - f_act))
         sep = abs(nearest.frequency_hz - f_act)

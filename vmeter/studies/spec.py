@@ -45,6 +45,10 @@ from vmeter.model.modal import AXES
 OFFSET_KEYS = ("sensors.offset_m", "actuator.offset_m")
 #: One point of a pair moved along the tube by a distance, m (its own placement error).
 SHIFT_KEYS = tuple(f"{part}.point{i}_shift_m" for part in ("sensors", "actuator") for i in (1, 2))
+#: Prefixes of one tube's keys in a dual-tube design (``tube_b.wall_m``): that tube alone.
+TUBE_PREFIXES = ("tube_a.", "tube_b.")
+#: Tube B's wall relative to tube A's, less 1, in a dual-tube design (a tube mismatch).
+MISMATCH_KEY = "pair.wall_mismatch_rel"
 #: Bumped when the per-point computation changes meaning (invalidates old results on resume).
 EVALUATION_VERSION = 1
 
@@ -248,6 +252,11 @@ def apply_overrides(design: Design, overrides: dict[str, float], check: bool = T
     * ``"sensors.point1_shift_m"`` … ``"actuator.point2_shift_m"`` (:data:`SHIFT_KEYS`): that
       one point moves by the given distance along the tube (the direction of the path segment
       nearest to it, in the path's direction), after the offsets and the top bar are applied.
+    * A dual-tube design (``pair``): ``"tube.field"`` changes tube A and, when the pair's tube B
+      is a copy of it, tube B too; ``"tube_a.field"`` / ``"tube_b.field"``
+      (:data:`TUBE_PREFIXES`) change that tube alone, applied after the ``tube.`` keys (tube B
+      is first made a copy of tube A as it then is); ``"pair.wall_mismatch_rel"``
+      (:data:`MISMATCH_KEY`) makes tube B's wall ``(1 + value)`` times its own, last.
     * When the window's height changes, sensor and actuator points keep their x and follow the
       top bar (their z becomes the new top-bar height), so they stay on the tube.
 
@@ -258,8 +267,11 @@ def apply_overrides(design: Design, overrides: dict[str, float], check: bool = T
     """
     d = design
     z_before = top_bar_z_m(design)
-    offsets, shifts = {}, {}
+    offsets, shifts, per_tube = {}, {}, {}
     for key, value in overrides.items():
+        if key.startswith(TUBE_PREFIXES) or key == MISMATCH_KEY:
+            per_tube[key] = float(value)
+            continue
         if key in OFFSET_KEYS:
             offsets[key.split(".")[0]] = float(value)
             continue
@@ -268,6 +280,8 @@ def apply_overrides(design: Design, overrides: dict[str, float], check: bool = T
             shifts[(part_name, int(point[len("point")]) - 1)] = float(value)
             continue
         d = _replace_path(d, key.split("."), float(value), key)
+    if per_tube:
+        d = _per_tube(d, per_tube)
     z_after = top_bar_z_m(d)
     for part_name in ("sensors", "actuator"):
         part = getattr(d, part_name)
@@ -288,6 +302,25 @@ def apply_overrides(design: Design, overrides: dict[str, float], check: bool = T
     if check:
         validate(d)
     return d
+
+
+def _per_tube(d: Design, overrides: dict[str, float]) -> Design:
+    """The ``tube_a.``, ``tube_b.`` and mismatch overrides of a dual-tube design."""
+    pair = getattr(d, "pair", None)
+    if pair is None:
+        raise DesignError(f"{next(iter(overrides))}: needs a dual-tube design (a [pair])")
+    tube_a, tube_b = d.tube, pair.tube_b_or(d.tube)
+    for key, value in overrides.items():
+        if key == MISMATCH_KEY:
+            continue
+        which, rest = key.split(".", 1)
+        if which == "tube_a":
+            tube_a = _replace_path(tube_a, rest.split("."), value, key)
+        else:
+            tube_b = _replace_path(tube_b, rest.split("."), value, key)
+    if MISMATCH_KEY in overrides:
+        tube_b = dataclasses.replace(tube_b, wall_m=tube_b.wall_m * (1.0 + overrides[MISMATCH_KEY]))
+    return dataclasses.replace(d, tube=tube_a, pair=dataclasses.replace(pair, tube_b=tube_b))
 
 
 def _shifted(path: np.ndarray, point, distance_m: float) -> tuple[float, float, float]:

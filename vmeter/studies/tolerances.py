@@ -5,7 +5,7 @@ that fail a stated limit.
 A tolerance spec is a TOML file::
 
     name = "default-tolerances"
-    base = "default"              # or a design TOML, relative to the spec file
+    base = "default"              # "dual" (the shipped dual-tube design) or a design TOML
     floor = "VC-C"                # a floor curve name, a PSD CSV or an .mcap recording
     axis = "ay"                   # casing axis the floor acts along
     n = 1000                      # samples
@@ -32,7 +32,11 @@ A tolerance spec is a TOML file::
 A tolerance key is a numeric design key (:func:`~vmeter.studies.spec.apply_overrides`:
 ``tube.wall_m``, ``tube.outer_diameter_m``, ``material.youngs_modulus_pa``, …), one point's
 shift along the tube (``sensors.point1_shift_m`` …) or ``sensors.position_m`` /
-``actuator.position_m``: both points of the pair, each with its own draw.  A drawn value is
+``actuator.position_m``: both points of the pair, each with its own draw.  A dual-tube design
+adds ``tube_a.field`` and ``tube_b.field`` (one tube: ``tube_b.wall_m``), ``tubes.field`` (each
+tube its own draw; ``tube.field`` is one draw that both equal tubes share) and
+``pair.wall_mismatch_rel`` (tube B's wall ``(1 + δ)`` times its own: the tube mismatch, δ
+absolute).  A drawn value is
 ``nominal + δ`` (``sigma``, ``half_width``: SI units of the key) or ``nominal·(1 + δ)``
 (``sigma_rel``, ``half_width_rel``), δ ~ N(0, σ²) or U(−h, h).
 
@@ -68,7 +72,7 @@ from vmeter.errors import DesignError, VmeterError
 from vmeter.model.design import Design, load_design
 from vmeter.model.modal import AXES
 from vmeter.studies.cluster import SCHEDULER_TIMEOUT_S
-from vmeter.studies.spec import SHIFT_KEYS, StudySpecError, apply_overrides
+from vmeter.studies.spec import MISMATCH_KEY, SHIFT_KEYS, StudySpecError, apply_overrides
 
 #: Pair keys: each point of the pair shifted along the tube by its own draw.
 POSITION_KEYS = {"sensors.position_m": ("sensors.point1_shift_m", "sensors.point2_shift_m"),
@@ -94,7 +98,11 @@ class Tolerance:
     relative: bool = False
 
     def override_keys(self) -> tuple[str, ...]:
-        """The design keys this tolerance draws (a pair key draws one per point)."""
+        """The design keys this tolerance draws (a pair key draws one per point, a
+        ``tubes.`` key one per tube)."""
+        if self.key.startswith("tubes."):
+            rest = self.key[len("tubes."):]
+            return (f"tube_a.{rest}", f"tube_b.{rest}")
         return POSITION_KEYS.get(self.key, (self.key,))
 
     def delta(self, rng: np.random.Generator) -> float:
@@ -166,11 +174,18 @@ def sample_rng(seed: int, i: int, key: str) -> np.random.Generator:
 
 
 def nominal_value(design: Design, key: str) -> float:
-    """The base design's value of a tolerance's design key (0 for a point's shift)."""
-    if key in SHIFT_KEYS:
+    """The base design's value of a tolerance's design key (0 for a point's shift and for
+    the tube mismatch)."""
+    if key in SHIFT_KEYS or key == MISMATCH_KEY:
         return 0.0
     obj: Any = design
-    for part in key.split("."):
+    parts = key.split(".")
+    if parts[0] in ("tube_a", "tube_b"):
+        if design.pair is None:
+            raise DesignError(f"{key}: needs a dual-tube design (a [pair])")
+        obj = design.tube if parts[0] == "tube_a" else design.pair.tube_b_or(design.tube)
+        parts = parts[1:]
+    for part in parts:
         obj = getattr(obj, part)
     if isinstance(obj, tuple):
         obj = obj[0]
@@ -209,8 +224,13 @@ def tolerance_spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
     src = Path(source_dir)
     base_raw = raw.get("base", "default")
     if not isinstance(base_raw, str):
-        raise StudySpecError("base: must be 'default' or a design file name")
-    base = load_design(None if base_raw == "default" else _resolve(src, base_raw))
+        raise StudySpecError("base: must be 'default', 'dual' or a design file name")
+    if base_raw == "dual":
+        from vmeter.model.design import dual_design
+
+        base = dual_design()
+    else:
+        base = load_design(None if base_raw == "default" else _resolve(src, base_raw))
     floor = raw.get("floor", "VC-C")
     if not isinstance(floor, str) or not floor:
         raise StudySpecError("floor: must be a floor curve name or a file name (one floor)")
@@ -237,6 +257,10 @@ def tolerance_spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
     dup = sorted({k for k in keys if keys.count(k) > 1})
     if dup:
         raise StudySpecError(f"tolerances: {dup[0]} is drawn twice (a pair key and its point's key)")
+    for k in keys:  # a tube's own draw would replace the shared one, not add to it
+        if k.startswith(("tube_a.", "tube_b.")) and "tube." + k.split(".", 1)[1] in keys:
+            raise StudySpecError(f"tolerances: tube.{k.split('.', 1)[1]} and {k} both drawn; "
+                                 "a tube's own draw replaces the shared one (draw one of them)")
     return ToleranceSpec(name=str(raw.get("name", default_name)), base=base, floor=floor,
                          tolerances=tols, n=n, seed=seed, axis=axis,
                          min_separation_hz=float(sep), limits=limits, source_dir=str(src))
@@ -287,6 +311,9 @@ def _tolerance(key: str, v: Any, base: Design) -> Tolerance:
         if relative and k in SHIFT_KEYS:
             raise StudySpecError(f"{where}: a position has no nominal to be relative to; "
                                  f"give {widths[dist][0]} in metres")
+        if relative and k == MISMATCH_KEY:
+            raise StudySpecError(f"{where}: the mismatch is itself relative (tube B's wall over "
+                                 f"tube A's, less 1); give {widths[dist][0]}")
         try:
             x = nominal_value(base, k)
             apply_overrides(base, {k: x}, check=False)
@@ -541,7 +568,7 @@ def _write_samples(path: Path, spec: ToleranceSpec, sample_keys, rows, nominal, 
 
 def write_histograms(path: Path, summary: dict, rows: list[dict], floor: str) -> Path:
     """Histograms of the valid samples' S and σ_Δφ, with the nominal design, the median,
-    P95 and the limits marked."""
+    P95 and the limits marked (the deviation limit as S_nominal·(1 ± limit))."""
     from vmeter.files import pyplot
 
     plt = pyplot("tolerance plots")
@@ -565,6 +592,10 @@ def write_histograms(path: Path, summary: dict, rows: list[dict], floor: str) ->
             ax.axvline(d["p95"] * scale, color="C3", ls="--", lw=1.2, label="P95")
         if limit is not None:
             ax.axvline(limit * scale, color="C3", lw=2.0, label="limit")
+        dev = summary["limits"].get("max_sensitivity_deviation_rel")
+        if name == "sensitivity_rad_s_kg" and dev is not None and math.isfinite(nom):
+            for i, side in enumerate((1.0 - dev, 1.0 + dev)):
+                ax.axvline(nom * side * scale, color="C3", lw=2.0, label=None if i else "limit")
         ax.set_xlabel(label)
         ax.set_ylabel("samples")
         ax.grid(True, alpha=0.3)
