@@ -246,3 +246,22 @@ def test_read_timeout_must_be_a_positive_number(value, tmp_path, capsys):
     err = capsys.readouterr().err.splitlines()
     assert rc == 2 and len(err) == 1, err
     assert err[0].startswith("vmeter import: error: --read-timeout ") and "positive" in err[0]
+
+
+@pytest.mark.parametrize("attr,value", [("fs", 2.12077352e-308), ("fs", 5e9), ("dt", 1e20)])
+def test_a_rate_attribute_no_clock_holds_is_one_line(tmp_path, attr, value):
+    """A rate attribute that no recording's clock holds (the damaged ``fs`` above, as an HDF5
+    library that does not see the damage reads it: a subnormal number) is refused by
+    ``--list`` and by an import, in one line naming the attribute."""
+    src = tmp_path / "rate.h5"
+    with h5py.File(src, "w") as f:
+        g = f.create_group("daq")
+        g.attrs[attr] = value
+        for name in ("s1", "s2"):
+            g.create_dataset(name, data=np.zeros(300))
+    for args in (["--list"], ["--record", tmp_path / "out.mcap"]):
+        r = _vmeter("import", src, *args)
+        lines = r.stderr.splitlines()
+        assert r.returncode == 2 and len(lines) == 1, r.stderr
+        assert f"attribute {attr!r} of /daq" in lines[0] and "not a sample rate" in lines[0]
+    assert not (tmp_path / "out.mcap").exists()

@@ -29,11 +29,13 @@ import warnings
 
 import numpy as np
 
-from vmeter.errors import InputDataError
+from vmeter.errors import MAX_DURATION_S, InputDataError
 from vmeter.io.foreign import ChannelInfo, ForeignFileWarning, Source, _child, require
 
 __all__ = ["READ_TIMEOUT_S", "Hdf5Source", "open"]
 
+#: The rates a recording's int64-nanosecond clock holds (vmeter.io.importer refuses others).
+_RATE_RANGE_HZ = (1.0 / MAX_DURATION_S, 1e9)
 _RATE = ("fs", "fs_hz", "sample_rate", "sampling_rate", "sample_rate_hz", "rate")
 _INTERVAL = ("dt", "dt_s", "delta", "wf_increment", "increment")
 _UNIT = ("unit", "units", "unit_str", "unit_string")
@@ -206,6 +208,15 @@ def _attr_float(v) -> float | None:
     return x if math.isfinite(x) and x > 0 else None
 
 
+def _rate(fs_hz: float, key: str, holder) -> float:
+    """A rate read from attribute ``key``, refused (ValueError) outside what a recording's
+    nanosecond clock holds: such a value is a damaged or mis-written attribute, not a rate."""
+    if not _RATE_RANGE_HZ[0] <= fs_hz <= _RATE_RANGE_HZ[1]:
+        raise ValueError(f"attribute {key!r} of {holder.name} gives {fs_hz:.6g} Hz, not a "
+                         f"sample rate ({_RATE_RANGE_HZ[0]:.3g} to {_RATE_RANGE_HZ[1]:.0e} Hz)")
+    return fs_hz
+
+
 def _meta(ds):
     """(fs, unit) of a dataset from its attributes, its group's, the file's and those of a
     ``starting_time`` dataset beside it (NWB's TimeSeries)."""
@@ -219,13 +230,13 @@ def _meta(ds):
         if fs is None:
             for k in _RATE:
                 if k in a and _attr_float(a[k]):
-                    fs = _attr_float(a[k])
+                    fs = _rate(_attr_float(a[k]), k, holder)
                     break
             else:
                 for k in _INTERVAL:
                     dt = _attr_float(a[k]) if k in a else None
                     if dt and math.isfinite(1.0 / dt):
-                        fs = 1.0 / dt
+                        fs = _rate(1.0 / dt, k, holder)
                         break
         if holder is ds:
             for k in _UNIT:
