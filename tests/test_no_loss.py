@@ -228,8 +228,9 @@ def _part_files(folder: Path, name: str) -> list[Path]:
 
 @pytest.fixture(scope="module")
 def big_csv(tmp_path_factory) -> Path:
-    """40 s of a 10 kHz log (4e6 rows): an import of it takes seconds, time to signal it."""
-    return _csv(tmp_path_factory.mktemp("logs") / "big.csv", 4_000_000)
+    """1200 s of a 10 kHz log (12e6 rows, 156 MB): an import of it takes seconds even on a
+    quiet host, time to signal it however late a loaded host lets the test see its start."""
+    return _csv(tmp_path_factory.mktemp("logs") / "big.csv", 12_000_000)
 
 
 def test_sigterm_of_import_leaves_nothing(tmp_path, big_csv):
