@@ -514,9 +514,11 @@ def main(argv=None) -> int:
         from bench_study import bench_study
 
         step("study", lambda: {f"study_{k}": v for k, v in bench_study(50 if q else 200).items()})
-        from bench_tolerances import bench_tolerances
+        from bench_tolerances import SPEC_SINGLE, bench_tolerances
 
-        step("tolerances", lambda: bench_tolerances(100 if q else 1000, 2 if q else 3))
+        step("tolerances", lambda: bench_tolerances(50 if q else 1000, 2 if q else 3))
+        step("tolerances single", lambda: bench_tolerances(100 if q else 1000, 2 if q else 3,
+                                                           SPEC_SINGLE, "_single"))
     res["machine"]["load_avg_1min_end"] = os.getloadavg()[0]
     res["machine"]["self_cpu_s"] = resource.getrusage(resource.RUSAGE_SELF).ru_utime
     if args.json:
@@ -569,9 +571,11 @@ TARGETS = [
     ("read_samples_per_s_real", "MCAP read back, a real 60 s recording (all topics, one pass)", "samples/s", ">= 5e6"),
     ("read_samples_per_s_per_stream", "the same, one stream at a time", "samples/s", ""),
     ("study_speedup", "200-design study, 2 workers vs 1", "x", ">= 1.7"),
-    ("tolerances_speedup_2_workers", "tolerance study, 1000 samples (--quick: 100), 2 workers vs 1",
+    ("tolerances_speedup_2_workers", "tolerance study, dual tube, 1000 samples, 2 workers vs 1",
      "x", ">= 1.7"),
     ("host_two_core_efficiency_tolerances", "host probe beside those repeats (1 = ideal)", "", ""),
+    ("tolerances_speedup_2_workers_single", "the same, single tube (--quick: 100 and 50 samples)",
+     "x", ""),
     ("import_samples_per_s_tdms", "vmeter import, TDMS (4 channels, 10 kHz)", "samples/s", ""),
     ("import_samples_per_s_hdf5", "vmeter import, HDF5", "samples/s", ""),
     ("import_samples_per_s_csv", "vmeter import, CSV", "samples/s", ""),

@@ -1,14 +1,16 @@
 """Benchmark: a tolerance study (``vmeter study --tolerances``) of N samples on 1 and on 2 local
 Dask workers, the two timed in turn.
 
-Each sample is the real work (build_model + S + σ_Δφ on VC-C) of the shipped tolerance spec
-(examples/studies/tolerances.toml: wall, diameter, E, sensor and actuator positions) with its N
-replaced.  Both clusters are started, and their workers warmed up (imports, first model), before
+Each sample is the real work (build_model + S + σ_Δφ on VC-C) of a shipped tolerance spec with
+its N replaced: examples/studies/tolerances-dual.toml (the dual-tube design, each tube's own wall
+and diameter, E, sensor and actuator positions) or examples/studies/tolerances.toml (the same on
+the single-tube default design).  Both clusters are started, and their workers warmed up (imports, first model), before
 any clock starts; then each repeat runs the whole study on 1 worker and then on 2, each into a
 fresh directory (nothing resumed), and the ratio is formed per repeat from the two runs timed
 next to each other.  The two runs' samples.csv must be equal.  Load average and the host probe
 of :mod:`bench_host` (two cores at once against one) are taken beside each repeat: the machine
-is shared.  Run: ``.venv/bin/python tools/bench_tolerances.py [n_samples] [repeats] [design]``.
+is shared.  Run: ``.venv/bin/python tools/bench_tolerances.py [n_samples] [repeats] [SPEC]``
+(default: the dual-tube spec).
 """
 
 from __future__ import annotations
@@ -28,18 +30,22 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from _timing import spread  # noqa: E402
 
-SPEC = ROOT / "examples" / "studies" / "tolerances.toml"
+SPEC_DUAL = ROOT / "examples" / "studies" / "tolerances-dual.toml"
+SPEC_SINGLE = ROOT / "examples" / "studies" / "tolerances.toml"
 
 
-def bench_tolerances(n_samples: int = 1000, repeats: int = 3, design: str | None = None) -> dict:
+def bench_tolerances(n_samples: int = 1000, repeats: int = 3, spec_path=SPEC_DUAL,
+                     suffix: str = "") -> dict:
     """Wall times of the same tolerance study on 1 and on 2 workers, interleaved.
 
     Parameters
     ----------
     n_samples : int
     repeats : int
-    design : str, optional
-        A design TOML to draw the tolerances of (default: the spec's, the default design).
+    spec_path : path
+        The tolerance spec (its N replaced by ``n_samples``).
+    suffix : str
+        Appended to every key (``"_single"`` beside the dual-tube figures).
 
     Returns
     -------
@@ -47,18 +53,15 @@ def bench_tolerances(n_samples: int = 1000, repeats: int = 3, design: str | None
         ``tolerances_speedup_2_workers`` (median, ``_min``, ``_max`` over the repeats),
         ``tolerances_seconds_1_worker`` / ``_2_workers``, ``tolerances_samples_per_s_2_workers``,
         ``host_two_core_efficiency_tolerances``, ``tolerances_load_avg_1min`` (per repeat, the
-        median) and ``tolerances_n_samples``.
+        median), ``tolerances_n_samples`` and ``tolerances_design``.
     """
     from bench_host import two_core_efficiency
     from distributed import Client, LocalCluster
 
-    from vmeter.model import load_design
     from vmeter.studies.tolerances import load_tolerance_spec, run_tolerance_study
 
     logging.getLogger("distributed").setLevel(logging.ERROR)  # no INFO lines as clusters close
-    spec = dataclasses.replace(load_tolerance_spec(SPEC), n=n_samples)
-    if design is not None:
-        spec = dataclasses.replace(spec, base=load_design(design))
+    spec = dataclasses.replace(load_tolerance_spec(spec_path), n=n_samples)
     warm = dataclasses.replace(spec, n=4, seed=spec.seed + 1)
     clusters, clients = {}, {}
     t = {1: [], 2: []}
@@ -92,23 +95,27 @@ def bench_tolerances(n_samples: int = 1000, repeats: int = 3, design: str | None
         for nw in clients:
             clients[nw].close()
             clusters[nw].close()
-    return {**spread("tolerances_speedup_2_workers", [a / b for a, b in zip(t[1], t[2])]),
-            **spread("tolerances_seconds_1_worker", t[1]),
-            **spread("tolerances_seconds_2_workers", t[2]),
-            **spread("tolerances_samples_per_s_2_workers", [n_samples / b for b in t[2]]),
-            **spread("host_two_core_efficiency_tolerances", eff),
-            "tolerances_load_avg_1min": statistics.median(load),
-            "tolerances_n_samples": n_samples, "tolerances_repeats": repeats}
+    out = {**spread("tolerances_speedup_2_workers", [a / b for a, b in zip(t[1], t[2])]),
+           **spread("tolerances_seconds_1_worker", t[1]),
+           **spread("tolerances_seconds_2_workers", t[2]),
+           **spread("tolerances_samples_per_s_2_workers", [n_samples / b for b in t[2]]),
+           **spread("host_two_core_efficiency_tolerances", eff),
+           "tolerances_load_avg_1min": statistics.median(load),
+           "tolerances_n_samples": n_samples, "tolerances_repeats": repeats,
+           "tolerances_design": spec.base.name}
+    return {(k + suffix if not k.endswith(("_min", "_max")) else
+             k[:-4] + suffix + k[-4:]): v for k, v in out.items()}
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     n = int(argv[0]) if argv else 1000
     rep = int(argv[1]) if len(argv) > 1 else 3
-    design = argv[2] if len(argv) > 2 else None
-    r = bench_tolerances(n, rep, design)
+    spec = argv[2] if len(argv) > 2 else SPEC_DUAL
+    r = bench_tolerances(n, rep, spec)
     k = "tolerances_speedup_2_workers"
-    print(f"{n} samples, {rep} repeats interleaved, load average {r['tolerances_load_avg_1min']:.2f}")
+    print(f"{r['tolerances_design']}: {n} samples, {rep} repeats interleaved, load average "
+          f"{r['tolerances_load_avg_1min']:.2f}")
     for nw, key in ((1, "tolerances_seconds_1_worker"), (2, "tolerances_seconds_2_workers")):
         print(f"  {nw} worker{'s' if nw > 1 else ' '}: {r[key]:.1f} s "
               f"({r[key + '_min']:.1f}–{r[key + '_max']:.1f})")
