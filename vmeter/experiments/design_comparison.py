@@ -318,7 +318,7 @@ def designs_markdown(rows, cases=None, command: str = "", wall_s: float | None =
     L += ["", f"Each run: Table 1's multisine on the floor's a_y, {rows[0].measure_s:.1f} s measured "
           "after the drive has locked and the low-pass has settled (one multisine period: the "
           "shortest window over which the reading's mean square is exactly the tones' sum, Eq 16; "
-          "`--periods N` for longer). *Noise floor*: the same meter with the casing still, the same "
+          "`periods` for longer). *Noise floor*: the same meter with the casing still, the same "
           "seed and window (the same sensor-noise samples); *less noise*: sqrt(measured² − noise²), "
           "and its interval the measured one treated alike. *Eq 16 in it*: Eq 16 lies within that "
           "interval. Flow error: σ_Δφ / S. On the isolator the disturbance is the floor's "
