@@ -13,7 +13,7 @@ FLAGS = {
     "amplitude_m_s2": "--amplitude", "axis": "--axis", "bind": "--bind",
     "compensate": "--compensate", "connect": "--connect", "design": "--design",
     "duration_s": "--duration", "fmt": "--format", "force": "--force", "fs_hz": "--fs",
-    "live": "--live", "mapping": "--map", "out": "--out", "out_dir": "--out", "psd": "--psd",
+    "live": "--live", "mapping": "--map", "out": "--out", "out_dir": "--out", "periods": "--periods", "psd": "--psd",
     "read_timeout_s": "--read-timeout", "rms_m_s2": "--rms", "save": "--save",
     "scales": "--scale", "scheduler": "--scheduler",
     "scheduler_timeout_s": "--scheduler-timeout",
