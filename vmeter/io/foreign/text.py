@@ -45,6 +45,8 @@ _LOADTXT_AT = re.compile(r"at row (\d+), column (\d+)")
 _QUOTE = '"'
 #: Bytes per parsed block (cut at a line end).
 _BLOCK_BYTES = 1 << 23
+#: Bytes per block of pyarrow's parser within one (its threads parse blocks side by side).
+_ARROW_BLOCK_BYTES = 1 << 20
 _SEP_LINE = re.compile(r'^\s*"?sep=(.)"?\s*$', re.IGNORECASE)
 _ISO = re.compile(r"^\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?(Z|[+-]\d{2}:?\d{2})?$")
 _INTEGER = re.compile(r"^[+-]?\d+$")
@@ -355,9 +357,9 @@ class TextSource(Source):
         try:
             tab = pacsv.read_csv(
                 pa.py_buffer(chunk),
-                # blocks of 2 MB: an 8 MB block of the file is parsed on up to four threads
+                # blocks of 1 MB: the threads share an 8 MB block of the file in eight parts
                 read_options=pacsv.ReadOptions(column_names=colnames, use_threads=True,
-                                               block_size=1 << 21),
+                                               block_size=_ARROW_BLOCK_BYTES),
                 # a blank line fails the block (so its rows are its lines, for line numbers)
                 parse_options=pacsv.ParseOptions(delimiter=self.delimiter, quote_char=_QUOTE,
                                                  ignore_empty_lines=False),
