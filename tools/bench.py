@@ -578,11 +578,11 @@ TARGETS = [
      "x", ""),
     ("import_samples_per_s_tdms", "vmeter import, TDMS (4 channels, 10 kHz)", "samples/s", ""),
     ("import_samples_per_s_hdf5", "vmeter import, HDF5", "samples/s", ""),
-    ("import_samples_per_s_csv", "vmeter import, CSV", "samples/s", ""),
+    ("import_samples_per_s_csv", "vmeter import, CSV", "samples/s", ">= 1e7"),
     ("import_samples_per_s_wav", "vmeter import, WAV", "samples/s", ""),
     ("import_hour_peak_rss_mb", "vmeter import of a one-hour TDMS log, peak RSS", "MB", "< 500"),
     ("analyze_hour_peak_rss_mb", "vmeter analyze of that one-hour import, peak RSS", "MB", ""),
-    ("analyze_samples_per_s", "vmeter analyze of that one-hour import", "samples/s", ""),
+    ("analyze_samples_per_s", "vmeter analyze of that one-hour import (4 channels)", "samples/s", ">= 1e7"),
 ]
 
 

@@ -9,8 +9,8 @@
   shipped) imported in a fresh process: its peak RSS (``import_hour_peak_rss_mb``, target
   < 500 MB) and throughput (``import_hour_samples_per_s``); then ``vmeter analyze`` of that
   one-hour recording in a fresh process (a real meter's log: s1, s2 demodulated here): its peak
-  RSS (``analyze_hour_peak_rss_mb``) and throughput (``analyze_samples_per_s``, full-rate time
-  samples of the log per second).
+  RSS (``analyze_hour_peak_rss_mb``) and throughput (``analyze_samples_per_s``, channel-samples
+  of the log per second, as the import's: 4 channels × 3.6e7 samples over the wall time).
 
 ``tools/bench`` runs both (the hour unless ``--quick``).
 
@@ -104,7 +104,7 @@ def bench_import_hour(fs_hz: float = 10000.0, keep: Path | None = None) -> dict:
                 "import_hour_file_mb": src.stat().st_size / 1e6,
                 "import_hour_recording_mb": rec.stat().st_size / 1e6,
                 "analyze_hour_peak_rss_mb": a_peak,
-                "analyze_samples_per_s": 3600.0 * fs_hz / a_wall,
+                "analyze_samples_per_s": CHANNELS * 3600.0 * fs_hz / a_wall,
                 "analyze_hour_wall_s": a_wall}
 
 
