@@ -112,11 +112,13 @@ class StudySpec:
         return [dict(zip(keys, map(float, row), strict=True)) for row in zip(*cols, strict=True)]
 
 
-def load_spec(path: str | Path) -> StudySpec:
-    """Read and check a study spec TOML; raise :class:`StudySpecError` with one clear line."""
+def load_spec_file(path: str | Path, what: str, from_dict):
+    """``from_dict(raw, source_dir=, default_name=)`` of the TOML file ``path`` (a ``what``:
+    "study spec", "tolerance spec"); every fault is a :class:`StudySpecError` with one clear
+    line naming the file."""
     p = Path(path)
     if not p.is_file():
-        raise StudySpecError(f"{p}: " + ("not a regular file" if p.exists() else "no such study spec"))
+        raise StudySpecError(f"{p}: " + ("not a regular file" if p.exists() else f"no such {what}"))
     try:
         raw = tomllib.loads(p.read_text())
     except (OSError, UnicodeDecodeError) as exc:
@@ -124,9 +126,14 @@ def load_spec(path: str | Path) -> StudySpec:
     except tomllib.TOMLDecodeError as exc:
         raise StudySpecError(f"{p}: not valid TOML ({exc})") from None
     try:
-        return spec_from_dict(raw, source_dir=p.parent, default_name=p.stem)
+        return from_dict(raw, source_dir=p.parent, default_name=p.stem)
     except VmeterError as exc:
         raise StudySpecError(f"{p}: {exc}") from None
+
+
+def load_spec(path: str | Path) -> StudySpec:
+    """Read and check a study spec TOML; raise :class:`StudySpecError` with one clear line."""
+    return load_spec_file(path, "study spec", spec_from_dict)
 
 
 def spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",

@@ -61,18 +61,23 @@ import dataclasses
 import hashlib
 import io
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from vmeter.errors import DesignError, VmeterError
+from vmeter.errors import DesignError
 from vmeter.model.design import Design, load_design
 from vmeter.model.modal import AXES
 from vmeter.studies.cluster import SCHEDULER_TIMEOUT_S
-from vmeter.studies.spec import MISMATCH_KEY, SHIFT_KEYS, StudySpecError, apply_overrides
+from vmeter.studies.spec import (
+    MISMATCH_KEY,
+    SHIFT_KEYS,
+    StudySpecError,
+    apply_overrides,
+    load_spec_file,
+)
 
 #: Pair keys: each point of the pair shifted along the tube by its own draw.
 POSITION_KEYS = {"sensors.position_m": ("sensors.point1_shift_m", "sensors.point2_shift_m"),
@@ -198,19 +203,7 @@ def nominal_value(design: Design, key: str) -> float:
 
 def load_tolerance_spec(path: str | Path) -> ToleranceSpec:
     """Read and check a tolerance spec TOML; :class:`StudySpecError` with one clear line."""
-    p = Path(path)
-    if not p.is_file():
-        raise StudySpecError(f"{p}: " + ("not a regular file" if p.exists() else "no such tolerance spec"))
-    try:
-        raw = tomllib.loads(p.read_text())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StudySpecError(f"{p}: cannot read ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise StudySpecError(f"{p}: not valid TOML ({exc})") from None
-    try:
-        return tolerance_spec_from_dict(raw, source_dir=p.parent, default_name=p.stem)
-    except VmeterError as exc:
-        raise StudySpecError(f"{p}: {exc}") from None
+    return load_spec_file(path, "tolerance spec", tolerance_spec_from_dict)
 
 
 def tolerance_spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
