@@ -2,11 +2,21 @@
 
 ``air`` and ``water`` are models (:class:`~vmeter.model.modal.ReducedModel`); the modules that
 need the design as well take ``air_design_model`` / ``water_design_model``, (design, model)
-pairs of their own."""
+pairs of their own.
+
+The tests that signal a ``vmeter`` process expect Ctrl-C to reach it.  A suite started in the
+background of a non-interactive shell (``tools/test &``) inherits SIGINT ignored, and so would
+every process it starts (Python keeps an inherited ``SIG_IGN``): this process takes Python's
+handler back, which a new program's ``exec`` turns into the default action."""
+
+import signal
 
 import pytest
 
 from vmeter.model import build_model, default_design
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")
