@@ -282,3 +282,52 @@ def test_truncated_rrd_is_shown_up_to_its_last_message_with_one_warning(mcap, tm
     assert 0 < t_cut.size <= t_full.size
     np.testing.assert_array_equal(t_cut, t_full[: t_cut.size])
     np.testing.assert_array_equal(v_cut, v_full[: t_cut.size])
+
+
+class _StalledStream:
+    """What Rerun's RecordingStream does when its file writer has died on a full disk and the
+    race leaves ``flush`` waiting: every flush runs out its timeout and raises."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def flush(self, *, timeout_sec):
+        import time
+
+        self.calls += 1
+        time.sleep(timeout_sec)
+        raise RuntimeError("flush timed out")
+
+
+def test_a_file_flush_that_stalls_ends_once_the_file_stops_growing(tmp_path, monkeypatch):
+    """A file target's flush is asked in slices and given up when its ``.part`` file has not
+    grown for FILE_STALL_S, instead of waiting for ever; a flush that fails at once raises its
+    own error at once."""
+    import time
+    import types
+
+    from vmeter.view import sink
+
+    monkeypatch.setattr(sink, "FLUSH_SLICE_S", 0.05)
+    monkeypatch.setattr(sink, "FILE_STALL_S", 0.4)
+    part = tmp_path / ".x.rrd.part"
+    part.write_bytes(b"x" * 10)
+    owner = types.SimpleNamespace(_final_paths={"x": (part, tmp_path / "x.rrd")})
+    owner._part_bytes = types.MethodType(sink.ViewSink._part_bytes, owner)
+    stalled = types.SimpleNamespace(rec=_StalledStream())
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match="did not grow for 0.4 s"):
+        sink.ViewSink._flush_file(owner, stalled)
+    assert time.monotonic() - t0 >= 0.4 and stalled.rec.calls >= 8
+
+    class _Failing:
+        calls = 0
+
+        def flush(self, *, timeout_sec):
+            self.calls += 1
+            raise RuntimeError("File-writer thread shut down prematurely")
+
+    failing = _Failing()
+    with pytest.raises(RuntimeError, match="shut down prematurely"):
+        sink.ViewSink._flush_file(owner, types.SimpleNamespace(rec=failing))
+    assert failing.calls == 1  # not asked again

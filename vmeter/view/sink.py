@@ -482,7 +482,7 @@ class ViewSink:
             self._send_pending()
             for t in self._targets:  # the files are complete: finish them now
                 if not t.is_viewer and t.alive:
-                    t.rec.flush(timeout_sec=1e9)
+                    self._flush_file(t)
                     t.rec.disconnect()
                     t.alive = False
             self._rename_files()
@@ -498,7 +498,10 @@ class ViewSink:
                 continue
             if t.alive:
                 try:
-                    t.rec.flush(timeout_sec=3.0 if t.is_viewer else 1e9)
+                    if t.is_viewer:
+                        t.rec.flush(timeout_sec=3.0)
+                    else:
+                        self._flush_file(t)
                 except Exception as exc:
                     if not t.is_viewer:
                         failed = (f"{t.name}: {str(exc).splitlines()[0]}"
@@ -513,6 +516,40 @@ class ViewSink:
                 srv.stop()
         if failed is not None:
             raise ViewError(failed)
+
+    def _part_bytes(self) -> int:
+        """Bytes written so far to the ``.part`` files."""
+        total = 0
+        for tmp, _final in self._final_paths.values():
+            try:
+                total += tmp.stat().st_size
+            except OSError:
+                pass
+        return total
+
+    def _flush_file(self, t: _Target) -> None:
+        """Flush a file target for as long as its files grow.
+
+        Rerun's file writer that stops on a full disk can leave ``flush`` waiting for ever; the
+        flush is asked in slices of :data:`FLUSH_SLICE_S` and given up (``RuntimeError``) once
+        the ``.part`` files have not grown for :data:`FILE_STALL_S`.  A flush that fails at
+        once (not by its timeout) raises its own error.
+        """
+        size, since = self._part_bytes(), time.monotonic()
+        while True:
+            t0 = time.monotonic()
+            try:
+                t.rec.flush(timeout_sec=FLUSH_SLICE_S)
+                return
+            except Exception:
+                if time.monotonic() - t0 < 0.9 * FLUSH_SLICE_S:
+                    raise  # a failure, not the slice's end
+            now_size = self._part_bytes()
+            if now_size != size:
+                size, since = now_size, time.monotonic()
+            elif time.monotonic() - since >= FILE_STALL_S:
+                raise RuntimeError(f"Rerun's file writer stopped: the file did not grow for "
+                                   f"{FILE_STALL_S:g} s")
 
     def _rename_files(self, discard: bool = False) -> None:
         for key in list(self._final_paths):
@@ -550,6 +587,12 @@ RRD_MIN_FREE_BYTES = 4 << 20
 #: run stops (a 60 s run's .rrd is ~60 MB).
 RRD_RESERVE_BYTES = DISK_RESERVE_BYTES
 _RRD_BYTES_PER_S_GUESS = 2e6  # above what a default run's .rrd takes (~1 MB/s)
+
+
+#: A file target's flush waits in slices of this many seconds (s).
+FLUSH_SLICE_S = 2.0
+#: ... and gives up once its files have not grown for this long (s).
+FILE_STALL_S = 30.0
 
 
 def _disk_note(final_paths: dict) -> str:
