@@ -112,6 +112,13 @@ class StudySpec:
         return [dict(zip(keys, map(float, row), strict=True)) for row in zip(*cols, strict=True)]
 
 
+def check_keys(raw: dict[str, Any], known: set[str]) -> None:
+    """:class:`StudySpecError` naming the first key of ``raw`` not in ``known``."""
+    for k in raw:
+        if k not in known:
+            raise StudySpecError(f"unknown key {k!r} (known: {', '.join(sorted(known))})")
+
+
 def load_spec_file(path: str | Path, what: str, from_dict):
     """``from_dict(raw, source_dir=, default_name=)`` of the TOML file ``path`` (a ``what``:
     "study spec", "tolerance spec"); every fault is a :class:`StudySpecError` with one clear
@@ -143,9 +150,7 @@ def spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
              "compensate", "compensate_youngs_error"}
     if "tolerances" in raw:
         raise StudySpecError("a tolerance spec (it has [tolerances]): give it as `tolerances`")
-    for k in raw:
-        if k not in known:
-            raise StudySpecError(f"unknown key {k!r} (known: {', '.join(sorted(known))})")
+    check_keys(raw, known)
     src = Path(source_dir)
     base_raw = raw.get("base", "default")
     if not isinstance(base_raw, str):

@@ -76,6 +76,7 @@ from vmeter.studies.spec import (
     SHIFT_KEYS,
     StudySpecError,
     apply_overrides,
+    check_keys,
     load_spec_file,
 )
 
@@ -211,9 +212,7 @@ def tolerance_spec_from_dict(raw: dict[str, Any], source_dir: str | Path = ".",
     """A :class:`ToleranceSpec` from parsed TOML; :class:`StudySpecError` names a bad key."""
     known = {"name", "base", "floor", "axis", "n", "seed", "min_separation_hz", "limits",
              "tolerances"}
-    for k in raw:
-        if k not in known:
-            raise StudySpecError(f"unknown key {k!r} (known: {', '.join(sorted(known))})")
+    check_keys(raw, known)
     src = Path(source_dir)
     base_raw = raw.get("base", "default")
     if not isinstance(base_raw, str):
