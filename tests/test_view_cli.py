@@ -187,12 +187,14 @@ def test_view_shipped_recording_fills_every_panel(rec, tmp_path):
     np.testing.assert_array_equal(v[:, 0], np.concatenate([b.s1_m for b in blocks]) * L.UM_PER_M)
 
 
-def test_save_on_a_full_disk_leaves_no_part_file(small_disk, capsys, monkeypatch):
+def test_save_onto_a_disk_with_no_reserve_stops_short_of_full(small_disk, capsys, monkeypatch):
     """--save of a shipped Table 1 recording (a 10 MB .rrd) onto a disk with 6 MiB left and
-    no reserve kept (as when another program fills the disk meanwhile): it fills while Rerun
-    writes, and Rerun's file sink only says "File-writer thread shut down prematurely";
-    vmeter's one error line adds the disk's free space, and the half-written ``.part`` file is
-    removed (it used to stay, filling the disk)."""
+    no reserve kept (as when another program filled the disk meanwhile): vmeter never lets
+    Rerun's file writer meet the full disk (whose flush could then wait for ever, as it did
+    in CI): the .rrd stops with one line, exit code 2, 2 MiB before the disk is full (here
+    before the replay's data, which needs ~10 MB), and Rerun's own reader reads the file, whose
+    raw samples (if any) end where the line says."""
+    import re
     import shutil
 
     from vmeter.view import sink
@@ -205,9 +207,15 @@ def test_save_on_a_full_disk_leaves_no_part_file(small_disk, capsys, monkeypatch
     out = small_disk / "x.rrd"
     assert main(["view", str(rec), "--save", str(out)]) == 2
     err = [ln for ln in capsys.readouterr().err.splitlines() if "vmeter view: error" in ln]
-    assert len(err) == 1 and f"file {out}" in err[0] and "MiB free" in err[0], err
-    assert "nothing was saved" in err[0]
-    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]
+    assert len(err) == 1 and str(out) in err[0] and "the file is complete up to there" in err[0]
+    assert "2.0 MiB vmeter keeps free" in err[0], err
+    assert shutil.disk_usage(small_disk).free >= sink.RRD_FLOOR_BYTES
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler", "x.rrd"]
+    kept_s = float(re.search(r"stopped after ([0-9.]+) s of data", err[0]).group(1))
+    data, static = read_rrd(out)
+    assert static  # the model went in
+    raw = data.get(("/" + L.RAW_S1, "Scalars:scalars"))
+    assert raw is None or raw[0][-1] / 1e9 <= kept_s + 0.01
 
 
 def test_demo_on_a_nearly_full_disk_is_one_line_not_a_hang(small_disk):

@@ -408,12 +408,11 @@ class ViewSink:
             if room is None or not t.alive:
                 continue
             tmp, final, reserve = room
-            if not reserve:
-                continue  # (0: written until the disk is full, as a Recorder's min_free_bytes)
+            reserve = max(reserve, RRD_FLOOR_BYTES)  # (Rerun's writer is never let fill it)
             free = free_bytes(final.parent)
             if free is None or free - 4 * _RRD_BYTES_PER_S_GUESS * block_s >= reserve:
                 continue  # far from it (a .rrd takes ~1 MB per second of data)
-            t.rec.flush(timeout_sec=1e9)  # near it: what is on the disk, and at what rate
+            self._flush_file(t)  # near it: what is on the disk, and at what rate
             size = tmp.stat().st_size if tmp.exists() else 0
             rate = size / logged_s if logged_s > 0 and size else _RRD_BYTES_PER_S_GUESS
             free = free_bytes(final.parent)
@@ -586,6 +585,10 @@ RRD_MIN_FREE_BYTES = 4 << 20
 #: :func:`vmeter.files.disk_reserve_bytes`): a file that would go below it is finished and the
 #: run stops (a 60 s run's .rrd is ~60 MB).
 RRD_RESERVE_BYTES = DISK_RESERVE_BYTES
+#: Free space a ``.rrd`` always leaves on its disk, whatever its reserve: Rerun's file writer
+#: that meets a full disk can stop without finishing its flush (the run would then wait for it),
+#: so vmeter's own writes never take the disk there.
+RRD_FLOOR_BYTES = 2 << 20
 _RRD_BYTES_PER_S_GUESS = 2e6  # above what a default run's .rrd takes (~1 MB/s)
 
 

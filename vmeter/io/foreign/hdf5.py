@@ -208,6 +208,24 @@ def _attr_float(v) -> float | None:
     return x if math.isfinite(x) and x > 0 else None
 
 
+def _attr(holder, key: str):
+    """Attribute ``key`` of ``holder``, its floating-point type checked before it is read.
+
+    A float type whose sign, exponent or mantissa lies outside its own bytes (HDF5 spec
+    IV.A.2.d, the floating-point class's bit field and properties) is damage: a recent HDF5
+    library refuses it, an older one (h5py 3.11's) converts it to whatever the bits give.
+    """
+    tid = holder.attrs.get_id(key).get_type()
+    if hasattr(tid, "get_fields"):  # (h5py's TypeFloatID)
+        spos, epos, esize, mpos, msize = tid.get_fields()
+        bits = 8 * tid.get_size()
+        if not (0 <= spos < bits and esize > 0 and 0 <= epos and epos + esize <= bits
+                and msize > 0 and 0 <= mpos and mpos + msize <= bits):
+            raise ValueError(f"attribute {key!r} of {holder.name}: a {bits}-bit float type "
+                             f"with its exponent at bits {epos}..{epos + esize - 1}")
+    return holder.attrs[key]
+
+
 def _rate(fs_hz: float, key: str, holder) -> float:
     """A rate read from attribute ``key``, refused (ValueError) outside what a recording's
     nanosecond clock holds: such a value is a damaged or mis-written attribute, not a rate."""
@@ -229,12 +247,12 @@ def _meta(ds):
         a = holder.attrs
         if fs is None:
             for k in _RATE:
-                if k in a and _attr_float(a[k]):
+                if k in a and _attr_float(_attr(holder, k)):
                     fs = _rate(_attr_float(a[k]), k, holder)
                     break
             else:
                 for k in _INTERVAL:
-                    dt = _attr_float(a[k]) if k in a else None
+                    dt = _attr_float(_attr(holder, k)) if k in a else None
                     if dt and math.isfinite(1.0 / dt):
                         fs = _rate(1.0 / dt, k, holder)
                         break
