@@ -2,15 +2,17 @@
 
     .venv/bin/python tools/bench_import.py [--seconds 60] [--repeats 3] [--hour] [--json]
 
-* ``import_samples_per_s_<fmt>``: median import throughput of a four-channel 10 kHz log of
-  ``--seconds`` in each format (TDMS, HDF5, CSV, WAV), channel-samples per second, imports of
-  all formats interleaved ``--repeats`` times (min-max beside the median);
+* ``import_short_samples_per_s_<fmt>``: median import throughput of a four-channel 10 kHz log
+  of ``--seconds`` in each format (TDMS, HDF5, CSV, WAV), channel-samples per second, imports of
+  all formats interleaved ``--repeats`` times in this process (min-max beside the median);
 * with ``--hour``: a one-hour four-channel 10 kHz TDMS file (made by tools/make_long_log.py, not
   shipped) imported in a fresh process: its peak RSS (``import_hour_peak_rss_mb``, target
   < 500 MB) and throughput (``import_hour_samples_per_s``); then ``vmeter analyze`` of that
   one-hour recording in a fresh process (a real meter's log: s1, s2 demodulated here): its peak
   RSS (``analyze_hour_peak_rss_mb``) and throughput (``analyze_samples_per_s``, channel-samples
-  of the log per second, as the import's: 4 channels × 3.6e7 samples over the wall time).
+  of the log per second, as the import's: 4 channels × 3.6e7 samples over the wall time),
+  three times, each after an import of the same hour as a CSV file (3.4 GB), each in a fresh
+  process (``import_samples_per_s_csv``, values per second, the time column not counted).
 
 ``tools/bench`` runs both (the hour unless ``--quick``).
 
@@ -67,15 +69,18 @@ def bench_import(seconds: float = 60.0, repeats: int = 3, fs_hz: float = 10000.0
         for ext, ts in times.items():
             fmt = {"h5": "hdf5"}.get(ext, ext)
             v = [n / t for t in ts]
-            out[f"import_samples_per_s_{fmt}"] = statistics.median(v)
-            out[f"import_samples_per_s_{fmt}_min"] = min(v)
-            out[f"import_samples_per_s_{fmt}_max"] = max(v)
+            out[f"import_short_samples_per_s_{fmt}"] = statistics.median(v)
+            out[f"import_short_samples_per_s_{fmt}_min"] = min(v)
+            out[f"import_short_samples_per_s_{fmt}_max"] = max(v)
     out["import_bench_seconds"] = seconds
     return out
 
 
-def bench_import_hour(fs_hz: float = 10000.0, keep: Path | None = None) -> dict:
-    """Peak RSS and throughput of importing a one-hour four-channel TDMS log (fresh process)."""
+def bench_import_hour(fs_hz: float = 10000.0, keep: Path | None = None,
+                      repeats: int = 3) -> dict:
+    """Peak RSS and throughput of importing a one-hour four-channel TDMS log; then, in turn
+    ``repeats`` times, an import of the same hour as CSV and ``analyze`` of the TDMS import's
+    recording (each a fresh process, as users run them)."""
     from make_long_log import write
 
     with tempfile.TemporaryDirectory() as d:
@@ -97,15 +102,31 @@ def bench_import_hour(fs_hz: float = 10000.0, keep: Path | None = None) -> dict:
             return time.perf_counter() - t, int(p.stderr.strip().splitlines()[-1]) / 1024
 
         wall, peak = fresh(args)
-        a_wall, a_peak = fresh(["analyze", str(rec), "--json"])
-        return {"import_hour_peak_rss_mb": peak,
+        csv = write(Path(d) / "hour.csv", 3600.0, fs_hz)
+        csv_rec = Path(d) / "hour-csv.mcap"
+        csv_args = ["import", str(csv), "--record", str(csv_rec), "--json"] + [
+            f"--map={m}" for m in _MAPS["csv"]]
+        fresh(csv_args + ["--force"])  # (its pages into the cache, as the TDMS file's are)
+        n = 3600.0 * fs_hz * CHANNELS
+        v, a = [], []
+        for _ in range(repeats):  # the CSV import and the analysis, in turn
+            csv_rec.unlink()  # (a new file, as a first import writes: no file replaced)
+            v.append(n / fresh(csv_args)[0])
+            a_wall, a_peak = fresh(["analyze", str(rec), "--json"])
+            a.append(n / a_wall)
+        csv_mb = csv.stat().st_size / 1e6
+        csv.unlink()
+        return {"import_samples_per_s_csv": statistics.median(v),
+                "import_samples_per_s_csv_min": min(v), "import_samples_per_s_csv_max": max(v),
+                "import_hour_csv_file_mb": csv_mb,
+                "import_hour_peak_rss_mb": peak,
                 "import_hour_samples_per_s": 3600.0 * fs_hz * CHANNELS / wall,
                 "import_hour_wall_s": wall,
                 "import_hour_file_mb": src.stat().st_size / 1e6,
                 "import_hour_recording_mb": rec.stat().st_size / 1e6,
                 "analyze_hour_peak_rss_mb": a_peak,
-                "analyze_samples_per_s": CHANNELS * 3600.0 * fs_hz / a_wall,
-                "analyze_hour_wall_s": a_wall}
+                "analyze_samples_per_s": statistics.median(a),
+                "analyze_samples_per_s_min": min(a), "analyze_samples_per_s_max": max(a)}
 
 
 def main(argv=None) -> int:

@@ -68,11 +68,18 @@ def write(out: Path, duration_s: float, fs_hz: float) -> Path:
                     d[a:a + len(x)] = x[:, i]
                 a += len(x)
     elif ext == ".csv":
-        with open(out, "w") as f:
-            f.write("time_s," + ",".join(f"{n.split('/')[1]} [{u}]"
-                                         for n, u in zip(NAMES, UNITS)) + "\n")
+        # pyarrow's CSV writer: shortest round-trip decimals (the numbers np.savetxt's "%.17g"
+        # gives, in a third of its time; an hour at 10 kHz is 3.4 GB)
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+
+        header = ["time_s"] + [f"{n.split('/')[1]} [{u}]" for n, u in zip(NAMES, UNITS)]
+        opts = pacsv.WriteOptions(include_header=False, quoting_style="none")
+        with open(out, "wb") as f:
+            f.write((",".join(header) + "\n").encode())
             for t, x in blocks(duration_s, fs_hz):
-                np.savetxt(f, np.column_stack([t, x]), delimiter=",", fmt="%.17g")
+                cols = [pa.array(t)] + [pa.array(x[:, i]) for i in range(x.shape[1])]
+                pacsv.write_csv(pa.Table.from_arrays(cols, names=header), f, opts)
     elif ext == ".wav":
         import soundfile as sf
 

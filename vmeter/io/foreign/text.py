@@ -18,8 +18,8 @@
 
 Rows are parsed in blocks of about 8 MB cut at line ends with pyarrow's CSV reader
 (:func:`pyarrow.csv.read_csv`, one block at a time, so a file of any length streams; within a
-block on pyarrow's threads).  A block
-that reader does not take whole (a comment or blank line, a ragged row, a bad or empty cell, a
+block on pyarrow's threads; the next block read and parsed while the caller writes this one).
+A block that reader does not take whole (a comment or blank line, a ragged row, a bad or empty cell, a
 quoted cell that runs over a line, bytes that are not UTF-8, a line end that is only CR) is
 parsed again line by line with :func:`numpy.loadtxt` and the :mod:`csv` module, which name the
 fault: every error names the file's line number (counted from 1, header and comments
@@ -281,16 +281,16 @@ class TextSource(Source):
                 raise self.unknown_channel(n)
         cols = [self.names.index(n) for n in names]
         lineno = self._skip + 1  # of the block's first line
-        for chunk in self._chunks():
-            got = self._fast(chunk, cols)
+        for chunk, got in self._parsed(cols):
             if got is None:
                 lines, got = self._slow(lineno, chunk, cols)
                 lineno += lines
                 if got is None:  # only blank and comment lines
                     continue
             else:
-                rows, got = got
+                rows, (data, raw_t) = got
                 lineno += rows  # every line a row (a blank line fails _fast)
+                got = data, None if raw_t is None else self._seconds(raw_t)
             data, t = got
             block = []
             for j, n in enumerate(names):
@@ -301,6 +301,28 @@ class TextSource(Source):
                     d["fs"] = None
                 block.append(d)
             yield block
+
+    def _parsed(self, cols):
+        """``(block, _fast(block))`` for each block of the file, in order: the next block is
+        read and parsed on a thread of its own while the caller handles this one (pyarrow's
+        parse and the caller's writing share the cores instead of taking turns)."""
+        import concurrent.futures
+
+        chunks = self._chunks()
+
+        def next_parsed():
+            chunk = next(chunks, None)
+            return None if chunk is None else (chunk, self._fast(chunk, cols))
+
+        ex = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="vmeter-csv")
+        try:
+            ahead = ex.submit(next_parsed)
+            while (got := ahead.result()) is not None:
+                ahead = ex.submit(next_parsed)
+                yield got
+        finally:  # (at the end, on an error, Ctrl-C or a caller that stops early)
+            ex.shutdown(wait=True, cancel_futures=True)
+            chunks.close()
 
     # -- times -----------------------------------------------------------------------------------
     def _seconds(self, raw) -> np.ndarray:
@@ -335,8 +357,9 @@ class TextSource(Source):
 
     # -- blocks: pyarrow's CSV reader, else line by line ------------------------------------------
     def _fast(self, chunk: bytes, cols):
-        """``(rows, (columns, seconds))`` of a block by pyarrow's CSV reader, or None where it
-        does not take the block whole (then :meth:`_slow` reads it and names the fault)."""
+        """``(rows, (columns, time column))`` of a block by pyarrow's CSV reader (the time
+        column as read: :meth:`_seconds` makes it seconds), or None where it does not take the
+        block whole (then :meth:`_slow` reads it and names the fault)."""
         arrow = _arrow()
         if arrow is None or b"\x00" in chunk or b"#" in chunk or (
                 b"\r" in chunk and chunk.count(b"\r") != chunk.count(b"\r\n")):
@@ -386,7 +409,7 @@ class TextSource(Source):
             col = tab.column(f"c{ti}")
             if self.time_kind == "iso":
                 col = col.cast(pa.timestamp("ns")).cast(pa.int64())
-            t = self._seconds(col.to_numpy())
+            t = col.to_numpy()
         return tab.num_rows, (data, t)
 
     def _slow(self, lineno: int, chunk: bytes, cols):
