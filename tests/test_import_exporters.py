@@ -101,33 +101,7 @@ def test_uff_cut_inside_its_last_record_is_still_refused(tmp_path):
 # ---------------------------------------------------------------------------------------------
 # MCAP as rosbag2 writes it: sensor_msgs/msg/Imu with the driver's header stamps
 
-IMU_MSGDEF = """std_msgs/Header header
-geometry_msgs/Quaternion orientation
-float64[9] orientation_covariance
-geometry_msgs/Vector3 angular_velocity
-float64[9] angular_velocity_covariance
-geometry_msgs/Vector3 linear_acceleration
-float64[9] linear_acceleration_covariance
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x
-float64 y
-float64 z
-float64 w
-================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-"""
+from test_import_formats import IMU_MSGDEF  # noqa: E402 - sensor_msgs/msg/Imu, written once
 
 # rosidl's definition of a service's introspection events (example_interfaces/srv/AddTwoInts)
 EVENT_MSGDEF = """service_msgs/ServiceEventInfo info

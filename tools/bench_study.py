@@ -47,7 +47,9 @@ def bench_study(n_designs: int = 200, worker_counts=(1, 2)) -> dict:
     warm = _spec(max(2, max(worker_counts)))
     seconds = {}
     for nw in worker_counts:
-        with LocalCluster(n_workers=nw, threads_per_worker=1, processes=True, dashboard_address=None,
+        # (distributed's HTTP server runs even without a dashboard: on a free loopback port)
+        with LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
+                          dashboard_address="127.0.0.1:0",
                           silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
             client.wait_for_workers(nw)
             with tempfile.TemporaryDirectory() as d:

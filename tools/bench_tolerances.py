@@ -69,7 +69,7 @@ def bench_tolerances(n_samples: int = 1000, repeats: int = 3, spec_path=SPEC_DUA
     try:
         for nw in (1, 2):
             clusters[nw] = LocalCluster(n_workers=nw, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR)
+                                        dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
             clients[nw] = Client(clusters[nw])
             clients[nw].wait_for_workers(nw)
         with tempfile.TemporaryDirectory() as d:

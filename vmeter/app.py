@@ -203,17 +203,11 @@ def _imported_log_view(rec, kind: str, design=None):
     from vmeter.assessment.floor_log import assess_design, floor_summary, segment_samples
     from vmeter.io.casing_log import read_floor_log, recorded_axes
     from vmeter.model import build_model
-    from vmeter.model.design import default_design
-    from vmeter.offline.loading import recorded_design_or
+    from vmeter.offline.loading import design_for
     from vmeter.view.floor_view import FloorReport, ModelView, OutputStreams
 
     notes: list[str] = []
-    if design is None:
-        design = recorded_design_or(rec, None)
-        if design is None:
-            design = default_design()
-            notes.append("the recording holds no design: its figures are for the default "
-                         "design (give `design`)")
+    design = design_for(rec, design, notes)
     try:
         from vmeter.frequency.design_check import check_design
 

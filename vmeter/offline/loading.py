@@ -77,6 +77,21 @@ def recorded_design_or(rec, fallback):
         return fallback
 
 
+def design_for(rec, design, notes: list[str]):
+    """``design`` when given, else the recording's, else the default design with a note
+    appended to ``notes`` (the figures are then for a design the recording did not run)."""
+    if design is not None:
+        return design
+    design = recorded_design_or(rec, None)
+    if design is None:
+        from vmeter.model.design import default_design
+
+        design = default_design()
+        notes.append("the recording holds no design: its figures are for the default design "
+                     "(give `design`)")
+    return design
+
+
 def meter_model(design):
     """The reduced model a virtual meter of ``design`` runs (modes above 0.45·fs dropped):
     from the model cache when it holds the design (what a run of the meter uses; the same

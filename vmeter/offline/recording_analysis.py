@@ -32,11 +32,11 @@ from vmeter.frequency import transfer
 from vmeter.instrument.block import AXES
 from vmeter.offline.loading import (
     FlowAtInstants,
+    design_for,
     has_stream,
     iter_stream,
     meter_model,
     open_source,
-    recorded_design_or,
     stream_info,
 )
 from vmeter.offline.sweep_analysis import (
@@ -462,20 +462,13 @@ def analyze(rec, *, window_s: float = 1.0, design=None, sensitivity_rad_s_kg: fl
         ``estimate`` (Eq 16 per axis and in all, rad; ratio measured/estimate), ``sweep`` (or
         None), ``notes``, and ``_arrays`` (for figures; not JSON).
     """
-    from vmeter.model.design import default_design
-
     rec = open_source(rec)
     window_s = check_duration_s(window_s, "`window_s`")
     if window_s > rec.duration_s() > 0:  # (a recording without data is refused below)
         raise InputDataError(f"{rec.path}: a window of {window_s:g} s is longer than the "
                              f"recording ({rec.duration_s():.4g} s)")
     notes: list[str] = []
-    if design is None:
-        design = recorded_design_or(rec, None)
-        if design is None:
-            design = default_design()
-            notes.append("the recording holds no design: using the default design "
-                         "(give `design`)")
+    design = design_for(rec, design, notes)
     model = meter_model(design)
     S = float(sensitivity_rad_s_kg) if sensitivity_rad_s_kg else transfer.sensitivity(model)
     if not (math.isfinite(S) and S != 0):
