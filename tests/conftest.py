@@ -7,9 +7,14 @@ pairs of their own.
 The tests that signal a ``vmeter`` process expect Ctrl-C to reach it.  A suite started in the
 background of a non-interactive shell (``tools/test &``) inherits SIGINT ignored, and so would
 every process it starts (Python keeps an inherited ``SIG_IGN``): this process takes Python's
-handler back, which a new program's ``exec`` turns into the default action."""
+handler back, which a new program's ``exec`` turns into the default action.
 
+Hypothesis keeps what it stores (its example database, its constants) in the temporary
+folder (``HYPOTHESIS_STORAGE_DIRECTORY``), not in the working tree, where no test writes."""
+
+import os
 import signal
+import tempfile
 
 import pytest
 
@@ -17,6 +22,9 @@ from vmeter.model import build_model, default_design
 
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+os.environ.setdefault("HYPOTHESIS_STORAGE_DIRECTORY",
+                      os.path.join(tempfile.gettempdir(), "vmeter-hypothesis"))
 
 
 @pytest.fixture(scope="session")

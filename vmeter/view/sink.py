@@ -290,8 +290,9 @@ class ViewSink:
         self._closed = False
         self._hold = hold
         # each file's disk keeps a reserve free (as a recording's: vmeter.io.writer); by target
-        self._room = {f"file {final}": (tmp, final,
-                                        disk_reserve_bytes(final, cap=RRD_RESERVE_BYTES))
+        # (and never less than RRD_FLOOR_BYTES: Rerun's file writer is never let fill it)
+        self._room = {f"file {final}": (tmp, final, max(
+            disk_reserve_bytes(final, cap=RRD_RESERVE_BYTES), RRD_FLOOR_BYTES))
                       for tmp, final in self._final_paths.values()}
         self._t0_ns = None  # data time: of the first block logged, of the last one's end
         self._t_end_ns = 0
@@ -408,7 +409,6 @@ class ViewSink:
             if room is None or not t.alive:
                 continue
             tmp, final, reserve = room
-            reserve = max(reserve, RRD_FLOOR_BYTES)  # (Rerun's writer is never let fill it)
             free = free_bytes(final.parent)
             if free is None or free - 4 * _RRD_BYTES_PER_S_GUESS * block_s >= reserve:
                 continue  # far from it (a .rrd takes ~1 MB per second of data)

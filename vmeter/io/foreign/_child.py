@@ -165,7 +165,12 @@ def _zygote_main(ctl_fd: int, preload: list[str]) -> None:
                     _reader_main(socket.socket(fileno=fds[0]))
                 except BaseException:  # noqa: BLE001 - its parent hears EOF
                     code = 1
-                os._exit(code)
+                # The reader ends as this interpreter would: SystemExit unwinds out of the
+                # zygote's loop (nothing of the caller lives here; _Zygote.stop does nothing in
+                # a zygote), and an alarm ends a library's exit handler that hangs.
+                signal.signal(signal.SIGALRM, signal.SIG_DFL)
+                signal.alarm(5)
+                sys.exit(code)
             for fd in fds:
                 os.close(fd)
             live.add(pid)

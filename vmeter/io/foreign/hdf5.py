@@ -247,8 +247,9 @@ def _meta(ds):
         a = holder.attrs
         if fs is None:
             for k in _RATE:
-                if k in a and _attr_float(_attr(holder, k)):
-                    fs = _rate(_attr_float(a[k]), k, holder)
+                v = _attr_float(_attr(holder, k)) if k in a else None
+                if v:
+                    fs = _rate(v, k, holder)
                     break
             else:
                 for k in _INTERVAL:

@@ -19,8 +19,8 @@
 Rows are parsed in blocks of about 8 MB cut at line ends with pyarrow's CSV reader
 (:func:`pyarrow.csv.read_csv`, one block at a time, so a file of any length streams; within a
 block on pyarrow's threads; the next block read and parsed while the caller writes this one).
-A block that reader does not take whole (a comment or blank line, a ragged row, a bad or empty cell, a
-quoted cell that runs over a line, bytes that are not UTF-8, a line end that is only CR) is
+A block that reader does not take whole (a comment or blank line, a ragged row, a bad or empty
+cell, a quoted cell that runs over a line, bytes that are not UTF-8, a line end that is only CR) is
 parsed again line by line with :func:`numpy.loadtxt` and the :mod:`csv` module, which name the
 fault: every error names the file's line number (counted from 1, header and comments
 included) and the column.
