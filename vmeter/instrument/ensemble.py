@@ -14,7 +14,8 @@ Stopping: Ctrl-C in the caller (``KeyboardInterrupt``) and the first seed that f
 worker at once (they ignore SIGINT themselves and end when the caller tells them, or when the
 caller has gone) and the caller sees the one exception.  As with any of :mod:`multiprocessing`'s
 start methods but ``fork``, a script that runs an ensemble must guard its top level with
-``if __name__ == "__main__":`` (the workers import it).
+``if __name__ == "__main__":`` (each worker runs it again as ``__mp_main__``).  Once every
+seed is in, :func:`process_map` returns without waiting for the idle workers to exit.
 """
 
 from __future__ import annotations
@@ -41,9 +42,13 @@ from vmeter.model.design import Design
 #: interpreter ("spawn").
 START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() \
     else "spawn"
-#: What the forkserver imports when it starts: the instrument, with a shaken meter's numba
-#: kernels loaded and the default design's model held, which each worker forked from it shares.
-PRELOAD = ("vmeter.instrument._ensemble_preload",)
+#: What the forkserver imports when it starts, which each worker forked from it then has: the
+#: standard library's side of a pool worker (else imported by every worker before its first
+#: seed) and the instrument, with a shaken meter's numba kernels loaded and the default
+#: design's model held.
+PRELOAD = ("concurrent.futures.process", "multiprocessing.popen_forkserver",
+           "multiprocessing.sharedctypes", "multiprocessing.synchronize",
+           "vmeter.instrument._ensemble_preload")
 #: How often a worker checks that its caller still runs (seconds).
 _WATCH_S = 0.2
 
@@ -141,7 +146,11 @@ def _start_worker(stop, parent_pid: int, setup, setup_args) -> None:
 
 
 def _call(fn, item):
-    return fn(_IN_WORKER["state"], item)
+    try:
+        return fn(_IN_WORKER["state"], item)
+    finally:  # what the item printed reaches the caller's streams before its result does
+        sys.stdout.flush()
+        sys.stderr.flush()
 
 
 def process_map(fn, items, workers: int, setup=None, setup_args=(), on_done=None) -> list:
@@ -201,9 +210,11 @@ def process_map(fn, items, workers: int, setup=None, setup_args=(), on_done=None
     except concurrent.futures.BrokenExecutor:
         raise RuntimeError("an ensemble worker process died") from None
     finally:
-        if not clean:  # an error or Ctrl-C: the workers still computing are stopped now
+        if clean:  # every item is in: the idle workers end on their own, not waited for
+            ex.shutdown(wait=False)
+        else:  # an error or Ctrl-C: the workers still computing are stopped now
             stop.value = 1
-        ex.shutdown(wait=True, cancel_futures=True)
+            ex.shutdown(wait=True, cancel_futures=True)
 
 
 # --------------------------------------------------------------------------- the ensemble
@@ -251,11 +262,15 @@ def hold_model(model) -> None:
 
 
 def _warm(job: _Job) -> None:
-    """Build the meter's shared parts (model caches) and load the kernels."""
+    """Build the meter's shared parts (model caches) and load the kernels a run of ``job``
+    calls: its casing is handed over as a run's is (one axis,
+    :meth:`~vmeter.instrument.simulation.PsdCasing.next_axes`)."""
     warm = VirtualMeter(job.design, job.config, model=job.model)
-    warm.process(np.zeros((16, 6)) if job.psd is not None else None, 0.0, n=16)
+    casing = None
     if job.psd is not None:
-        PsdCasing(job.psd[0], job.psd[1], warm.fs_hz, axis=job.axis, seed=0).next(16)
+        casing = PsdCasing(job.psd[0], job.psd[1], warm.fs_hz, axis=job.axis,
+                           seed=0).next_axes(16)
+    warm.process(casing, 0.0, n=16)
 
 
 def _setup(job) -> _Job:
