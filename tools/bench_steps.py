@@ -400,6 +400,31 @@ def bench_cold_start() -> dict:
     return {"cold_start_s": cold}
 
 
+def _grandchildren() -> set[int]:
+    """The processes two or more levels below this one, from /proc: an ensemble's pool
+    workers (children of the forkserver)."""
+    parent = {}
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                parent[int(p.name)] = int((p / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    level = {c for c, pp in parent.items() if pp == os.getpid()}
+    out: set[int] = set()
+    while level:
+        level = {c for c, pp in parent.items() if pp in level}
+        out |= level
+    return out
+
+
+def _wait_for_the_pool_to_end(limit_s: float = 10.0) -> None:
+    """Until no pool worker of this process runs (or ``limit_s``)."""
+    deadline = time.monotonic() + limit_s
+    while _grandchildren() and time.monotonic() < deadline:
+        time.sleep(0.005)
+
+
 _CEILING_WORKER = """
 import sys
 from vmeter.frequency import transfer
@@ -472,8 +497,12 @@ def bench_ensemble(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5,
     psd = transfer.flat_psd(0.1492)
 
     def run(workers):
-        return simulate_ensemble(d, seconds, 0.0, psd=psd, seeds=range(n_seeds),
+        wall = simulate_ensemble(d, seconds, 0.0, psd=psd, seeds=range(n_seeds),
                                  workers=workers).wall_s
+        # the pool's workers end after it has returned: they are let go before the next
+        # timing, so that their exit does not slow it
+        _wait_for_the_pool_to_end()
+        return wall
 
     from bench_host import two_core_efficiency
 
