@@ -250,7 +250,7 @@ def test_a_run_shorter_than_the_settling_says_so(capsys):
 
 def test_more_workers_than_cores_are_capped_with_a_note(capsys):
     """--workers 1000 would fork 999 processes onto this machine's cores: capped, said once."""
-    from vmeter.instrument.simulation import default_workers
+    from vmeter.instrument.pool import default_workers
 
     cores = default_workers()
     assert main(["run", "--seeds", "3", "--workers", str(cores + 1000), "--duration", "0.5",
@@ -266,10 +266,24 @@ def test_more_workers_than_cores_are_capped_with_a_note(capsys):
 ])
 def test_dask_pools_are_capped_too(argv, capsys, monkeypatch):
     """A local Dask cluster of --workers 1000 would start 1000 worker processes."""
-    from vmeter.instrument.simulation import default_workers
+    from vmeter.instrument.pool import default_workers
 
     monkeypatch.chdir(ROOT)
     rc = main([*argv, "--workers", "1000"])
     err = capsys.readouterr().err
     assert f"--workers 1000: this process may use {default_workers()}" in err
     assert rc in (0, 2) and "Traceback" not in err
+
+
+def test_a_short_ensemble_runs_on_one_core_unless_told(capsys):
+    """--seeds without --workers: one core under ONE_CORE_BELOW_S simulated seconds in all
+    (the workers' server would cost more than it gains), all cores from there."""
+    from vmeter.cli.run import ONE_CORE_BELOW_S
+    from vmeter.instrument.pool import default_workers
+
+    short = ONE_CORE_BELOW_S / 2 / 4  # 2 seeds, a quarter of the limit in all
+    for argv, workers in ((["--duration", f"{short:g}"], 1),
+                          (["--duration", f"{short:g}", "--workers", "2"], min(2, default_workers())),
+                          (["--duration", f"{ONE_CORE_BELOW_S / 2:g}"], min(2, default_workers()))):
+        assert main(["run", "--seeds", "2", *argv, "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["workers"] == workers, argv

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from vmeter.frequency import transfer
-from vmeter.instrument.ensemble import START_METHOD, process_map, simulate_ensemble
+from vmeter.instrument.ensemble import simulate_ensemble
+from vmeter.instrument.pool import START_METHOD, process_map
 from vmeter.instrument.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -265,3 +266,47 @@ def test_ctrl_c_ends_an_ensemble_with_one_line(tmp_path):
                 os.kill(p, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+def _parent_pid(state, x):
+    return os.getppid()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists() or START_METHOD != "forkserver",
+                    reason="reads /proc; the server is multiprocessing's forkserver")
+def test_start_server_starts_the_server_the_workers_come_from():
+    """``start_server`` returns with the server started (once, however often it is called),
+    and the workers of the next map are forked from that server."""
+    code = textwrap.dedent(f"""
+        import os, sys
+        from pathlib import Path
+        sys.path.insert(0, {str(HERE)!r})
+        from vmeter.instrument.pool import process_map, start_server
+        from test_ensemble_pool import _parent_pid
+
+        def servers():
+            out = []
+            for p in Path("/proc").iterdir():
+                if p.name.isdigit():
+                    try:
+                        stat = (p / "stat").read_text()
+                        cmd = (p / "cmdline").read_bytes()
+                    except OSError:
+                        continue
+                    if (int(stat.rsplit(")", 1)[1].split()[1]) == os.getpid()
+                            and b"multiprocessing.forkserver" in cmd):
+                        out.append(int(p.name))
+            return out
+
+        if __name__ == "__main__":
+            assert servers() == []
+            start_server()
+            start_server()
+            (server,) = servers()
+            assert set(process_map(_parent_pid, range(4), 2)) == {{server}}
+            assert servers() == [server]
+            print("ok")
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "ok"

@@ -324,6 +324,35 @@ def bench_run_psd(seconds: float = 600.0, repeats: int = 5) -> dict:
     return out
 
 
+def bench_ensemble_command(seconds: float = 120.0, n_seeds: int = 4, repeats: int = 5) -> dict:
+    """``vmeter run --psd FILE --duration 120 --seeds 4 --json`` as whole processes (warm
+    caches, as :func:`bench_warm_start`) on 2 workers against 1, interleaved: what a user of
+    the command waits for, the workers' server's start included (the command starts it as it
+    begins, so that it loads beside the command's own start-up)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    with tempfile.TemporaryDirectory() as tmp:
+        from vmeter.frequency import transfer
+
+        psd = Path(tmp) / "floor.csv"
+        f, p = transfer.flat_psd(0.1492)
+        psd.write_text("frequency_hz,psd\n"
+                       + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(f, p)))
+
+        def once(workers):
+            cmd = _vmeter_cmd() + ["run", "--psd", str(psd), "--duration", f"{seconds:g}",
+                                   "--seeds", str(n_seeds), "--workers", str(workers), "--json"]
+            t = time.perf_counter()
+            subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=tmp)
+            return time.perf_counter() - t
+
+        once(2)  # warm the caches
+        t = _interleaved_all({1: lambda: once(1), 2: lambda: once(2)}, repeats)
+    return {**_spread("ensemble_command_s_1_worker", t[1]),
+            **_spread("ensemble_command_s_2_workers", t[2]),
+            **_spread("ensemble_command_speedup_2_workers", [a / b for a, b in zip(t[1], t[2])])}
+
+
 def bench_ensemble_start(repeats: int = 3) -> dict:
     """What a process's first ensemble pays to start the pool: in a fresh process, the wall
     time of a 2-worker ensemble of 2 × 1 s seeds, first call less second call (the first
@@ -591,6 +620,7 @@ def main(argv=None) -> int:
     step("read", lambda: bench_read(10.0 if q else 60.0, rep))
     step("rss", lambda: bench_rss((60.0, 120.0) if q else (60.0, 600.0), rep))
     step("ensemble start", lambda: bench_ensemble_start(2 if q else 3))
+    step("ensemble command", lambda: bench_ensemble_command(60.0 if q else 120.0, 4, rep))
     step("warm start", lambda: bench_warm_start(rep))
     step("run psd", lambda: bench_run_psd(120.0 if q else 600.0, rep))
     step("commands", lambda: bench_commands(rep))
@@ -642,6 +672,9 @@ TARGETS = [
     ("ensemble_ceiling_2_processes", "the same work in 2 independent processes vs 1 (no pool)", "x", ""),
     ("ensemble_share_of_ceiling_2_workers", "the pool's speed-up over that ceiling", "", ""),
     ("ensemble_pool_start_s", "first ensemble of a process: starting the forkserver", "s", ""),
+    ("ensemble_command_s_2_workers", "vmeter run --seeds 4 --duration 120, whole process, 2 workers", "s", ""),
+    ("ensemble_command_s_1_worker", "the same on 1 worker", "s", ""),
+    ("ensemble_command_speedup_2_workers", "the command on 2 workers vs 1", "x", ""),
     ("ensemble_speedup_2_workers_long", "the same, 8 seeds x 300 s (--quick: x 60 s)", "x", ""),
     ("host_two_core_efficiency", "host probe on 2 cores at once vs alone, per core (1 = ideal)", "", ""),
     ("peak_rss_mb_60s", "peak RSS, 60 s run", "MB", ""),

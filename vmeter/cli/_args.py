@@ -36,7 +36,7 @@ def local_workers(n: int, command: str, scheduler: str | None = None) -> int:
     ``scheduler``, capped to the cores this process may use, with a one-line note (each
     worker is a process: ``--workers 1000`` would start 1000 of them)."""
     from vmeter.errors import VmeterError
-    from vmeter.instrument.simulation import default_workers
+    from vmeter.instrument.pool import default_workers
 
     if n < 1:
         raise VmeterError(f"--workers {n}: must be >= 1")

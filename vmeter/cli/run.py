@@ -80,7 +80,9 @@ def register(subparsers) -> None:
                    help="run an ensemble of N seeds (--seed, --seed+1, ...) on all cores and print "
                         "the distribution of the RMS error (nothing is recorded)")
     p.add_argument("--workers", metavar="N", type=int, default=None,
-                   help="cores for --seeds (default: all this process may use)")
+                   help="cores for --seeds (default: all this process may use; one for an "
+                        f"ensemble of under {ONE_CORE_BELOW_S:g} simulated seconds in all, which "
+                        "starting the workers would make slower)")
     p.add_argument("--realtime", action="store_true", help="pace the run to the wall clock")
     p.add_argument("--out", metavar="FILE.npz", type=Path,
                    help="write the output-rate series (reading, dphi, drive) to a .npz file")
@@ -97,14 +99,15 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
-
-    from vmeter.app import RunRequest, execute_run
-
     check_duration_s(args.duration)
     if args.out is not None and args.out.exists() and not args.force:
         raise VmeterError(f"--out {args.out}: exists; refusing to overwrite it (use --force)")
     if args.seeds is not None:
         _check_ensemble_args(args)
+        from vmeter.instrument.pool import default_workers, start_server
+
+        if args.seeds > 1 and (args.workers or default_workers()) > 1:
+            start_server()  # the workers' server loads while this process does
     elif args.workers is not None:
         raise VmeterError("--workers goes with --seeds")
     design = load_design_from_args(args)
@@ -119,6 +122,8 @@ def _run(args) -> int:
         psd = read_psd_csv(args.psd)
     if args.seeds is not None:
         return _run_ensemble(args, design, psd)
+    from vmeter.app import RunRequest, execute_run
+
     live = bool(args.live or args.connect or args.spawn)
     req = RunRequest(
         design=design, duration_s=args.duration, flow_kg_s=design.flow.mass_flow_kg_s,
@@ -195,6 +200,10 @@ NOT_LOCKED = "drive not locked: no valid reading"
 
 #: The most runs an ensemble may have (its summary holds a few numbers per seed).
 MAX_SEEDS = 1_000_000
+#: Seeds × duration (simulated seconds) under which ``--seeds`` without ``--workers`` runs on
+#: one core: starting the workers' server costs the command more than two cores gain on less
+#: (``tools/bench --only "ensemble command"`` times the command on 2 workers against 1).
+ONE_CORE_BELOW_S = 1000.0
 
 
 def _check_ensemble_args(args) -> None:
@@ -202,6 +211,8 @@ def _check_ensemble_args(args) -> None:
         raise VmeterError(f"--seeds {args.seeds}: must be 1..{MAX_SEEDS}")
     if args.workers is not None:
         args.workers = _args.local_workers(args.workers, "run")
+    elif args.seeds * args.duration < ONE_CORE_BELOW_S:
+        args.workers = 1
     clash = [flag for flag, on in (("--record", args.record), ("--out", args.out),
                                    ("--realtime", args.realtime), ("--live", args.live),
                                    ("--connect", args.connect), ("--spawn", args.spawn),

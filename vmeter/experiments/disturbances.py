@@ -128,7 +128,7 @@ def prepare_multisines(disturbances, fs_hz: float, f_drive_hz: float, seeds=None
     :meth:`Disturbance.multisine`).  The phases are the same as made one by one."""
     import concurrent.futures
 
-    from vmeter.instrument.simulation import default_workers
+    from vmeter.instrument.pool import default_workers
 
     dists = tuple(disturbances)
     seeds = [d.experiment for d in dists] if seeds is None else [int(s) for s in seeds]

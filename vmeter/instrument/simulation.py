@@ -8,7 +8,6 @@ length beyond 100 Hz × a few floats.  :func:`simulate` is the one-call form.
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ import numpy as np
 from vmeter.errors import InputDataError, check_duration_s
 from vmeter.instrument.block import AXES, AxisChunk, MeterBlock
 from vmeter.instrument.meter import MeterConfig, RunSummary, VirtualMeter, settle_time_s
+from vmeter.instrument.pool import default_workers
 from vmeter.model.design import Design
 
 
@@ -400,10 +400,3 @@ def simulate(design: Design, duration_s: float, flow_kg_s: float = 0.0, psd=None
         casing = PsdCasing(psd[0], psd[1], meter.fs_hz, axis=axis, seed=seed)
     return run_meter(meter, duration_s, flow_kg_s=flow_kg_s, casing=casing, **kwargs).summary
 
-
-def default_workers() -> int:
-    """The cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
