@@ -9,8 +9,10 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from vmeter.errors import InputDataError
 from vmeter.frequency import transfer
 from vmeter.instrument.ensemble import simulate_ensemble
 from vmeter.instrument.pool import START_METHOD, process_map
@@ -52,6 +54,21 @@ def test_the_start_method_is_no_fork():
 def test_bad_pool(air):
     with pytest.raises(ValueError, match="pool"):
         simulate_ensemble(air.design, 1.0, seeds=(0, 1), workers=2, model=air, pool="gpu")
+
+
+@pytest.mark.parametrize("bad", [np.nan, -1.0])
+def test_bad_input_on_the_pool_is_the_one_error_of_a_run_here(air, bad):
+    """On worker processes the input is checked by each worker's first seed, not here: the
+    caller still sees one InputDataError, the one the same ensemble on one worker raises."""
+    f = np.linspace(10, 500, 50)
+    p = np.full(50, 1e-5)
+    p[3] = bad
+    said = []
+    for workers in (1, 2):
+        with pytest.raises(InputDataError) as e:
+            simulate_ensemble(air.design, 1.0, psd=(f, p), seeds=(0, 1, 2), workers=workers)
+        said.append(str(e.value))
+    assert said[0] == said[1] and "psd" in said[0]
 
 
 # Module-level functions: the workers import this module to unpickle them.

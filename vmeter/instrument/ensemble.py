@@ -195,8 +195,12 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
         from vmeter.frequency.design_check import check_design
 
         check_design(design, job.model)
-    _warm(job)  # bad input fails here, once, before any worker starts (and before the clock)
     n_pool = min(workers, len(seeds))
+    if n_pool == 1 or pool == "thread":
+        # the seeds run here: bad input fails now, once, and the kernels load before the clock
+        _warm(job)
+    # (on worker processes, each checks the input with its first seed, and the first failure
+    # is raised as itself: this process then never loads a kernel)
     if progress is None:
         progress = sys.stderr.isatty() and len(seeds) * float(duration_s) >= 20
     bar = None
