@@ -169,8 +169,9 @@ def simulate_ensemble(design: Design, duration_s: float, flow_kg_s: float = 0.0,
     Parameters
     ----------
     pool : {'auto', 'process', 'thread'}
-        'process' (and 'auto'): ``workers`` processes (:func:`~vmeter.instrument.pool.process_map`; no GIL is shared,
-        so the Python part of each chunk and of each meter's set-up runs in parallel too).
+        'process' (and 'auto'): ``workers`` processes
+        (:func:`~vmeter.instrument.pool.process_map`; no GIL is shared, so the Python part of
+        each chunk and of each meter's set-up runs in parallel too).
         'thread': threads of this process (the kernels release the GIL, the Python part does
         not).  One worker runs the seeds in turn in this process.
     progress : bool, optional
