@@ -442,17 +442,32 @@ def test_a_claim_removes_killed_writers_lock_files_only(tmp_path):
     assert _leftovers(tmp_path) == [".notes.txt.lock"]
 
 
+_FORKED_CLAIM = """
+import os, subprocess, sys
+from vmeter.files import claim, lock_path
+
+target = sys.argv[1]
+with claim(target) as c:
+    pid = os.fork()
+    if pid == 0:  # the child: its copy goes (as a worker's would)
+        c.release()
+        os._exit(0)
+    assert os.waitpid(pid, 0)[1] == 0
+    held = lock_path(target).exists()
+    other = subprocess.run(
+        [sys.executable, "-c", "import sys; from vmeter.files import claim; claim(sys.argv[1])",
+         target], capture_output=True, text=True)
+    print(held, other.returncode, "another vmeter writer" in other.stderr)
+"""
+
+
 def test_a_forked_childs_copy_of_a_claim_leaves_the_lock_alone(tmp_path):
+    """A fork of a claiming process releases its copy of the claim and the lock stays the
+    parent's.  The fork is made in a fresh, single-threaded interpreter: this one runs pytest's
+    timeout thread, and forking a threaded process is deprecated from Python 3.12."""
     target = tmp_path / "x.csv"
-    with claim(target) as c:
-        pid = os.fork()
-        if pid == 0:  # the child: its copy goes (as a worker's would)
-            c.release()
-            os._exit(0)
-        assert os.waitpid(pid, 0)[1] == 0
-        assert lock_path(target).exists()
-        holder_check = subprocess.run(
-            [sys.executable, "-c", "import sys; from vmeter.files import claim; claim(sys.argv[1])",
-             str(target)], capture_output=True, text=True, env=ENV)
-        assert holder_check.returncode == 1 and "another vmeter writer" in holder_check.stderr
+    r = subprocess.run([sys.executable, "-c", _FORKED_CLAIM, str(target)], capture_output=True,
+                       text=True, env=ENV, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "1", "True"]
     assert _leftovers(tmp_path) == []
