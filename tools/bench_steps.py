@@ -256,7 +256,9 @@ def bench_warm_start(repeats: int = 5) -> dict:
     Warm includes Python's bytecode cache, as on a user's machine: ``PYTHONDONTWRITEBYTECODE``
     (set in some sandboxes; then every start compiles vmeter's ~50 modules from source) is
     dropped from the child's environment, and ``warm_start_s_no_bytecode_cache`` times the
-    same command with it set."""
+    same command with it set.  ``warm_start_s_numba_alone``: a process that imports numba and
+    calls one cached kernel of vmeter's (numba's first call builds its registries), the floor
+    under the warm start that vmeter's code does not set."""
     cmd = _vmeter_cmd() + ["run", "--duration", "1", "--no-record"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("PYTHONDONTWRITEBYTECODE", None)
@@ -268,9 +270,20 @@ def bench_warm_start(repeats: int = 5) -> dict:
         subprocess.run(cmd, capture_output=True, check=True, env=e, cwd=ROOT)
         return time.perf_counter() - t
 
-    t = _interleaved_all({"bc": lambda: once(env), "nobc": lambda: once(env_nobc)}, repeats)
+    floor = [sys.executable, "-c", "import numpy as np\n"
+             "from dsp import _kernels\nfrom dsp.blocks import gaussian_state\n"
+             "_kernels.normal_fill(gaussian_state(0), np.empty(16))\n"]
+
+    def numba_alone():
+        t = time.perf_counter()
+        subprocess.run(floor, capture_output=True, check=True, env=env, cwd=ROOT)
+        return time.perf_counter() - t
+
+    t = _interleaved_all({"bc": lambda: once(env), "nobc": lambda: once(env_nobc),
+                          "numba": numba_alone}, repeats)
     return {**_spread("warm_start_s", t["bc"]),
-            **_spread("warm_start_s_no_bytecode_cache", t["nobc"])}
+            **_spread("warm_start_s_no_bytecode_cache", t["nobc"]),
+            **_spread("warm_start_s_numba_alone", t["numba"])}
 
 
 def bench_run_psd(seconds: float = 600.0, repeats: int = 5) -> dict:
@@ -683,6 +696,7 @@ TARGETS = [
     ("cold_start_s", "fresh process, numba cache empty", "s", ""),
     ("warm_start_s", "vmeter run --duration 1 --no-record, whole process", "s", "<= 1.0"),
     ("warm_start_s_no_bytecode_cache", "the same with PYTHONDONTWRITEBYTECODE=1", "s", ""),
+    ("warm_start_s_numba_alone", "numba imported and one cached kernel called, whole process", "s", ""),
     ("run_psd_600s_realtime_factor", "vmeter run --psd F --duration 600 --no-record", "x real time", ">= 1500"),
     ("run_psd_600s_recorded_realtime_factor", "the same recorded to MCAP", "x real time", ">= 500"),
     ("run_psd_600s_recorded_realtime_factor_with_exit", "the same, finishing the file and exit", "x real time", ""),
