@@ -199,10 +199,11 @@ def test_local_cluster_leaves_port_8787_alone():
 @pytest.mark.slow
 @pytest.mark.parametrize("after_s", [1.0, 4.0])  # while the cluster starts; while it works
 def test_ctrl_c_of_analyze_on_dask_prints_only_interrupted(tmp_path, after_s):
-    """Table 1's five recordings on a local Dask cluster (work for well over ``after_s`` on
-    two workers), SIGINT ``after_s`` after its worker processes appeared: the one line
-    ``interrupted``, exit 130, nothing from Dask's shutdown."""
-    recs = [ROOT / "recordings" / f"table1-exp{k}.mcap" for k in range(1, 6)]
+    """Table 1's five recordings, each four times, on a local Dask cluster (work for well over
+    ``after_s`` on two workers: the five alone took ~3 s there on a quick host, and a SIGINT
+    after that found the command leaving), SIGINT ``after_s`` after its worker processes
+    appeared: the one line ``interrupted``, exit 130, nothing from Dask's shutdown."""
+    recs = [ROOT / "recordings" / f"table1-exp{k}.mcap" for k in range(1, 6)] * 4
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "vmeter.cli", "analyze", *map(str, recs),
                              "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
