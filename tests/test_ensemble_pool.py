@@ -165,8 +165,8 @@ def test_progress_bar_counts_every_seed_and_changes_nothing(air, pool, workers, 
     assert shown.rms_error_kg_s == quiet.rms_error_kg_s  # the same numbers, bit for bit
 
 
-def _descendants(pid: int) -> set[int]:
-    """The processes below ``pid`` (children, grandchildren, ...), from /proc."""
+def _parents() -> dict[int, int]:
+    """Each process's parent, from /proc."""
     parent = {}
     for p in Path("/proc").iterdir():
         if p.name.isdigit():
@@ -175,6 +175,12 @@ def _descendants(pid: int) -> set[int]:
             except OSError:
                 continue
             parent[int(p.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    return parent
+
+
+def _descendants(pid: int) -> set[int]:
+    """The processes below ``pid`` (children, grandchildren, ...), from /proc."""
+    parent = _parents()
     out, todo = set(), [pid]
     while todo:
         q = todo.pop()
@@ -299,20 +305,17 @@ def test_start_server_starts_the_server_the_workers_come_from():
         from pathlib import Path
         sys.path.insert(0, {str(HERE)!r})
         from vmeter.instrument.pool import process_map, start_server
-        from test_ensemble_pool import _parent_pid
+        from test_ensemble_pool import _parent_pid, _parents
 
         def servers():
             out = []
-            for p in Path("/proc").iterdir():
-                if p.name.isdigit():
-                    try:
-                        stat = (p / "stat").read_text()
-                        cmd = (p / "cmdline").read_bytes()
-                    except OSError:
-                        continue
-                    if (int(stat.rsplit(")", 1)[1].split()[1]) == os.getpid()
-                            and b"multiprocessing.forkserver" in cmd):
-                        out.append(int(p.name))
+            for pid, parent in _parents().items():
+                try:
+                    cmd = Path(f"/proc/{{pid}}/cmdline").read_bytes()
+                except OSError:
+                    continue
+                if parent == os.getpid() and b"multiprocessing.forkserver" in cmd:
+                    out.append(pid)
             return out
 
         if __name__ == "__main__":

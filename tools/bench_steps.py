@@ -249,6 +249,29 @@ def _vmeter_cmd() -> list[str]:
     return [sys.executable, "-m", "vmeter.cli"]
 
 
+def _user_env() -> dict:
+    """The environment of a timed command: this tree's vmeter, and Python's bytecode cache as
+    on a user's machine (``PYTHONDONTWRITEBYTECODE``, set in some sandboxes, dropped)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def _process_s(cmd, env, cwd) -> float:
+    """Wall time of ``cmd`` as a whole process (it must succeed)."""
+    t = time.perf_counter()
+    subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=cwd)
+    return time.perf_counter() - t
+
+
+def _flat_floor_csv(folder) -> Path:
+    """The flat floor of the meter's shaken runs (0.1492 m/s² RMS) as a PSD file in ``folder``."""
+    from vmeter.frequency import transfer
+    from vmeter.psdfile import write_psd_csv
+
+    return write_psd_csv(Path(folder) / "floor.csv", *transfer.flat_psd(0.1492))
+
+
 def bench_warm_start(repeats: int = 5) -> dict:
     """``vmeter run --duration 1 --no-record`` as a whole process (numba cache and the model
     cache, $VMETER_CACHE_DIR or ~/.cache/vmeter, warm: the first run fills them).
@@ -260,27 +283,15 @@ def bench_warm_start(repeats: int = 5) -> dict:
     calls one cached kernel of vmeter's (numba's first call builds its registries), the floor
     under the warm start that vmeter's code does not set."""
     cmd = _vmeter_cmd() + ["run", "--duration", "1", "--no-record"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env = _user_env()
     env_nobc = {**env, "PYTHONDONTWRITEBYTECODE": "1"}
-    subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=ROOT)  # warm the caches
-
-    def once(e):
-        t = time.perf_counter()
-        subprocess.run(cmd, capture_output=True, check=True, env=e, cwd=ROOT)
-        return time.perf_counter() - t
-
     floor = [sys.executable, "-c", "import numpy as np\n"
              "from dsp import _kernels\nfrom dsp.blocks import gaussian_state\n"
              "_kernels.normal_fill(gaussian_state(0), np.empty(16))\n"]
-
-    def numba_alone():
-        t = time.perf_counter()
-        subprocess.run(floor, capture_output=True, check=True, env=env, cwd=ROOT)
-        return time.perf_counter() - t
-
-    t = _interleaved_all({"bc": lambda: once(env), "nobc": lambda: once(env_nobc),
-                          "numba": numba_alone}, repeats)
+    _process_s(cmd, env, ROOT)  # warm the caches
+    t = _interleaved_all({"bc": lambda: _process_s(cmd, env, ROOT),
+                          "nobc": lambda: _process_s(cmd, env_nobc, ROOT),
+                          "numba": lambda: _process_s(floor, env, ROOT)}, repeats)
     return {**_spread("warm_start_s", t["bc"]),
             **_spread("warm_start_s_no_bytecode_cache", t["nobc"]),
             **_spread("warm_start_s_numba_alone", t["numba"])}
@@ -297,15 +308,9 @@ def bench_run_psd(seconds: float = 600.0, repeats: int = 5) -> dict:
     so that finishing the file and leaving count too; the start-up of a round is the 1 s
     command's wall time less its own run.  On a loaded host the start-up's spread (seconds)
     swamps the run's, so the command's own figure is the guard rail."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env = _user_env()
     with tempfile.TemporaryDirectory() as tmp:
-        from vmeter.frequency import transfer
-
-        psd = Path(tmp) / "floor.csv"  # the flat floor of bench_meter's shaken runs
-        f, p = transfer.flat_psd(0.1492)
-        psd.write_text("frequency_hz,psd\n"
-                       + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(f, p)))
+        psd = _flat_floor_csv(tmp)
 
         def cmd(duration, record):
             out = ["--record", f"{tmp}/run.mcap", "--force"] if record else ["--no-record"]
@@ -342,22 +347,14 @@ def bench_ensemble_command(seconds: float = 120.0, n_seeds: int = 4, repeats: in
     caches, as :func:`bench_warm_start`) on 2 workers against 1, interleaved: what a user of
     the command waits for, the workers' server's start included (the command starts it as it
     begins, so that it loads beside the command's own start-up)."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env = _user_env()
     with tempfile.TemporaryDirectory() as tmp:
-        from vmeter.frequency import transfer
-
-        psd = Path(tmp) / "floor.csv"
-        f, p = transfer.flat_psd(0.1492)
-        psd.write_text("frequency_hz,psd\n"
-                       + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(f, p)))
+        psd = _flat_floor_csv(tmp)
 
         def once(workers):
-            cmd = _vmeter_cmd() + ["run", "--psd", str(psd), "--duration", f"{seconds:g}",
-                                   "--seeds", str(n_seeds), "--workers", str(workers), "--json"]
-            t = time.perf_counter()
-            subprocess.run(cmd, capture_output=True, check=True, env=env, cwd=tmp)
-            return time.perf_counter() - t
+            return _process_s(_vmeter_cmd() + [
+                "run", "--psd", str(psd), "--duration", f"{seconds:g}", "--seeds", str(n_seeds),
+                "--workers", str(workers), "--json"], env, tmp)
 
         once(2)  # warm the caches
         t = _interleaved_all({1: lambda: once(1), 2: lambda: once(2)}, repeats)
@@ -399,8 +396,7 @@ def bench_commands(repeats: int = 5) -> dict:
     experiment-4 recording, and ``vmeter estimate`` (Eq 16 for a flat floor spectrum).  Outputs
     go to a temporary folder."""
     shipped = ROOT / "recordings" / "table1-exp4.mcap"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env = _user_env()
     with tempfile.TemporaryDirectory() as tmp:
         env["VMETER_RECORDINGS_DIR"] = tmp  # (replay writes its run there)
         count = iter(range(10**6))
@@ -414,10 +410,7 @@ def bench_commands(repeats: int = 5) -> dict:
         }
 
         def once(args):
-            t = time.perf_counter()
-            subprocess.run(_vmeter_cmd() + args, capture_output=True, check=True, env=env,
-                           cwd=tmp)
-            return time.perf_counter() - t
+            return _process_s(_vmeter_cmd() + args, env, tmp)
 
         for make in cmds.values():  # warm the caches
             once(make())
